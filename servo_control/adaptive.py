@@ -1,0 +1,73 @@
+"""Adaptive sliding mode control of the servo, Eqs. (6)-(10) (Utkin and Poznyak, 2013)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from servo_control.base import ControlOutput, sliding_variable, tracking_errors
+from servo_sim.numerics import Value, select, sign
+from servo_sim.parameters import spec
+from servo_sim.plant import ServoState
+from servo_sim.reference import ReferenceSample
+
+
+@dataclass(frozen=True)
+class AsmcParameters:
+    """ASMC constants of Sec. 5: lambda, eps, K(0), alpha, gamma, tau."""
+
+    surface_slope: float = field(metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True))
+    band_width: float = field(metadata=spec("epsilon, half width of the band |s| <= eps", "rad/s", positive=True))
+    initial_gain: float = field(metadata=spec("K(0), initial switching gain", "N m", positive=True))
+    gain_rate: float = field(metadata=spec("alpha, dK/dt = alpha |s| outside the band", "N m/rad", positive=True))
+    gain_floor: float = field(metadata=spec("gamma, K = beta |eta| + gamma inside the band", "N m", positive=True))
+    filter_time_constant: float = field(metadata=spec("tau, time constant of the eta filter", "s", positive=True))
+
+
+class AdaptiveSlidingModeController:
+    """ASMC ``u = -K(t) sign(s)`` with the two-regime gain of Eqs. (8)-(10), sampled every Ts.
+
+    Discretisation (``docs/model.md``): outside the band K follows forward Euler of (8); the filter
+    ``tau eta' + eta = sign(s)`` runs at every sample, discretised exactly for a zero-order-held
+    input (``eta <- a eta + (1 - a) sign(s)``, ``a = exp(-Ts / tau)``), from ``eta(0) = 0``; on each
+    entry into the band ``beta`` latches the gain reached, and K leaves the band from its value
+    there. The controller starts in the reaching regime with K = K(0), so with |s(0)| <= eps the
+    first sample is an entry with ``beta = K(0)``.
+
+    Works on floats or elementwise on numpy arrays (one controller per plant of a sweep).
+    """
+
+    name = "asmc"
+
+    def __init__(self, params: AsmcParameters, control_period: float) -> None:
+        self.params = params
+        self.control_period = control_period
+        self._filter_pole = math.exp(-control_period / params.filter_time_constant)
+        self.reset()
+
+    def reset(self) -> None:
+        """K = K(0), eta = 0, reaching regime, beta = K(0)."""
+        self.gain: Value = self.params.initial_gain
+        self.beta: Value = self.params.initial_gain
+        self.eta: Value = 0.0
+        self.in_band: Value = False
+
+    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+        """Torque of Eq. (6) for one sample, then the state update for the next one."""
+        p = self.params
+        e1, e2 = tracking_errors(measurement, ref)
+        s = sliding_variable(e1, e2, p.surface_slope)
+        magnitude = abs(s)
+        in_band = magnitude <= p.band_width
+        entering = in_band > self.in_band  # True where the band is entered at this sample
+        self.beta = select(entering, self.gain, self.beta)
+        gain = select(in_band, self.beta * abs(self.eta) + p.gain_floor, self.gain)
+        switching = sign(s)
+        torque = -gain * switching
+        output = ControlOutput(
+            torque, s, gain, self.eta, 1.0 * in_band, -gain * self.eta
+        )
+        self.eta = self._filter_pole * self.eta + (1.0 - self._filter_pole) * switching
+        self.gain = select(in_band, gain, gain + self.control_period * p.gain_rate * magnitude)
+        self.in_band = in_band
+        return output

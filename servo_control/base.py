@@ -1,0 +1,53 @@
+"""What every controller of the servo shares: tracking errors, sliding variable, output record."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Protocol
+
+from servo_sim.numerics import Value
+from servo_sim.plant import ServoState
+from servo_sim.reference import ReferenceSample
+
+
+class ControlOutput(NamedTuple):
+    """One controller sample: the torque and the internals worth plotting.
+
+    ``gain`` is the switching gain in the controller's own units (SMC: rad/s^2, ASMC: N m),
+    ``eta`` the ASMC's low-pass filtered sign(s) (0 where the law has none), ``in_band`` 1.0
+    when |s| <= eps (ASMC) and ``equivalent_control`` the continuous part of the torque (SMC) or
+    the estimate -K eta of the equivalent control (ASMC), N m.
+    """
+
+    torque: Value
+    sliding: Value
+    gain: Value
+    eta: Value
+    in_band: Value
+    equivalent_control: Value
+
+
+INTERNAL_SIGNALS: tuple[str, ...] = ControlOutput._fields[1:]
+
+
+class Controller(Protocol):
+    """A sampled controller with explicit state: one :meth:`compute` call per control period."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Return to the initial state."""
+        ...
+
+    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+        """Torque and internals for the sample ``measurement`` taken with reference ``ref``."""
+        ...
+
+
+def tracking_errors(measurement: ServoState, ref: ReferenceSample) -> tuple[Value, Value]:
+    """``(e1, e2) = (x - x_d, x' - x_d')``."""
+    return measurement.position - ref.position, measurement.velocity - ref.velocity
+
+
+def sliding_variable(e1: Value, e2: Value, surface_slope: float) -> Value:
+    """``s = e2 + lambda e1``, Eq. (A.4)."""
+    return e2 + surface_slope * e1

@@ -1,0 +1,72 @@
+"""The controllers the project knows, their parameter files and how to build them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from servo_control.adaptive import AdaptiveSlidingModeController, AsmcParameters
+from servo_control.base import Controller
+from servo_control.sliding_mode import SlidingModeController, SmcParameters
+from servo_sim.parameters import ParameterError, build, load_parameters
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One controller law: parameter class, the config files that fill it, and its factory."""
+
+    name: str
+    title: str
+    parameter_class: type
+    parameter_files: tuple[str, ...]
+    factory: Callable[[Any, float], Controller]
+    uses_nominal_inertia: bool = False
+
+
+CONTROLLERS: dict[str, ControllerKind] = {
+    "smc": ControllerKind(
+        "smc",
+        "classical SMC",
+        SmcParameters,
+        ("sliding_surface", "smc"),
+        lambda params, _period: SlidingModeController(params),
+        uses_nominal_inertia=True,
+    ),
+    "asmc": ControllerKind(
+        "asmc",
+        "adaptive SMC",
+        AsmcParameters,
+        ("sliding_surface", "asmc"),
+        AdaptiveSlidingModeController,
+    ),
+}
+
+
+def controller_kind(name: str) -> ControllerKind:
+    """The registered controller ``name``; a :class:`ParameterError` lists the known ones."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    return CONTROLLERS[name]
+
+
+def controller_parameter_values(
+    name: str, overrides: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Parameter values of controller ``name`` from ``config/`` (J0 from Table 1 where needed)."""
+    kind = controller_kind(name)
+    values = load_parameters(*kind.parameter_files)
+    if kind.uses_nominal_inertia:
+        values["nominal_inertia"] = load_parameters("plant_nominal")["inertia"]
+    values.update(overrides or {})
+    return values
+
+
+def make_controller(
+    name: str, control_period: float, overrides: Mapping[str, Any] | None = None
+) -> Controller:
+    """Build controller ``name`` from its config files, validated, for sample period Ts."""
+    kind = controller_kind(name)
+    values = controller_parameter_values(name, overrides)
+    params = build(kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})")
+    return kind.factory(params, control_period)

@@ -1,0 +1,1 @@
+"""The servo SIL tool: command line, process orchestration, bags, plots and inspection."""

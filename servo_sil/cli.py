@@ -1,0 +1,66 @@
+"""``servo-sil``: one command line for offline runs, the SIL graph, bags, plots and benchmarks.
+
+Each sub-command lives in ``servo_sil.commands.<name>`` with ``add_arguments(parser)`` and
+``run(args) -> int``; heavy imports (rclpy, matplotlib) happen inside ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from servo_sil.errors import SilError
+from servo_sim.parameters import ParameterError
+
+COMMANDS: dict[str, str] = {
+    "demo": "the main job: SIL runs of both controllers on both parameter sets, recorded and plotted",
+    "simulate": "offline closed-loop run of the pure core (--paper: the paper comparison)",
+    "run": "start the SIL node graph (simulator, reference, controllers, recorder)",
+    "replay": "republish a recorded bag with its original timing",
+    "bag": "bag tools: info, repair",
+    "plot": "plot one or more runs (bags or CSV files) like the paper's figures",
+    "topic": "inspect a live graph: list, info, echo, hz",
+    "bench": "measure speed and timing of the core and the graph",
+    "sweep": "robustness sweep over the Table A.1 box, vectorised across plants",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every sub-command whose module is installed."""
+    parser = argparse.ArgumentParser(
+        prog="servo-sil", description="Servo actuator software-in-the-loop (ROS 2 Jazzy)."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, summary in COMMANDS.items():
+        module_name = f"servo_sil.commands.{name}"
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            if error.name == module_name:
+                continue
+            raise
+        command = sub.add_parser(name, help=summary, description=summary)
+        module.add_arguments(command)
+        command.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``servo-sil`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except (SilError, ParameterError, FileNotFoundError) as error:
+        print(f"servo-sil {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"servo-sil {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

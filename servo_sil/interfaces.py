@@ -1,0 +1,73 @@
+"""Every topic, message type, node and joint name of the graph, in one place (no rclpy import).
+
+All types are standard ROS 2 messages, so a full Jazzy install's ``ros2 topic``, PlotJuggler and
+Foxglove see an ordinary graph.
+"""
+
+from __future__ import annotations
+
+JOINT_NAME = "servo_joint"
+
+# Nodes.
+SIMULATOR_NODE = "servo_simulator"
+REFERENCE_NODE = "reference_generator"
+RECORDER_NODE = "bag_recorder"
+PLAYER_NODE = "bag_player"
+
+
+def controller_node_name(controller: str) -> str:
+    """Node name of a controller, e.g. ``smc_controller``."""
+    return f"{controller}_controller"
+
+
+# Topics and their types.
+CLOCK_TOPIC = "/clock"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+
+#: Measured state, published by the simulator every control period. ``effort`` is the torque
+#: applied over the period that ends at the stamp.
+JOINT_STATE_TOPIC = "/joint_states"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+
+#: Eq. (5) as a one-point JointTrajectory (positions, velocities, accelerations), stamped with the
+#: sample time it is for; published ahead of the simulation clock.
+REFERENCE_TOPIC = "/servo/reference"
+REFERENCE_TYPE = "trajectory_msgs/msg/JointTrajectory"
+
+#: Torque applied by the simulator over [stamp, stamp + Ts): after clamping, watchdog and mux.
+APPLIED_EFFORT_TOPIC = "/servo/applied_effort"
+APPLIED_EFFORT_TYPE = "sensor_msgs/msg/JointState"
+
+
+def command_topic(controller: str) -> str:
+    """Torque command of one controller: JointState, ``effort[0]`` in N m, stamp = state stamp."""
+    return f"/servo/{controller}/effort_command"
+
+
+COMMAND_TYPE = "sensor_msgs/msg/JointState"
+
+
+def internals_topic(controller: str) -> str:
+    """Controller internals: JointState whose ``name`` lists the signals and ``position`` holds them."""
+    return f"/servo/{controller}/internals"
+
+
+INTERNALS_TYPE = "sensor_msgs/msg/JointState"
+
+
+def graph_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """Topic -> type of every topic a run with ``controllers`` publishes."""
+    topics = {
+        CLOCK_TOPIC: CLOCK_TYPE,
+        JOINT_STATE_TOPIC: JOINT_STATE_TYPE,
+        REFERENCE_TOPIC: REFERENCE_TYPE,
+        APPLIED_EFFORT_TOPIC: APPLIED_EFFORT_TYPE,
+    }
+    for name in controllers:
+        topics[command_topic(name)] = COMMAND_TYPE
+        topics[internals_topic(name)] = INTERNALS_TYPE
+    return topics
+
+
+# Simulator parameters that are not physical constants.
+CLOCK_MODES = ("lockstep", "realtime")

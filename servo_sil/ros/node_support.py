@@ -1,0 +1,155 @@
+"""What every node of the graph shares: parameters declared from the core's specs, main()."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from servo_sil.errors import SilError
+from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
+
+T = TypeVar("T")
+
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+class NodeStartupError(SilError):
+    """A node cannot start (bad parameter, missing file); the message says which and why."""
+
+
+def ensure_localhost_discovery() -> None:
+    """Keep DDS on loopback unless the environment already chose a discovery range."""
+    os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
+
+
+def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
+    """A ``ParameterDescriptor`` with description, unit, range and read-only flag of ``spec``."""
+    descriptor = ParameterDescriptor(
+        description=f"{spec.description} [{spec.unit}]", read_only=spec.read_only
+    )
+    if math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=spec.minimum, to_value=spec.maximum, step=0.0)
+        ]
+    return descriptor
+
+
+class ParameterGuard:
+    """On-set callback: refuses values that break a spec (or a cross-parameter rule) of the core.
+
+    Registered before the parameters are declared, so a bad ``--params-file`` value makes the
+    declaration fail and the node never starts with it.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._specs: dict[str, ParameterSpec] = {}
+        self._checks: list[Callable[[dict[str, Any]], str | None]] = []
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def add_specs(self, specs: Sequence[ParameterSpec]) -> None:
+        """Guard these parameters with their specs."""
+        self._specs.update({s.name: s for s in specs})
+
+    def add_check(self, check: Callable[[dict[str, Any]], str | None]) -> None:
+        """Guard with ``check(values) -> reason | None`` over the values after the change."""
+        self._checks.append(check)
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        problems = [
+            problem
+            for p in parameters
+            if p.name in self._specs and (problem := self._specs[p.name].problem(p.value))
+        ]
+        if not problems and self._checks:
+            values = {
+                name: self._node.get_parameter(name).value
+                for name in self._specs
+                if self._node.has_parameter(name)
+            }
+            values.update({p.name: p.value for p in parameters})
+            problems = [r for check in self._checks if (r := check(values)) is not None]
+        if problems:
+            return SetParametersResult(successful=False, reason="; ".join(problems))
+        return SetParametersResult(successful=True)
+
+
+def declare_parameter_set(
+    node: Node,
+    guard: ParameterGuard,
+    parameter_class: type[T],
+    defaults: Mapping[str, Any],
+    source: str,
+) -> T:
+    """Declare every field of a core parameter dataclass as a ROS parameter and build it.
+
+    ``defaults`` come from the ``config/`` files (so ``ros2 run`` without a parameter file works);
+    ``--params-file`` and ``-p`` overrides win. A refused value raises :class:`NodeStartupError`.
+    """
+    specs = specs_of(parameter_class)
+    guard.add_specs(specs)
+    values: dict[str, Any] = {}
+    for spec in specs:
+        try:
+            default = float(defaults[spec.name])
+        except KeyError:
+            raise NodeStartupError(f"{source}: no value for parameter {spec.name}") from None
+        try:
+            values[spec.name] = node.declare_parameter(
+                spec.name, default, descriptor_for(spec)
+            ).value
+        except Exception as error:  # rclpy raises several unrelated exception types here
+            raise NodeStartupError(
+                f"{node.get_name()}: parameter {spec.name} refused: {error}."
+                f" Fix it in the parameter file or -p override ({source})."
+            ) from None
+    try:
+        return build(parameter_class, values, f"{node.get_name()} ({source})")
+    except ParameterError as error:
+        raise NodeStartupError(str(error)) from None
+
+
+def run_node(
+    make_node: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    spin: Callable[[Node], None] | None = None,
+) -> int:
+    """``main()`` of a node process: init, build, spin, and a clean exit on Ctrl-C or SIGTERM.
+
+    ``spin(node)`` replaces the default single-threaded spin for nodes that drive their own loop.
+    A :class:`NodeStartupError` is printed as one line and the process exits with status 2.
+    """
+    ensure_localhost_discovery()
+    rclpy.init(args=list(args) if args is not None else sys.argv)
+    node: Node | None = None
+    status = 0
+    try:
+        node = make_node()
+        if spin is not None:
+            spin(node)
+        else:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SilError as error:
+        print(f"[{node.get_name() if node else 'node'}] error: {error}", file=sys.stderr)
+        status = 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

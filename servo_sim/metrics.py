@@ -1,0 +1,105 @@
+"""Figures of merit of a run; their definitions are part of the ``simulate --json`` contract."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from servo_sim.parameters import build, load_parameters, spec
+
+
+@dataclass(frozen=True)
+class PaperClaims:
+    """What the paper claims and the windows the metrics use (``config/paper_claims.yaml``)."""
+
+    metrics_start: float = field(metadata=spec("steady-state window starts here", "s", minimum=0.0))
+    settling_time: float = field(metadata=spec("claimed settling time", "s", positive=True))
+    position_error_bound: float = field(metadata=spec("claimed max |e1|", "rad", positive=True))
+    band_entry_time: float = field(metadata=spec("claimed time to |s| <= eps", "s", positive=True))
+    effort_reduction_nominal: float = field(metadata=spec("claimed effort cut, nominal", "1"))
+    effort_reduction_perturbed: float = field(metadata=spec("claimed effort cut, perturbed", "1"))
+
+
+def load_claims() -> PaperClaims:
+    """The paper's claims from ``config/paper_claims.yaml``."""
+    return build(PaperClaims, load_parameters("paper_claims"), "config/paper_claims")
+
+
+def load_band_width() -> float:
+    """The eps of the metrics: the ASMC band of ``config/asmc.yaml`` (0.03 in the paper)."""
+    return float(load_parameters("asmc")["band_width"])
+
+
+def time_after_which(t: np.ndarray, condition: np.ndarray) -> float | None:
+    """Earliest sample time after which ``condition`` holds at every sample; None if it ends false."""
+    if len(t) == 0 or not condition[-1]:
+        return None
+    failing = np.flatnonzero(~condition)
+    return float(t[0]) if len(failing) == 0 else float(t[failing[-1] + 1])
+
+
+def compute_metrics(
+    t: np.ndarray,
+    e1: np.ndarray,
+    s: np.ndarray,
+    u: np.ndarray,
+    gain: np.ndarray,
+    control_period: float,
+    band_width: float | None = None,
+    claims: PaperClaims | None = None,
+) -> dict[str, Any]:
+    """The metrics of one run, as plain floats (JSON ready).
+
+    Steady-state figures are taken over ``t >= metrics_start`` (0.5 s); torque figures over the
+    whole run; ``torque_variation`` is ``sum |u[k+1] - u[k]|`` divided by the duration (samples x
+    Ts), N m/s, the chattering figure.
+    """
+    claims = claims or load_claims()
+    eps = load_band_width() if band_width is None else band_width
+    t, e1, s, u, gain = (np.asarray(a, dtype=float) for a in (t, e1, s, u, gain))
+    steady = t >= claims.metrics_start
+    duration = len(t) * control_period
+    within = np.abs(s) <= eps
+
+    def steady_max(values: np.ndarray) -> float | None:
+        return float(np.max(np.abs(values[steady]))) if steady.any() else None
+
+    return {
+        "max_abs_position_error": steady_max(e1),
+        "max_abs_sliding": steady_max(s),
+        "fraction_within_band": float(np.mean(within[steady])) if steady.any() else None,
+        "time_to_band": time_after_which(t, within),
+        "settling_time": time_after_which(t, np.abs(e1) <= claims.position_error_bound),
+        "rms_torque": float(np.sqrt(np.mean(u**2))),
+        "mean_abs_torque": float(np.mean(np.abs(u))),
+        "max_abs_torque": float(np.max(np.abs(u))),
+        "torque_variation": float(np.sum(np.abs(np.diff(u))) / duration),
+        "final_gain": float(gain[-1]),
+        "samples": len(t),
+        "duration": duration,
+    }
+
+
+def run_metrics(log: Any, band_width: float | None = None) -> dict[str, Any]:
+    """:func:`compute_metrics` of a :class:`~servo_sim.simulation.RunLog`-like object."""
+    return compute_metrics(
+        log["t"], log["e1"], log["s"], log["u"], log["K"], log.control_period, band_width
+    )
+
+
+METRIC_UNITS: dict[str, str] = {
+    "max_abs_position_error": "rad",
+    "max_abs_sliding": "rad/s",
+    "fraction_within_band": "1",
+    "time_to_band": "s",
+    "settling_time": "s",
+    "rms_torque": "N m",
+    "mean_abs_torque": "N m",
+    "max_abs_torque": "N m",
+    "torque_variation": "N m/s",
+    "final_gain": "(controller units)",
+    "samples": "1",
+    "duration": "s",
+}

@@ -1,0 +1,29 @@
+"""Elementwise helpers that take Python floats (fast path) or numpy arrays (vectorised sweeps)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, TypeAlias
+
+import numpy as np
+
+Value: TypeAlias = Any  # float or numpy.ndarray, elementwise
+
+
+def sign(value: Value) -> Value:
+    """Signum with ``sign(0) = 0`` (Eq. (7) allows any value in [-1, 1] at 0)."""
+    if isinstance(value, float):
+        return float((value > 0.0) - (value < 0.0))
+    return np.sign(value)
+
+
+def exp(value: Value) -> Value:
+    """Exponential of a float or of an array."""
+    return math.exp(value) if isinstance(value, float) else np.exp(value)
+
+
+def select(condition: Value, if_true: Value, if_false: Value) -> Value:
+    """``if_true`` where ``condition`` holds, else ``if_false`` (``numpy.where`` for arrays)."""
+    if isinstance(condition, (bool, np.bool_)):
+        return if_true if condition else if_false
+    return np.where(condition, if_true, if_false)

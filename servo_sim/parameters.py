@@ -1,0 +1,265 @@
+"""Parameter sets of the model, loaded from the ROS 2 parameter files in ``config/``.
+
+Each parameter set is a frozen dataclass whose field names are the ROS parameter names and whose
+field metadata (:func:`spec`) carries the description, unit and admissible range. The offline runner
+and the nodes both build their parameters from these classes, so a value is validated by the same
+rule wherever it is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+CONFIG_DIR_ENV = "SERVO_SIL_CONFIG_DIR"
+PACKAGE_NAME = "servo_sil"
+
+T = TypeVar("T")
+
+
+class ParameterError(ValueError):
+    """A parameter value or parameter file a user has to fix; the message says what and where."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """Description and admissible range of one scalar parameter.
+
+    Parameters
+    ----------
+    name : str
+        ROS parameter name.
+    description : str
+        What the parameter is, for ``ParameterDescriptor.description``.
+    unit : str
+        SI unit, shown in messages.
+    minimum, maximum : float
+        Closed bounds, or open where ``exclusive_minimum`` is set.
+    exclusive_minimum : bool
+        The value must be strictly greater than ``minimum``.
+    read_only : bool
+        Changing it while a node runs would be unsafe.
+    """
+
+    name: str
+    description: str
+    unit: str
+    minimum: float = -math.inf
+    maximum: float = math.inf
+    exclusive_minimum: bool = False
+    read_only: bool = True
+
+    def problem(self, value: Any) -> str | None:
+        """Return why ``value`` is not admissible, or ``None`` when it is."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"{self.name} must be a number ({self.unit}), got {value!r}"
+        number = float(value)
+        if not math.isfinite(number):
+            return f"{self.name} must be finite, got {number}"
+        if self.exclusive_minimum and number <= self.minimum:
+            return f"{self.name} must be > {self.minimum:g} {self.unit}, got {number:g}"
+        if number < self.minimum or number > self.maximum:
+            return (
+                f"{self.name} must lie in [{self.minimum:g}, {self.maximum:g}] {self.unit},"
+                f" got {number:g}"
+            )
+        return None
+
+
+def spec(
+    description: str,
+    unit: str,
+    *,
+    minimum: float = -math.inf,
+    maximum: float = math.inf,
+    positive: bool = False,
+    read_only: bool = True,
+) -> dict[str, Any]:
+    """Field metadata describing a parameter; ``positive`` means strictly greater than zero."""
+    return {
+        "parameter": {
+            "description": description,
+            "unit": unit,
+            "minimum": 0.0 if positive else minimum,
+            "maximum": maximum,
+            "exclusive_minimum": positive,
+            "read_only": read_only,
+        }
+    }
+
+
+def specs_of(parameter_class: type) -> tuple[ParameterSpec, ...]:
+    """The :class:`ParameterSpec` of every field of a parameter dataclass."""
+    return tuple(
+        ParameterSpec(name=f.name, **f.metadata["parameter"])
+        for f in dataclasses.fields(parameter_class)
+        if "parameter" in f.metadata
+    )
+
+
+def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "parameters") -> T:
+    """Validate ``values`` against the specs of ``parameter_class`` and build an instance.
+
+    Raises
+    ------
+    ParameterError
+        A value is missing, unknown to the class, or outside its range; the message names the
+        parameter and ``source``.
+    """
+    specs = {s.name: s for s in specs_of(parameter_class)}
+    missing = sorted(set(specs) - set(values))
+    if missing:
+        raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
+    problems = [p for name, s in specs.items() if (p := s.problem(values[name])) is not None]
+    if problems:
+        raise ParameterError(f"{source}: " + "; ".join(problems))
+    instance = parameter_class(**{name: float(values[name]) for name in specs})
+    check = getattr(instance, "consistency_problem", None)
+    if check is not None and (reason := check()) is not None:
+        raise ParameterError(f"{source}: {reason}")
+    return instance
+
+
+def config_dir() -> Path:
+    """Folder of the parameter files: ``$SERVO_SIL_CONFIG_DIR``, the source tree, or the install."""
+    override = os.environ.get(CONFIG_DIR_ENV)
+    if override:
+        return Path(override)
+    source_tree = Path(__file__).resolve().parents[1] / "config"
+    if source_tree.is_dir():
+        return source_tree
+    return Path(sys.prefix) / "share" / PACKAGE_NAME / "config"
+
+
+def parameter_file(name: str) -> Path:
+    """Path of ``config/<name>`` (``name`` with or without ``.yaml``)."""
+    file_name = name if name.endswith(".yaml") else f"{name}.yaml"
+    return config_dir() / file_name
+
+
+def load_parameter_file(path: str | Path) -> dict[str, Any]:
+    """Read the ``/**: ros__parameters:`` mapping of a ROS 2 parameter file.
+
+    Raises
+    ------
+    ParameterError
+        The file is missing or is not a ROS 2 parameter file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"parameter file {path} not found (config folder: {config_dir()})")
+    try:
+        document = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ParameterError(f"{path} is not valid YAML: {error}") from None
+    if not isinstance(document, dict) or len(document) != 1:
+        raise ParameterError(f"{path}: expected one node section such as '/**: ros__parameters:'")
+    (section,) = document.values()
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        raise ParameterError(f"{path}: the node section has no 'ros__parameters' mapping")
+    return dict(section["ros__parameters"])
+
+
+def load_parameters(*names: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Merge several parameter files of ``config/`` (later ones win), then ``overrides``."""
+    merged: dict[str, Any] = {}
+    for name in names:
+        merged.update(load_parameter_file(parameter_file(name)))
+    merged.update(overrides or {})
+    return merged
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    """Servo actuator with friction, Eqs. (1)-(2); Tables 1 and 2."""
+
+    inertia: float = field(metadata=spec("J, moment of inertia", "kg m^2", positive=True))
+    stiction_torque: float = field(
+        metadata=spec("Fs, stiction friction torque", "N m", minimum=0.0)
+    )
+    coulomb_torque: float = field(metadata=spec("Fc, Coulomb friction torque", "N m", minimum=0.0))
+    stribeck_velocity: float = field(
+        metadata=spec("x_s', Stribeck velocity", "rad/s", positive=True)
+    )
+    viscous_friction: float = field(
+        metadata=spec("sigma, viscous friction coefficient", "N m s/rad", minimum=0.0)
+    )
+    load_torque: float = field(metadata=spec("T_L, load torque", "N m"))
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Sampling, integration, initial condition and actuator limits (``config/simulation.yaml``)."""
+
+    control_period: float = field(
+        metadata=spec("Ts, controller sample period", "s", positive=True, maximum=1.0)
+    )
+    substep: float = field(
+        metadata=spec("h, fixed RK4 step of the plant (Ts/h integer)", "s", positive=True)
+    )
+    paper_step: float = field(
+        metadata=spec("fine step of the paper comparison", "s", positive=True, maximum=1.0)
+    )
+    duration: float = field(metadata=spec("simulated duration", "s", positive=True))
+    initial_position_error: float = field(metadata=spec("e1(0)", "rad"))
+    initial_velocity_error: float = field(metadata=spec("e2(0)", "rad/s"))
+    max_torque: float = field(
+        metadata=spec("actuator torque limit; larger commands are clamped", "N m", positive=True)
+    )
+    command_timeout: float = field(
+        metadata=spec(
+            "no fresh command for this long means zero torque",
+            "s",
+            positive=True,
+            read_only=False,
+        )
+    )
+
+    def consistency_problem(self) -> str | None:
+        """Why the settings contradict each other, or ``None``."""
+        return substep_problem(self.control_period, self.substep)
+
+    @property
+    def substeps_per_sample(self) -> int:
+        """Number of RK4 steps of the plant in one control period."""
+        return round(self.control_period / self.substep)
+
+
+def substep_problem(control_period: float, substep: float) -> str | None:
+    """Why ``substep`` does not divide ``control_period`` into whole steps, or ``None``."""
+    if substep > control_period:
+        return f"substep ({substep:g} s) must not exceed control_period ({control_period:g} s)"
+    ratio = control_period / substep
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        return (
+            f"control_period / substep must be an integer, got {control_period:g} / {substep:g}"
+            f" = {ratio:.6g}"
+        )
+    return None
+
+
+CASES: dict[str, str] = {"nominal": "plant_nominal", "perturbed": "plant_perturbed"}
+
+
+def load_plant(case: str, overrides: Mapping[str, Any] | None = None) -> PlantParameters:
+    """Plant parameters of a named case: ``nominal`` (Table 1) or ``perturbed`` (Table 2)."""
+    if case not in CASES:
+        raise ParameterError(f"unknown case {case!r}; choose one of {', '.join(CASES)}")
+    return build(
+        PlantParameters, load_parameters(CASES[case], overrides=overrides), f"config/{CASES[case]}"
+    )
+
+
+def load_simulation(overrides: Mapping[str, Any] | None = None) -> SimulationSettings:
+    """Simulation settings from ``config/simulation.yaml`` with optional overrides."""
+    return build(
+        SimulationSettings, load_parameters("simulation", overrides=overrides), "config/simulation"
+    )

@@ -118,15 +118,46 @@ def declare_parameter_set(
         raise NodeStartupError(str(error)) from None
 
 
+EXECUTOR_ENV = "SERVO_SIL_EXECUTOR"
+EXECUTORS = ("events", "single")
+
+
+def make_executor() -> Any:
+    """The executor the nodes use: rclpy's EventsExecutor, or with ``SERVO_SIL_EXECUTOR=single``
+    the default SingleThreadedExecutor (the benchmark compares the two)."""
+    choice = os.environ.get(EXECUTOR_ENV, "events")
+    if choice not in EXECUTORS:
+        raise NodeStartupError(f"{EXECUTOR_ENV}={choice!r}: choose one of {', '.join(EXECUTORS)}")
+    if choice == "single":
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default: Any) -> float:
+    """Declare one parameter from a core spec (for nodes that need a single setting)."""
+    guard.add_specs((spec,))
+    try:
+        value = node.declare_parameter(spec.name, float(default), descriptor_for(spec)).value
+    except Exception as error:  # rclpy raises several unrelated exception types here
+        raise NodeStartupError(
+            f"{node.get_name()}: parameter {spec.name} refused: {error}"
+        ) from None
+    if (problem := spec.problem(value)) is not None:
+        raise NodeStartupError(f"{node.get_name()}: {problem}")
+    return float(value)
+
+
 def run_node(
     make_node: Callable[[], Node],
     args: Sequence[str] | None = None,
-    spin: Callable[[Node], None] | None = None,
+    spin: Callable[[Node, Any], None] | None = None,
 ) -> int:
     """``main()`` of a node process: init, build, spin, and a clean exit on Ctrl-C or SIGTERM.
 
-    ``spin(node)`` replaces the default single-threaded spin for nodes that drive their own loop.
-    A :class:`NodeStartupError` is printed as one line and the process exits with status 2.
+    ``spin(node, executor)`` replaces the plain ``executor.spin()`` for nodes that drive their
+    own loop. A :class:`NodeStartupError` is printed as one line and the process exits with 2.
     """
     ensure_localhost_discovery()
     rclpy.init(args=list(args) if args is not None else sys.argv)
@@ -134,12 +165,15 @@ def run_node(
     status = 0
     try:
         node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
         if spin is not None:
-            spin(node)
+            spin(node, executor)
         else:
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            executor.spin()
+            # spin_once in a Python loop, not spin(): the events executor's spin() does not
+            # return on SIGINT/SIGTERM, a Python loop sees KeyboardInterrupt / shutdown.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SilError as error:

@@ -1,0 +1,110 @@
+"""ControllerNode: the one shell every control law runs in.
+
+It subscribes to ``/joint_states`` and ``/servo/reference``, pairs each state sample with the
+reference sample of the same stamp, calls the law's ``compute`` once per sample in order, and
+publishes the torque command (stamped with the state's stamp, ``frame_id`` = controller name) and
+the law's internals. Every controller runs all the time; the simulator applies only the active
+one's commands (a standby controller keeps its state warm on the measured signals).
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from servo_control.registry import controller_kind, controller_parameter_values
+from servo_sil import interfaces
+from servo_sil.ros.messages import (
+    REFERENCE_QOS,
+    STREAM_QOS,
+    SampleClock,
+    effort_msg,
+    internals_msg,
+    reference_from_msg,
+    stamp_ns_of,
+)
+from servo_sil.ros.node_support import (
+    ParameterGuard,
+    declare_parameter_set,
+    declare_spec,
+    run_node,
+)
+from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
+from servo_sim.plant import ServoState
+from servo_sim.reference import ReferenceSample
+
+
+class ControllerNode(Node):
+    """Runs controller ``name`` of the registry on the graph's state and reference streams."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(interfaces.controller_node_name(name))
+        kind = controller_kind(name)
+        guard = ParameterGuard(self)
+        period_spec = next(s for s in specs_of(SimulationSettings) if s.name == "control_period")
+        control_period = declare_spec(
+            self, guard, period_spec, load_parameters("simulation")["control_period"]
+        )
+        params = declare_parameter_set(
+            self,
+            guard,
+            kind.parameter_class,
+            controller_parameter_values(name),
+            ", ".join(f"config/{f}.yaml" for f in kind.parameter_files),
+        )
+        self.name = name
+        self.law = kind.factory(params, control_period)
+        self.clock = SampleClock(control_period)
+        self.references: dict[int, ReferenceSample] = {}
+        self.pending: dict[int, tuple[int, ServoState]] = {}
+        self.last_step = -1
+        self.command_pub = self.create_publisher(
+            JointState, interfaces.command_topic(name), STREAM_QOS
+        )
+        self.internals_pub = self.create_publisher(
+            JointState, interfaces.internals_topic(name), STREAM_QOS
+        )
+        self.create_subscription(
+            JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS
+        )
+        self.create_subscription(
+            JointState, interfaces.JOINT_STATE_TOPIC, self._on_state, STREAM_QOS
+        )
+        self.get_logger().info(f"{kind.title} ready: {params}")
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        stamp, sample = reference_from_msg(msg)
+        step = self.clock.step_of(stamp)
+        if step > self.last_step:
+            self.references[step] = sample
+        if step in self.pending:
+            self._answer(step, *self.pending.pop(step))
+
+    def _on_state(self, msg: JointState) -> None:
+        stamp = stamp_ns_of(msg.header.stamp)
+        step = self.clock.step_of(stamp)
+        if step <= self.last_step:
+            return  # a duplicate or an old sample: the law must see each sample once, in order
+        state = ServoState(msg.position[0], msg.velocity[0])
+        if step in self.references:
+            self._answer(step, stamp, state)
+        else:
+            self.pending[step] = (stamp, state)
+
+    def _answer(self, step: int, stamp: int, state: ServoState) -> None:
+        if step <= self.last_step:
+            return
+        out = self.law.compute(state, self.references.pop(step))
+        self.last_step = step
+        self.command_pub.publish(effort_msg(stamp, float(out.torque), self.name))
+        self.internals_pub.publish(internals_msg(stamp, self.name, out))
+        for old in [k for k in self.references if k <= step]:
+            del self.references[old]
+        for old in [k for k in self.pending if k <= step]:
+            del self.pending[old]
+
+
+def controller_main(name: str, args: list[str] | None = None) -> int:
+    """``main()`` of the executable of controller ``name``."""
+    return run_node(lambda: ControllerNode(name), args)

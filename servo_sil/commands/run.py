@@ -1,0 +1,137 @@
+"""``servo-sil run``: the SIL node graph, one process per node, with a summary at the end."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from servo_control.registry import CONTROLLERS
+from servo_sil import interfaces
+from servo_sil.errors import SilError
+from servo_sil.launch import GraphRun, RunOutcome, launch
+from servo_sil.progress import format_value, markdown_table
+from servo_sim.parameters import CASES
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``run``."""
+    parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
+    parser.add_argument("--case", choices=sorted(CASES), default="nominal")
+    parser.add_argument("--duration", type=float, help="simulated time, s (config: 2 s)")
+    parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
+    parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
+    parser.add_argument("--no-bag", action="store_true", help="do not record")
+    parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
+    parser.add_argument("--switch-at", type=float, metavar="T", help="switch controller at T s")
+    parser.add_argument("--to", choices=sorted(CONTROLLERS), metavar="CONTROLLER",
+                        help="controller to switch to at --switch-at")  # fmt: skip
+    parser.add_argument(
+        "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
+        help="also run these controllers (hot standby, switchable at runtime)",
+    )  # fmt: skip
+    parser.add_argument("--control-period", type=float, help="Ts, s (config: 1e-3)")
+    parser.add_argument("--substep", type=float, help="RK4 step h, s (default: Ts)")
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a fresh one)")
+    parser.add_argument(
+        "--discovery-range", default="LOCALHOST", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
+        help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: LOCALHOST)",
+    )  # fmt: skip
+    parser.add_argument("--respawn", action="store_true", help="restart a controller that dies")
+    parser.add_argument("--timeout", type=float, help="give up after this many wall seconds")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="PARAM=VALUE",
+        help="override a parameter in every node that declares it, e.g. --set inertia=0.25",
+    )  # fmt: skip
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``PARAM=VALUE`` pairs, values parsed as numbers where they are numbers."""
+    values: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise SilError(f"--set {item!r}: expected PARAM=VALUE")
+        try:
+            values[name] = float(text)
+        except ValueError:
+            values[name] = text
+    return values
+
+
+def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
+    """The GraphRun the options describe."""
+    return GraphRun(
+        controller=args.controller,
+        case=args.case,
+        duration=args.duration,
+        clock_mode=args.clock,
+        record=not args.no_bag,
+        bag=args.bag,
+        name=args.name,
+        standby=tuple(args.standby),
+        switch_at=args.switch_at,
+        switch_to=args.to,
+        control_period=args.control_period,
+        substep=args.substep,
+        domain_id=args.domain_id,
+        discovery_range=args.discovery_range,
+        respawn=args.respawn,
+        timeout=args.timeout,
+        overrides=parse_overrides(args.set),
+    )
+
+
+def ms(summary: dict[str, Any] | None, key: str) -> str:
+    """A latency figure of a summary in milliseconds."""
+    if not summary:
+        return "-"
+    return f"{1e3 * summary[key]:.3f}"
+
+
+def summary_table(outcome: RunOutcome) -> str:
+    """The end-of-run table: steps, speed, command accounting, latencies."""
+    s = outcome.stats or {}
+    latency = s.get("command_latency_s")
+    lateness = s.get("publish_lateness_s")
+    rows = [
+        ("steps", s.get("steps"), "1"),
+        ("simulated time", s.get("simulated_seconds"), "s"),
+        ("wall time (stepping)", s.get("wall_seconds"), "s"),
+        ("real-time factor", s.get("real_time_factor"), "x"),
+        ("startup (launch to first step)", outcome.startup_seconds, "s"),
+        ("commands on time", s.get("commands_on_time"), "1"),
+        ("commands late", s.get("commands_late"), "1"),
+        ("commands missing", s.get("commands_missing"), "1"),
+        ("commands refused (non-finite)", s.get("commands_refused"), "1"),
+        ("commands clamped", s.get("commands_clamped"), "1"),
+        ("zero-torque (watchdog) steps", s.get("watchdog_steps"), "1"),
+        ("command latency p50 / p99 / max", " / ".join(ms(latency, k) for k in ("p50", "p99", "max")), "ms"),
+        ("publish lateness p50 / p99 / max", " / ".join(ms(lateness, k) for k in ("p50", "p99", "max")), "ms"),
+    ]  # fmt: skip
+    for switch in s.get("switches", []):
+        rows.append(
+            (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")
+        )
+    return markdown_table(
+        ("figure", "value", "unit"), [(a, format_value(b), c) for a, b, c in rows]
+    )
+
+
+def report(outcome: RunOutcome, say: Any = print) -> None:
+    """Print the summary, where things are, and what failed."""
+    say(summary_table(outcome))
+    if outcome.bag is not None:
+        say(f"bag: {outcome.bag}")
+    say(f"logs and statistics: {outcome.run_dir}")
+    for name in outcome.respawns:
+        say(f"respawned: {name}")
+    for failure in outcome.failures:
+        say(f"FAILED: {failure}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the graph once and report."""
+    outcome = launch(graph_run_from_args(args))
+    report(outcome)
+    return outcome.status

@@ -1,0 +1,378 @@
+"""Start, watch and stop the SIL graph: the Python replacement for ``ros2 launch``.
+
+One run = one process per node (recorder, reference, controllers, simulator), each with a clean
+environment (loopback discovery unless asked, the run's own ROS_DOMAIN_ID, logs under the run
+folder), parameters from ``config/`` plus one generated parameter file, stopped in order at the
+end (simulator, controllers, reference, recorder last so the bag holds everything).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from servo_control.registry import CONTROLLERS, controller_kind
+from servo_sil import interfaces
+from servo_sil.errors import SilError
+from servo_sil.processes import (
+    ManagedProcess,
+    ProcessGroup,
+    fresh_domain_id,
+    node_command,
+    ros_environment,
+)
+from servo_sim.parameters import CASES, load_parameters, parameter_file
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SIMULATOR_MODULE = "servo_sim.nodes.simulator"
+REFERENCE_MODULE = "servo_sim.nodes.reference"
+RECORDER_MODULE = "servo_sil.bag.recorder_node"
+
+
+def controller_module(name: str) -> str:
+    """Python module of a controller's node executable."""
+    return f"servo_control.nodes.{name}"
+
+
+@dataclass
+class GraphRun:
+    """Everything that defines one SIL run (the ``servo-sil run`` options)."""
+
+    controller: str = "asmc"
+    case: str = "nominal"
+    duration: float | None = None
+    clock_mode: str = "lockstep"
+    record: bool = True
+    bag: Path | None = None
+    name: str | None = None
+    standby: tuple[str, ...] = ()
+    switch_at: float | None = None
+    switch_to: str | None = None
+    control_period: float | None = None
+    substep: float | None = None
+    domain_id: int | None = None
+    discovery_range: str = "LOCALHOST"
+    respawn: bool = False
+    timeout: float | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    runs_root: Path = REPO_ROOT / "runs"
+    bags_root: Path = REPO_ROOT / "bags"
+
+    def __post_init__(self) -> None:
+        controller_kind(self.controller)
+        for other in (*self.standby, *([self.switch_to] if self.switch_to else [])):
+            controller_kind(other)
+        if self.case not in CASES:
+            raise SilError(f"unknown case {self.case!r}; choose one of {', '.join(CASES)}")
+        if self.clock_mode not in interfaces.CLOCK_MODES:
+            raise SilError(
+                f"unknown clock {self.clock_mode!r}; choose {', '.join(interfaces.CLOCK_MODES)}"
+            )
+        if (self.switch_at is None) != (self.switch_to is None):
+            raise SilError("--switch-at and --to go together")
+        if self.name is None:
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+        if not re.fullmatch(r"[A-Za-z0-9_.\-]+", self.name):
+            raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
+
+    @property
+    def controllers(self) -> list[str]:
+        """Every controller process of the run, the active one first."""
+        names = [self.controller, *self.standby]
+        if self.switch_to:
+            names.append(self.switch_to)
+        return list(dict.fromkeys(names))
+
+    @property
+    def run_dir(self) -> Path:
+        return self.runs_root / str(self.name)
+
+    @property
+    def bag_dir(self) -> Path | None:
+        if not self.record:
+            return None
+        return self.bag if self.bag is not None else self.bags_root / str(self.name)
+
+    def simulation_overrides(self) -> dict[str, Any]:
+        """Simulation settings given on the command line."""
+        values: dict[str, Any] = {}
+        if self.duration is not None:
+            values["duration"] = float(self.duration)
+        if self.control_period is not None:
+            values["control_period"] = float(self.control_period)
+            values.setdefault("substep", float(self.control_period))
+        if self.substep is not None:
+            values["substep"] = float(self.substep)
+        return values
+
+
+@dataclass
+class RunOutcome:
+    """What a finished run reports."""
+
+    status: int
+    stats: dict[str, Any] | None
+    bag: Path | None
+    run_dir: Path
+    failures: list[str]
+    respawns: list[str]
+    startup_seconds: float | None = None
+    total_seconds: float | None = None
+
+
+def expected_graph(run: GraphRun) -> dict[str, list[int]]:
+    """Topic -> [min publishers, min subscribers] the simulator waits for before t = 0."""
+    recorder = 1 if run.record else 0
+    n = len(run.controllers)
+    graph = {
+        interfaces.JOINT_STATE_TOPIC: [1, n + recorder],
+        interfaces.REFERENCE_TOPIC: [1, n + recorder],
+        interfaces.CLOCK_TOPIC: [1, 1 + recorder],
+        interfaces.APPLIED_EFFORT_TOPIC: [1, recorder],
+    }
+    for name in run.controllers:
+        graph[interfaces.command_topic(name)] = [1, 1 + recorder]
+        graph[interfaces.internals_topic(name)] = [1, recorder]
+    return graph
+
+
+def git_revision() -> str | None:
+    """The source tree's git revision (with ``-dirty``), or None outside a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+            cwd=REPO_ROOT, capture_output=True, text=True, timeout=5, check=True,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
+    """The settings stored with the bag: options, every parameter value, git revision."""
+    simulation = load_parameters("simulation", overrides=run.simulation_overrides())
+    return {
+        "run_name": run.name,
+        "controller": run.controller,
+        "controllers": run.controllers,
+        "case": run.case,
+        "clock_mode": run.clock_mode,
+        "control_period": simulation["control_period"],
+        "substep": simulation["substep"],
+        "duration": simulation["duration"],
+        "switch_at": run.switch_at,
+        "switch_to": run.switch_to,
+        "ros_domain_id": domain_id,
+        "git_revision": git_revision(),
+        "started": datetime.now().isoformat(timespec="seconds"),
+        "parameters": {
+            "plant": load_parameters(CASES[run.case]),
+            "simulation": simulation,
+            **{
+                name: load_parameters(*controller_kind(name).parameter_files)
+                for name in run.controllers
+            },
+            "overrides": run.overrides,
+        },
+    }
+
+
+def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path) -> Path:
+    """One parameter file with the run's per-node settings (after the config files)."""
+    sections: dict[str, Any] = {
+        "/**": {"ros__parameters": {**run.simulation_overrides(), **run.overrides}},
+        f"/{interfaces.SIMULATOR_NODE}": {
+            "ros__parameters": {
+                "clock_mode": run.clock_mode,
+                "active_controller": run.controller,
+                "controllers": run.controllers,
+                "switch_at": -1.0 if run.switch_at is None else float(run.switch_at),
+                "switch_to": run.switch_to or run.controller,
+                "expected_graph": json.dumps(expected_graph(run)),
+                "stats_file": str(run.run_dir / "simulator_stats.json"),
+                "trace_file": str(run.run_dir / "trace.npz"),
+            }
+        },
+    }
+    if run.record:
+        sections[f"/{interfaces.RECORDER_NODE}"] = {
+            "ros__parameters": {
+                "output": str(run.bag_dir),
+                "topics": list(interfaces.graph_topics(run.controllers)),
+                "settings_json": json.dumps(settings),
+            }
+        }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(sections, sort_keys=False))
+    return path
+
+
+def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
+    """Command line of every node process of the run, in start order."""
+    common = ["--params-file", str(parameter_file("simulation"))]
+    last = ["--params-file", str(launch_params)]
+    sim_time = ["-p", "use_sim_time:=true"]
+    commands: dict[str, list[str]] = {}
+    if run.record:
+        commands[interfaces.RECORDER_NODE] = node_command(RECORDER_MODULE, last)
+    commands[interfaces.REFERENCE_NODE] = node_command(
+        REFERENCE_MODULE, [*common, *last, *sim_time]
+    )
+    for name in run.controllers:
+        files = [
+            arg
+            for f in controller_kind(name).parameter_files
+            for arg in ("--params-file", str(parameter_file(f)))
+        ]
+        commands[interfaces.controller_node_name(name)] = node_command(
+            controller_module(name), [*common, *files, *last, *sim_time]
+        )
+    commands[interfaces.SIMULATOR_NODE] = node_command(
+        SIMULATOR_MODULE,
+        ["--params-file", str(parameter_file(CASES[run.case])), *common, *last],
+    )
+    return commands
+
+
+class _TerminatedError(Exception):
+    """Raised from the SIGTERM handler so that the run stops in order."""
+
+
+def _raise_terminate(signum: int, frame: Any) -> None:
+    raise _TerminatedError
+
+
+def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
+    """Run the graph to completion (or Ctrl-C / SIGTERM) and return what it reported."""
+    domain_id = run.domain_id if run.domain_id is not None else fresh_domain_id()
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    if run.bag_dir is not None and run.bag_dir.exists():
+        raise SilError(f"bag folder {run.bag_dir} exists already: choose another --name or --bag")
+    settings = run_settings(run, domain_id)
+    (run.run_dir / "settings.json").write_text(json.dumps(settings, indent=2))
+    launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
+    env = ros_environment(domain_id, run.run_dir / "ros_log", run.discovery_range)
+    commands = node_commands(run, launch_params)
+    duration = float(settings["duration"])
+    timeout = run.timeout if run.timeout is not None else 60.0 + 30.0 * duration
+    failures: list[str] = []
+    respawns: list[str] = []
+    stats: dict[str, Any] | None = None
+    started = time.monotonic()
+    startup_seconds = None
+    previous_term = signal.signal(signal.SIGTERM, _raise_terminate)
+    group = ProcessGroup(env, log_dir=run.run_dir / "logs")
+    status = 0
+    try:
+        say(
+            f"run {run.name}: {', '.join(run.controllers)} on {run.case} parameters,"
+            f" {run.clock_mode}, {duration:g} s, ROS_DOMAIN_ID={domain_id}"
+        )
+        procs: dict[str, ManagedProcess] = {}
+        for node, command in commands.items():
+            procs[node] = group.start(node, command)
+        simulator = procs[interfaces.SIMULATOR_NODE]
+        deadline = time.monotonic() + timeout
+        progress_seen = 0
+        while simulator.alive():
+            if time.monotonic() > deadline:
+                failures.append(f"{interfaces.SIMULATOR_NODE} did not finish within {timeout:g} s")
+                break
+            fatal = False
+            for node, proc in list(procs.items()):
+                if node == interfaces.SIMULATOR_NODE or proc.alive():
+                    continue
+                is_controller = node.removesuffix("_controller") in CONTROLLERS
+                if is_controller and run.respawn and proc.popen.returncode != 2:
+                    say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
+                    respawns.append(proc.name)
+                    procs[node] = group.start(f"{node}.{len(respawns)}", commands[node])
+                    continue
+                # A dead controller leaves the simulator's watchdog in charge; without the
+                # reference or the recorder the run cannot go on.
+                failures.append(describe_exit(procs.pop(node)))
+                fatal = fatal or not is_controller
+            if fatal:
+                break
+            lines = log_lines(simulator)
+            if startup_seconds is None and any("starting:" in line for line in lines):
+                startup_seconds = time.monotonic() - started
+            for line in [line for line in lines if "progress" in line][progress_seen:]:
+                say("  " + line.split("]: ", 1)[-1])
+                progress_seen += 1
+            time.sleep(0.05)
+        if simulator.popen.poll() not in (None, 0):
+            failures.append(describe_exit(simulator))
+    except KeyboardInterrupt:
+        say("interrupted: stopping the graph")
+        status = 130
+    except _TerminatedError:
+        say("terminated: stopping the graph")
+        status = 143
+    finally:
+        signal.signal(signal.SIGTERM, previous_term)
+        stop_in_order(group)
+    stats_path = run.run_dir / "simulator_stats.json"
+    if stats_path.exists():
+        stats = json.loads(stats_path.read_text())
+    for proc in group.processes:
+        if proc.popen.returncode != 0 and not any(f.startswith(proc.name + " ") for f in failures):
+            failures.append(describe_exit(proc))
+    if failures and status == 0:
+        status = 1
+    return RunOutcome(
+        status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
+        startup_seconds, time.monotonic() - started,
+    )  # fmt: skip
+
+
+def stop_in_order(group: ProcessGroup) -> None:
+    """Simulator first, then controllers and reference, the recorder last (bag finalised)."""
+    order = sorted(
+        group.processes,
+        key=lambda p: (
+            0 if p.name.startswith(interfaces.SIMULATOR_NODE)
+            else 2 if p.name.startswith(interfaces.RECORDER_NODE) else 1
+        ),
+    )  # fmt: skip
+    for proc in order:
+        if proc.name.startswith(interfaces.RECORDER_NODE) and proc.alive():
+            time.sleep(0.3)  # let the last messages of the graph reach the recorder
+        group.stop(proc)
+
+
+def describe_exit(proc: ManagedProcess) -> str:
+    """'node exited with status N' plus the tail of its log, for the user."""
+    code = proc.popen.returncode
+    how = (
+        f"was killed by signal {-code}"
+        if code is not None and code < 0
+        else f"exited with status {code}"
+    )
+    tail = proc.log_tail(8)
+    where = f" (log: {proc.log_path})" if proc.log_path else ""
+    return f"{proc.name} {how}{where}" + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
+
+
+def log_lines(proc: ManagedProcess) -> list[str]:
+    """Lines of the simulator's log so far."""
+    if proc.log_path is None or not proc.log_path.exists():
+        return []
+    return proc.log_path.read_text(errors="replace").splitlines()
+
+
+def python_executable() -> str:
+    """The interpreter the node processes run with (the venv's, which carries the wheels)."""
+    return sys.executable

@@ -1,0 +1,122 @@
+"""Conversions between the pure core's values and the graph's standard messages, and QoS."""
+
+from __future__ import annotations
+
+from builtin_interfaces.msg import Duration, Time
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from servo_control.base import INTERNAL_SIGNALS, ControlOutput
+from servo_sil.interfaces import JOINT_NAME
+from servo_sim.reference import ReferenceSample
+
+NANOSECONDS = 1_000_000_000
+
+#: Streams of the 1 kHz loop: reliable, deep enough to ride out a stall of a few hundred ms.
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: The reference is published ahead of time and kept for late joiners (a restarted controller).
+REFERENCE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+class SampleClock:
+    """Maps control sample k to its stamp in integer nanoseconds and back (exact, no drift)."""
+
+    def __init__(self, control_period: float) -> None:
+        self.control_period = control_period
+        self.period_ns = round(control_period * NANOSECONDS)
+        if self.period_ns <= 0:
+            raise ValueError(f"control_period {control_period} s is below one nanosecond")
+
+    def stamp_ns(self, step: int) -> int:
+        """Stamp of sample ``step``."""
+        return step * self.period_ns
+
+    def step_of(self, stamp_ns: int) -> int:
+        """Sample index of a stamp (nearest sample)."""
+        return (stamp_ns + self.period_ns // 2) // self.period_ns
+
+
+def time_msg(stamp_ns: int) -> Time:
+    """``builtin_interfaces/Time`` of a stamp in nanoseconds."""
+    return Time(sec=stamp_ns // NANOSECONDS, nanosec=stamp_ns % NANOSECONDS)
+
+
+def stamp_ns_of(stamp: Time) -> int:
+    """Nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * NANOSECONDS + stamp.nanosec
+
+
+def clock_msg(stamp_ns: int) -> Clock:
+    """``/clock`` message."""
+    return Clock(clock=time_msg(stamp_ns))
+
+
+def joint_state_msg(stamp_ns: int, position: float, velocity: float, effort: float) -> JointState:
+    """Measured state of the servo joint."""
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.name = [JOINT_NAME]
+    msg.position = [position]
+    msg.velocity = [velocity]
+    msg.effort = [effort]
+    return msg
+
+
+def effort_msg(stamp_ns: int, torque: float, source: str) -> JointState:
+    """A torque (command or applied effort); ``frame_id`` names who produced it."""
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.header.frame_id = source
+    msg.name = [JOINT_NAME]
+    msg.effort = [torque]
+    return msg
+
+
+def internals_msg(stamp_ns: int, controller: str, output: ControlOutput) -> JointState:
+    """Controller internals: ``name`` lists the signals, ``position`` holds their values."""
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.header.frame_id = controller
+    msg.name = list(INTERNAL_SIGNALS)
+    msg.position = [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
+    return msg
+
+
+def reference_msg(stamp_ns: int, sample: ReferenceSample) -> JointTrajectory:
+    """Eq. (5) at one instant as a one-point JointTrajectory stamped with that instant."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.joint_names = [JOINT_NAME]
+    point = JointTrajectoryPoint()
+    point.positions = [sample.position]
+    point.velocities = [sample.velocity]
+    point.accelerations = [sample.acceleration]
+    point.time_from_start = Duration(sec=0, nanosec=0)
+    msg.points = [point]
+    return msg
+
+
+def reference_from_msg(msg: JointTrajectory) -> tuple[int, ReferenceSample]:
+    """Stamp and reference sample of a reference message."""
+    point = msg.points[0]
+    return stamp_ns_of(msg.header.stamp), ReferenceSample(
+        point.positions[0], point.velocities[0], point.accelerations[0]
+    )

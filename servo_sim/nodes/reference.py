@@ -1,0 +1,78 @@
+"""Reference node: streams Eq. (5) ahead of the simulation clock.
+
+The reference is a pure function of time, so it is published ``lookahead`` samples ahead of
+``/clock`` (transient-local, so a controller that starts late or restarts gets the samples it
+needs) and never sits on the critical path of a step. Each message is a one-point
+JointTrajectory (position, velocity, acceleration) stamped with the sample time it is for.
+"""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import JointTrajectory
+
+from servo_sil import interfaces
+from servo_sil.ros.messages import (
+    CLOCK_QOS,
+    REFERENCE_QOS,
+    SampleClock,
+    reference_msg,
+    stamp_ns_of,
+)
+from servo_sil.ros.node_support import NodeStartupError, ParameterGuard, declare_spec, run_node
+from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
+from servo_sim.reference import reference
+from servo_sim.simulation import sample_time
+
+
+class ReferenceNode(Node):
+    """Publishes reference samples up to ``lookahead`` samples past the latest ``/clock``."""
+
+    def __init__(self) -> None:
+        super().__init__(interfaces.REFERENCE_NODE)
+        guard = ParameterGuard(self)
+        period_spec = next(s for s in specs_of(SimulationSettings) if s.name == "control_period")
+        self.control_period = declare_spec(
+            self, guard, period_spec, load_parameters("simulation")["control_period"]
+        )
+        self.lookahead: int = self.declare_parameter(
+            "lookahead", 50,
+            ParameterDescriptor(description="samples published ahead of /clock", read_only=True),
+        ).value  # fmt: skip
+        if self.lookahead < 1 or self.lookahead > REFERENCE_QOS.depth // 2:
+            raise NodeStartupError(
+                f"lookahead must lie in [1, {REFERENCE_QOS.depth // 2}] samples,"
+                f" got {self.lookahead}"
+            )
+        self.clock = SampleClock(self.control_period)
+        self.publisher = self.create_publisher(
+            JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
+        )
+        self.next_step = 0
+        self.publish_until(self.lookahead)
+        self.create_subscription(Clock, interfaces.CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
+
+    def publish_until(self, last_step: int) -> None:
+        """Publish every sample from the next unpublished one to ``last_step``."""
+        while self.next_step <= last_step:
+            k = self.next_step
+            self.publisher.publish(
+                reference_msg(
+                    self.clock.stamp_ns(k), reference(sample_time(k, self.control_period))
+                )
+            )
+            self.next_step += 1
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.publish_until(self.clock.step_of(stamp_ns_of(msg.clock)) + self.lookahead)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``reference_generator``."""
+    return run_node(ReferenceNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

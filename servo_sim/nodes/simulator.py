@@ -1,0 +1,443 @@
+"""Simulator node: integrates the servo plant and publishes its state every control period.
+
+The node is a thin shell around :func:`servo_sim.plant.advance`: each step it publishes ``/clock``
+and ``/joint_states`` for sample k, obtains the torque for [t_k, t_k+1) from the active controller's
+command topic (the simulator is the controller multiplexer), publishes the applied torque and
+integrates. Two clock modes:
+
+``lockstep``
+    Waits for the command answering sample k before integrating step k (``command_timeout`` at
+    most, the first command ``first_command_timeout``), then goes on at once: deterministic and
+    as fast as the graph allows. Identical to ``servo-sil simulate`` with the same Ts and h.
+``realtime``
+    Steps on an absolute wall-clock schedule t0 + k Ts. A missed tick is caught up, never
+    dropped. The command answering sample k is applied over [t_k, t_k+1) if it arrived before
+    the tick k+1; a late command is applied from the period in which it arrived (zero-order hold
+    of the latest command), and counted late.
+
+Command rules: a non-finite command is refused (counted; the previous command stays in force);
+a command beyond ``max_torque`` is clamped (counted); no fresh command for ``command_timeout``
+means zero torque (said once, counted; said again when commands resume).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from servo_control.registry import CONTROLLERS
+from servo_sil import interfaces
+from servo_sil.ros.messages import (
+    CLOCK_QOS,
+    STREAM_QOS,
+    SampleClock,
+    clock_msg,
+    effort_msg,
+    joint_state_msg,
+    stamp_ns_of,
+)
+from servo_sil.ros.node_support import (
+    NodeStartupError,
+    ParameterGuard,
+    declare_parameter_set,
+    run_node,
+)
+from servo_sil.stats import summarize
+from servo_sim.parameters import (
+    PlantParameters,
+    SimulationSettings,
+    load_parameters,
+    substep_problem,
+)
+from servo_sim.plant import advance
+from servo_sim.simulation import initial_state, sample_count, sample_time, saturate
+
+WATCHDOG_SOURCE = "watchdog"
+
+
+class ServoSimulatorNode(Node):
+    """The plant, its clock and the command multiplexer (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(interfaces.SIMULATOR_NODE)
+        self.guard = ParameterGuard(self)
+        self.plant: PlantParameters = declare_parameter_set(
+            self, self.guard, PlantParameters, load_parameters("plant_nominal"), "config/plant_*"
+        )
+        self.settings = self._declare_settings()
+        known = list(CONTROLLERS)
+        self.controllers: list[str] = self._declare_string_array(
+            "controllers", known, "controllers whose command topics are multiplexed"
+        )
+        self.clock_mode: str = self._declare_choice(
+            "clock_mode", "lockstep", interfaces.CLOCK_MODES, "lockstep or realtime", True
+        )
+        self.active_controller: str = self._declare_choice(
+            "active_controller", self.controllers[0], self.controllers,
+            "controller whose commands are applied (switchable at runtime)", False,
+        )  # fmt: skip
+        self.switch_at: float = self.declare_parameter(
+            "switch_at", -1.0, ParameterDescriptor(description="switch time in s (<0: none)")
+        ).value
+        self.switch_to: str = self._declare_choice(
+            "switch_to", self.active_controller, self.controllers, "controller to switch to", False
+        )
+        self.first_command_timeout: float = self.declare_parameter(
+            "first_command_timeout", 10.0,
+            ParameterDescriptor(description="lockstep: wait for the first command [s]"),
+        ).value  # fmt: skip
+        self.startup_timeout: float = self.declare_parameter(
+            "startup_timeout", 30.0,
+            ParameterDescriptor(description="wait for the expected graph [s]", read_only=True),
+        ).value  # fmt: skip
+        self.expected_graph: dict[str, list[int]] = json.loads(
+            self.declare_parameter(
+                "expected_graph", "",
+                ParameterDescriptor(
+                    description='JSON {topic: [min_publishers, min_subscribers]} to wait for',
+                    read_only=True,
+                ),
+            ).value or "{}"
+        )  # fmt: skip
+        self.stats_file: str = self.declare_parameter(
+            "stats_file", "", ParameterDescriptor(description="write run statistics (JSON) here")
+        ).value
+        self.trace_file: str = self.declare_parameter(
+            "trace_file", "",
+            ParameterDescriptor(description="write t, x, v, u, source per step (.npz) here"),
+        ).value  # fmt: skip
+        self.add_post_set_parameters_callback(self._after_set)
+
+        self.clock = SampleClock(self.settings.control_period)
+        self.clock_pub = self.create_publisher(Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
+        self.state_pub = self.create_publisher(JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS)
+        self.applied_pub = self.create_publisher(
+            JointState, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
+        )
+        self.command_subs = [
+            self.create_subscription(
+                JointState,
+                interfaces.command_topic(name),
+                lambda msg, name=name: self._on_command(name, msg),
+                STREAM_QOS,
+            )
+            for name in self.controllers
+        ]
+        # Latest accepted command per controller: (step it answers, torque).
+        self.latest: dict[str, tuple[int, float]] = {}
+        self.published_at: dict[int, float] = {}
+        self.latencies: list[float] = []
+        self.lateness: list[float] = []
+        self.counts = {
+            "commands_received": 0,
+            "commands_on_time": 0,
+            "commands_late": 0,
+            "commands_missing": 0,
+            "commands_refused": 0,
+            "commands_clamped": 0,
+            "commands_standby": 0,
+            "watchdog_steps": 0,
+        }
+        self.awaiting: set[int] = set()
+        self.switches: list[dict[str, Any]] = []
+        self.step = 0
+        self._pending_active: str | None = None
+        self._watchdog_active = False
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare_settings(self) -> SimulationSettings:
+        rate = self.declare_parameter(
+            "publish_rate", 0.0,
+            ParameterDescriptor(
+                description="joint state rate [Hz]; 0 means 1 / control_period. Setting it sets"
+                " control_period = 1 / publish_rate", read_only=True,
+            ),
+        ).value  # fmt: skip
+        defaults = load_parameters("simulation")
+        settings = declare_parameter_set(
+            self, self.guard, SimulationSettings, defaults, "config/simulation.yaml"
+        )
+        if rate < 0.0 or not math.isfinite(rate):
+            raise NodeStartupError(f"publish_rate must be >= 0 Hz, got {rate}")
+        if rate > 0.0:
+            period = 1.0 / rate
+            problem = substep_problem(period, settings.substep)
+            if problem is not None:
+                raise NodeStartupError(f"publish_rate {rate:g} Hz: {problem}")
+            settings = SimulationSettings(**{**asdict(settings), "control_period": period})
+        return settings
+
+    def _declare_string_array(self, name: str, default: list[str], description: str) -> list[str]:
+        value = self.declare_parameter(
+            name, default, ParameterDescriptor(description=description, read_only=True)
+        ).value
+        unknown = [v for v in value if v not in CONTROLLERS]
+        if not value or unknown:
+            raise NodeStartupError(
+                f"parameter {name} = {value}: unknown controller(s) {unknown};"
+                f" known: {', '.join(CONTROLLERS)}"
+            )
+        return list(value)
+
+    def _declare_choice(
+        self, name: str, default: str, choices: Any, description: str, read_only: bool
+    ) -> str:
+        choices = tuple(choices)
+
+        def problem(value: Any) -> str | None:
+            if value in choices:
+                return None
+            return f"{name} must be one of {', '.join(choices)}, got {value!r}"
+
+        value = self.declare_parameter(
+            name,
+            default,
+            ParameterDescriptor(
+                description=f"{description} ({'|'.join(choices)})", read_only=read_only
+            ),
+        ).value
+        if (reason := problem(value)) is not None:
+            raise NodeStartupError(reason)
+        self.guard.add_check(lambda values: problem(values[name]) if name in values else None)
+        return value
+
+    def _after_set(self, parameters: list[Parameter]) -> None:
+        for p in parameters:
+            if p.name == "active_controller":
+                self._pending_active = p.value
+            elif p.name == "switch_at":
+                self.switch_at = p.value
+            elif p.name == "switch_to":
+                self.switch_to = p.value
+            elif p.name == "command_timeout":
+                self.settings = SimulationSettings(
+                    **{**asdict(self.settings), "command_timeout": p.value}
+                )
+
+    # -- commands -----------------------------------------------------------------------------
+    def _on_command(self, controller: str, msg: JointState) -> None:
+        now = time.perf_counter()
+        step = self.clock.step_of(stamp_ns_of(msg.header.stamp))
+        active = controller == self.active_controller
+        torque = msg.effort[0] if len(msg.effort) else math.nan
+        if not math.isfinite(torque):
+            if active:
+                self.counts["commands_refused"] += 1
+            self.get_logger().warn(
+                f"refused a non-finite command ({torque}) from {controller} for step {step}",
+                throttle_duration_sec=1.0,
+            )
+            return
+        torque, clamped = saturate(torque, self.settings.max_torque)
+        previous = self.latest.get(controller)
+        if previous is None or step >= previous[0]:
+            self.latest[controller] = (step, torque)
+        if not active:
+            self.counts["commands_standby"] += 1
+            return
+        self.counts["commands_received"] += 1
+        self.counts["commands_clamped"] += clamped
+        published = self.published_at.pop(step, None)
+        if published is not None:
+            self.latencies.append(now - published)
+        if step in self.awaiting:
+            self.awaiting.discard(step)
+            self.counts["commands_late"] += 1
+
+    def _has_command(self, step: int) -> bool:
+        latest = self.latest.get(self.active_controller)
+        return latest is not None and latest[0] >= step
+
+    def _torque_for(self, step: int) -> tuple[float, str]:
+        """Torque over [t_k, t_k+1) and who it came from, with the watchdog rule."""
+        latest = self.latest.get(self.active_controller)
+        if latest is not None and latest[0] == step:
+            self.counts["commands_on_time"] += 1
+            fresh = True
+        else:
+            self.awaiting.add(step)
+            # Lockstep already waited command_timeout for this step; real time holds the latest
+            # command while it is younger than command_timeout.
+            age = math.inf if latest is None else (step - latest[0]) * self.settings.control_period
+            fresh = self.clock_mode == "realtime" and age <= self.settings.command_timeout
+        if fresh:
+            if self._watchdog_active:
+                self._watchdog_active = False
+                self.get_logger().info(
+                    f"commands from {self.active_controller} resumed at step {step}"
+                )
+            return latest[1], self.active_controller
+        self.counts["watchdog_steps"] += 1
+        if not self._watchdog_active:
+            self._watchdog_active = True
+            self.get_logger().warn(
+                f"no fresh command from {self.active_controller} within"
+                f" {self.settings.command_timeout:g} s at step {step}: applying zero torque"
+            )
+        return 0.0, WATCHDOG_SOURCE
+
+    def _apply_switches(self, step: int) -> None:
+        target = None
+        if self._pending_active is not None:
+            target, self._pending_active = self._pending_active, None
+            reason = "set_parameters"
+        t = sample_time(step, self.settings.control_period)
+        if self.switch_at >= 0.0 and t >= self.switch_at - 1e-12:
+            target, reason = self.switch_to, f"scheduled at {self.switch_at:g} s"
+            self.switch_at = -1.0
+        if target is not None and target != getattr(self, "_applied_active", None):
+            self.active_controller = target
+            self.switches.append({"step": step, "t": t, "to": target, "reason": reason})
+            self.get_logger().info(f"active controller -> {target} at t = {t:.6f} s ({reason})")
+        self._applied_active = self.active_controller
+
+    # -- main loop ----------------------------------------------------------------------------
+    def wait_for_graph(self, executor: Any) -> None:
+        """Block until the expected publishers and subscribers are seen, then settle briefly."""
+        expected = dict(self.expected_graph) or {
+            interfaces.command_topic(self.active_controller): [1, 0]
+        }
+        deadline = time.monotonic() + self.startup_timeout
+        while True:
+            missing = []
+            for topic, (pubs, subs) in expected.items():
+                seen_pubs = self.count_publishers(topic)
+                seen_subs = self.count_subscribers(topic)
+                if seen_pubs < pubs or seen_subs < subs:
+                    missing.append(
+                        f"{topic}: {seen_pubs}/{pubs} publishers, {seen_subs}/{subs} subscribers"
+                    )
+            if not missing:
+                break
+            if time.monotonic() > deadline:
+                raise NodeStartupError(
+                    f"the graph did not connect within {self.startup_timeout:g} s: "
+                    + "; ".join(missing)
+                    + ". Is every node running, on the same ROS_DOMAIN_ID?"
+                )
+            executor.spin_once(timeout_sec=0.02)
+        settle = time.monotonic() + 0.3
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.02)
+
+    def run(self, executor: Any) -> None:
+        """Wait for the graph, then run ``duration`` seconds of simulation (0: until stopped)."""
+        self.wait_for_graph(executor)
+        settings = self.settings
+        steps = sample_count(settings.duration, settings.control_period)
+        state = initial_state(settings)
+        period = settings.control_period
+        substeps = settings.substeps_per_sample
+        realtime = self.clock_mode == "realtime"
+        self.get_logger().info(
+            f"starting: {steps} steps of {period * 1e3:g} ms, {self.clock_mode},"
+            f" active controller {self.active_controller}"
+        )
+        last_effort = 0.0
+        trace = np.empty((steps, 4)) if self.trace_file else None
+        sources: list[str] = []
+        report_every = max(1, steps // 10)
+        wall_start = time.perf_counter()
+        self._applied_active = self.active_controller
+        for k in range(steps):
+            self.step = k
+            self._apply_switches(k)
+            stamp = self.clock.stamp_ns(k)
+            if realtime:
+                deadline = wall_start + k * period
+                while (remaining := deadline - time.perf_counter()) > 0.0:
+                    executor.spin_once(timeout_sec=remaining)
+                self.lateness.append(time.perf_counter() - deadline)
+            self.clock_pub.publish(clock_msg(stamp))
+            self.published_at[k] = time.perf_counter()
+            self.state_pub.publish(
+                joint_state_msg(stamp, state.position, state.velocity, last_effort)
+            )
+            if realtime:
+                next_tick = wall_start + (k + 1) * period
+                while (
+                    not self._has_command(k)
+                    and (remaining := next_tick - time.perf_counter()) > 0.0
+                ):
+                    executor.spin_once(timeout_sec=remaining)
+            else:
+                timeout = self.first_command_timeout if k == 0 else settings.command_timeout
+                give_up = time.perf_counter() + timeout
+                while (
+                    not self._has_command(k) and (remaining := give_up - time.perf_counter()) > 0.0
+                ):
+                    executor.spin_once(timeout_sec=remaining)
+            torque, source = self._torque_for(k)
+            self.applied_pub.publish(effort_msg(stamp, torque, source))
+            if trace is not None:
+                trace[k] = (sample_time(k, period), state.position, state.velocity, torque)
+                sources.append(source)
+            state = advance(sample_time(k, period), state, torque, settings.substep, substeps,
+                            self.plant)  # fmt: skip
+            last_effort = torque
+            if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
+                raise NodeStartupError(f"the plant state diverged at step {k}")
+            if (k + 1) % report_every == 0:
+                self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
+        wall = time.perf_counter() - wall_start
+        # Publish the final state so subscribers see where the run ended.
+        final_stamp = self.clock.stamp_ns(steps)
+        self.clock_pub.publish(clock_msg(final_stamp))
+        self.state_pub.publish(
+            joint_state_msg(final_stamp, state.position, state.velocity, last_effort)
+        )
+        drain = time.perf_counter() + 0.2
+        while time.perf_counter() < drain:
+            executor.spin_once(timeout_sec=0.02)
+        if trace is not None:
+            Path(self.trace_file).parent.mkdir(parents=True, exist_ok=True)
+            np.savez(
+                self.trace_file, t=trace[:, 0], x=trace[:, 1], v=trace[:, 2], u=trace[:, 3],
+                source=np.array(sources),
+            )  # fmt: skip
+        self._finish(steps, wall)
+
+    def _finish(self, steps: int, wall: float) -> None:
+        simulated = steps * self.settings.control_period
+        self.counts["commands_missing"] = len(self.awaiting)
+        stats = {
+            "node": self.get_name(),
+            "clock_mode": self.clock_mode,
+            "steps": steps,
+            "samples_published": steps,
+            "simulated_seconds": simulated,
+            "wall_seconds": wall,
+            "real_time_factor": simulated / wall if wall > 0 else None,
+            **self.counts,
+            "command_latency_s": summarize(self.latencies),
+            "publish_lateness_s": summarize(self.lateness) if self.lateness else None,
+            "switches": self.switches,
+            "active_controller": self.active_controller,
+        }
+        if self.stats_file:
+            Path(self.stats_file).parent.mkdir(parents=True, exist_ok=True)
+            Path(self.stats_file).write_text(json.dumps(stats, indent=2))
+        self.get_logger().info(
+            f"done: {steps} steps, real-time factor {stats['real_time_factor']:.2f},"
+            f" {self.counts['commands_missing']} missing, {self.counts['commands_late']} late"
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``servo_simulator``."""
+    return run_node(ServoSimulatorNode, args, spin=lambda node, executor: node.run(executor))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -9,10 +9,12 @@ end (simulator, controllers, reference, recorder last so the bag holds everythin
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +40,11 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 SIMULATOR_MODULE = "servo_sim.nodes.simulator"
 REFERENCE_MODULE = "servo_sim.nodes.reference"
 RECORDER_MODULE = "servo_sil.bag.recorder_node"
+
+
+def default_root(kind: str) -> Path:
+    """``$SERVO_SIL_RUNS_ROOT`` / ``$SERVO_SIL_BAGS_ROOT``, else ``./runs`` and ``./bags``."""
+    return Path(os.environ.get(f"SERVO_SIL_{kind.upper()}_ROOT", Path.cwd() / kind))
 
 
 def controller_module(name: str) -> str:
@@ -66,8 +73,8 @@ class GraphRun:
     respawn: bool = False
     timeout: float | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
-    runs_root: Path = REPO_ROOT / "runs"
-    bags_root: Path = REPO_ROOT / "bags"
+    runs_root: Path = field(default_factory=lambda: default_root("runs"))
+    bags_root: Path = field(default_factory=lambda: default_root("bags"))
 
     def __post_init__(self) -> None:
         controller_kind(self.controller)
@@ -254,8 +261,16 @@ def _raise_terminate(signum: int, frame: Any) -> None:
     raise _TerminatedError
 
 
-def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
-    """Run the graph to completion (or Ctrl-C / SIGTERM) and return what it reported."""
+def launch(
+    run: GraphRun,
+    say: Callable[[str], None] = print,
+    on_started: Callable[[dict[str, ManagedProcess]], None] | None = None,
+) -> RunOutcome:
+    """Run the graph to completion (or Ctrl-C / SIGTERM) and return what it reported.
+
+    ``on_started(processes)`` is called once every node process has been started (tests use it
+    to inject faults). The node PIDs are also written to ``<run dir>/pids.json``.
+    """
     domain_id = run.domain_id if run.domain_id is not None else fresh_domain_id()
     run.run_dir.mkdir(parents=True, exist_ok=True)
     if run.bag_dir is not None and run.bag_dir.exists():
@@ -272,7 +287,9 @@ def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
     stats: dict[str, Any] | None = None
     started = time.monotonic()
     startup_seconds = None
-    previous_term = signal.signal(signal.SIGTERM, _raise_terminate)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    if in_main_thread:
+        previous_term = signal.signal(signal.SIGTERM, _raise_terminate)
     group = ProcessGroup(env, log_dir=run.run_dir / "logs")
     status = 0
     try:
@@ -283,6 +300,9 @@ def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
         procs: dict[str, ManagedProcess] = {}
         for node, command in commands.items():
             procs[node] = group.start(node, command)
+        write_pids(run.run_dir, group)
+        if on_started is not None:
+            on_started(dict(procs))
         simulator = procs[interfaces.SIMULATOR_NODE]
         deadline = time.monotonic() + timeout
         progress_seen = 0
@@ -299,6 +319,7 @@ def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
                     say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
                     respawns.append(proc.name)
                     procs[node] = group.start(f"{node}.{len(respawns)}", commands[node])
+                    write_pids(run.run_dir, group)
                     continue
                 # A dead controller leaves the simulator's watchdog in charge; without the
                 # reference or the recorder the run cannot go on.
@@ -322,7 +343,8 @@ def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
         say("terminated: stopping the graph")
         status = 143
     finally:
-        signal.signal(signal.SIGTERM, previous_term)
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous_term)
         stop_in_order(group)
     stats_path = run.run_dir / "simulator_stats.json"
     if stats_path.exists():
@@ -336,6 +358,12 @@ def launch(run: GraphRun, say: Callable[[str], None] = print) -> RunOutcome:
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
         startup_seconds, time.monotonic() - started,
     )  # fmt: skip
+
+
+def write_pids(run_dir: Path, group: ProcessGroup) -> None:
+    """``pids.json``: every process the run started, by name (respawned ones included)."""
+    pids = {proc.name: proc.pid for proc in group.processes}
+    (run_dir / "pids.json").write_text(json.dumps(pids, indent=2))
 
 
 def stop_in_order(group: ProcessGroup) -> None:

@@ -1,0 +1,221 @@
+"""Multi-process tests of the SIL node graph (each run: its own ROS_DOMAIN_ID, loopback only)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servo_control.registry import make_controller
+from servo_sil.launch import GraphRun, RunOutcome, launch
+from servo_sim.parameters import load_plant, load_simulation
+from servo_sim.simulation import simulate
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+
+
+def graph_run(tmp_path: Path, **options: object) -> GraphRun:
+    options.setdefault("record", False)
+    options.setdefault("duration", 0.3)
+    return GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", **options)
+
+
+def trace(outcome: RunOutcome) -> dict[str, np.ndarray]:
+    with np.load(outcome.run_dir / "trace.npz") as data:
+        return {name: data[name] for name in data.files}
+
+
+def assert_clean(outcome: RunOutcome) -> None:
+    assert outcome.status == 0, outcome.failures
+    for pid in json.loads((outcome.run_dir / "pids.json").read_text()).values():
+        assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"process {pid} left"
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+    except OSError:
+        return True
+
+
+@pytest.mark.parametrize("controller", ["smc", "asmc"])
+def test_lockstep_equals_offline(tmp_path: Path, controller: str) -> None:
+    outcome = launch(graph_run(tmp_path, controller=controller, case="perturbed"), say=print)
+    assert_clean(outcome)
+    graph = trace(outcome)
+    settings = load_simulation({"duration": 0.3})
+    offline = simulate(make_controller(controller, settings.control_period),
+                       load_plant("perturbed"), settings)  # fmt: skip
+    assert len(graph["t"]) == len(offline) == 300
+    np.testing.assert_allclose(graph["x"], offline["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(graph["v"], offline["v"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(graph["u"], offline["u"], rtol=0, atol=1e-9)
+    assert outcome.stats is not None
+    assert outcome.stats["commands_on_time"] == 300
+    assert outcome.stats["commands_missing"] == 0
+
+
+def test_two_lockstep_runs_are_identical(tmp_path: Path) -> None:
+    first = trace(launch(graph_run(tmp_path, name="first", duration=0.2), say=print))
+    second = trace(launch(graph_run(tmp_path, name="second", duration=0.2), say=print))
+    for name in ("t", "x", "v", "u"):
+        np.testing.assert_array_equal(first[name], second[name])
+
+
+def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
+    run = graph_run(tmp_path, controller="asmc", switch_at=0.15, switch_to="smc", duration=0.3)
+    outcome = launch(run, say=print)
+    assert_clean(outcome)
+    data = trace(outcome)
+    before = data["t"] < 0.15 - 1e-12
+    assert set(data["source"][before]) == {"asmc"}
+    assert set(data["source"][~before]) == {"smc"}
+    assert outcome.stats["switches"] == [
+        {"step": 150, "t": 0.15, "to": "smc", "reason": "scheduled at 0.15 s"}
+    ]
+
+
+def test_runtime_switch_through_set_parameters(tmp_path: Path) -> None:
+    """Switch the active controller while the graph runs, with the standard service."""
+    run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=3.0)  # fmt: skip
+    result: dict[str, object] = {}
+
+    trigger = tmp_path / "switch-now"
+
+    def switch_when_running(processes: dict) -> None:
+        # The service client starts with the graph and waits for the trigger file, so its own
+        # start-up time (seconds on a loaded machine) does not decide when the switch lands.
+        env = os.environ | {"ROS_DOMAIN_ID": str(json.loads(
+            (run.run_dir / "settings.json").read_text())["ros_domain_id"])}  # fmt: skip
+        script = Path(__file__).with_name("set_parameter.py")
+        command = [sys.executable, str(script), str(trigger), "servo_simulator",
+                   "active_controller", "pid", "smc"]  # fmt: skip
+
+        def worker() -> None:
+            client = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, text=True)
+            log = processes["servo_simulator"].log_path
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and "progress 20 %" not in (
+                log.read_text(errors="replace") if log.exists() else ""
+            ):
+                time.sleep(0.02)
+            trigger.touch()
+            try:
+                result["stdout"], _ = client.communicate(timeout=60)
+            finally:
+                if client.poll() is None:
+                    client.kill()
+                    client.wait()
+
+        threading.Thread(target=worker, daemon=True).start()
+
+    outcome = launch(run, say=print, on_started=switch_when_running)
+    assert_clean(outcome)
+    bad, good = result["stdout"].splitlines()
+    assert bad.startswith("pid: successful=False") and "must be one of" in bad
+    assert good.startswith("smc: successful=True")
+    switches = outcome.stats["switches"]
+    assert [s["to"] for s in switches] == ["smc"] and switches[0]["reason"] == "set_parameters"
+    data = trace(outcome)
+    k = switches[0]["step"]
+    # The mux never applies the standby controller (a command later than command_timeout would
+    # show as a watchdog sample, which a heavily loaded machine can produce).
+    before, after = data["source"][:k], data["source"][k:]
+    assert set(before) <= {"asmc", "watchdog"} and np.mean(before == "asmc") > 0.9
+    assert set(after) <= {"smc", "watchdog"} and np.mean(after == "smc") > 0.9
+
+
+def test_bad_parameter_is_refused_with_its_name(tmp_path: Path) -> None:
+    outcome = launch(graph_run(tmp_path, overrides={"inertia": -0.2}), say=print)
+    assert outcome.status != 0
+    message = "\n".join(outcome.failures)
+    assert "servo_simulator" in message and "inertia" in message
+    assert outcome.stats is None
+
+
+def test_nan_parameter_is_refused(tmp_path: Path) -> None:
+    outcome = launch(graph_run(tmp_path, overrides={"filter_time_constant": float("nan")}),
+                     say=print)  # fmt: skip
+    assert outcome.status != 0
+    assert "filter_time_constant" in "\n".join(outcome.failures)
+
+
+def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
+    run = graph_run(tmp_path, controller="smc", duration=1.5, respawn=True)
+    killed: dict[str, int] = {}
+
+    def kill_controller_midway(processes: dict) -> None:
+        controller = processes["smc_controller"]
+        log = processes["servo_simulator"].log_path
+
+        def worker() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                if log.exists() and "progress 30 %" in log.read_text(errors="replace"):
+                    os.kill(controller.pid, signal.SIGKILL)
+                    killed["pid"] = controller.pid
+                    return
+                time.sleep(0.01)
+
+        threading.Thread(target=worker, daemon=True).start()
+
+    outcome = launch(run, say=print, on_started=kill_controller_midway)
+    assert "pid" in killed
+    stats = outcome.stats
+    assert stats is not None and stats["steps"] == 1500
+    assert stats["watchdog_steps"] > 0
+    assert outcome.respawns == ["smc_controller"]
+    data = trace(outcome)
+    zero = data["source"] == "watchdog"
+    np.testing.assert_array_equal(data["u"][zero], 0.0)
+    # The restarted controller took over: the last samples are its commands again.
+    assert set(data["source"][-100:]) == {"smc"}
+    assert stats["commands_on_time"] + stats["watchdog_steps"] == 1500
+    assert outcome.status != 0 and "smc_controller was killed by signal 9" in outcome.failures[0]
+
+
+def test_realtime_publishes_every_sample(tmp_path: Path) -> None:
+    outcome = launch(graph_run(tmp_path, clock_mode="realtime", duration=1.0), say=print)
+    assert_clean(outcome)
+    stats = outcome.stats
+    assert stats["samples_published"] == 1000 == len(trace(outcome)["t"])
+    assert stats["commands_on_time"] + stats["commands_late"] + stats["commands_missing"] >= 1000
+    assert stats["publish_lateness_s"]["count"] == 1000
+    assert 0.5 < stats["wall_seconds"] < 5.0
+
+
+def test_sigterm_stops_everything(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    command = [sys.executable, "-m", "servo_sil", "run", "--no-bag", "--duration", "60",
+               "--name", "term", "--clock", "realtime"]  # fmt: skip
+    env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(runs)}
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)  # fmt: skip
+    try:
+        pids_file = runs / "term" / "pids.json"
+        deadline = time.monotonic() + 60
+        log = runs / "term" / "logs" / "servo_simulator.log"
+        while time.monotonic() < deadline:
+            if log.exists() and "starting:" in log.read_text(errors="replace"):
+                break
+            time.sleep(0.05)
+        pids = json.loads(pids_file.read_text())
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, out
+    assert "terminated" in out
+    time.sleep(0.2)
+    for name, pid in pids.items():
+        assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"{name} ({pid}) left over"

@@ -11,6 +11,7 @@ NODE_EXECUTABLES = [
     "reference_generator = servo_sim.nodes.reference:main",
     "smc_controller = servo_control.nodes.smc:main",
     "asmc_controller = servo_control.nodes.asmc:main",
+    "dsmc_controller = servo_control.nodes.dsmc:main",
     "bag_recorder = servo_sil.bag.recorder_node:main",
 ]
 

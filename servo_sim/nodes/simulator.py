@@ -359,11 +359,12 @@ class ServoSimulatorNode(Node):
                 while (remaining := deadline - time.perf_counter()) > 0.0:
                     executor.spin_once(timeout_sec=remaining)
                 self.lateness.append(time.perf_counter() - deadline)
-            self.clock_pub.publish(clock_msg(stamp))
+            # The state first: it is on the critical path, /clock is not.
             self.published_at[k] = time.perf_counter()
             self.state_pub.publish(
                 joint_state_msg(stamp, state.position, state.velocity, last_effort)
             )
+            self.clock_pub.publish(clock_msg(stamp))
             if realtime:
                 next_tick = wall_start + (k + 1) * period
                 while (

@@ -71,3 +71,6 @@ def graph_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
 
 # Simulator parameters that are not physical constants.
 CLOCK_MODES = ("lockstep", "realtime")
+
+#: Where each node process writes ``{topic: messages published}`` at exit (set by the launcher).
+COUNTS_DIR_ENV = "SERVO_SIL_COUNTS_DIR"

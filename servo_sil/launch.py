@@ -279,6 +279,7 @@ def launch(
     (run.run_dir / "settings.json").write_text(json.dumps(settings, indent=2))
     launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
     env = ros_environment(domain_id, run.run_dir / "ros_log", run.discovery_range)
+    env[interfaces.COUNTS_DIR_ENV] = str(run.run_dir / "published")
     commands = node_commands(run, launch_params)
     duration = float(settings["duration"])
     timeout = run.timeout if run.timeout is not None else 60.0 + 30.0 * duration

@@ -25,6 +25,7 @@ from servo_sil.ros.messages import (
     stamp_ns_of,
 )
 from servo_sil.ros.node_support import (
+    CountedPublisher,
     ParameterGuard,
     declare_parameter_set,
     declare_spec,
@@ -59,11 +60,11 @@ class ControllerNode(Node):
         self.references: dict[int, ReferenceSample] = {}
         self.pending: dict[int, tuple[int, ServoState]] = {}
         self.last_step = -1
-        self.command_pub = self.create_publisher(
-            JointState, interfaces.command_topic(name), STREAM_QOS
+        self.command_pub = CountedPublisher(
+            self, JointState, interfaces.command_topic(name), STREAM_QOS
         )
-        self.internals_pub = self.create_publisher(
-            JointState, interfaces.internals_topic(name), STREAM_QOS
+        self.internals_pub = CountedPublisher(
+            self, JointState, interfaces.internals_topic(name), STREAM_QOS
         )
         self.create_subscription(
             JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
@@ -15,6 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from servo_sil.errors import SilError
+from servo_sil.interfaces import COUNTS_DIR_ENV
 from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
 T = TypeVar("T")
@@ -149,6 +152,41 @@ def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default
     return float(value)
 
 
+class CountedPublisher:
+    """A publisher that counts what it publishes, so a run can prove its bag lost nothing."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: Any) -> None:
+        self._publisher = node.create_publisher(msg_type, topic, qos)
+        self.topic = self._publisher.topic_name
+        self.count = 0
+        _PUBLISHERS.append(self)
+
+    def publish(self, msg: Any) -> None:
+        """Publish and count one message."""
+        self._publisher.publish(msg)
+        self.count += 1
+
+    def get_subscription_count(self) -> int:
+        """Matched subscriptions of the underlying publisher."""
+        return self._publisher.get_subscription_count()
+
+
+_PUBLISHERS: list[CountedPublisher] = []
+
+
+def write_publish_counts(node_name: str) -> None:
+    """Write ``{topic: messages}`` of this process to ``$SERVO_SIL_COUNTS_DIR`` if it is set."""
+    folder = os.environ.get(COUNTS_DIR_ENV)
+    if not folder or not _PUBLISHERS:
+        return
+    counts: dict[str, int] = {}
+    for publisher in _PUBLISHERS:
+        counts[publisher.topic] = counts.get(publisher.topic, 0) + publisher.count
+    path = Path(folder) / f"{node_name}.{os.getpid()}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(counts, indent=2))
+
+
 def run_node(
     make_node: Callable[[], Node],
     args: Sequence[str] | None = None,
@@ -184,6 +222,7 @@ def run_node(
             close = getattr(node, "close", None)
             if close is not None:
                 close()
+            write_publish_counts(node.get_name())
             node.destroy_node()
         rclpy.try_shutdown()
     return status

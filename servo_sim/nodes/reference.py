@@ -21,7 +21,13 @@ from servo_sil.ros.messages import (
     reference_msg,
     stamp_ns_of,
 )
-from servo_sil.ros.node_support import NodeStartupError, ParameterGuard, declare_spec, run_node
+from servo_sil.ros.node_support import (
+    CountedPublisher,
+    NodeStartupError,
+    ParameterGuard,
+    declare_spec,
+    run_node,
+)
 from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
 from servo_sim.reference import reference
 from servo_sim.simulation import sample_time
@@ -47,8 +53,8 @@ class ReferenceNode(Node):
                 f" got {self.lookahead}"
             )
         self.clock = SampleClock(self.control_period)
-        self.publisher = self.create_publisher(
-            JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
+        self.publisher = CountedPublisher(
+            self, JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
         )
         self.next_step = 0
         self.publish_until(self.lookahead)

@@ -48,6 +48,7 @@ from servo_sil.ros.messages import (
     stamp_ns_of,
 )
 from servo_sil.ros.node_support import (
+    CountedPublisher,
     NodeStartupError,
     ParameterGuard,
     declare_parameter_set,
@@ -120,10 +121,12 @@ class ServoSimulatorNode(Node):
         self.add_post_set_parameters_callback(self._after_set)
 
         self.clock = SampleClock(self.settings.control_period)
-        self.clock_pub = self.create_publisher(Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
-        self.state_pub = self.create_publisher(JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS)
-        self.applied_pub = self.create_publisher(
-            JointState, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
+        self.clock_pub = CountedPublisher(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
+        self.state_pub = CountedPublisher(
+            self, JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS
+        )
+        self.applied_pub = CountedPublisher(
+            self, JointState, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
         )
         self.command_subs = [
             self.create_subscription(

@@ -129,14 +129,27 @@ def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "pa
 
 
 def config_dir() -> Path:
-    """Folder of the parameter files: ``$SERVO_SIL_CONFIG_DIR``, the source tree, or the install."""
+    """Folder of the parameter files.
+
+    In order: ``$SERVO_SIL_CONFIG_DIR``; the source tree (editable installs, ``./sil``); the
+    ``share/servo_sil/config`` of the prefix this module is installed in (colcon, pip); the same
+    under each ``$AMENT_PREFIX_PATH`` entry.
+    """
     override = os.environ.get(CONFIG_DIR_ENV)
     if override:
         return Path(override)
-    source_tree = Path(__file__).resolve().parents[1] / "config"
-    if source_tree.is_dir():
-        return source_tree
-    return Path(sys.prefix) / "share" / PACKAGE_NAME / "config"
+    here = Path(__file__).resolve()
+    candidates = [here.parents[1] / "config"]
+    # <prefix>/lib/pythonX.Y/site-packages/servo_sim/parameters.py -> <prefix>
+    if len(here.parents) > 4:
+        candidates.append(here.parents[4] / "share" / PACKAGE_NAME / "config")
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME / "config")
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        candidates.append(Path(prefix) / "share" / PACKAGE_NAME / "config")
+    for candidate in candidates:
+        if (candidate / "simulation.yaml").is_file():
+            return candidate
+    return candidates[0]
 
 
 def parameter_file(name: str) -> Path:

@@ -1,0 +1,90 @@
+"""The repository is one ament_python package; ``colcon build`` installs it with its executables."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = "servo_sil"
+PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg")
+PACKAGE_DIRS = ("resource", "config", "servo_sim", "servo_control", "servo_sil")
+NODE_EXECUTABLES = ("servo_simulator", "smc_controller", "asmc_controller", "reference_generator")
+COLCON = Path(sys.executable).with_name("colcon")
+
+
+def test_package_xml_is_format_3_ament_python() -> None:
+    root = ET.parse(REPO / "package.xml").getroot()
+    assert root.tag == "package"
+    assert root.get("format") == "3"
+    assert root.findtext("name") == PACKAGE
+    assert root.findtext("export/build_type") == "ament_python"
+    assert "rclpy" in [e.text for e in root.findall("exec_depend")]
+    assert (REPO / "resource" / PACKAGE).is_file()
+
+
+@pytest.fixture(scope="module")
+def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``colcon build`` of a copy of the package files; the install prefix of the package."""
+    if not COLCON.is_file():
+        pytest.skip(f"colcon is not installed next to {sys.executable}")
+    workspace = tmp_path_factory.mktemp("colcon_ws")
+    source = workspace / "src" / PACKAGE
+    source.mkdir(parents=True)
+    for name in PACKAGE_FILES:
+        shutil.copy2(REPO / name, source / name)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for name in PACKAGE_DIRS:
+        shutil.copytree(REPO / name, source / name, ignore=ignore)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
+    done = subprocess.run(
+        [str(COLCON), "build", "--base-paths", "src"],
+        cwd=workspace,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    return workspace / "install" / PACKAGE
+
+
+@pytest.mark.slow
+def test_colcon_installs_the_node_executables(colcon_install: Path) -> None:
+    lib = colcon_install / "lib" / PACKAGE
+    for name in NODE_EXECUTABLES:
+        assert (lib / name).is_file(), name
+        assert os.access(lib / name, os.X_OK), name
+
+
+@pytest.mark.slow
+def test_colcon_installs_package_xml_config_and_the_index_marker(colcon_install: Path) -> None:
+    share = colcon_install / "share" / PACKAGE
+    assert (share / "package.xml").read_bytes() == (REPO / "package.xml").read_bytes()
+    installed = sorted(p.name for p in (share / "config").glob("*.yaml"))
+    assert installed == sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    marker = colcon_install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE
+    assert marker.is_file()
+
+
+@pytest.mark.slow
+def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_path: Path) -> None:
+    site = next((colcon_install / "lib").glob("python3*/site-packages"))
+    env = {k: v for k, v in os.environ.items() if k not in ("SERVO_SIL_CONFIG_DIR", "PYTHONPATH")}
+    env["PYTHONPATH"] = str(site)
+    env["AMENT_PREFIX_PATH"] = str(colcon_install)
+    done = subprocess.run(
+        [str(colcon_install / "lib" / PACKAGE / "servo-sil"), "simulate", "--duration", "0.01"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr

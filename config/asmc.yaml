@@ -6,3 +6,4 @@
     gain_rate: 9300.0             # alpha, N m / rad  (dK/dt = alpha * abs(s))
     gain_floor: 5.0               # gamma, N m
     filter_time_constant: 0.001   # tau, s
+    sample_aware_band: 0.0        # c: 0 = the paper's eps; else eps_eff = max(eps, c K Ts / J0)

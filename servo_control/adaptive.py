@@ -16,12 +16,32 @@ from servo_sim.reference import ReferenceSample
 class AsmcParameters:
     """ASMC constants of Sec. 5: lambda, eps, K(0), alpha, gamma, tau."""
 
-    surface_slope: float = field(metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True))
-    band_width: float = field(metadata=spec("epsilon, half width of the band |s| <= eps", "rad/s", positive=True))
+    surface_slope: float = field(
+        metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
+    )
+    band_width: float = field(
+        metadata=spec("epsilon, half width of the band |s| <= eps", "rad/s", positive=True)
+    )
     initial_gain: float = field(metadata=spec("K(0), initial switching gain", "N m", positive=True))
-    gain_rate: float = field(metadata=spec("alpha, dK/dt = alpha |s| outside the band", "N m/rad", positive=True))
-    gain_floor: float = field(metadata=spec("gamma, K = beta |eta| + gamma inside the band", "N m", positive=True))
-    filter_time_constant: float = field(metadata=spec("tau, time constant of the eta filter", "s", positive=True))
+    gain_rate: float = field(
+        metadata=spec("alpha, dK/dt = alpha |s| outside the band", "N m/rad", positive=True)
+    )
+    gain_floor: float = field(
+        metadata=spec("gamma, K = beta |eta| + gamma inside the band", "N m", positive=True)
+    )
+    filter_time_constant: float = field(
+        metadata=spec("tau, time constant of the eta filter", "s", positive=True)
+    )
+    nominal_inertia: float = field(
+        metadata=spec(
+            "J0, nominal inertia (used by the sample-aware band only)", "kg m^2", positive=True
+        )
+    )
+    sample_aware_band: float = field(
+        metadata=spec(
+            "c: band eps_eff = max(eps, c K Ts / J0); 0 = the paper's eps", "1", minimum=0.0
+        )
+    )
 
 
 class AdaptiveSlidingModeController:
@@ -52,21 +72,28 @@ class AdaptiveSlidingModeController:
         self.eta: Value = 0.0
         self.in_band: Value = False
 
+    def band_width_at(self, gain: Value) -> Value:
+        """Band half width: ``eps``, or ``c K Ts / J0`` where wider (Plestan et al., 2010)."""
+        p = self.params
+        sampled = p.sample_aware_band * gain * self.control_period / p.nominal_inertia
+        return select(sampled > p.band_width, sampled, p.band_width)
+
+    def observe_applied_torque(self, torque: Value) -> None:
+        """Not needed by this law (its adaptation uses s only)."""
+
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         """Torque of Eq. (6) for one sample, then the state update for the next one."""
         p = self.params
         e1, e2 = tracking_errors(measurement, ref)
         s = sliding_variable(e1, e2, p.surface_slope)
         magnitude = abs(s)
-        in_band = magnitude <= p.band_width
+        in_band = magnitude <= self.band_width_at(self.gain)
         entering = in_band > self.in_band  # True where the band is entered at this sample
         self.beta = select(entering, self.gain, self.beta)
         gain = select(in_band, self.beta * abs(self.eta) + p.gain_floor, self.gain)
         switching = sign(s)
         torque = -gain * switching
-        output = ControlOutput(
-            torque, s, gain, self.eta, 1.0 * in_band, -gain * self.eta
-        )
+        output = ControlOutput(torque, s, gain, self.eta, 1.0 * in_band, -gain * self.eta)
         self.eta = self._filter_pole * self.eta + (1.0 - self._filter_pole) * switching
         self.gain = select(in_band, gain, gain + self.control_period * p.gain_rate * magnitude)
         self.in_band = in_band

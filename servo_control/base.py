@@ -42,6 +42,11 @@ class Controller(Protocol):
         """Torque and internals for the sample ``measurement`` taken with reference ``ref``."""
         ...
 
+    def observe_applied_torque(self, torque: Value) -> None:
+        """Told, before the next :meth:`compute`, the torque that really acted over the last
+        period (after clamping, watchdog or while on standby); laws that need it keep it."""
+        ...
+
 
 def tracking_errors(measurement: ServoState, ref: ReferenceSample) -> tuple[Value, Value]:
     """``(e1, e2) = (x - x_d, x' - x_d')``."""

@@ -8,6 +8,7 @@ from typing import Any
 
 from servo_control.adaptive import AdaptiveSlidingModeController, AsmcParameters
 from servo_control.base import Controller
+from servo_control.discrete import DiscreteSlidingModeController, DsmcParameters
 from servo_control.sliding_mode import SlidingModeController, SmcParameters
 from servo_sim.parameters import ParameterError, build, load_parameters
 
@@ -39,6 +40,15 @@ CONTROLLERS: dict[str, ControllerKind] = {
         AsmcParameters,
         ("sliding_surface", "asmc"),
         AdaptiveSlidingModeController,
+        uses_nominal_inertia=True,
+    ),
+    "dsmc": ControllerKind(
+        "dsmc",
+        "discrete-time SMC",
+        DsmcParameters,
+        ("sliding_surface", "dsmc"),
+        DiscreteSlidingModeController,
+        uses_nominal_inertia=True,
     ),
 }
 
@@ -68,5 +78,7 @@ def make_controller(
     """Build controller ``name`` from its config files, validated, for sample period Ts."""
     kind = controller_kind(name)
     values = controller_parameter_values(name, overrides)
-    params = build(kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})")
+    params = build(
+        kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})"
+    )
     return kind.factory(params, control_period)

@@ -15,14 +15,26 @@ from servo_sim.reference import ReferenceSample
 class SmcParameters:
     """Classical SMC: lambda, the nominal inertia J0, k0 and the Table A.1 uncertainty box."""
 
-    surface_slope: float = field(metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True))
-    nominal_inertia: float = field(metadata=spec("J0, nominal inertia of the model", "kg m^2", positive=True))
-    gain_margin: float = field(metadata=spec("k0, margin added to the gain (A.16)", "rad/s^2", positive=True))
-    inertia_min: float = field(metadata=spec("J_min of the uncertainty box", "kg m^2", positive=True))
-    inertia_max: float = field(metadata=spec("J_max of the uncertainty box", "kg m^2", positive=True))
+    surface_slope: float = field(
+        metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
+    )
+    nominal_inertia: float = field(
+        metadata=spec("J0, nominal inertia of the model", "kg m^2", positive=True)
+    )
+    gain_margin: float = field(
+        metadata=spec("k0, margin added to the gain (A.16)", "rad/s^2", positive=True)
+    )
+    inertia_min: float = field(
+        metadata=spec("J_min of the uncertainty box", "kg m^2", positive=True)
+    )
+    inertia_max: float = field(
+        metadata=spec("J_max of the uncertainty box", "kg m^2", positive=True)
+    )
     stiction_torque_max: float = field(metadata=spec("Fs_max of the box", "N m", minimum=0.0))
     coulomb_torque_max: float = field(metadata=spec("Fc_max of the box", "N m", minimum=0.0))
-    viscous_friction_max: float = field(metadata=spec("sigma_max of the box", "N m s/rad", minimum=0.0))
+    viscous_friction_max: float = field(
+        metadata=spec("sigma_max of the box", "N m s/rad", minimum=0.0)
+    )
     load_torque_max: float = field(metadata=spec("|T_L| max of the box", "N m", minimum=0.0))
 
     def consistency_problem(self) -> str | None:
@@ -74,6 +86,9 @@ class SlidingModeController:
 
     def reset(self) -> None:
         """Nothing to reset: the law is static."""
+
+    def observe_applied_torque(self, torque: Value) -> None:
+        """Not needed by this law."""
 
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         """Torque of (A.10) for one sample."""

@@ -42,9 +42,7 @@ def ros_environment(
     return env
 
 
-def node_command(
-    module: str, ros_args: Sequence[str] = (), python: str | None = None
-) -> list[str]:
+def node_command(module: str, ros_args: Sequence[str] = (), python: str | None = None) -> list[str]:
     """Command line that runs ``python -m module --ros-args ...`` with this interpreter."""
     command = [python or sys.executable, "-m", module]
     if ros_args:

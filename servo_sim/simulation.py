@@ -109,6 +109,7 @@ def simulate(
             out.gain, out.eta, out.in_band, out.equivalent_control,
         )  # fmt: skip
         state = advance(t, state, torque, settings.substep, substeps, plant)
+        controller.observe_applied_torque(torque)
         if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
             raise FloatingPointError(f"the plant state diverged at t = {t:.6f} s")
         if progress is not None and (k + 1) % report_every == 0:

@@ -9,6 +9,8 @@ one's commands (a standby controller keeps its state warm on the measured signal
 
 from __future__ import annotations
 
+import math
+
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -88,6 +90,10 @@ class ControllerNode(Node):
         if step <= self.last_step:
             return  # a duplicate or an old sample: the law must see each sample once, in order
         state = ServoState(msg.position[0], msg.velocity[0])
+        if step > 0 and len(msg.effort) and math.isfinite(msg.effort[0]):
+            # effort = the torque that acted over the period ending now (any controller's, or
+            # the watchdog's): laws with a disturbance estimate need it, not their own command.
+            self.law.observe_applied_torque(msg.effort[0])
         if step in self.references:
             self._answer(step, stamp, state)
         else:

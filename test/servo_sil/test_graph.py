@@ -46,7 +46,7 @@ def _is_zombie(pid: int) -> bool:
         return True
 
 
-@pytest.mark.parametrize("controller", ["smc", "asmc"])
+@pytest.mark.parametrize("controller", ["smc", "asmc", "dsmc"])
 def test_lockstep_equals_offline(tmp_path: Path, controller: str) -> None:
     outcome = launch(graph_run(tmp_path, controller=controller, case="perturbed"), say=print)
     assert_clean(outcome)

@@ -32,9 +32,14 @@ class ConstantTorque:
     def __init__(self, torque: float) -> None:
         self.torque = torque
         self.seen: list[tuple[ServoState, ReferenceSample]] = []
+        self.applied: list[float] = []
 
     def reset(self) -> None:
         self.seen.clear()
+        self.applied: list[float] = []
+
+    def observe_applied_torque(self, torque: float) -> None:
+        self.applied.append(torque)
 
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         self.seen.append((measurement, ref))
@@ -89,8 +94,11 @@ def test_simulate_is_sampled_control_with_zero_order_hold(controller: str) -> No
 
 def test_torque_is_clamped_to_the_limit() -> None:
     settings = load_simulation({"duration": 0.01, "max_torque": 1.0})
-    log = simulate(ConstantTorque(50.0), load_plant("nominal"), settings)
+    law = ConstantTorque(50.0)
+    log = simulate(law, load_plant("nominal"), settings)
     np.testing.assert_allclose(log["u"], 1.0)
+    # The law is told the clamped torque that really acted, once per period.
+    np.testing.assert_allclose(law.applied, [1.0] * 10)
 
 
 def test_controller_sees_the_reference_of_each_sample() -> None:

@@ -1,0 +1,514 @@
+"""Load a recorded run (rosbag2 folder) or an offline run (``simulate --csv``) as a RunLog.
+
+A bag holds one message per topic and control sample, each stamped with the simulation time of
+the sample it belongs to (``servo_sil.interfaces``). :func:`load_run` puts them back on the
+sample grid ``t[k] = t0 + k Ts``: state, reference, applied torque and the internals of the
+controller whose command was applied at that sample, with NaN where a message is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from servo_control.base import INTERNAL_SIGNALS
+from servo_sil import interfaces
+from servo_sil.errors import SilError
+from servo_sim.parameters import CASES
+from servo_sim.simulation import RUN_COLUMNS, RunLog, read_csv
+
+#: Internals signal name (``INTERNAL_SIGNALS``) -> RunLog column.
+SIGNAL_COLUMNS: dict[str, str] = dict(
+    zip(INTERNAL_SIGNALS, ("s", "K", "eta", "in_band", "u_eq"), strict=True)
+)
+
+#: applied_effort frame_ids that name no controller: the simulator's own zero torque.
+NO_CONTROLLER_IDS: tuple[str, ...] = ("watchdog", "none")
+
+#: Columns that must be finite for a sample to count as complete.
+ESSENTIAL_COLUMNS: tuple[str, ...] = ("x", "v", "x_ref", "v_ref", "u", "s", "K")
+
+HOW_TO_GET_A_RUN = (
+    "give a bag folder recorded by `servo-sil run` (bags/<run-name>/) or a CSV written by"
+    " `servo-sil simulate --csv PATH`"
+)
+
+
+@dataclass(frozen=True)
+class LoadedRun:
+    """One run ready to plot: the per-sample log and what is known about it.
+
+    Attributes
+    ----------
+    log : RunLog
+        Every column of ``RUN_COLUMNS`` (NaN where the source has no value).
+    label : str
+        Human-readable name, e.g. ``"ASMC nominal"``.
+    controller : str or None
+        The controller of the run; for a run with a runtime swap the one applied first.
+    controllers : tuple of str
+        Every controller whose command was applied, in order of first use.
+    case : str or None
+        ``"nominal"`` or ``"perturbed"`` when known.
+    source : Path
+        The bag folder or CSV file.
+    kind : str
+        ``"bag"`` or ``"csv"``.
+    active : numpy.ndarray
+        Per sample, the controller whose internals fill ``s``, ``K``, ... (str array).
+    metadata : dict
+        The recorder's settings (bag custom data), plus what the loader found.
+    missing : dict
+        Stream -> number of samples without a message on it.
+    label_given : bool
+        True when the label was given by the user rather than built from controller and case.
+    """
+
+    log: RunLog
+    label: str
+    controller: str | None
+    controllers: tuple[str, ...]
+    case: str | None
+    source: Path
+    kind: str
+    active: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+    missing: dict[str, int] = field(default_factory=dict)
+    label_given: bool = False
+
+    def setting(self, name: str) -> Any:
+        """A run setting or parameter value stored with the run, None if it has none.
+
+        Looked up at the top level of the recorder's settings, then in their
+        ``parameters.overrides``, then in ``parameters.<controller>`` of the run's controllers,
+        then in any other ``parameters`` group.
+        """
+        if name in self.metadata:
+            return self.metadata[name]
+        parameters = self.metadata.get("parameters")
+        if not isinstance(parameters, dict):
+            return None
+        order = ["overrides", *self.controllers, *parameters]
+        for group_name in order:
+            group = parameters.get(group_name)
+            if isinstance(group, dict) and name in group:
+                return group[name]
+        return None
+
+    @property
+    def incomplete_samples(self) -> int:
+        """Samples where any of ESSENTIAL_COLUMNS is NaN."""
+        return int(np.count_nonzero(~self.complete_mask()))
+
+    def complete_mask(self) -> np.ndarray:
+        """True at the samples where every one of ESSENTIAL_COLUMNS is finite."""
+        mask = np.ones(len(self.log), dtype=bool)
+        for name in ESSENTIAL_COLUMNS:
+            mask &= np.isfinite(self.log[name])
+        return mask
+
+    def notes(self) -> list[str]:
+        """One line per stream with missing samples (empty when the run is complete)."""
+        n = len(self.log)
+        return [
+            f"{self.label}: {count} of {n} samples have no {stream} value (left as NaN)"
+            for stream, count in self.missing.items()
+            if count
+        ]
+
+
+def controller_title(name: str) -> str:
+    """Short display name of a controller: ``"asmc"`` -> ``"ASMC"``."""
+    return name.upper()
+
+
+def run_label(controllers: tuple[str, ...], case: str | None, fallback: str) -> str:
+    """``"ASMC nominal"``, ``"SMC+ASMC perturbed"``; ``fallback`` when the controller is unknown."""
+    title = "+".join(controller_title(c) for c in controllers) if controllers else fallback
+    return f"{title} {case}" if case else title
+
+
+def name_tokens(path: Path) -> list[str]:
+    """Lower-case words of a file or folder name (``asmc_nominal-1`` -> asmc, nominal, 1)."""
+    stem = path.name[: -len(path.suffix)] if path.suffix else path.name
+    return [t for t in re.split(r"[^0-9a-zA-Z]+", stem.lower()) if t]
+
+
+def guess_case(path: Path) -> str | None:
+    """The case named in the file or folder name, if exactly one is."""
+    found = {t for t in name_tokens(path) if t in CASES}
+    return found.pop() if len(found) == 1 else None
+
+
+def guess_controller(path: Path) -> str | None:
+    """The registered controller named in the file or folder name, if exactly one is."""
+    from servo_control.registry import CONTROLLERS
+
+    found = {t for t in name_tokens(path) if t in CONTROLLERS}
+    return found.pop() if len(found) == 1 else None
+
+
+def nice_period(period: float) -> float:
+    """An inferred period rounded to 10 significant digits (1.0000000000010001e-05 -> 1e-05)."""
+    return float(f"{period:.10g}") if math.isfinite(period) and period > 0 else period
+
+
+def load_run(path: str | Path, label: str | None = None) -> LoadedRun:
+    """Load a run from a rosbag2 folder or a ``simulate --csv`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A bag folder (``metadata.yaml`` + ``.mcap``), its ``metadata.yaml``, or a CSV file.
+    label : str, optional
+        Overrides the label built from controller and case.
+
+    Raises
+    ------
+    SilError
+        The path does not exist or is neither a readable bag nor a run CSV; the message says what
+        to do.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise SilError(f"{path}: no such bag folder or CSV file; {HOW_TO_GET_A_RUN}")
+    if path.is_file() and path.name == "metadata.yaml":
+        path = path.parent
+    if path.is_dir():
+        if not (path / "metadata.yaml").exists():
+            if any(path.glob("*.mcap")):
+                raise SilError(
+                    f"{path}: the bag has no metadata.yaml (the recording was cut off);"
+                    f" run `servo-sil bag repair {path}` first"
+                )
+            raise SilError(
+                f"{path}: folder is not a rosbag2 bag (no metadata.yaml); {HOW_TO_GET_A_RUN}"
+            )
+        return load_bag(path, label)
+    if path.suffix == ".mcap":
+        if (path.parent / "metadata.yaml").exists():
+            return load_bag(path.parent, label)
+        raise SilError(
+            f"{path}: a bare .mcap file without metadata.yaml; give its bag folder, or run"
+            f" `servo-sil bag repair {path.parent}` to rebuild metadata.yaml"
+        )
+    return load_csv(path, label)
+
+
+def load_csv(path: Path, label: str | None = None) -> LoadedRun:
+    """Load a ``simulate --csv`` file; columns it lacks (eta, in_band, u_eq) are NaN."""
+    required = ("t", "x", "v", "x_ref", "v_ref", "e1", "e2", "s", "u", "K")
+    try:
+        with path.open(encoding="utf-8") as stream:
+            header = [name.strip() for name in stream.readline().split(",")]
+    except (OSError, UnicodeDecodeError) as error:
+        raise SilError(f"{path}: cannot read it ({error}); {HOW_TO_GET_A_RUN}") from None
+    absent = [name for name in required if name not in header]
+    if absent:
+        raise SilError(
+            f"{path}: not a run CSV, no column {', '.join(absent)} (expected the header of"
+            f" `servo-sil simulate --csv`: {','.join(RUN_COLUMNS[:11])})"
+        )
+    try:
+        log = read_csv(str(path))
+        n = np.atleast_1d(log["t"]).size
+    except (ValueError, OSError, KeyError, TypeError) as error:
+        raise SilError(
+            f"{path}: cannot read it as a run CSV ({error}); {HOW_TO_GET_A_RUN}"
+        ) from None
+    if n < 2:
+        raise SilError(f"{path}: the CSV has {n} sample(s); a run needs at least 2")
+    columns = {
+        name: np.atleast_1d(log.columns[name]).astype(float)
+        if name in log.columns
+        else np.full(n, np.nan)
+        for name in RUN_COLUMNS
+    }
+    controller = guess_controller(path)
+    case = guess_case(path)
+    controllers = (controller,) if controller else ()
+    return LoadedRun(
+        log=RunLog(columns, nice_period(log.control_period)),
+        label=label or run_label(controllers, case, path.stem),
+        controller=controller,
+        controllers=controllers,
+        case=case,
+        source=path,
+        kind="csv",
+        active=np.full(n, controller or "", dtype=object),
+        metadata={"source": str(path), "kind": "csv"},
+        missing={},
+        label_given=label is not None,
+    )
+
+
+def parse_custom_data(custom: Mapping[str, str] | None) -> dict[str, Any]:
+    """The run settings of a bag's custom data: JSON values decoded, JSON objects merged in."""
+    settings: dict[str, Any] = {}
+    nested: dict[str, Any] = {}
+    for key, text in (custom or {}).items():
+        try:
+            value = json.loads(text)
+        except (TypeError, ValueError):
+            value = text
+        if isinstance(value, dict):
+            nested.update(value)
+        else:
+            settings[key] = value
+    return {**nested, **settings}
+
+
+def bag_custom_data(path: Path) -> dict[str, str]:
+    """The ``custom_data`` of a bag's ``metadata.yaml`` (empty when it has none)."""
+    import yaml
+
+    try:
+        document = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as error:
+        raise SilError(f"{path}: cannot read metadata.yaml ({error})") from None
+    info = document.get("rosbag2_bagfile_information", {}) if isinstance(document, dict) else {}
+    custom = info.get("custom_data") if isinstance(info, dict) else None
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+
+
+def stamp_ns(message: Any) -> int:
+    """``header.stamp`` of a message in integer nanoseconds."""
+    stamp = message.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def topic_controllers(topics: list[str], topic_of: Any) -> list[str]:
+    """Controller names ``c`` for which ``topic_of(c)`` is among ``topics``."""
+    names = []
+    for topic in topics:
+        parts = topic.split("/")
+        if len(parts) >= 3 and topic_of(parts[2]) == topic:
+            names.append(parts[2])
+    return sorted(set(names))
+
+
+def first(values: Any) -> float:
+    """``values[0]`` as a float, NaN if the array is empty."""
+    return float(values[0]) if len(values) else math.nan
+
+
+class _Stream:
+    """Header stamps (ns) and decoded values of one topic, in bag order."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.values: list[Any] = []
+
+    def add(self, ns: int, value: Any) -> None:
+        self.stamps.append(ns)
+        self.values.append(value)
+
+
+def load_bag(path: Path, label: str | None = None) -> LoadedRun:
+    """Load a rosbag2 folder of a SIL run (see the module docstring for the alignment)."""
+    from rosbags.highlevel import AnyReader
+
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as error:  # rosbags raises several unrelated error types here
+        raise SilError(
+            f"{path}: cannot open the bag ({error}); if the recording was cut off, run"
+            f" `servo-sil bag repair {path}`"
+        ) from None
+    try:
+        settings = parse_custom_data(bag_custom_data(path))
+        topics = sorted(reader.topics)
+        for needed in (interfaces.JOINT_STATE_TOPIC, interfaces.REFERENCE_TOPIC):
+            if needed not in topics:
+                raise SilError(
+                    f"{path}: the bag has no {needed} topic, so it is not a recording of the"
+                    f" servo graph (topics: {', '.join(topics) or 'none'})"
+                )
+        commanders = topic_controllers(topics, interfaces.command_topic)
+        reporters = topic_controllers(topics, interfaces.internals_topic)
+        wanted = {
+            interfaces.JOINT_STATE_TOPIC: "state",
+            interfaces.REFERENCE_TOPIC: "reference",
+            interfaces.APPLIED_EFFORT_TOPIC: "applied",
+            **{interfaces.internals_topic(name): name for name in reporters},
+        }
+        streams = {key: _Stream() for key in wanted.values()}
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection, _, raw in reader.messages(connections=connections):
+            message = reader.deserialize(raw, connection.msgtype)
+            key = wanted[connection.topic]
+            ns = stamp_ns(message)
+            if key == "state":
+                streams[key].add(
+                    ns, (first(message.position), first(message.velocity), first(message.effort))
+                )
+            elif key == "reference":
+                if message.points:
+                    point = message.points[0]
+                    streams[key].add(
+                        ns,
+                        (
+                            first(point.positions),
+                            first(point.velocities),
+                            first(point.accelerations),
+                        ),
+                    )
+            elif key == "applied":
+                streams[key].add(ns, (first(message.effort), message.header.frame_id))
+            else:
+                streams[key].add(ns, dict(zip(message.name, message.position, strict=False)))
+        duration_ns = int(reader.duration)
+    finally:
+        reader.close()
+    return _assemble(path, label, settings, streams, commanders, reporters, duration_ns)
+
+
+def _assemble(
+    path: Path,
+    label: str | None,
+    settings: dict[str, Any],
+    streams: dict[str, _Stream],
+    commanders: list[str],
+    reporters: list[str],
+    duration_ns: int,
+) -> LoadedRun:
+    """Put the streams of a bag on the sample grid."""
+    state = streams["state"]
+    if len(state.stamps) < 2:
+        raise SilError(
+            f"{path}: the bag has {len(state.stamps)} {interfaces.JOINT_STATE_TOPIC} message(s);"
+            " a run needs at least 2 (was the simulator running while it recorded?)"
+        )
+    state_ns = np.asarray(state.stamps, dtype=np.int64)
+    period = settings.get("control_period")
+    try:
+        period = float(period) if period is not None else math.nan
+    except (TypeError, ValueError):
+        period = math.nan
+    if not (math.isfinite(period) and period > 0):
+        steps = np.diff(np.unique(state_ns))
+        period = nice_period(float(np.median(steps)) * 1e-9)
+    period_ns = period * 1e9
+    t0_ns = int(state_ns.min())
+    n = round((int(state_ns.max()) - t0_ns) / period_ns) + 1
+
+    def indices(stream: _Stream) -> np.ndarray:
+        ns = np.asarray(stream.stamps, dtype=np.int64)
+        return np.rint((ns - t0_ns) / period_ns).astype(np.int64)
+
+    def place(stream: _Stream, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Values on the grid (NaN where absent) and a mask of present samples."""
+        grid = np.full((n, width), np.nan)
+        present = np.zeros(n, dtype=bool)
+        if stream.stamps:
+            k = indices(stream)
+            keep = (k >= 0) & (k < n)
+            rows = np.asarray([stream.values[i][:width] for i in np.flatnonzero(keep)], dtype=float)
+            if len(rows):
+                grid[k[keep]] = rows.reshape(-1, width)
+                present[k[keep]] = True
+        return grid, present
+
+    columns: dict[str, np.ndarray] = {"t": t0_ns * 1e-9 + np.arange(n) * period}
+    state_grid, state_present = place(state, 3)
+    columns["x"], columns["v"] = state_grid[:, 0], state_grid[:, 1]
+    reference_grid, reference_present = place(streams["reference"], 3)
+    columns["x_ref"], columns["v_ref"], columns["a_ref"] = reference_grid.T
+    columns["e1"] = columns["x"] - columns["x_ref"]
+    columns["e2"] = columns["v"] - columns["v_ref"]
+
+    applied = streams["applied"]
+    u = np.full(n, np.nan)
+    applied_present = np.zeros(n, dtype=bool)
+    frame_ids = np.full(n, "", dtype=object)
+    if applied.stamps:
+        k = indices(applied)
+        for i in np.flatnonzero((k >= 0) & (k < n)):
+            u[k[i]], frame_ids[k[i]] = applied.values[i]
+            applied_present[k[i]] = True
+    # The state's effort is the torque of the period ending at its stamp: u[k-1].
+    from_state = ~applied_present[:-1] & np.isfinite(state_grid[1:, 2])
+    u[:-1][from_state] = state_grid[1:, 2][from_state]
+    columns["u"] = u
+    # The simulator publishes the state that ends the run, but applies no torque after it.
+    last_torque = np.flatnonzero(np.isfinite(u))
+    keep = int(last_torque[-1]) + 1 if len(last_torque) else n
+    trailing = n - keep
+    if trailing:
+        n = keep
+        columns = {name: values[:n] for name, values in columns.items()}
+        u, frame_ids = u[:n], frame_ids[:n]
+        state_present, reference_present = state_present[:n], reference_present[:n]
+
+    controllers_seen = [c for c in dict.fromkeys(frame_ids) if c in commanders or c in reporters]
+    configured = settings.get("controller")
+    pool = reporters or commanders
+    if isinstance(configured, str) and (configured in pool or not pool):
+        current = configured
+    elif controllers_seen:
+        current = controllers_seen[0]
+    else:
+        current = pool[0] if pool else ""
+    active = np.empty(n, dtype=object)
+    for k in range(n):
+        if frame_ids[k] in pool:
+            current = frame_ids[k]
+        active[k] = current
+    controllers = tuple(dict.fromkeys(c for c in active if c))
+
+    for column in SIGNAL_COLUMNS.values():
+        columns[column] = np.full(n, np.nan)
+    placed: dict[str, np.ndarray] = {}
+    for name in reporters:
+        stream = streams[name]
+        grid = np.full((n, len(SIGNAL_COLUMNS)), np.nan)
+        if stream.stamps:
+            k = indices(stream)
+            for i in np.flatnonzero((k >= 0) & (k < n)):
+                values = stream.values[i]
+                grid[k[i]] = [values.get(signal, math.nan) for signal in SIGNAL_COLUMNS]
+        placed[name] = grid
+    for name, grid in placed.items():
+        rows = active == name
+        for j, column in enumerate(SIGNAL_COLUMNS.values()):
+            columns[column][rows] = grid[rows, j]
+    internals_missing = int(np.count_nonzero(~np.isfinite(columns["s"])))
+
+    missing = {
+        interfaces.JOINT_STATE_TOPIC: int(n - state_present.sum()),
+        interfaces.REFERENCE_TOPIC: int(n - reference_present.sum()),
+        interfaces.APPLIED_EFFORT_TOPIC: int(np.count_nonzero(~np.isfinite(u))),
+        "controller internals": internals_missing,
+    }
+    case = settings.get("case") if isinstance(settings.get("case"), str) else guess_case(path)
+    metadata = {
+        **settings,
+        "source": str(path),
+        "kind": "bag",
+        "bag_duration": duration_ns * 1e-9,
+        "applied_effort_from_joint_states": int(from_state.sum()),
+        "trailing_samples_without_torque": trailing,
+        "watchdog_samples": int(np.count_nonzero(np.isin(frame_ids, NO_CONTROLLER_IDS))),
+    }
+    log = RunLog({name: columns[name] for name in RUN_COLUMNS}, period)
+    return LoadedRun(
+        log=log,
+        label=label or run_label(controllers, case, path.name),
+        controller=controllers[0] if controllers else None,
+        controllers=controllers,
+        case=case,
+        source=path,
+        kind="bag",
+        active=active,
+        metadata=metadata,
+        missing=missing,
+        label_given=label is not None,
+    )

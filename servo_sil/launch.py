@@ -137,6 +137,37 @@ class RunOutcome:
     respawns: list[str]
     startup_seconds: float | None = None
     total_seconds: float | None = None
+    recording: dict[str, tuple[int, int]] | None = None
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages published on recorded topics that are not in the bag (None: no bag)."""
+        if self.recording is None:
+            return None
+        return sum(max(0, published - recorded) for published, recorded in self.recording.values())
+
+
+def published_counts(run_dir: Path) -> dict[str, int]:
+    """Messages each node of a run published, per topic, summed over the node processes."""
+    totals: dict[str, int] = {}
+    for path in sorted((run_dir / "published").glob("*.json")):
+        for topic, count in json.loads(path.read_text()).items():
+            totals[topic] = totals.get(topic, 0) + int(count)
+    return totals
+
+
+def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]:
+    """Topic -> (messages published by the graph, messages in the bag), for the bag's topics."""
+    from servo_sil.bag.reader import read_information
+
+    recorded = {
+        entry["topic_metadata"]["name"]: int(entry["message_count"])
+        for entry in read_information(bag).get("topics_with_message_count", [])
+    }
+    published = published_counts(run_dir)
+    return {topic: (published.get(topic, 0), recorded.get(topic, 0)) for topic in sorted(
+        set(recorded) | (set(published) & set(interfaces.graph_topics(list(CONTROLLERS))))
+    )}  # fmt: skip
 
 
 def expected_graph(run: GraphRun) -> dict[str, list[int]]:
@@ -353,11 +384,16 @@ def launch(
     for proc in group.processes:
         if proc.popen.returncode != 0 and not any(f.startswith(proc.name + " ") for f in failures):
             failures.append(describe_exit(proc))
+    recording = None
+    if run.bag_dir is not None and (run.bag_dir / "metadata.yaml").is_file():
+        recording = recording_accounting(run.run_dir, run.bag_dir)
+    elif run.bag_dir is not None and stats is not None:
+        failures.append(f"the bag {run.bag_dir} was not finalised (no metadata.yaml)")
     if failures and status == 0:
         status = 1
     return RunOutcome(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
-        startup_seconds, time.monotonic() - started,
+        startup_seconds, time.monotonic() - started, recording,
     )  # fmt: skip
 
 

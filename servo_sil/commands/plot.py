@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
         for note in loaded.notes():
             print(f"note: {note}", file=sys.stderr)
 
-    from servo_sil.plots import plot_runs, write_metrics
+    from servo_sil.plots import plot_runs
+    from servo_sil.report import write_metrics
 
     out = Path(args.out)
     figures = plot_runs(runs, out, args.format, args.title)

@@ -82,11 +82,11 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
     )
 
 
-def ms(summary: dict[str, Any] | None, key: str) -> str:
-    """A latency figure of a summary in milliseconds."""
+def percentiles_ms(summary: dict[str, Any] | None) -> str:
+    """``p50 / p99 / max`` of a latency summary (seconds) in milliseconds."""
     if not summary:
         return "-"
-    return f"{1e3 * summary[key]:.3f}"
+    return " / ".join(f"{1e3 * summary[key]:.3f}" for key in ("p50", "p99", "max"))
 
 
 def summary_table(outcome: RunOutcome) -> str:
@@ -106,9 +106,13 @@ def summary_table(outcome: RunOutcome) -> str:
         ("commands refused (non-finite)", s.get("commands_refused"), "1"),
         ("commands clamped", s.get("commands_clamped"), "1"),
         ("zero-torque (watchdog) steps", s.get("watchdog_steps"), "1"),
-        ("command latency p50 / p99 / max", " / ".join(ms(latency, k) for k in ("p50", "p99", "max")), "ms"),
-        ("publish lateness p50 / p99 / max", " / ".join(ms(lateness, k) for k in ("p50", "p99", "max")), "ms"),
+        ("command latency p50 / p99 / max", percentiles_ms(latency), "ms"),
+        ("publish lateness p50 / p99 / max", percentiles_ms(lateness), "ms"),
     ]  # fmt: skip
+    if outcome.recording is not None:
+        recorded = sum(r for _, r in outcome.recording.values())
+        rows.append(("messages recorded", recorded, "1"))
+        rows.append(("messages lost (published - recorded)", outcome.messages_lost, "1"))
     for switch in s.get("switches", []):
         rows.append(
             (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")

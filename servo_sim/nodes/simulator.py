@@ -6,9 +6,12 @@ command topic (the simulator is the controller multiplexer), publishes the appli
 integrates. Two clock modes:
 
 ``lockstep``
-    Waits for the command answering sample k before integrating step k (``command_timeout`` at
-    most, the first command ``first_command_timeout``), then goes on at once: deterministic and
-    as fast as the graph allows. Identical to ``servo-sil simulate`` with the same Ts and h.
+    Waits for the command answering sample k before integrating step k, then goes on at once:
+    deterministic and as fast as the graph allows; identical to ``servo-sil simulate`` with the
+    same Ts and h. Simulation time stands still while it waits, so the wait is bounded in wall
+    time: ``first_command_timeout`` for step 0, ``lockstep_timeout`` for the others, and only
+    ``command_timeout`` per step once a command was missed (a dead controller slows the run
+    down, it never hangs it) until commands resume.
 ``realtime``
     Steps on an absolute wall-clock schedule t0 + k Ts. A missed tick is caught up, never
     dropped. The command answering sample k is applied over [t_k, t_k+1) if it arrived before
@@ -97,6 +100,10 @@ class ServoSimulatorNode(Node):
         self.first_command_timeout: float = self.declare_parameter(
             "first_command_timeout", 10.0,
             ParameterDescriptor(description="lockstep: wait for the first command [s]"),
+        ).value  # fmt: skip
+        self.lockstep_timeout: float = self.declare_parameter(
+            "lockstep_timeout", 0.5,
+            ParameterDescriptor(description="lockstep: wall-time wait for each command [s]"),
         ).value  # fmt: skip
         self.startup_timeout: float = self.declare_parameter(
             "startup_timeout", 30.0,
@@ -219,6 +226,8 @@ class ServoSimulatorNode(Node):
         for p in parameters:
             if p.name == "active_controller":
                 self._pending_active = p.value
+            elif p.name == "lockstep_timeout":
+                self.lockstep_timeout = p.value
             elif p.name == "switch_at":
                 self.switch_at = p.value
             elif p.name == "switch_to":
@@ -376,7 +385,12 @@ class ServoSimulatorNode(Node):
                 ):
                     executor.spin_once(timeout_sec=remaining)
             else:
-                timeout = self.first_command_timeout if k == 0 else settings.command_timeout
+                if k == 0:
+                    timeout = self.first_command_timeout
+                elif self._watchdog_active:
+                    timeout = settings.command_timeout
+                else:
+                    timeout = self.lockstep_timeout
                 give_up = time.perf_counter() + timeout
                 while (
                     not self._has_command(k) and (remaining := give_up - time.perf_counter()) > 0.0

@@ -19,10 +19,10 @@ from servo_sil.plots import (
     envelope,
     gain_torque,
     group_by_case,
-    metrics_records,
     moving_average,
     plot_runs_of,
 )
+from servo_sil.report import metrics_records
 from servo_sil.runs import load_run
 from servo_sim.metrics import METRIC_UNITS, compute_metrics, run_metrics
 from servo_sim.parameters import load_parameters

@@ -6,6 +6,8 @@ Foxglove see an ordinary graph.
 
 from __future__ import annotations
 
+from typing import Any
+
 JOINT_NAME = "servo_joint"
 
 # Nodes.
@@ -29,14 +31,33 @@ CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 JOINT_STATE_TOPIC = "/joint_states"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
-#: Eq. (5) as a one-point JointTrajectory (positions, velocities, accelerations), stamped with the
-#: sample time it is for; published ahead of the simulation clock.
+#: Eq. (5) as a JointTrajectory: header stamp = time of the first point, each point's
+#: time_from_start = offset of its sample (positions, velocities, accelerations); one point per
+#: message by default, ``chunk`` points per message if the reference node is asked to batch.
+#: Published ahead of the simulation clock.
 REFERENCE_TOPIC = "/servo/reference"
 REFERENCE_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 #: Torque applied by the simulator over [stamp, stamp + Ts): after clamping, watchdog and mux.
 APPLIED_EFFORT_TOPIC = "/servo/applied_effort"
 APPLIED_EFFORT_TYPE = "sensor_msgs/msg/JointState"
+
+
+def reference_points(msg: Any) -> list[tuple[int, float, float, float]]:
+    """``(stamp_ns, x_d, x_d', x_d'')`` of every point of a reference message.
+
+    Works on rclpy and on rosbags-decoded messages alike (same field names).
+    """
+    start = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return [
+        (
+            start + p.time_from_start.sec * 1_000_000_000 + p.time_from_start.nanosec,
+            float(p.positions[0]),
+            float(p.velocities[0]),
+            float(p.accelerations[0]),
+        )
+        for p in msg.points
+    ]
 
 
 def command_topic(controller: str) -> str:
@@ -48,7 +69,7 @@ COMMAND_TYPE = "sensor_msgs/msg/JointState"
 
 
 def internals_topic(controller: str) -> str:
-    """Controller internals: JointState whose ``name`` lists the signals and ``position`` holds them."""
+    """Controller internals: JointState, ``name`` lists the signals, ``position`` their values."""
     return f"/servo/{controller}/internals"
 
 

@@ -34,7 +34,14 @@ from servo_sil.processes import (
     node_command,
     ros_environment,
 )
-from servo_sim.parameters import CASES, load_parameters, parameter_file
+from servo_sim.parameters import (
+    CASES,
+    PlantParameters,
+    SimulationSettings,
+    load_parameters,
+    parameter_file,
+    specs_of,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SIMULATOR_MODULE = "servo_sim.nodes.simulator"
@@ -45,6 +52,16 @@ RECORDER_MODULE = "servo_sil.bag.recorder_node"
 def default_root(kind: str) -> Path:
     """``$SERVO_SIL_RUNS_ROOT`` / ``$SERVO_SIL_BAGS_ROOT``, else ``./runs`` and ``./bags``."""
     return Path(os.environ.get(f"SERVO_SIL_{kind.upper()}_ROOT", Path.cwd() / kind))
+
+
+def float_parameter_names() -> set[str]:
+    """Names of every floating-point parameter of the core (so ``--set inertia=2`` is a double)."""
+    classes = [
+        PlantParameters,
+        SimulationSettings,
+        *(k.parameter_class for k in CONTROLLERS.values()),
+    ]
+    return {spec.name for cls in classes for spec in specs_of(cls)}
 
 
 def controller_module(name: str) -> str:
@@ -91,6 +108,11 @@ class GraphRun:
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+        floats = float_parameter_names()
+        self.overrides = {
+            k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
+            for k, v in self.overrides.items()
+        }
         if not re.fullmatch(r"[A-Za-z0-9_.\-]+", self.name):
             raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
 

@@ -351,16 +351,8 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
                     ns, (first(message.position), first(message.velocity), first(message.effort))
                 )
             elif key == "reference":
-                if message.points:
-                    point = message.points[0]
-                    streams[key].add(
-                        ns,
-                        (
-                            first(point.positions),
-                            first(point.velocities),
-                            first(point.accelerations),
-                        ),
-                    )
+                for point_ns, x_ref, v_ref, a_ref in interfaces.reference_points(message):
+                    streams[key].add(point_ns, (x_ref, v_ref, a_ref))
             elif key == "applied":
                 streams[key].add(ns, (first(message.effort), message.header.frame_id))
             else:

@@ -77,12 +77,12 @@ class ControllerNode(Node):
         self.get_logger().info(f"{kind.title} ready: {params}")
 
     def _on_reference(self, msg: JointTrajectory) -> None:
-        stamp, sample = reference_from_msg(msg)
-        step = self.clock.step_of(stamp)
-        if step > self.last_step:
-            self.references[step] = sample
-        if step in self.pending:
-            self._answer(step, *self.pending.pop(step))
+        for stamp, sample in reference_from_msg(msg):
+            step = self.clock.step_of(stamp)
+            if step > self.last_step:
+                self.references[step] = sample
+            if step in self.pending:
+                self._answer(step, *self.pending.pop(step))
 
     def _on_state(self, msg: JointState) -> None:
         stamp = stamp_ns_of(msg.header.stamp)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -46,16 +47,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``PARAM=VALUE`` pairs, values parsed as numbers where they are numbers."""
+    """``PARAM=VALUE`` pairs, values parsed as YAML scalars (``10`` int, ``1e-3`` float)."""
+    import yaml
+
     values: dict[str, Any] = {}
     for item in items:
         name, sep, text = item.partition("=")
         if not sep or not name:
             raise SilError(f"--set {item!r}: expected PARAM=VALUE")
         try:
-            values[name] = float(text)
-        except ValueError:
-            values[name] = text
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+        if isinstance(value, str):
+            with contextlib.suppress(ValueError):
+                value = float(value)  # YAML 1.1 reads 1e-3 as a string
+        values[name] = value
     return values
 
 

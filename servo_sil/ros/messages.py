@@ -9,7 +9,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from servo_control.base import INTERNAL_SIGNALS, ControlOutput
-from servo_sil.interfaces import JOINT_NAME
+from servo_sil.interfaces import JOINT_NAME, reference_points
 from servo_sim.reference import ReferenceSample
 
 NANOSECONDS = 1_000_000_000
@@ -100,23 +100,26 @@ def internals_msg(stamp_ns: int, controller: str, output: ControlOutput) -> Join
     return msg
 
 
-def reference_msg(stamp_ns: int, sample: ReferenceSample) -> JointTrajectory:
-    """Eq. (5) at one instant as a one-point JointTrajectory stamped with that instant."""
+def reference_msg(samples: list[tuple[int, ReferenceSample]]) -> JointTrajectory:
+    """Reference samples ``(stamp_ns, sample)`` as one JointTrajectory: stamped with the first
+    sample's time, each point at its offset from it."""
+    start = samples[0][0]
     msg = JointTrajectory()
-    msg.header.stamp = time_msg(stamp_ns)
+    msg.header.stamp = time_msg(start)
     msg.joint_names = [JOINT_NAME]
-    point = JointTrajectoryPoint()
-    point.positions = [sample.position]
-    point.velocities = [sample.velocity]
-    point.accelerations = [sample.acceleration]
-    point.time_from_start = Duration(sec=0, nanosec=0)
-    msg.points = [point]
+    points = []
+    for stamp, sample in samples:
+        point = JointTrajectoryPoint()
+        point.positions = [sample.position]
+        point.velocities = [sample.velocity]
+        point.accelerations = [sample.acceleration]
+        offset = stamp - start
+        point.time_from_start = Duration(sec=offset // NANOSECONDS, nanosec=offset % NANOSECONDS)
+        points.append(point)
+    msg.points = points
     return msg
 
 
-def reference_from_msg(msg: JointTrajectory) -> tuple[int, ReferenceSample]:
-    """Stamp and reference sample of a reference message."""
-    point = msg.points[0]
-    return stamp_ns_of(msg.header.stamp), ReferenceSample(
-        point.positions[0], point.velocities[0], point.accelerations[0]
-    )
+def reference_from_msg(msg: JointTrajectory) -> list[tuple[int, ReferenceSample]]:
+    """``(stamp_ns, sample)`` of every point of a reference message."""
+    return [(stamp, ReferenceSample(x, v, a)) for stamp, x, v, a in reference_points(msg)]

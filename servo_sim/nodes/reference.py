@@ -2,8 +2,10 @@
 
 The reference is a pure function of time, so it is published ``lookahead`` samples ahead of
 ``/clock`` (transient-local, so a controller that starts late or restarts gets the samples it
-needs) and never sits on the critical path of a step. Each message is a one-point
-JointTrajectory (position, velocity, acceleration) stamped with the sample time it is for.
+needs) and never sits on the critical path of a step. Each message is a JointTrajectory of
+``chunk`` points (position, velocity, acceleration; default 1 point), stamped with the time of its
+first sample, each point at its offset; with ``chunk`` > 1 the node and its subscribers wake up
+``chunk`` times less often.
 """
 
 from __future__ import annotations
@@ -52,6 +54,14 @@ class ReferenceNode(Node):
                 f"lookahead must lie in [1, {REFERENCE_QOS.depth // 2}] samples,"
                 f" got {self.lookahead}"
             )
+        self.chunk: int = self.declare_parameter(
+            "chunk", 1,
+            ParameterDescriptor(description="samples per message", read_only=True),
+        ).value  # fmt: skip
+        if not 1 <= self.chunk <= self.lookahead:
+            raise NodeStartupError(
+                f"chunk must lie in [1, lookahead = {self.lookahead}], got {self.chunk}"
+            )
         self.clock = SampleClock(self.control_period)
         self.publisher = CountedPublisher(
             self, JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
@@ -61,15 +71,18 @@ class ReferenceNode(Node):
         self.create_subscription(Clock, interfaces.CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
 
     def publish_until(self, last_step: int) -> None:
-        """Publish every sample from the next unpublished one to ``last_step``."""
+        """Publish, in messages of ``chunk`` samples, every sample up to ``last_step`` at least."""
         while self.next_step <= last_step:
-            k = self.next_step
+            steps = range(self.next_step, self.next_step + self.chunk)
             self.publisher.publish(
                 reference_msg(
-                    self.clock.stamp_ns(k), reference(sample_time(k, self.control_period))
+                    [
+                        (self.clock.stamp_ns(k), reference(sample_time(k, self.control_period)))
+                        for k in steps
+                    ]
                 )
             )
-            self.next_step += 1
+            self.next_step += self.chunk
 
     def _on_clock(self, msg: Clock) -> None:
         self.publish_until(self.clock.step_of(stamp_ns_of(msg.clock)) + self.lookahead)

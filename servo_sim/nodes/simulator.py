@@ -101,6 +101,14 @@ class ServoSimulatorNode(Node):
             "first_command_timeout", 10.0,
             ParameterDescriptor(description="lockstep: wait for the first command [s]"),
         ).value  # fmt: skip
+        self.clock_divider: int = self.declare_parameter(
+            "clock_divider", 1,
+            ParameterDescriptor(
+                description="publish /clock every N steps (1: every step)", read_only=True
+            ),
+        ).value  # fmt: skip
+        if self.clock_divider < 1:
+            raise NodeStartupError(f"clock_divider must be >= 1, got {self.clock_divider}")
         self.lockstep_timeout: float = self.declare_parameter(
             "lockstep_timeout", 0.5,
             ParameterDescriptor(description="lockstep: wall-time wait for each command [s]"),
@@ -164,6 +172,8 @@ class ServoSimulatorNode(Node):
         self.step = 0
         self._pending_active: str | None = None
         self._watchdog_active = False
+        #: time.time() at step 0 (wall clock, s since the epoch): startup measurements.
+        self.first_step_wall_time: float | None = None
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_settings(self) -> SimulationSettings:
@@ -360,6 +370,7 @@ class ServoSimulatorNode(Node):
         trace = np.empty((steps, 4)) if self.trace_file else None
         sources: list[str] = []
         report_every = max(1, steps // 10)
+        self.first_step_wall_time = time.time()
         wall_start = time.perf_counter()
         self._applied_active = self.active_controller
         for k in range(steps):
@@ -376,7 +387,8 @@ class ServoSimulatorNode(Node):
             self.state_pub.publish(
                 joint_state_msg(stamp, state.position, state.velocity, last_effort)
             )
-            self.clock_pub.publish(clock_msg(stamp))
+            if k % self.clock_divider == 0:
+                self.clock_pub.publish(clock_msg(stamp))
             if realtime:
                 next_tick = wall_start + (k + 1) * period
                 while (
@@ -436,6 +448,7 @@ class ServoSimulatorNode(Node):
             "samples_published": steps,
             "simulated_seconds": simulated,
             "wall_seconds": wall,
+            "first_step_wall_time": self.first_step_wall_time,
             "real_time_factor": simulated / wall if wall > 0 else None,
             **self.counts,
             "command_latency_s": summarize(self.latencies),

@@ -249,6 +249,25 @@ def load_csv(path: Path, label: str | None = None) -> LoadedRun:
     )
 
 
+def loaded_from_log(
+    log: RunLog, controller: str, case: str, source: Path, label: str | None = None
+) -> LoadedRun:
+    """A run computed in this process (offline ``simulate``), ready to plot."""
+    n = len(log)
+    return LoadedRun(
+        log=log,
+        label=label or run_label((controller,), case, controller),
+        controller=controller,
+        controllers=(controller,),
+        case=case,
+        source=source,
+        kind="offline",
+        active=np.full(n, controller, dtype=object),
+        metadata={"source": str(source), "kind": "offline"},
+        label_given=label is not None,
+    )
+
+
 def parse_custom_data(custom: Mapping[str, str] | None) -> dict[str, Any]:
     """The run settings of a bag's custom data: JSON values decoded, JSON objects merged in."""
     settings: dict[str, Any] = {}

@@ -9,9 +9,7 @@ present them, so tests and the plot command reuse the same result.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -19,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controller
-from servo_sil.progress import format_value, markdown_table, progress_printer
+from servo_sil.progress import format_value, markdown_table
 from servo_sim.metrics import METRIC_UNITS, PaperClaims, load_band_width, load_claims, run_metrics
 from servo_sim.parameters import CASES, SimulationSettings, load_plant, load_simulation
 from servo_sim.simulation import RunLog, simulate, write_csv
@@ -449,13 +447,14 @@ def comparison_document(
 
 
 def write_paper_outputs(result: PaperComparison, out_dir: str | Path) -> list[Path]:
-    """Write ``paper_table.md``, ``paper_metrics.json`` and one CSV per run into ``out_dir``."""
+    """Write ``paper_table.md``, ``paper_metrics.json`` and one gzipped CSV per run (a fine-step
+    run is 200,000 rows) into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     csv_names: dict[RunKey, str] = {}
     for key, run in result.runs.items():
-        path = out / f"{run.file_stem}.csv"
+        path = out / f"{run.file_stem}.csv.gz"
         write_csv(run.log, str(path))
         csv_names[key] = path.name
         written.append(path)
@@ -464,33 +463,3 @@ def write_paper_outputs(result: PaperComparison, out_dir: str | Path) -> list[Pa
     metrics = out / "paper_metrics.json"
     metrics.write_text(json.dumps(comparison_document(result, csv_names), indent=2) + "\n")
     return [table, metrics, *written]
-
-
-def run_paper_command(args: argparse.Namespace) -> int:
-    """``servo-sil simulate --paper [--out DIR] [--duration S] [--json]``."""
-    ignored = [
-        option
-        for option, attribute in (("--control-period", "control_period"), ("--substep", "substep"))
-        if getattr(args, attribute, None) is not None
-    ]
-    if ignored:
-        print(
-            f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both"
-            " rates of config/simulation.yaml)",
-            file=sys.stderr,
-        )
-
-    def progress(label: str) -> Callable[[float], None]:
-        return progress_printer(label, sys.stderr)
-
-    result = paper_comparison(duration=getattr(args, "duration", None), progress=progress)
-    if getattr(args, "json", False):
-        json.dump(comparison_document(result), sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        sys.stdout.write(format_paper_table(result))
-    out = getattr(args, "out", None)
-    if out:
-        written = write_paper_outputs(result, out)
-        print(f"simulate --paper: wrote {len(written)} files to {out}", file=sys.stderr)
-    return 0

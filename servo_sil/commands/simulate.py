@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from servo_control.registry import CONTROLLERS, make_controller
-from servo_sil.progress import markdown_table
+from servo_sil.progress import markdown_table, progress_printer
 from servo_sim.metrics import METRIC_UNITS, run_metrics
 from servo_sim.parameters import CASES, load_plant, load_simulation
 from servo_sim.simulation import simulate, write_csv
@@ -44,12 +45,51 @@ def settings_from_args(args: argparse.Namespace):  # -> SimulationSettings
     return load_simulation(overrides)
 
 
+def run_paper(args: argparse.Namespace) -> int:
+    """``simulate --paper [--out DIR] [--duration S] [--json]``: claims table, metrics, and with
+    ``--out`` the data and the paper's figures (every controller on the same axes) per rate."""
+    from servo_sim.paper import (
+        comparison_document,
+        format_paper_table,
+        paper_comparison,
+        write_paper_outputs,
+    )
+
+    ignored = [opt for opt, value in (("--control-period", args.control_period),
+               ("--substep", args.substep), ("--csv", args.csv)) if value is not None]  # fmt: skip
+    if ignored:
+        print(f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
+              " config/simulation.yaml)", file=sys.stderr)  # fmt: skip
+    result = paper_comparison(
+        duration=args.duration, progress=lambda label: progress_printer(label, sys.stderr)
+    )
+    if args.json:
+        json.dump(comparison_document(result), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(format_paper_table(result))
+    if args.out:
+        from servo_sil.plots import plot_runs
+        from servo_sil.runs import loaded_from_log
+
+        out = Path(args.out)
+        written = write_paper_outputs(result, out)
+        for rate in {run.rate.key for run in result.runs.values()}:
+            runs = [
+                loaded_from_log(run.log, run.controller, run.case, out / f"{run.file_stem}.csv.gz")
+                for run in result.runs.values()
+                if run.rate.key == rate
+            ]
+            print(f"simulate --paper: plotting the {rate} runs", file=sys.stderr)
+            written += plot_runs(runs, out / "figures" / rate)
+        print(f"simulate --paper: wrote {len(written)} files to {out}/", file=sys.stderr)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run one offline simulation (or the paper comparison) and report it."""
     if args.paper:
-        from servo_sim.paper import run_paper_command
-
-        return run_paper_command(args)
+        return run_paper(args)
     settings = settings_from_args(args)
     controller = make_controller(args.controller, settings.control_period)
     log = simulate(controller, load_plant(args.case), settings)

@@ -60,3 +60,8 @@ def test_paper_mode_writes_its_files(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert (out / "paper_table.md").read_text() == captured.out
     document = json.loads((out / "paper_metrics.json").read_text())
     assert all((out / run["csv"]).is_file() for run in document["runs"])
+    # The paper's figures per rate, every controller on the same axes, one set per case.
+    for rate in {run["rate"] for run in document["runs"]}:
+        for case in ("nominal", "perturbed"):
+            figure = out / "figures" / rate / f"{case}_overview.png"
+            assert figure.is_file() and figure.stat().st_size > 10_000

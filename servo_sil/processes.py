@@ -8,12 +8,16 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 from servo_sil.errors import SilError
+from servo_sim.parameters import config_dir
+
+#: Fast DDS profile of the graph's nodes, in config/ (writer heartbeat, see the file).
+FASTDDS_PROFILES = "fastdds_profiles.xml"
 
 #: Domain ids 1..101 map to distinct DDS port ranges on Linux (0 is the shared default).
 DOMAIN_ID_RANGE = (1, 101)
@@ -39,6 +43,10 @@ def ros_environment(
         Path(log_dir).mkdir(parents=True, exist_ok=True)
         env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
+    profiles = config_dir() / FASTDDS_PROFILES
+    if profiles.is_file():
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profiles))
+        env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(profiles))
     return env
 
 
@@ -142,7 +150,7 @@ class ProcessGroup:
         """Children that have exited with a non-zero status."""
         return [p for p in self.processes if p.popen.poll() not in (None, 0)]
 
-    def wait_until(self, predicate, timeout: float, poll: float = 0.05) -> bool:  # noqa: ANN001
+    def wait_until(self, predicate: Callable[[], bool], timeout: float, poll: float = 0.05) -> bool:
         """Poll ``predicate()`` until true or ``timeout`` seconds pass; False on timeout."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -14,23 +14,28 @@ from servo_sim.reference import ReferenceSample
 
 NANOSECONDS = 1_000_000_000
 
-#: Streams of the 1 kHz loop: reliable, deep enough to ride out a stall of a few hundred ms.
+#: History of every stream: 10 s at 1 kHz, so a subscriber (the recorder) that was starved of
+#: CPU for a moment still gets every sample re-sent (with the 100 ms heartbeat of
+#: config/fastdds_profiles.xml).
+HISTORY_DEPTH = 10_000
+
+#: Streams of the 1 kHz loop: reliable, keep-last HISTORY_DEPTH.
 STREAM_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=HISTORY_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: The reference is published ahead of time and kept for late joiners (a restarted controller).
 REFERENCE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=HISTORY_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=HISTORY_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -12,6 +12,7 @@ from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -169,6 +170,10 @@ class CountedPublisher:
     def get_subscription_count(self) -> int:
         """Matched subscriptions of the underlying publisher."""
         return self._publisher.get_subscription_count()
+
+    def wait_for_all_acked(self, timeout_sec: float) -> bool:
+        """Block until every reliable subscriber acknowledged every message (or the timeout)."""
+        return self._publisher.wait_for_all_acked(Duration(seconds=timeout_sec))
 
 
 _PUBLISHERS: list[CountedPublisher] = []

@@ -430,6 +430,9 @@ class ServoSimulatorNode(Node):
         drain = time.perf_counter() + 0.2
         while time.perf_counter() < drain:
             executor.spin_once(timeout_sec=0.02)
+        # The launcher stops the recorder once this process exits: make sure it has everything.
+        for publisher in (self.state_pub, self.clock_pub, self.applied_pub):
+            publisher.wait_for_all_acked(2.0)
         if trace is not None:
             Path(self.trace_file).parent.mkdir(parents=True, exist_ok=True)
             np.savez(

@@ -1,0 +1,358 @@
+"""Player node: republishes a bag's messages (exact bytes) with their recorded timing.
+
+:func:`play_bag` is what ``servo-sil replay`` runs. Message i is published at the absolute
+deadline ``T0 + (log_time_i - log_time_0) / rate`` (monotonic clock; a late message is published
+at once and the schedule does not drift). Publishers use the recorded topics' types and QoS
+(reliable / transient-local when every recorded publisher offered it), keep-last 1000.
+
+Clock: every recorded topic is replayed, ``/clock`` included (that is how ``use_sim_time`` nodes
+follow a replayed run). ``clock_hz`` (``--clock``) makes sure of it: a recorded ``/clock`` is
+replayed even if ``topics`` leaves it out; a bag without ``/clock`` gets one generated from the
+log times at ``clock_hz``.
+
+Pause: the node ``bag_player`` has a boolean parameter ``paused``; ``start_paused`` starts with
+it true. Resume with ``set_parameters`` (``ros2 param set /bag_player paused false``) or, from an
+interactive terminal, Enter (Enter again pauses). The schedule resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import heapq
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from servo_sil.bag.errors import BagError
+from servo_sil.bag.reader import BagReader, TopicInfo
+from servo_sil.bag.schemas import message_class
+from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, PLAYER_NODE
+
+PUBLISHER_DEPTH = 1000
+NS = 1_000_000_000
+
+
+@dataclass
+class PlayOptions:
+    """Options of one replay (the ``servo-sil replay`` command line)."""
+
+    rate: float = 1.0
+    loop: bool = False
+    topics: Sequence[str] | None = None
+    exclude: Sequence[str] = ()
+    start_offset: float = 0.0
+    clock_hz: float | None = None
+    start_paused: bool = False
+    delay: float = 0.0
+    wait_for_subscribers: bool = False
+    wait_timeout: float = 10.0
+    max_loops: int | None = None
+
+
+@dataclass
+class PlayReport:
+    """What a replay published and how close to schedule."""
+
+    published: dict[str, int] = field(default_factory=dict)
+    errors_ns: list[int] = field(default_factory=list)
+    loops: int = 0
+    elapsed_s: float = 0.0
+    bag_span_s: float = 0.0
+    interrupted: bool = False
+    generated_clock: bool = False
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.published.values())
+
+    def timing(self) -> dict[str, float]:
+        """Publish time minus schedule, ms: p50, p99, max (empty if nothing was published)."""
+        if not self.errors_ns:
+            return {}
+        errors = np.asarray(self.errors_ns, dtype=float) / 1e6
+        return {
+            "p50_ms": float(np.percentile(errors, 50)),
+            "p99_ms": float(np.percentile(errors, 99)),
+            "max_ms": float(errors.max()),
+        }
+
+
+def select_topics(bag_topics: dict[str, TopicInfo], options: PlayOptions) -> list[str]:
+    """Topics to replay; BagError naming any requested topic the bag lacks."""
+    requested = list(options.topics or [])
+    for name in [*requested, *options.exclude]:
+        if name not in bag_topics:
+            raise BagError(
+                f"the bag has no topic {name}; it has {', '.join(sorted(bag_topics)) or 'none'}"
+            )
+    chosen = [t for t in requested or list(bag_topics) if t not in options.exclude]
+    if options.clock_hz is not None and CLOCK_TOPIC in bag_topics and CLOCK_TOPIC not in chosen:
+        chosen.append(CLOCK_TOPIC)  # --clock: the recorded /clock is always replayed
+    if not chosen:
+        raise BagError("nothing to replay: --topics/--exclude leave no topic")
+    return chosen
+
+
+def publisher_qos(info: TopicInfo) -> Any:
+    """QoS matching what was recorded: reliable / transient-local if every offer was."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    offers = info.offered_qos_profiles
+    reliable = all(o.get("reliability") == "reliable" for o in offers) if offers else True
+    latched = all(o.get("durability") == "transient_local" for o in offers) if offers else False
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=PUBLISHER_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def clock_bytes(stamp_ns: int) -> bytes:
+    """Exact CDR bytes of a ``rosgraph_msgs/msg/Clock``."""
+    from servo_sil.bag.schemas import typestore
+
+    store = typestore()
+    clock = store.types[CLOCK_TYPE]
+    time_type = store.types["builtin_interfaces/msg/Time"]
+    msg = clock(clock=time_type(sec=stamp_ns // NS, nanosec=stamp_ns % NS))
+    return bytes(store.serialize_cdr(msg, CLOCK_TYPE))
+
+
+def generated_clock(start_ns: int, end_ns: int, hz: float) -> Iterator[tuple[int, str, bytes]]:
+    """``(log time, /clock, bytes)`` every 1/hz s of bag time over ``[start_ns, end_ns]``."""
+    step = max(1, round(NS / hz))
+    stamp = start_ns
+    while stamp <= end_ns:
+        yield stamp, CLOCK_TOPIC, clock_bytes(stamp)
+        stamp += step
+
+
+class PlayerNode:
+    """The ``bag_player`` node: publishers, the ``paused`` parameter and its executor thread."""
+
+    def __init__(self, context: Any, topics: dict[str, TopicInfo], start_paused: bool) -> None:
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.node = Node(PLAYER_NODE, context=context)
+        self.paused = threading.Event()
+        if start_paused:
+            self.paused.set()
+        self.node.declare_parameter(
+            "paused",
+            bool(start_paused),
+            ParameterDescriptor(description="true: replay holds; false: it goes on"),
+        )
+        self.node.add_post_set_parameters_callback(self._on_parameters)
+        self.publishers = {
+            name: self.node.create_publisher(message_class(info.msgtype), name, publisher_qos(info))
+            for name, info in topics.items()
+        }
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="bag_player_spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            while self.node.context.ok():
+                self._executor.spin_once(timeout_sec=0.1)
+        except (ExternalShutdownException, Exception):  # the context went down: stop spinning
+            return
+
+    def _on_parameters(self, parameters: list[Any]) -> None:
+        for parameter in parameters:
+            if parameter.name == "paused":
+                self.set_paused(bool(parameter.value))
+
+    def set_paused(self, paused: bool) -> None:
+        if paused:
+            self.paused.set()
+        else:
+            self.paused.clear()
+
+    def toggle(self) -> None:
+        """Flip pause (Enter on the terminal); the parameter follows."""
+        from rclpy.parameter import Parameter
+
+        self.node.set_parameters([Parameter("paused", value=not self.paused.is_set())])
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """Until every publisher has a subscriber (or ``timeout`` s); False on timeout."""
+        deadline = time.monotonic() + timeout
+        while any(p.get_subscription_count() == 0 for p in self.publishers.values()):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        return True
+
+    def wait_for_acks(self, timeout: float = 2.0) -> None:
+        """Give reliable subscribers the time to acknowledge what was published."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout
+        for publisher in self.publishers.values():
+            left = max(0.0, deadline - time.monotonic())
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NS)))
+
+    def destroy(self) -> None:
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+def _stdin_toggler(player: PlayerNode, stop: threading.Event) -> None:
+    for _line in sys.stdin:
+        if stop.is_set():
+            return
+        player.toggle()
+
+
+def play_bag(
+    path: str | Path,
+    options: PlayOptions,
+    say: Callable[[str], None] | None = None,
+    progress: Callable[[float, int], None] | None = None,
+) -> PlayReport:
+    """Replay the bag at ``path`` (see the module docstring); returns the report.
+
+    rclpy is initialised here with its own context and shut down at the end. Ctrl-C and
+    SIGTERM end the replay early (``report.interrupted``); ``say`` gets status lines and
+    ``progress(fraction, messages)`` is called about every 0.5 s.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from servo_sil.ros.node_support import ensure_localhost_discovery
+
+    if not options.rate > 0.0:
+        raise BagError(f"--rate must be positive, not {options.rate:g}")
+    if options.clock_hz is not None and not options.clock_hz > 0.0:
+        raise BagError(f"--clock rate must be positive, not {options.clock_hz:g} Hz")
+    say = say or (lambda _line: None)
+    report = PlayReport()
+    with BagReader(path) as bag:
+        names = select_topics(bag.topics, options)
+        topics = {n: bag.topics[n] for n in names}
+        start_ns = bag.start_ns + round(options.start_offset * NS)
+        end_ns = bag.end_ns
+        if bag.message_count and start_ns > end_ns:
+            raise BagError(
+                f"--start-offset {options.start_offset:g} s is past the end of the bag"
+                f" ({bag.duration_ns / NS:.3f} s)"
+            )
+        report.generated_clock = options.clock_hz is not None and CLOCK_TOPIC not in bag.topics
+        if report.generated_clock:
+            topics[CLOCK_TOPIC] = TopicInfo(CLOCK_TOPIC, CLOCK_TYPE, 0)
+        report.published = dict.fromkeys(topics, 0)
+        report.bag_span_s = max(0, end_ns - start_ns) / NS
+
+        ensure_localhost_discovery()
+        context = Context()
+        rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        previous_term = signal.getsignal(signal.SIGTERM)
+        in_main = threading.current_thread() is threading.main_thread()
+        if in_main:
+            signal.signal(signal.SIGTERM, _raise_interrupt)
+        player: PlayerNode | None = None
+        stop_input = threading.Event()
+        try:
+            player = PlayerNode(context, topics, options.start_paused)
+            if sys.stdin is not None and sys.stdin.isatty():
+                threading.Thread(
+                    target=_stdin_toggler, args=(player, stop_input), daemon=True
+                ).start()
+            if options.wait_for_subscribers and not player.wait_for_subscribers(
+                options.wait_timeout
+            ):
+                publishers = player.publishers.items()
+                missing = [t for t, p in publishers if p.get_subscription_count() == 0]
+                say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
+            if options.delay > 0:
+                time.sleep(options.delay)
+            if options.start_paused:
+                say(f"paused: press Enter or set parameter /{PLAYER_NODE} paused to false")
+            started = time.monotonic()
+            recorded = [n for n in names if n in bag.topics]
+            while True:
+                stream: Iterator[tuple[int, str, bytes]] = (
+                    (m.log_time_ns, m.topic, m.data)
+                    for m in bag.messages(recorded, start_ns=start_ns)
+                )
+                if report.generated_clock:
+                    stream = heapq.merge(
+                        stream, generated_clock(start_ns, end_ns, options.clock_hz or 1.0)
+                    )
+                _play_once(stream, player, options.rate, start_ns, end_ns, report, progress)
+                report.loops += 1
+                if not options.loop or (
+                    options.max_loops is not None and report.loops >= options.max_loops
+                ):
+                    break
+            report.elapsed_s = time.monotonic() - started
+            player.wait_for_acks()
+        except KeyboardInterrupt:
+            report.interrupted = True
+            report.elapsed_s = time.monotonic() - started if "started" in locals() else 0.0
+        finally:
+            stop_input.set()
+            if player is not None:
+                player.destroy()
+            rclpy.try_shutdown(context=context)
+            if in_main:
+                signal.signal(signal.SIGTERM, previous_term)
+    return report
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _play_once(
+    stream: Iterator[tuple[int, str, bytes]],
+    player: PlayerNode,
+    rate: float,
+    start_ns: int,
+    end_ns: int,
+    report: PlayReport,
+    progress: Callable[[float, int], None] | None,
+) -> None:
+    """One pass over the bag on an absolute schedule; pauses shift the schedule."""
+    publishers = player.publishers
+    published = report.published
+    errors = report.errors_ns
+    clock = time.monotonic_ns
+    span = max(1, end_ns - start_ns)
+    origin = clock()
+    next_progress = origin + NS // 2
+    for log_time, topic, data in stream:
+        offset = round((log_time - start_ns) / rate)
+        while True:
+            if player.paused.is_set():
+                held = clock()
+                while player.paused.is_set():
+                    time.sleep(0.02)
+                origin += clock() - held
+            deadline = origin + offset
+            now = clock()
+            if deadline <= now:
+                break
+            time.sleep(min(deadline - now, 50_000_000) / NS)
+        publishers[topic].publish(data)
+        errors.append(clock() - deadline)
+        published[topic] += 1
+        if progress is not None and now >= next_progress:
+            next_progress = now + NS // 2
+            progress(min(1.0, (log_time - start_ns) / span), sum(published.values()))
+    if progress is not None:
+        progress(1.0, sum(published.values()))

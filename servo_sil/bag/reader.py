@@ -1,0 +1,256 @@
+"""Read rosbag2 bags (any made by ``ros2 bag`` or :mod:`servo_sil.bag.writer`) via rosbags.
+
+:func:`read_messages` yields ``(topic, log_time_ns, message)`` with rosbags' decoded messages;
+:class:`BagReader` also gives the raw bytes, topics with types, counts and QoS, and the stored run
+settings. A missing, unfinished or damaged bag raises :class:`BagReaderError` saying which and
+what to do (``servo-sil bag repair`` for a recording that was killed).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import yaml
+
+from servo_sil.bag.errors import BagReaderError
+from servo_sil.bag.schemas import typestore
+from servo_sil.bag.writer import METADATA_FILE, SETTINGS_KEY
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a bag."""
+
+    name: str
+    msgtype: str
+    message_count: int
+    offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: exact CDR bytes and the time it was recorded."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    data: bytes
+
+
+def repair_hint(path: Path) -> str:
+    return f"run `servo-sil bag repair {path}` to recover what it holds"
+
+
+def locate_bag(path: str | os.PathLike[str]) -> Path:
+    """Folder of the bag at ``path`` (the folder, its metadata.yaml or its .mcap file).
+
+    Raises :class:`BagReaderError` with what is wrong: nothing there, not a bag, not finalised.
+    """
+    given = Path(path)
+    if not given.exists():
+        raise BagReaderError(f"no bag at {given}: no such file or folder")
+    folder = given.parent if given.is_file() else given
+    if given.is_file() and given.suffix not in (".mcap", ".yaml"):
+        raise BagReaderError(
+            f"no bag at {given}: a bag is a folder with metadata.yaml and an .mcap file"
+        )
+    if not (folder / METADATA_FILE).is_file():
+        if any(folder.glob("*.mcap")):
+            raise BagReaderError(
+                f"bag at {folder} is not finalised (no {METADATA_FILE}; the recorder was"
+                f" probably killed): {repair_hint(folder)}"
+            )
+        raise BagReaderError(f"no bag at {folder}: no {METADATA_FILE} and no .mcap file in it")
+    return folder
+
+
+def read_information(folder: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of ``folder/metadata.yaml``."""
+    try:
+        data = yaml.safe_load((folder / METADATA_FILE).read_text("utf-8"))
+        return dict(data["rosbag2_bagfile_information"])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as error:
+        raise BagReaderError(
+            f"bag at {folder} has an unreadable {METADATA_FILE} ({error}): {repair_hint(folder)}"
+        ) from None
+
+
+class BagReader:
+    """Context-managed reader of one bag folder.
+
+    Parameters
+    ----------
+    path
+        The bag folder (or its ``metadata.yaml`` or ``.mcap`` file).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = locate_bag(path)
+        self.information = read_information(self.path)
+        self._reader: Any = None
+
+    def __enter__(self) -> BagReader:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Open the bag's storage and check its files."""
+        from rosbags.highlevel import AnyReader, AnyReaderError
+
+        for name in self.information.get("relative_file_paths") or []:
+            if not (self.path / name).is_file():
+                raise BagReaderError(
+                    f"bag at {self.path} lists {name} in {METADATA_FILE} but the file is missing"
+                )
+        try:
+            reader = AnyReader([self.path], default_typestore=typestore())
+            reader.open()
+        except (AnyReaderError, FileNotFoundError, OSError, ValueError, KeyError) as error:
+            raise BagReaderError(
+                f"bag at {self.path} cannot be read ({error}): {repair_hint(self.path)}"
+            ) from None
+        self._reader = reader
+
+    def close(self) -> None:
+        """Close the storage (safe to call twice)."""
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            reader.close()
+
+    def _require(self) -> Any:
+        if self._reader is None:
+            raise BagReaderError(f"bag at {self.path} is not open")
+        return self._reader
+
+    # -- summary --------------------------------------------------------------------------------
+    @property
+    def start_ns(self) -> int:
+        return int(self._require().start_time) if self.message_count else 0
+
+    @property
+    def end_ns(self) -> int:
+        """Log time of the last message (ns)."""
+        return int(self._require().end_time) - 1 if self.message_count else 0
+
+    @property
+    def duration_ns(self) -> int:
+        return self.end_ns - self.start_ns
+
+    @property
+    def message_count(self) -> int:
+        return int(self._require().message_count)
+
+    @property
+    def topics(self) -> dict[str, TopicInfo]:
+        """Topics by name, in the order of the bag."""
+        from rosbags.rosbag2.metadata import dump_qos_v9
+
+        topics: dict[str, TopicInfo] = {}
+        for connection in self._require().connections:
+            qos = getattr(connection.ext, "offered_qos_profiles", [])
+            previous = topics.get(connection.topic)
+            count = connection.msgcount + (previous.message_count if previous else 0)
+            topics[connection.topic] = TopicInfo(
+                connection.topic, connection.msgtype, count, list(dump_qos_v9(list(qos)))
+            )
+        return topics
+
+    @property
+    def custom_data(self) -> dict[str, str]:
+        return dict(self.information.get("custom_data") or {})
+
+    @property
+    def settings(self) -> dict[str, Any] | None:
+        """Run settings stored by the recorder (None if the bag has none)."""
+        return settings_of(self.custom_data, self.path)
+
+    # -- messages -------------------------------------------------------------------------------
+    def messages(
+        self,
+        topics: Iterable[str] | None = None,
+        start_ns: int | None = None,
+        stop_ns: int | None = None,
+    ) -> Iterator[BagMessage]:
+        """Messages in log-time order; ``topics`` None = all, ``[start_ns, stop_ns)`` window."""
+        reader = self._require()
+        wanted = None if topics is None else set(topics)
+        if wanted is not None:
+            unknown = wanted - {c.topic for c in reader.connections}
+            if unknown:
+                raise BagReaderError(
+                    f"bag at {self.path} has no topic {', '.join(sorted(unknown))}; it has"
+                    f" {', '.join(sorted(self.topics))}"
+                )
+        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        try:
+            for connection, timestamp, data in reader.messages(
+                connections=connections, start=start_ns, stop=stop_ns
+            ):
+                yield BagMessage(connection.topic, connection.msgtype, timestamp, bytes(data))
+        except BagReaderError:
+            raise
+        except Exception as error:  # rosbags raises several types for damaged storage
+            raise BagReaderError(
+                f"bag at {self.path} is damaged ({type(error).__name__}: {error}):"
+                f" {repair_hint(self.path)}"
+            ) from None
+
+    def deserialize(self, message: BagMessage) -> Any:
+        """Decode a message (a rosbags dataclass with the ROS field names)."""
+        try:
+            return self._require().deserialize(message.data, message.msgtype)
+        except Exception as error:
+            raise BagReaderError(
+                f"message on {message.topic} at {message.log_time_ns} in {self.path} cannot be"
+                f" decoded as {message.msgtype}: {error}"
+            ) from None
+
+    def decoded(
+        self,
+        topics: Iterable[str] | None = None,
+        start_ns: int | None = None,
+        stop_ns: int | None = None,
+    ) -> Iterator[tuple[str, int, Any]]:
+        """``(topic, log_time_ns, decoded message)`` in log-time order."""
+        for message in self.messages(topics, start_ns, stop_ns):
+            yield message.topic, message.log_time_ns, self.deserialize(message)
+
+
+def settings_of(custom_data: dict[str, str], where: Path | str) -> dict[str, Any] | None:
+    """Run settings of a bag's ``custom_data`` (None if absent)."""
+    text = custom_data.get(SETTINGS_KEY)
+    if text is None:
+        return None
+    try:
+        settings = json.loads(text)
+    except ValueError as error:
+        raise BagReaderError(f"run settings in {where} are not valid JSON: {error}") from None
+    return settings if isinstance(settings, dict) else {"value": settings}
+
+
+def read_messages(
+    path: str | os.PathLike[str], topics: Iterable[str] | None = None
+) -> Iterator[tuple[str, int, Any]]:
+    """``(topic, log_time_ns, decoded message)`` of every message of a bag, in log-time order."""
+    with BagReader(path) as bag:
+        yield from bag.decoded(topics)
+
+
+def read_settings(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The run settings stored with a bag (None if it has none)."""
+    folder = locate_bag(path)
+    return settings_of(dict(read_information(folder).get("custom_data") or {}), folder)

@@ -1,0 +1,411 @@
+"""Recorder node: writes every message of the graph's topics (exact CDR bytes) to a rosbag2 bag.
+
+Run it as ``bag_recorder`` or ``python -m servo_sil.bag.recorder_node --ros-args -p output:=DIR``.
+Build the command line with :func:`recorder_command` (it quotes the settings JSON for ``-p``).
+
+Parameters
+----------
+output : str
+    Bag folder to create (required; must not exist or be empty).
+topics : string[]
+    Topics to record. Empty (default): every topic of ``interfaces.graph_topics`` it discovers,
+    for any controller name, including topics that appear later.
+controllers : string[]
+    With ``topics`` empty: the controllers whose topics must be subscribed before the recorder
+    reports ready (the four fixed graph topics always are).
+settings_json : str
+    Run settings (a JSON object) stored with the bag; see :mod:`servo_sil.bag.writer`.
+ready_file : str
+    If set, written (atomically, JSON ``{"topics": [...]}``) once every expected topic is
+    subscribed and matched with a publisher, plus ``ready_delay`` seconds for the publishers' side
+    of the match. Wait for it with :func:`wait_for_recorder`.
+chunk_size : int, flush_interval : float
+    Bag chunking (bytes, seconds); ``flush_interval`` bounds the data a SIGKILL loses.
+depth : int
+    History depth of each subscription (reliable, keep-last).
+
+Readiness
+---------
+The launcher starts the recorder after the publishers of the graph exist, passes ``ready_file``,
+and calls ``wait_for_recorder(ready_file, timeout, process)`` before releasing t = 0. The recorder
+also logs ``recording N topics: ...`` at that moment. The strict check is on the publishers' side
+(each graph publisher sees the recorder in ``get_subscription_count()``), which the simulator's
+start-up wait already does; the ready file is for launchers that cannot do that.
+
+Executor
+--------
+``run_node``'s executor (the EventsExecutor) with one raw callback per topic: about 35-55 us of
+process CPU per message on this VM (most of it rclpy/Fast DDS), 16k messages/s sustained.
+rclpy 7.1's EventsExecutor cannot call ``(msg, info)`` callbacks ("SystemError: null argument"),
+so the middleware's receive timestamp is not available.
+
+Timing
+------
+Log time (and MCAP publish time) is the system clock, ns since the epoch, when the message is
+taken from the middleware, as ``ros2 bag record`` stamps it; header stamps stay in the bytes.
+
+Stopping
+--------
+On SIGINT or SIGTERM it stops discovering, takes every message still queued (until the topics
+have been quiet for 0.2 s, at most ``drain_timeout`` s), finalises the bag and logs one line with
+the messages recorded per topic. After SIGKILL run ``servo-sil bag repair OUTPUT``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import rclpy.signals
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.subscription import Subscription
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+
+from servo_sil.bag.errors import BagError
+from servo_sil.bag.schemas import message_class
+from servo_sil.bag.writer import (
+    DEFAULT_CHUNK_SIZE,
+    DEFAULT_FLUSH_INTERVAL,
+    BagWriter,
+    qos_profile,
+)
+from servo_sil.errors import SilError
+from servo_sil.interfaces import RECORDER_NODE, graph_topics
+from servo_sil.ros.node_support import NodeStartupError, run_node
+
+MODULE = "servo_sil.bag.recorder_node"
+DEFAULT_DEPTH = 10000
+DISCOVERY_PERIOD = 0.1
+QUIET_PERIOD = 0.2
+
+
+# -- helpers for the launcher ----------------------------------------------------------------
+def yaml_quoted(text: str) -> str:
+    """``text`` as a single-quoted YAML scalar, so ``-p name:=VALUE`` keeps it a string."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+def recorder_arguments(
+    output: str | os.PathLike[str],
+    *,
+    settings: Mapping[str, Any] | None = None,
+    ready_file: str | os.PathLike[str] | None = None,
+    topics: Sequence[str] = (),
+    controllers: Sequence[str] = (),
+    extra: Mapping[str, str | int | float] | None = None,
+) -> list[str]:
+    """``--ros-args`` arguments (without ``--ros-args``) of a recorder run."""
+    args = ["-p", f"output:={os.fspath(output)}"]
+    if settings is not None:
+        args += ["-p", f"settings_json:={yaml_quoted(json.dumps(dict(settings)))}"]
+    if ready_file is not None:
+        args += ["-p", f"ready_file:={yaml_quoted(os.fspath(ready_file))}"]
+    if topics:
+        args += ["-p", f"topics:=[{', '.join(topics)}]"]
+    if controllers:
+        args += ["-p", f"controllers:=[{', '.join(controllers)}]"]
+    for name, value in (extra or {}).items():
+        args += ["-p", f"{name}:={value}"]
+    return args
+
+
+def recorder_command(output: str | os.PathLike[str], **kwargs: Any) -> list[str]:
+    """Full command line of a recorder process (see :func:`recorder_arguments`)."""
+    from servo_sil.processes import node_command
+
+    return node_command(MODULE, recorder_arguments(output, **kwargs))
+
+
+def wait_for_recorder(
+    ready_file: str | os.PathLike[str],
+    timeout: float = 20.0,
+    process: Any = None,
+    poll: float = 0.02,
+) -> list[str]:
+    """Block until the recorder has written ``ready_file``; returns the topics it records.
+
+    ``process`` (a ``ManagedProcess`` or ``Popen``) is checked so that a recorder that died
+    raises at once. Raises :class:`SilError` on timeout or early exit, with the log tail.
+    """
+    path = Path(ready_file)
+    popen = getattr(process, "popen", process)
+    deadline = time.monotonic() + timeout
+    while True:
+        if path.exists():
+            try:
+                return list(json.loads(path.read_text())["topics"])
+            except (OSError, ValueError, KeyError):
+                pass  # being replaced: try again
+        if popen is not None and popen.poll() is not None:
+            tail = process.log_tail() if hasattr(process, "log_tail") else ""
+            raise SilError(
+                f"bag recorder exited (status {popen.returncode}) before it was ready"
+                + (f":\n{tail}" if tail else "")
+            )
+        if time.monotonic() > deadline:
+            tail = process.log_tail() if hasattr(process, "log_tail") else ""
+            raise SilError(
+                f"bag recorder not ready after {timeout:g} s (no {path}): are the graph's"
+                " publishers running in the same ROS_DOMAIN_ID?" + (f"\n{tail}" if tail else "")
+            )
+        time.sleep(poll)
+
+
+# -- QoS ---------------------------------------------------------------------------------------
+def offered_profile(info: TopicEndpointInfo) -> dict[str, Any]:
+    """A publisher's offered QoS in the bag metadata layout."""
+    qos = info.qos_profile
+
+    def ns(duration: Any) -> int | None:
+        value = duration.nanoseconds
+        return None if value >= 9223372036854775807 else int(value)
+
+    return qos_profile(
+        reliability=qos.reliability.name.lower(),
+        durability=qos.durability.name.lower(),
+        history=qos.history.name.lower(),
+        depth=qos.depth,
+        deadline_ns=ns(qos.deadline),
+        lifespan_ns=ns(qos.lifespan),
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_ns=ns(qos.liveliness_lease_duration),
+    )
+
+
+def subscription_qos(offers: Sequence[TopicEndpointInfo], depth: int) -> QoSProfile:
+    """QoS matching every publisher (as rosbag2 adapts it): reliable and transient-local when
+    all publishers offer it, keep-last ``depth``."""
+    reliable = all(o.qos_profile.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = all(o.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        liveliness=LivelinessPolicy.AUTOMATIC,
+    )
+
+
+def graph_topic_type(topic: str) -> str | None:
+    """Type of ``topic`` if it is a topic of the graph (for any controller name), else None."""
+    fixed = graph_topics(())
+    if topic in fixed:
+        return fixed[topic]
+    parts = topic.split("/")
+    if len(parts) == 4 and parts[2]:
+        return graph_topics([parts[2]]).get(topic)
+    return None
+
+
+# -- the node ------------------------------------------------------------------------------------
+class RecorderNode(Node):
+    """Subscribes (raw) to the graph's topics and writes each message to a :class:`BagWriter`."""
+
+    def __init__(self) -> None:
+        super().__init__(RECORDER_NODE)
+        output = self.declare_parameter("output", "").value
+        if not output:
+            raise NodeStartupError("parameter output (the bag folder) is required")
+        self._topics = self._string_array("topics")
+        controllers = self._string_array("controllers")
+        settings_json = self.declare_parameter("settings_json", "").value
+        self._ready_file = self.declare_parameter("ready_file", "").value
+        self._ready_delay = float(self.declare_parameter("ready_delay", 0.2).value)
+        chunk_size = int(self.declare_parameter("chunk_size", DEFAULT_CHUNK_SIZE).value)
+        flush_interval = float(
+            self.declare_parameter("flush_interval", DEFAULT_FLUSH_INTERVAL).value
+        )
+        self._depth = int(self.declare_parameter("depth", DEFAULT_DEPTH).value)
+        try:
+            settings = json.loads(settings_json) if settings_json else None
+        except ValueError as error:
+            raise NodeStartupError(f"parameter settings_json is not JSON: {error}") from None
+        if settings is not None and not isinstance(settings, dict):
+            raise NodeStartupError("parameter settings_json must be a JSON object")
+        self._expected = set(self._topics) if self._topics else set(graph_topics(controllers))
+        self.writer = BagWriter(
+            output, settings=settings, chunk_size=chunk_size, flush_interval=flush_interval
+        )
+        try:
+            self.writer.open()
+        except BagError as error:
+            raise NodeStartupError(str(error)) from None
+        self._subscriptions_by_topic: dict[str, Subscription] = {}
+        self._skipped: set[str] = set()
+        self._ready_since: float | None = None
+        self._ready = False
+        self._started = time.monotonic()
+        self._discovery = self.create_timer(DISCOVERY_PERIOD, self.discover)
+        self._flusher = self.create_timer(flush_interval / 2, self.writer.flush_if_due)
+        self.get_logger().info(f"recording to {output}")
+
+    def _string_array(self, name: str) -> list[str]:
+        self.declare_parameter(name, Parameter.Type.STRING_ARRAY)
+        try:
+            return [str(v) for v in self.get_parameter(name).value if str(v)]
+        except ParameterUninitializedException:
+            return []
+
+    # discovery
+    def wanted_type(self, topic: str, types: Sequence[str]) -> str | None:
+        """Type to record ``topic`` as, or None if it is not recorded."""
+        if self._topics:
+            if topic not in self._topics:
+                return None
+            expected = types[0] if len(types) == 1 else None
+        else:
+            expected = graph_topic_type(topic)
+        if expected is None or expected not in types:
+            if topic not in self._skipped and (self._topics or expected is not None):
+                self._skipped.add(topic)
+                self.get_logger().warning(
+                    f"not recording {topic}: type {', '.join(types)}"
+                    + (f", expected {expected}" if expected else " (several types)")
+                )
+            return None
+        return expected
+
+    def discover(self) -> None:
+        """Subscribe to new topics; write the ready file once the expected ones are matched."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subscriptions_by_topic or topic in self._skipped:
+                continue
+            msgtype = self.wanted_type(topic, types)
+            if msgtype is None:
+                continue
+            offers = [
+                o for o in self.get_publishers_info_by_topic(topic) if o.topic_type == msgtype
+            ]
+            if not offers:
+                continue
+            try:
+                self._subscribe(topic, msgtype, offers)
+            except BagError as error:  # e.g. a type without definition: record the rest
+                self._skipped.add(topic)
+                self.get_logger().warning(f"not recording {topic}: {error}")
+        if not self._ready:
+            self._check_ready()
+
+    def _subscribe(self, topic: str, msgtype: str, offers: list[TopicEndpointInfo]) -> None:
+        topic_id = self.writer.add_topic(
+            topic, msgtype, offered_qos_profiles=[offered_profile(o) for o in offers]
+        )
+        self._subscriptions_by_topic[topic] = self.create_subscription(
+            message_class(msgtype),
+            topic,
+            self._callback(topic_id),
+            subscription_qos(offers, self._depth),
+            raw=True,
+        )
+
+    def _callback(self, topic_id: int) -> Callable[[bytes], None]:
+        # rclpy 7.1's EventsExecutor cannot call (message, info) callbacks, so the receive time
+        # is taken here, as ros2 bag record does (its clock at the callback).
+        write = self.writer.write
+        now = time.time_ns
+
+        def on_message(data: bytes) -> None:
+            write(topic_id, now(), data)
+
+        return on_message
+
+    def _check_ready(self) -> None:
+        subscriptions = self._subscriptions_by_topic
+        matched = all(
+            topic in subscriptions and subscriptions[topic].get_publisher_count() > 0
+            for topic in self._expected
+        )
+        if not matched:
+            self._ready_since = None
+            return
+        now = time.monotonic()
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self._ready_delay:
+            return
+        self._ready = True
+        topics = sorted(subscriptions)
+        if self._ready_file:
+            path = Path(self._ready_file)
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_text(json.dumps({"topics": topics}))
+            tmp.replace(path)
+        self.get_logger().info(f"recording {len(topics)} topics: {' '.join(topics)}")
+
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    # shutdown
+    def stop_discovery(self) -> None:
+        """No new subscriptions from now on (used while draining)."""
+        self._discovery.cancel()
+
+    def close(self) -> None:
+        """Finalise the bag and log what was recorded (called by ``run_node`` at exit)."""
+        if not self.writer.is_open:
+            return
+        try:
+            summary = self.writer.close()
+        except BagError as error:
+            print(f"[{RECORDER_NODE}] error: {error}", file=sys.stderr)
+            return
+        counts = ", ".join(f"{t} {n}" for t, n in summary.topics.items()) or "no topics"
+        print(
+            f"[{RECORDER_NODE}] recorded {summary.message_count} messages,"
+            f" {summary.duration_s:.3f} s, to {summary.path}: {counts}",
+            flush=True,
+        )
+
+
+def spin_recorder(node: RecorderNode, executor: Any, drain_timeout: float = 5.0) -> None:
+    """Spin ``executor`` until SIGINT/SIGTERM, then take what is still queued and return.
+
+    rclpy's own signal handlers would shut the context down at once and drop what is still
+    queued; they are replaced by handlers that only ask this loop to stop.
+    """
+    stop: list[int] = []
+
+    def request_stop(signum: int, _frame: object) -> None:
+        stop.append(signum)
+
+    rclpy.signals.uninstall_signal_handlers()
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    while not stop and node.context.ok():
+        executor.spin_once(timeout_sec=0.1)
+    node.stop_discovery()
+    deadline = time.monotonic() + drain_timeout
+    last_count, quiet_since = node.writer.message_count, time.monotonic()
+    while node.context.ok() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+        count = node.writer.message_count
+        if count != last_count:
+            last_count, quiet_since = count, time.monotonic()
+        elif time.monotonic() - quiet_since >= QUIET_PERIOD:
+            break
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``bag_recorder``."""
+    return run_node(RecorderNode, args, spin=spin_recorder)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

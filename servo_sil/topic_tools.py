@@ -36,7 +36,7 @@ DEFAULT_HZ_WINDOW = 10000
 #: sometimes discovers a participant only at its next periodic announcement, about 3 s later.
 DEFAULT_SPIN_TIME = 4.0
 #: The graph counts as stable when nothing changed for this long.
-SETTLE_TIME = 0.3
+SETTLE_TIME = 1.0
 NODE_NAME_PREFIX = "_servo_sil_topic"
 #: Node name the rmw graph gives an endpoint whose node is not discovered yet.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
@@ -587,13 +587,21 @@ class GraphSession:
             if snapshot != previous:
                 previous, stable_since = snapshot, now
             if topic is None:
-                ready = bool(snapshot[1])
+                # A listing waits the whole spin time: on a busy graph the endpoints of a
+                # participant can trickle in for seconds, and a listing should show them all.
+                ready = False
             else:
-                ready = bool(snapshot[0]) and all(e[2] != UNKNOWN_NODE for e in snapshot[2])
+                # A topic is ready once a publisher of it is seen with every endpoint's node;
+                # a topic nobody publishes waits the whole spin time.
+                ready = (
+                    bool(snapshot[0])
+                    and any(e[0] == "PUBLISHER" for e in snapshot[2])
+                    and all(e[2] != UNKNOWN_NODE for e in snapshot[2])
+                )
             if ready and now - stable_since >= SETTLE_TIME:
                 return True
             if now >= deadline:
-                return False
+                return topic is None and bool(snapshot[1])
             time.sleep(min(0.05, max(deadline - now, 0.0)))
 
     def topic_types(self, topic: str) -> list[str]:

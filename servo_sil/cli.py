@@ -15,7 +15,7 @@ from servo_sil.errors import SilError
 from servo_sim.parameters import ParameterError
 
 COMMANDS: dict[str, str] = {
-    "demo": "the main job: SIL runs of both controllers on both parameter sets, recorded and plotted",
+    "demo": "the main job: SIL runs of every controller on both parameter sets, recorded, plotted",
     "simulate": "offline closed-loop run of the pure core (--paper: the paper comparison)",
     "run": "start the SIL node graph (simulator, reference, controllers, recorder)",
     "replay": "republish a recorded bag with its original timing",

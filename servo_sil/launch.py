@@ -251,8 +251,9 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
 
 def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path) -> Path:
     """One parameter file with the run's per-node settings (after the config files)."""
+    graph = {"state_queue_depth": 1} if run.clock_mode == "realtime" else {}
     sections: dict[str, Any] = {
-        "/**": {"ros__parameters": {**run.simulation_overrides(), **run.overrides}},
+        "/**": {"ros__parameters": {**run.simulation_overrides(), **graph, **run.overrides}},
         f"/{interfaces.SIMULATOR_NODE}": {
             "ros__parameters": {
                 "clock_mode": run.clock_mode,
@@ -281,7 +282,10 @@ def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path)
 
 def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     """Command line of every node process of the run, in start order."""
-    common = ["--params-file", str(parameter_file("simulation"))]
+    common = [
+        "--params-file", str(parameter_file("simulation")),
+        "--params-file", str(parameter_file("graph")),
+    ]  # fmt: skip
     last = ["--params-file", str(launch_params)]
     sim_time = ["-p", "use_sim_time:=true"]
     commands: dict[str, list[str]] = {}

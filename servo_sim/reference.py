@@ -1,8 +1,9 @@
 """Reference trajectory of Eq. (5) (Xie, 2007).
 
-The paper prints the acceleration as ``10 pi cos(10 pi t) sin(2 pi t) - 2 pi sin(10 pi t) cos(2 pi t)``;
-the derivative of its velocity ``sin(10 pi t) sin(2 pi t)`` has a plus sign there. The functions below
-are exact derivatives of one another (``test/servo_sim/test_reference.py`` checks it numerically).
+The paper prints the acceleration as
+``10 pi cos(10 pi t) sin(2 pi t) - 2 pi sin(10 pi t) cos(2 pi t)``; the derivative of its velocity
+``sin(10 pi t) sin(2 pi t)`` has a plus sign there. The functions below are exact derivatives of
+one another (``test/servo_sim/test_reference.py`` checks it numerically).
 """
 
 from __future__ import annotations

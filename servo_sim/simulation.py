@@ -1,4 +1,4 @@
-"""Offline closed loop: the sampled controller and the RK4 plant, exactly as the node graph runs them."""
+"""Offline closed loop: the sampled controller and the RK4 plant, exactly as the graph runs them."""
 
 from __future__ import annotations
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -25,9 +26,11 @@ from servo_sil.ros.messages import (
     internals_msg,
     reference_from_msg,
     stamp_ns_of,
+    state_qos,
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
+    NodeStartupError,
     ParameterGuard,
     declare_parameter_set,
     declare_spec,
@@ -57,6 +60,12 @@ class ControllerNode(Node):
             ", ".join(f"config/{f}.yaml" for f in kind.parameter_files),
         )
         self.name = name
+        depth = self.declare_parameter(
+            "state_queue_depth", load_parameters("graph")["state_queue_depth"],
+            ParameterDescriptor(description="states queued (1: newest only)", read_only=True),
+        ).value  # fmt: skip
+        if depth < 1:
+            raise NodeStartupError(f"state_queue_depth must be >= 1, got {depth}")
         self.law = kind.factory(params, control_period)
         self.clock = SampleClock(control_period)
         self.references: dict[int, ReferenceSample] = {}
@@ -72,7 +81,7 @@ class ControllerNode(Node):
             JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS
         )
         self.create_subscription(
-            JointState, interfaces.JOINT_STATE_TOPIC, self._on_state, STREAM_QOS
+            JointState, interfaces.JOINT_STATE_TOPIC, self._on_state, state_qos(depth)
         )
         self.get_logger().info(f"{kind.title} ready: {params}")
 

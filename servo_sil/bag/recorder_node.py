@@ -301,6 +301,10 @@ class RecorderNode(Node):
                 self.get_logger().warning(f"not recording {topic}: {error}")
         if not self._ready:
             self._check_ready()
+        if self._topics and self._ready and set(self._topics) <= set(self._subscriptions_by_topic):
+            # An explicit list is complete: stop polling the graph (it cost about 9 % of the
+            # recorder's CPU at 10 Hz for the whole run).
+            self._discovery.cancel()
 
     def _subscribe(self, topic: str, msgtype: str, offers: list[TopicEndpointInfo]) -> None:
         topic_id = self.writer.add_topic(

@@ -21,7 +21,7 @@ DEMO_NAME = "demo"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``demo``."""
     parser.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                        default=list(CONTROLLERS), help="controllers to run (default: all)")  # fmt: skip
+                        default=list(CONTROLLERS), help="controllers (default: all)")  # fmt: skip
     parser.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
     parser.add_argument("--duration", type=float, help="simulated time per run, s (config: 2 s)")
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")

@@ -26,6 +26,20 @@ STREAM_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+
+def state_qos(depth: int) -> QoSProfile:
+    """What a controller takes from /joint_states: reliable, keep-last ``depth``. Depth 1 in real
+    time, so that a controller that fell behind answers the newest state instead of working
+    through a backlog of stale ones; deep otherwise (a replayed bag must not lose a sample)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
 #: The reference is published ahead of time and kept for late joiners (a restarted controller).
 REFERENCE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

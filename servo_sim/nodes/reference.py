@@ -3,9 +3,9 @@
 The reference is a pure function of time, so it is published ``lookahead`` samples ahead of
 ``/clock`` (transient-local, so a controller that starts late or restarts gets the samples it
 needs) and never sits on the critical path of a step. Each message is a JointTrajectory of
-``chunk`` points (position, velocity, acceleration; default 1 point), stamped with the time of its
-first sample, each point at its offset; with ``chunk`` > 1 the node and its subscribers wake up
-``chunk`` times less often.
+``chunk`` points (position, velocity, acceleration; ``config/graph.yaml``), stamped with the time
+of its first sample, each point at its offset; with ``chunk`` > 1 the node and its subscribers
+wake up ``chunk`` times less often.
 """
 
 from __future__ import annotations
@@ -45,8 +45,9 @@ class ReferenceNode(Node):
         self.control_period = declare_spec(
             self, guard, period_spec, load_parameters("simulation")["control_period"]
         )
+        graph = load_parameters("graph")
         self.lookahead: int = self.declare_parameter(
-            "lookahead", 50,
+            "lookahead", graph["lookahead"],
             ParameterDescriptor(description="samples published ahead of /clock", read_only=True),
         ).value  # fmt: skip
         if self.lookahead < 1 or self.lookahead > REFERENCE_QOS.depth // 2:
@@ -55,7 +56,7 @@ class ReferenceNode(Node):
                 f" got {self.lookahead}"
             )
         self.chunk: int = self.declare_parameter(
-            "chunk", 1,
+            "chunk", graph["chunk"],
             ParameterDescriptor(description="samples per message", read_only=True),
         ).value  # fmt: skip
         if not 1 <= self.chunk <= self.lookahead:

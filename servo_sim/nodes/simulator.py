@@ -102,7 +102,7 @@ class ServoSimulatorNode(Node):
             ParameterDescriptor(description="lockstep: wait for the first command [s]"),
         ).value  # fmt: skip
         self.clock_divider: int = self.declare_parameter(
-            "clock_divider", 1,
+            "clock_divider", load_parameters("graph")["clock_divider"],
             ParameterDescriptor(
                 description="publish /clock every N steps (1: every step)", read_only=True
             ),
@@ -367,6 +367,7 @@ class ServoSimulatorNode(Node):
             f" active controller {self.active_controller}"
         )
         last_effort = 0.0
+        last_applied = (0.0, WATCHDOG_SOURCE)
         trace = np.empty((steps, 4)) if self.trace_file else None
         sources: list[str] = []
         report_every = max(1, steps // 10)
@@ -382,11 +383,14 @@ class ServoSimulatorNode(Node):
                 while (remaining := deadline - time.perf_counter()) > 0.0:
                     executor.spin_once(timeout_sec=remaining)
                 self.lateness.append(time.perf_counter() - deadline)
-            # The state first: it is on the critical path, /clock is not.
+            # The state first: it is on the critical path; /clock and the applied torque of the
+            # previous step are published while the controllers compute.
             self.published_at[k] = time.perf_counter()
             self.state_pub.publish(
                 joint_state_msg(stamp, state.position, state.velocity, last_effort)
             )
+            if k > 0:
+                self.applied_pub.publish(effort_msg(stamp - self.clock.period_ns, *last_applied))
             if k % self.clock_divider == 0:
                 self.clock_pub.publish(clock_msg(stamp))
             if realtime:
@@ -409,13 +413,13 @@ class ServoSimulatorNode(Node):
                 ):
                     executor.spin_once(timeout_sec=remaining)
             torque, source = self._torque_for(k)
-            self.applied_pub.publish(effort_msg(stamp, torque, source))
             if trace is not None:
                 trace[k] = (sample_time(k, period), state.position, state.velocity, torque)
                 sources.append(source)
             state = advance(sample_time(k, period), state, torque, settings.substep, substeps,
                             self.plant)  # fmt: skip
             last_effort = torque
+            last_applied = (torque, source)
             if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
@@ -423,10 +427,11 @@ class ServoSimulatorNode(Node):
         wall = time.perf_counter() - wall_start
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
-        self.clock_pub.publish(clock_msg(final_stamp))
         self.state_pub.publish(
             joint_state_msg(final_stamp, state.position, state.velocity, last_effort)
         )
+        self.clock_pub.publish(clock_msg(final_stamp))
+        self.applied_pub.publish(effort_msg(final_stamp - self.clock.period_ns, *last_applied))
         drain = time.perf_counter() + 0.2
         while time.perf_counter() < drain:
             executor.spin_once(timeout_sec=0.02)

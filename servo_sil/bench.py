@@ -1,0 +1,1075 @@
+"""Benchmark measurements of the core and the SIL graph (``servo-sil bench``).
+
+Every ``measure_*`` function runs one part of the benchmark and returns plain data: a dict of
+*figures*, each ``{"label", "unit", "value", "repetitions", "min", "median", "max", "target",
+"meets"}`` (``value`` is the median where a figure is repeated; ``min``/``max`` are None for a
+single measurement; ``target``/``meets`` are None where the project sets no target). The graph
+measurements also return the runs they made (statistics, bag, loss accounting) so that the
+recorder figures can be computed over all of them. :func:`run_benchmark` runs everything in one
+go on one machine and :func:`markdown_report` formats the result.
+
+What is measured and how:
+
+- offline core: :func:`servo_sim.simulation.simulate` at Ts = h = 1e-5 s for 2 s (one scalar run,
+  controller included) and :func:`servo_sim.plant.advance` alone over the same number of RK4
+  sub-steps;
+- sweep: :func:`servo_sim.sweep.run_sweep` of every registered controller over N plants x 2 s at
+  Ts = 1 ms (the elapsed time of each controller's vectorised run, and the whole call);
+- lockstep: real-time factor (simulated s / wall s of the stepping loop) of the graph with
+  recording on and off, with every node on rclpy's ``SingleThreadedExecutor``
+  (``SERVO_SIL_EXECUTOR=single``) next to the default events executor, and with the graph's
+  lighter options (:data:`LEAN_OVERRIDES`); repetitions interleaved;
+- real time: samples published (the simulator's count) and in the bag (distinct stamps) vs
+  ``duration / Ts``, publish lateness against the absolute schedule, share of commands applied
+  before the next tick, command latency; idle and with every core loaded by CPU-bound processes
+  started and stopped here;
+- recorder: bag messages / wall s of the lockstep runs; messages lost = published (counted by
+  every node) - recorded, per topic, over every recorded run;
+- replay: the player's publish time minus the bag schedule, and the same stream as received by a
+  recorder subscribed to every topic;
+- startup: ``python -m servo_sil run`` as a subprocess, from its start to the simulator's first
+  step (``first_step_wall_time`` of its statistics) and to its exit with status 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from servo_sil.errors import SilError
+from servo_sil.progress import format_value, markdown_table
+from servo_sil.stats import summarize
+
+Say = Callable[[str], None]
+
+#: Section order of the report.
+SECTIONS: tuple[str, ...] = (
+    "core",
+    "sweep",
+    "lockstep",
+    "realtime idle",
+    "realtime loaded",
+    "recorder",
+    "replay",
+    "startup",
+)
+
+LOCKSTEP_TARGET = 5.0
+SAMPLES_TARGET = 100.0
+ON_TIME_TARGET = 99.0
+SWEEP_TARGET_S = 10.0
+CORE_TARGET_S = 5.0
+
+
+class BenchError(SilError):
+    """A benchmark step failed; the message says which and where its logs are."""
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """What to measure and how long (the ``servo-sil bench`` options).
+
+    Parameters
+    ----------
+    quick : bool
+        Short runs for a smoke test: fewer plants, shorter graph runs, one repetition.
+    repeat : int, optional
+        Repetitions of the repeated figures (core, lockstep, startup); 3, or 1 with ``quick``.
+    work_dir : Path
+        Where the runs, bags and logs go.
+    controller : str
+        Controller of the graph runs.
+    overrides : dict
+        Parameter overrides of every graph run (``servo-sil run --set``).
+    """
+
+    quick: bool = False
+    repeat: int | None = None
+    work_dir: Path = field(default_factory=lambda: Path("bench"))
+    controller: str = "asmc"
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def repetitions(self) -> int:
+        return self.repeat if self.repeat is not None else (1 if self.quick else 3)
+
+    @property
+    def core_duration(self) -> float:
+        return 2.0
+
+    @property
+    def core_step(self) -> float:
+        return 1e-5
+
+    @property
+    def sweep_samples(self) -> int:
+        return 100 if self.quick else 1000
+
+    @property
+    def sweep_duration(self) -> float:
+        return 2.0
+
+    @property
+    def lockstep_duration(self) -> float:
+        return 0.5 if self.quick else 2.0
+
+    @property
+    def realtime_duration(self) -> float:
+        return 2.0 if self.quick else 10.0
+
+    @property
+    def startup_duration(self) -> float:
+        return 0.5
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "quick": self.quick,
+            "repetitions": self.repetitions,
+            "controller": self.controller,
+            "overrides": dict(self.overrides),
+            "lean_overrides": dict(LEAN_OVERRIDES),
+            "core": {"duration_s": self.core_duration, "step_s": self.core_step},
+            "sweep": {"plants": self.sweep_samples, "duration_s": self.sweep_duration},
+            "lockstep_duration_s": self.lockstep_duration,
+            "realtime_duration_s": self.realtime_duration,
+            "startup_duration_s": self.startup_duration,
+            "work_dir": str(self.work_dir),
+        }
+
+
+# -- figures --------------------------------------------------------------------------------------
+def figure(
+    label: str,
+    unit: str,
+    values: Sequence[float | int | None],
+    target: str | None = None,
+    meets: Callable[[float], bool] | None = None,
+) -> dict[str, Any]:
+    """One figure of the report from its measured values (median of repeated ones).
+
+    Parameters
+    ----------
+    label, unit : str
+        What it is and its unit, as printed.
+    values : sequence of float
+        One value per repetition (None values are dropped; no value gives ``value`` None).
+    target : str, optional
+        The project's target, as text (e.g. ``">= 5"``).
+    meets : callable, optional
+        ``meets(value) -> bool`` checks the target.
+    """
+    data = [v for v in values if v is not None]
+    value: float | int | None = None
+    low = high = None
+    if data:
+        value = data[0] if len(data) == 1 else float(np.median(np.asarray(data, dtype=float)))
+        if len(data) > 1:
+            low, high = min(data), max(data)
+    return {
+        "label": label,
+        "unit": unit,
+        "value": value,
+        "repetitions": len(data),
+        "min": low,
+        "median": value if len(data) > 1 else None,
+        "max": high,
+        "target": target,
+        "meets": None if meets is None or value is None else bool(meets(value)),
+    }
+
+
+def _ms(summary: Mapping[str, Any] | None, key: str) -> float | None:
+    return None if not summary or summary.get(key) is None else 1e3 * float(summary[key])
+
+
+# -- machine ----------------------------------------------------------------------------------
+def _version(*distributions: str) -> str | None:
+    for name in distributions:
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return None
+
+
+def cpu_model() -> str:
+    """The CPU model name of /proc/cpuinfo (else ``platform.processor()``)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _load_average() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def machine_info() -> dict[str, Any]:
+    """Cores, CPU, OS, Python, rclpy, numpy, RMW, git revision, load average, date."""
+    from servo_sil.launch import git_revision
+
+    return {
+        "cores": os.cpu_count(),
+        "cpu": cpu_model(),
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "rclpy": _version("ros-jazzy-rclpy", "ros-rclpy"),
+        "numpy": np.__version__,
+        "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+        "git_revision": git_revision(),
+        "load_average_at_start": _load_average(),
+        "date": datetime.now().isoformat(timespec="seconds"),
+    }
+
+
+# -- offline core -----------------------------------------------------------------------------
+def measure_core(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """Closed-loop scalar run at Ts = h (1e-5 s, 2 s) and the plant's RK4 alone, repeated."""
+    from servo_control.registry import make_controller
+    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.plant import advance
+    from servo_sim.simulation import initial_state, sample_count, simulate
+
+    step = options.core_step
+    duration = options.core_duration
+    settings = load_simulation({"control_period": step, "substep": step, "duration": duration})
+    plant = load_plant("nominal")
+    substeps = sample_count(duration, step)
+    walls: list[float] = []
+    plant_walls: list[float] = []
+    for i in range(options.repetitions):
+        controller = make_controller(options.controller, step)
+        start = time.perf_counter()
+        simulate(controller, plant, settings)
+        walls.append(time.perf_counter() - start)
+        state = initial_state(settings)
+        per_call = 1000
+        calls = substeps // per_call
+        start = time.perf_counter()
+        for k in range(calls):
+            state = advance(k * per_call * step, state, 1.0, step, per_call, plant)
+        plant_walls.append((time.perf_counter() - start) * substeps / (calls * per_call))
+        say(
+            f"  core {i + 1}/{options.repetitions}: simulate {duration:g} s at h = {step:g} s in"
+            f" {walls[-1]:.2f} s; plant alone {substeps / plant_walls[-1]:,.0f} substeps/s"
+        )
+    return {
+        "core.closed_loop_wall_s": figure(
+            f"simulate {options.controller}, {duration:g} s at Ts = h = {step:g} s: wall time",
+            "s",
+            walls,
+            f"<= {CORE_TARGET_S:g} (a few s)",
+            lambda v: v <= CORE_TARGET_S,
+        ),
+        "core.closed_loop_substeps_per_s": figure(
+            "closed loop (plant + controller) RK4 sub-steps per second",
+            "substeps/s",
+            [substeps / w for w in walls],
+        ),
+        "core.plant_substeps_per_s": figure(
+            "plant alone (servo_sim.plant.advance) RK4 sub-steps per second",
+            "substeps/s",
+            [substeps / w for w in plant_walls],
+        ),
+    }
+
+
+# -- sweep ----------------------------------------------------------------------------------
+def measure_sweep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """Wall time of the vectorised sweep of every registered controller."""
+    from servo_control.registry import CONTROLLERS
+    from servo_sim.sweep import run_sweep
+
+    controllers = list(CONTROLLERS)
+    n = options.sweep_samples
+    start = time.perf_counter()
+    result = run_sweep(controllers, samples=n, duration=options.sweep_duration)
+    total = time.perf_counter() - start
+    figures: dict[str, Any] = {}
+    scale = n / 1000
+    for name, run in result.runs.items():
+        say(f"  sweep {name}: {n} plants x {options.sweep_duration:g} s in {run.elapsed:.2f} s")
+        figures[f"sweep.{name}.wall_s"] = figure(
+            f"run_sweep {name}: {n} plants x {options.sweep_duration:g} s at Ts = 1 ms",
+            "s",
+            [run.elapsed],
+            f"<= {SWEEP_TARGET_S * scale:g} (~10 s per 1,000 plants)",
+            lambda v: v <= SWEEP_TARGET_S * scale,
+        )
+    figures["sweep.total_wall_s"] = figure(
+        f"run_sweep of {len(controllers)} controllers (draw, runs, metrics)", "s", [total]
+    )
+    return figures
+
+
+# -- graph runs -----------------------------------------------------------------------------
+@contextlib.contextmanager
+def environ(values: Mapping[str, str | None]) -> Iterator[None]:
+    """Set (or with None remove) environment variables for the duration of the block."""
+    saved = {name: os.environ.get(name) for name in values}
+    try:
+        for name, value in values.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def published_counts(run_dir: Path) -> dict[str, int]:
+    """Messages published per topic by every node of a run (``published/<node>.<pid>.json``)."""
+    counts: dict[str, int] = {}
+    for path in sorted((run_dir / "published").glob("*.json")):
+        for topic, n in json.loads(path.read_text()).items():
+            counts[topic] = counts.get(topic, 0) + int(n)
+    return counts
+
+
+def bag_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic in a bag."""
+    from servo_sil.bag.reader import BagReader
+
+    with BagReader(bag) as reader:
+        return {name: info.message_count for name, info in reader.topics.items()}
+
+
+def loss_accounting(published: Mapping[str, int], recorded: Mapping[str, int]) -> dict[str, Any]:
+    """Per topic: published, recorded, lost (published - recorded where positive), extra."""
+    topics = sorted(set(published) | set(recorded))
+    per_topic = {
+        t: {"published": published.get(t, 0), "recorded": recorded.get(t, 0)} for t in topics
+    }
+    lost = sum(max(0, v["published"] - v["recorded"]) for v in per_topic.values())
+    extra = sum(max(0, v["recorded"] - v["published"]) for v in per_topic.values())
+    return {
+        "topics": per_topic,
+        "published": sum(published.values()),
+        "recorded": sum(recorded.values()),
+        "lost": lost,
+        "extra": extra,
+    }
+
+
+def sample_stamps(bag: Path, topic: str, period: float, steps: int) -> dict[str, int]:
+    """Distinct samples k in [0, steps) with a message stamped exactly k Ts on ``topic``."""
+    from servo_sil.bag.reader import BagReader
+
+    period_ns = round(period * 1e9)
+    seen: set[int] = set()
+    off_grid = 0
+    with BagReader(bag) as reader:
+        for _topic, _t, msg in reader.decoded([topic]):
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            k, rest = divmod(stamp, period_ns)
+            if rest:
+                off_grid += 1
+            elif k < steps:
+                seen.add(k)
+    return {"samples": len(seen), "off_grid": off_grid}
+
+
+def graph_run(
+    options: BenchOptions,
+    name: str,
+    clock_mode: str,
+    duration: float,
+    record: bool,
+    executor: str = "events",
+    say: Say = print,
+    overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One SIL run through :func:`servo_sil.launch.launch`; its statistics and bag accounting.
+
+    ``overrides`` are added to ``options.overrides`` (parameters of every node).
+
+    Raises :class:`BenchError` naming the run and its log folder when the run fails.
+    """
+    from servo_sil.launch import GraphRun, launch
+    from servo_sil.ros.node_support import EXECUTOR_ENV
+
+    run = GraphRun(
+        controller=options.controller,
+        case="nominal",
+        duration=duration,
+        clock_mode=clock_mode,
+        record=record,
+        name=name,
+        runs_root=options.work_dir / "runs",
+        bags_root=options.work_dir / "bags",
+        overrides={**options.overrides, **(overrides or {})},
+    )
+
+    def quiet(line: str) -> None:
+        if not line.lstrip().startswith("progress"):
+            say("    " + line)
+
+    with environ({EXECUTOR_ENV: executor}):
+        outcome = launch(run, say=quiet)
+    if outcome.status != 0 or outcome.stats is None:
+        details = "; ".join(outcome.failures) or f"status {outcome.status}, no statistics"
+        raise BenchError(f"graph run {name} failed: {details} (logs: {outcome.run_dir / 'logs'})")
+    result: dict[str, Any] = {
+        "name": name,
+        "clock_mode": clock_mode,
+        "duration_s": duration,
+        "record": record,
+        "executor": executor,
+        "overrides": dict(run.overrides),
+        "stats": outcome.stats,
+        "startup_s": outcome.startup_seconds,
+        "total_s": outcome.total_seconds,
+        "run_dir": str(outcome.run_dir),
+        "bag": str(outcome.bag) if outcome.bag else None,
+    }
+    if outcome.bag is not None:
+        result["loss"] = loss_accounting(published_counts(outcome.run_dir), bag_counts(outcome.bag))
+    return result
+
+
+def _settings_text(overrides: Mapping[str, Any]) -> str:
+    return " ".join(f"{k}={v}" for k, v in overrides.items())
+
+
+def _describe(run: Mapping[str, Any]) -> str:
+    s = run["stats"]
+    text = f"real-time factor {s['real_time_factor']:.3g} ({s['wall_seconds']:.2f} s stepping)"
+    if run.get("loss"):
+        text += f", {run['loss']['recorded']} messages recorded, {run['loss']['lost']} lost"
+    return text
+
+
+# -- lockstep -------------------------------------------------------------------------------
+#: Options of the graph that take traffic off the step: /clock every 10 steps, the reference in
+#: messages of 10 samples (``clock_divider`` of the simulator, ``chunk`` of the reference node).
+LEAN_OVERRIDES: dict[str, Any] = {"clock_divider": 10, "chunk": 10}
+
+#: (tag, recording, executor, extra overrides) of the lockstep runs, interleaved per repetition.
+LOCKSTEP_CONFIGS: tuple[tuple[str, bool, str, Mapping[str, Any]], ...] = (
+    ("events_rec", True, "events", {}),
+    ("events_norec", False, "events", {}),
+    ("single_rec", True, "single", {}),
+    ("events_rec_lean", True, "events", LEAN_OVERRIDES),
+)
+
+
+def measure_lockstep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """Real-time factor with recording on/off, with the single-threaded executor, and lean.
+
+    The configurations are interleaved in each repetition so that a slow spell of a shared
+    machine hits them alike; the executor ratio is taken per repetition.
+    """
+    duration = options.lockstep_duration
+    runs: list[dict[str, Any]] = []
+    rtf: dict[str, list[float]] = {tag: [] for tag, *_ in LOCKSTEP_CONFIGS}
+    n = options.repetitions
+    for i in range(n):
+        for tag, record, executor, extra in LOCKSTEP_CONFIGS:
+            recording = "on" if record else "off"
+            lean = f", {_settings_text(extra)}" if extra else ""
+            say(f"  lockstep {i + 1}/{n}: {executor} executor, recording {recording}{lean}")
+            run = graph_run(
+                options, f"lockstep_{tag}_{i + 1}", "lockstep", duration, record, executor, say,
+                extra,
+            )  # fmt: skip
+            say(f"    {_describe(run)}")
+            runs.append(run)
+            rtf[tag].append(float(run["stats"]["real_time_factor"]))
+    ratios = [s / e for s, e in zip(rtf["single_rec"], rtf["events_rec"], strict=True)]
+    watchdog = sum(int(r["stats"].get("watchdog_steps", 0)) for r in runs)
+    missing = sum(int(r["stats"].get("commands_missing", 0)) for r in runs)
+    what = f"lockstep {duration:g} s"
+    figures = {
+        "lockstep.rtf_recording": figure(
+            f"{what}, recording on: real-time factor",
+            "x",
+            rtf["events_rec"],
+            f">= {LOCKSTEP_TARGET:g}",
+            lambda v: v >= LOCKSTEP_TARGET,
+        ),
+        "lockstep.rtf_no_recording": figure(
+            f"{what}, recording off: real-time factor", "x", rtf["events_norec"]
+        ),
+        "lockstep.rtf_single_recording": figure(
+            f"{what}, recording on, SingleThreadedExecutor: real-time factor",
+            "x",
+            rtf["single_rec"],
+        ),
+        "lockstep.rtf_recording_lean": figure(
+            f"{what}, recording on, {_settings_text(LEAN_OVERRIDES)}: real-time factor",
+            "x",
+            rtf["events_rec_lean"],
+            f">= {LOCKSTEP_TARGET:g}",
+            lambda v: v >= LOCKSTEP_TARGET,
+        ),
+        "lockstep.single_over_events": figure(
+            "SingleThreadedExecutor / EventsExecutor real-time factor (same repetition)",
+            "x",
+            ratios,
+        ),
+        "lockstep.watchdog_steps": figure(
+            "lockstep steps without a command in time (all runs)",
+            "steps",
+            [watchdog],
+            "0",
+            lambda v: v == 0,
+        ),
+        "lockstep.commands_missing": figure(
+            "lockstep commands missing (all runs)", "commands", [missing], "0", lambda v: v == 0
+        ),
+    }
+    return {"figures": figures, "runs": runs}
+
+
+# -- real time ------------------------------------------------------------------------------
+@contextlib.contextmanager
+def cpu_load(processes: int, limit_s: float) -> Iterator[list[int]]:
+    """``processes`` CPU-bound busy loops (under ``timeout``), stopped by PID at the end."""
+    command = [
+        "timeout",
+        "-k",
+        "5",
+        f"{limit_s:.0f}",
+        sys.executable,
+        "-S",
+        "-c",
+        "while True: pass",
+    ]
+    started: list[subprocess.Popen[bytes]] = []
+    try:
+        for _ in range(processes):
+            started.append(
+                subprocess.Popen(
+                    command,
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        yield [p.pid for p in started]
+    finally:
+        for proc in started:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in started:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+def realtime_figures(run: Mapping[str, Any], load: str) -> dict[str, Any]:
+    """Figures of one real-time run (``load`` is ``idle`` or ``loaded``)."""
+    from servo_sil.interfaces import JOINT_STATE_TOPIC
+    from servo_sim.simulation import sample_count
+
+    s = run["stats"]
+    steps = int(s["steps"])
+    settings = json.loads((Path(run["run_dir"]) / "settings.json").read_text())
+    period = float(settings["control_period"])
+    expected = sample_count(float(settings["duration"]), period)
+    # The simulator's own count, checked against what its publisher counted (which also holds
+    # the final state published after the last step).
+    published = int(s["samples_published"])
+    counted = published_counts(Path(run["run_dir"])).get(JOINT_STATE_TOPIC)
+    if counted is not None:
+        published = min(published, counted)
+    recorded = None
+    if run.get("bag"):
+        recorded = sample_stamps(Path(run["bag"]), JOINT_STATE_TOPIC, period, expected)["samples"]
+    lost = run["loss"]["lost"] if run.get("loss") else None
+    on_time = int(s["commands_on_time"])
+    lateness = s.get("publish_lateness_s")
+    latency = s.get("command_latency_s")
+    key = f"realtime.{load}"
+    what = f"real time {float(s['simulated_seconds']):g} s, {load}"
+    return {
+        f"{key}.samples_published": figure(
+            f"{what}: samples published on /joint_states", "samples", [published]
+        ),
+        f"{key}.samples_expected": figure(
+            f"{what}: samples expected (duration / Ts)", "samples", [expected]
+        ),
+        f"{key}.samples_recorded": figure(
+            f"{what}: samples in the bag (distinct stamps k Ts)",
+            "samples",
+            [recorded],
+            f"{expected}",
+            lambda v: v == expected,
+        ),
+        f"{key}.messages_lost": figure(
+            f"{what}: messages lost by the recording (every topic)",
+            "msg",
+            [lost],
+            "0",
+            lambda v: v == 0,
+        ),
+        f"{key}.samples_share": figure(
+            f"{what}: samples published / expected",
+            "%",
+            [100.0 * published / expected],
+            f"{SAMPLES_TARGET:g}",
+            lambda v: v >= SAMPLES_TARGET,
+        ),
+        f"{key}.publish_lateness_p50": figure(
+            f"{what}: publish lateness p50", "ms", [_ms(lateness, "p50")]
+        ),
+        f"{key}.publish_lateness_p99": figure(
+            f"{what}: publish lateness p99", "ms", [_ms(lateness, "p99")]
+        ),
+        f"{key}.publish_lateness_max": figure(
+            f"{what}: publish lateness max", "ms", [_ms(lateness, "max")]
+        ),
+        f"{key}.commands_on_time_share": figure(
+            f"{what}: commands applied before the next tick",
+            "%",
+            [100.0 * on_time / steps],
+            f">= {ON_TIME_TARGET:g}",
+            lambda v: v >= ON_TIME_TARGET,
+        ),
+        f"{key}.commands_late": figure(
+            f"{what}: commands late", "commands", [int(s["commands_late"])]
+        ),
+        f"{key}.commands_missing": figure(
+            f"{what}: commands missing", "commands", [int(s["commands_missing"])]
+        ),
+        f"{key}.command_latency_p50": figure(
+            f"{what}: command latency p50", "ms", [_ms(latency, "p50")]
+        ),
+        f"{key}.command_latency_p99": figure(
+            f"{what}: command latency p99", "ms", [_ms(latency, "p99")]
+        ),
+        f"{key}.command_latency_max": figure(
+            f"{what}: command latency max", "ms", [_ms(latency, "max")]
+        ),
+    }
+
+
+def measure_realtime(options: BenchOptions, loaded: bool, say: Say = print) -> dict[str, Any]:
+    """One recorded real-time run, idle or with every core busy with a CPU-bound process."""
+    load = "loaded" if loaded else "idle"
+    duration = options.realtime_duration
+    cores = os.cpu_count() or 1
+    with contextlib.ExitStack() as stack:
+        if loaded:
+            pids = stack.enter_context(cpu_load(cores, limit_s=duration * 30 + 120))
+            say(
+                f"  real time {duration:g} s, {cores} CPU-bound processes running (pids"
+                f" {', '.join(map(str, pids))})"
+            )
+        else:
+            say(f"  real time {duration:g} s, idle")
+        run = graph_run(options, f"realtime_{load}", "realtime", duration, True, "events", say)
+    s = run["stats"]
+    say(
+        f"    {s['commands_on_time']}/{s['steps']} commands on time, latency p99"
+        f" {format_value(_ms(s.get('command_latency_s'), 'p99'))} ms, lateness max"
+        f" {format_value(_ms(s.get('publish_lateness_s'), 'max'))} ms"
+    )
+    return {"figures": realtime_figures(run, load), "runs": [run]}
+
+
+# -- recorder -------------------------------------------------------------------------------
+def recorder_figures(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Sustained recording rate (lockstep runs) and messages lost over every recorded run."""
+    recorded = [r for r in runs if r.get("loss")]
+    lockstep = [r for r in recorded if r["clock_mode"] == "lockstep" and r["executor"] == "events"]
+    rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in lockstep]
+    realtime = [r for r in recorded if r["clock_mode"] == "realtime"]
+    rt_rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in realtime]
+    return {
+        "recorder.messages_per_s_lockstep": figure(
+            "recorder, every graph topic, lockstep runs: bag messages / wall s", "msg/s", rates
+        ),
+        "recorder.messages_per_s_realtime": figure(
+            "recorder, every graph topic, real-time runs: bag messages / wall s",
+            "msg/s",
+            rt_rates,
+        ),
+        "recorder.messages_recorded": figure(
+            f"messages recorded ({len(recorded)} recorded runs)",
+            "msg",
+            [sum(r["loss"]["recorded"] for r in recorded)],
+        ),
+        "recorder.messages_lost": figure(
+            f"messages lost: published - recorded, per topic ({len(recorded)} runs)",
+            "msg",
+            [sum(r["loss"]["lost"] for r in recorded)],
+            "0",
+            lambda v: v == 0,
+        ),
+    }
+
+
+# -- replay ---------------------------------------------------------------------------------
+def received_errors(original: Path, replayed: Path) -> dict[str, Any]:
+    """Timing error of a recorded replay (at rate 1) against the original bag, per message (ms).
+
+    Messages are paired per topic in order; ``d_i`` = replayed log time - original log time.
+    Its median is the constant offset (replay start, typical latency); the error of a
+    message is ``d_i - median(d)``. Returns the summary of ``|error|`` and the pairing counts.
+    """
+    from servo_sil.bag.reader import BagReader
+
+    def times(path: Path) -> dict[str, list[int]]:
+        out: dict[str, list[int]] = {}
+        with BagReader(path) as reader:
+            for message in reader.messages():
+                out.setdefault(message.topic, []).append(message.log_time_ns)
+        return out
+
+    a, b = times(original), times(replayed)
+    diffs: list[np.ndarray] = []
+    unpaired = 0
+    for topic, ta in a.items():
+        tb = b.get(topic, [])
+        n = min(len(ta), len(tb))
+        unpaired += abs(len(ta) - len(tb))
+        if n:
+            diffs.append(np.asarray(tb[:n], dtype=np.int64) - np.asarray(ta[:n], dtype=np.int64))
+    if not diffs:
+        return {"summary_ms": None, "unpaired": unpaired}
+    d = np.concatenate(diffs).astype(float) / 1e6
+    return {"summary_ms": summarize(np.abs(d - np.median(d))), "unpaired": unpaired}
+
+
+def measure_replay(options: BenchOptions, bag: Path, say: Say = print) -> dict[str, Any]:
+    """Replay ``bag`` (in this process) to a recorder subscribed to every topic.
+
+    The player reports each message's publish time minus its schedule; the recorder's bag of
+    the replay gives the same stream as a subscriber receives it.
+    """
+    from servo_sil.bag.player_node import PlayOptions, play_bag
+    from servo_sil.bag.reader import BagReader
+    from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
+    from servo_sil.processes import ProcessGroup, fresh_domain_id, ros_environment
+
+    with BagReader(bag) as reader:
+        topics = list(reader.topics)
+        span = reader.duration_ns / 1e9
+    folder = options.work_dir / "replay"
+    folder.mkdir(parents=True, exist_ok=True)
+    output = folder / "replayed_bag"
+    ready = folder / "recorder_ready.json"
+    domain = fresh_domain_id()
+    env = ros_environment(domain, folder / "ros_log")
+    say(f"  replay of {bag.name} ({span:.1f} s, {len(topics)} topics) to a recorder")
+    group = ProcessGroup(env, log_dir=folder / "logs")
+    try:
+        recorder = group.start(
+            "bag_recorder", recorder_command(output, topics=topics, ready_file=ready)
+        )
+        play = PlayOptions(wait_for_subscribers=True, wait_timeout=30.0, delay=0.5)
+        ros_vars = {k: v for k, v in env.items() if k.startswith("ROS_")}
+        messages: list[str] = []
+        with environ(ros_vars):
+            # The recorder subscribes once it sees the player's publishers; the player waits
+            # for a subscriber on every topic, then for the recorder's ready file.
+            report = play_bag(bag, play, say=messages.append)
+        wait_for_recorder(ready, timeout=5.0, process=recorder)
+        if report.interrupted:
+            raise BenchError("replay interrupted")
+        for line in messages:
+            say("    " + line)
+    finally:
+        group.stop_all()
+    if recorder.popen.returncode not in (0, None):
+        raise BenchError(
+            f"the recorder of the replay exited with status {recorder.popen.returncode}"
+            f" (log: {recorder.log_path})"
+        )
+    errors = np.asarray(report.errors_ns, dtype=float) / 1e6
+    played = summarize(errors)
+    accounting = loss_accounting(report.published, bag_counts(output))
+    received = received_errors(bag, output)
+    say(
+        f"    {report.message_count} messages in {report.elapsed_s:.2f} s; publish - schedule"
+        f" p99 {format_value(played['p99'] if played else None)} ms;"
+        f" {accounting['lost']} not received"
+    )
+    rec = received["summary_ms"] or {}
+    return {
+        "replay.messages": figure(
+            f"replay of a {span:.1f} s real-time bag: messages republished",
+            "msg",
+            [report.message_count],
+        ),
+        "replay.timing_error_p50": figure(
+            "replay publish time - bag schedule p50", "ms", [played and played["p50"]]
+        ),
+        "replay.timing_error_p99": figure(
+            "replay publish time - bag schedule p99", "ms", [played and played["p99"]]
+        ),
+        "replay.timing_error_max": figure(
+            "replay publish time - bag schedule max", "ms", [played and played["max"]]
+        ),
+        "replay.received_error_p50": figure(
+            "replay as received by a recorder: |timing error| vs the bag p50",
+            "ms",
+            [rec.get("p50")],
+        ),
+        "replay.received_error_p99": figure(
+            "replay as received by a recorder: |timing error| vs the bag p99",
+            "ms",
+            [rec.get("p99")],
+        ),
+        "replay.messages_lost": figure(
+            "replay: published - received by the recorder",
+            "msg",
+            [accounting["lost"]],
+            "0",
+            lambda v: v == 0,
+        ),
+    }
+
+
+# -- startup --------------------------------------------------------------------------------
+_STARTING = re.compile(r"\[(\d+\.\d+)\] \[[^\]]*servo_simulator[^\]]*\]: starting:")
+
+
+def first_step_time(stats: Mapping[str, Any] | None, log: Path) -> float | None:
+    """Wall-clock time (s since the epoch) of the first simulated step.
+
+    ``first_step_wall_time`` of the simulator's statistics; else the time stamp of its
+    ``starting:`` log line (logged just before step 0).
+    """
+    if stats and stats.get("first_step_wall_time") is not None:
+        return float(stats["first_step_wall_time"])
+    if log.exists():
+        match = _STARTING.search(log.read_text(errors="replace"))
+        if match:
+            return float(match.group(1))
+    return None
+
+
+def measure_startup(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """``python -m servo_sil run`` as a user starts it: to the first step and to a clean exit."""
+    duration = options.startup_duration
+    root = options.work_dir / "startup"
+    env = dict(os.environ)
+    env.update(
+        {
+            "SERVO_SIL_RUNS_ROOT": str(root / "runs"),
+            "SERVO_SIL_BAGS_ROOT": str(root / "bags"),
+            "PYTHONUNBUFFERED": "1",
+        }
+    )
+    env.pop("ROS_DOMAIN_ID", None)
+    to_first: list[float] = []
+    to_exit: list[float] = []
+    shutdown: list[float] = []
+    n = options.repetitions
+    for i in range(n):
+        name = f"startup_{i + 1}"
+        command = [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "run",
+            "--controller",
+            options.controller,
+            "--duration",
+            f"{duration:g}",
+            "--name",
+            name,
+            *(f"--set={k}={v}" for k, v in options.overrides.items()),
+        ]
+        root.mkdir(parents=True, exist_ok=True)
+        output = root / f"{name}.out"
+        with open(output, "wb") as out:
+            wall0 = time.time()
+            mono0 = time.monotonic()
+            proc = subprocess.Popen(
+                command, env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT
+            )
+            try:
+                code = proc.wait(timeout=120 + 30 * duration)
+            except subprocess.TimeoutExpired:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+                raise BenchError(
+                    f"servo-sil run did not finish in time (output: {output})"
+                ) from None
+            elapsed = time.monotonic() - mono0
+        if code != 0:
+            raise BenchError(f"servo-sil run exited with status {code} (output: {output})")
+        run_dir = root / "runs" / name
+        stats_path = run_dir / "simulator_stats.json"
+        stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
+        first = first_step_time(stats, run_dir / "logs" / "servo_simulator.log")
+        if first is None:
+            raise BenchError(f"no first-step time in {stats_path} or the simulator's log")
+        to_first.append(first - wall0)
+        to_exit.append(elapsed)
+        if stats is not None:
+            shutdown.append(elapsed - (first - wall0) - float(stats["wall_seconds"]))
+        say(
+            f"  startup {i + 1}/{n}: first step after {to_first[-1]:.2f} s, exit 0 after"
+            f" {elapsed:.2f} s"
+        )
+    return {
+        "startup.to_first_step_s": figure(
+            "servo-sil run (subprocess start) to the first simulated step", "s", to_first
+        ),
+        "startup.to_clean_exit_s": figure(
+            f"servo-sil run --duration {duration:g} (recorded) to exit status 0", "s", to_exit
+        ),
+        "startup.shutdown_s": figure(
+            "last step to exit (drain, stop in order, bag closed)", "s", shutdown
+        ),
+    }
+
+
+# -- everything -----------------------------------------------------------------------------
+def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """Every measurement, in one go; returns machine, settings, figures and the graph runs."""
+    started = time.monotonic()
+    machine = machine_info()
+    figures: dict[str, Any] = {}
+    runs: list[dict[str, Any]] = []
+    steps: list[tuple[str, Callable[[], dict[str, Any]]]] = [
+        ("offline core", lambda: measure_core(options, say)),
+        ("sweep", lambda: measure_sweep(options, say)),
+        ("lockstep", lambda: measure_lockstep(options, say)),
+        ("real time, idle", lambda: measure_realtime(options, False, say)),
+        ("real time, loaded", lambda: measure_realtime(options, True, say)),
+        ("recorder", lambda: recorder_figures(runs)),
+        ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
+        ("startup", lambda: measure_startup(options, say)),
+    ]
+    for index, (title, step) in enumerate(steps, 1):
+        say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
+        result = step()
+        if "figures" in result:
+            figures.update(result["figures"])
+            runs.extend(result["runs"])
+        else:
+            figures.update(result)
+    return {
+        "machine": machine,
+        "settings": options.to_json(),
+        "command": command_line(options),
+        "elapsed_s": time.monotonic() - started,
+        "load_average_at_end": _load_average(),
+        "figures": figures,
+        "runs": runs,
+    }
+
+
+def command_line(options: BenchOptions) -> str:
+    """The ``servo-sil bench`` command line that gives these options."""
+    words = ["servo-sil bench"]
+    if options.quick:
+        words.append("--quick")
+    if options.repeat is not None:
+        words.append(f"--repeat {options.repeat}")
+    words += [f"--set {k}={v}" for k, v in options.overrides.items()]
+    return " ".join(words)
+
+
+def _replay_bag(runs: Sequence[Mapping[str, Any]]) -> Path:
+    for run in runs:
+        if run["clock_mode"] == "realtime" and run.get("bag") and "idle" in run["name"]:
+            return Path(run["bag"])
+    raise BenchError("no real-time bag to replay")
+
+
+def section_of(key: str) -> str:
+    """Report section of a figure key (``realtime.idle.x`` -> ``realtime idle``)."""
+    head, _, rest = key.partition(".")
+    if head == "realtime":
+        return f"realtime {rest.partition('.')[0]}"
+    return head
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float) and abs(value) >= 1e4:
+        return f"{value:,.0f}"
+    return format_value(value)
+
+
+def figure_rows(figures: Mapping[str, Mapping[str, Any]]) -> list[list[str]]:
+    """Table rows: figure, value, unit, runs, min, median, max, target."""
+    rows = []
+    order = {name: i for i, name in enumerate(SECTIONS)}
+    keyed = sorted(figures.items(), key=lambda kv: order.get(section_of(kv[0]), len(order)))
+    for _key, f in keyed:
+        target = f["target"] or ""
+        if f["meets"] is not None:
+            target = f"{target} ({'met' if f['meets'] else 'MISSED'})"
+        rows.append(
+            [
+                f["label"],
+                _cell(f["value"]),
+                f["unit"],
+                str(f["repetitions"]),
+                _cell(f["min"]),
+                _cell(f["median"]),
+                _cell(f["max"]),
+                target,
+            ]
+        )
+    return rows
+
+
+def markdown_report(result: Mapping[str, Any]) -> str:
+    """The machine, the command and the table of every figure, as Markdown."""
+    m = result["machine"]
+    lines = [
+        f"`{result['command']}` on {m['cores']} cores ({m['cpu']}), {m['os']}; Python"
+        f" {m['python']}, rclpy {m['rclpy']}, numpy {m['numpy']}, {m['rmw']}; git"
+        f" {m['git_revision']}; {m['date']}; {result['elapsed_s']:.0f} s in all; load average"
+        f" (1, 5, 15 min) {m['load_average_at_start']} at start,"
+        f" {result.get('load_average_at_end')} at the end.",
+        "",
+        markdown_table(
+            ("figure", "value", "unit", "runs", "min", "median", "max", "target"),
+            figure_rows(result["figures"]),
+        ),
+    ]
+    missed = [f["label"] for f in result["figures"].values() if f["meets"] is False]
+    if missed:
+        lines += ["", "Missed targets: " + "; ".join(missed) + "."]
+    return "\n".join(lines)
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with non-finite floats as None (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    return value

@@ -1,0 +1,91 @@
+"""``servo-sil bench``: speed and timing of the core and the SIL graph, in one run, as a table.
+
+See :mod:`servo_sil.bench` for what each figure is and how it is measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bench``."""
+    parser.add_argument(
+        "--quick", action="store_true",
+        help="short runs (100 plants, 0.5 s lockstep, 2 s real time, one repetition): a smoke"
+        " test of the benchmark, not figures to quote",
+    )  # fmt: skip
+    parser.add_argument("--json", type=Path, metavar="PATH", help="write every figure as JSON")
+    parser.add_argument("--md", type=Path, metavar="PATH", help="write the Markdown table")
+    parser.add_argument(
+        "--repeat", type=_positive_int, metavar="N",
+        help="repetitions of the core, lockstep and startup figures (default 3, --quick 1)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="PARAM=VALUE",
+        help="parameter override of every graph run, as in servo-sil run --set (e.g. to measure"
+        " the graph with clock_divider=10)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--work-dir", type=Path, metavar="DIR",
+        help="keep the runs, bags and logs here (default: a temporary folder, deleted after a"
+        " successful benchmark)",
+    )  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark, print progress (stderr) and the table (stdout), write the files."""
+    from servo_sil.bench import BenchError, BenchOptions, json_ready, markdown_report, run_benchmark
+    from servo_sil.commands.run import parse_overrides
+
+    overrides = parse_overrides(args.set)
+
+    for path in (args.json, args.md):
+        if path is not None and not path.parent.exists():
+            raise BenchError(f"cannot write {path}: folder {path.parent} does not exist")
+    keep = args.work_dir is not None
+    if keep:
+        if args.work_dir.exists() and any(args.work_dir.iterdir()):
+            raise BenchError(f"--work-dir {args.work_dir} is not empty: give a new or empty folder")
+        args.work_dir.mkdir(parents=True, exist_ok=True)
+        work = args.work_dir
+    else:
+        work = Path(tempfile.mkdtemp(prefix="servo-sil-bench-"))
+    options = BenchOptions(quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides)
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    try:
+        result = run_benchmark(options, say)
+    except BaseException:
+        say(f"benchmark stopped; runs and logs kept in {work}")
+        raise
+    text = markdown_report(result)
+    print(text)
+    if args.json is not None:
+        args.json.write_text(json.dumps(json_ready(result), indent=2) + "\n")
+        say(f"written: {args.json}")
+    if args.md is not None:
+        args.md.write_text(text + "\n")
+        say(f"written: {args.md}")
+    if keep:
+        say(f"runs, bags and logs: {work}")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0

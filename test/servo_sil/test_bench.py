@@ -1,0 +1,208 @@
+"""``servo-sil bench``: every figure present, with its unit, and sane (speeds are not asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from typing import Any
+
+import pytest
+
+from servo_control.registry import CONTROLLERS
+from servo_sil.bench import figure, figure_rows, loss_accounting, markdown_report, section_of
+
+#: Every figure of the benchmark and its unit.
+UNITS: dict[str, str] = {
+    "core.closed_loop_wall_s": "s",
+    "core.closed_loop_substeps_per_s": "substeps/s",
+    "core.plant_substeps_per_s": "substeps/s",
+    **{f"sweep.{name}.wall_s": "s" for name in CONTROLLERS},
+    "sweep.total_wall_s": "s",
+    "lockstep.rtf_recording": "x",
+    "lockstep.rtf_no_recording": "x",
+    "lockstep.rtf_single_recording": "x",
+    "lockstep.rtf_recording_lean": "x",
+    "lockstep.single_over_events": "x",
+    "lockstep.watchdog_steps": "steps",
+    "lockstep.commands_missing": "commands",
+    **{
+        f"realtime.{load}.{name}": unit
+        for load in ("idle", "loaded")
+        for name, unit in {
+            "samples_published": "samples",
+            "samples_expected": "samples",
+            "samples_recorded": "samples",
+            "messages_lost": "msg",
+            "samples_share": "%",
+            "publish_lateness_p50": "ms",
+            "publish_lateness_p99": "ms",
+            "publish_lateness_max": "ms",
+            "commands_on_time_share": "%",
+            "commands_late": "commands",
+            "commands_missing": "commands",
+            "command_latency_p50": "ms",
+            "command_latency_p99": "ms",
+            "command_latency_max": "ms",
+        }.items()
+    },
+    "recorder.messages_per_s_lockstep": "msg/s",
+    "recorder.messages_per_s_realtime": "msg/s",
+    "recorder.messages_recorded": "msg",
+    "recorder.messages_lost": "msg",
+    "replay.messages": "msg",
+    "replay.timing_error_p50": "ms",
+    "replay.timing_error_p99": "ms",
+    "replay.timing_error_max": "ms",
+    "replay.received_error_p50": "ms",
+    "replay.received_error_p99": "ms",
+    "replay.messages_lost": "msg",
+    "startup.to_first_step_s": "s",
+    "startup.to_clean_exit_s": "s",
+    "startup.shutdown_s": "s",
+}
+
+#: Figures that must be strictly positive (speeds, durations, counts of work done).
+POSITIVE = {
+    key
+    for key, unit in UNITS.items()
+    if unit in ("s", "substeps/s", "x", "msg/s")
+    or key.endswith(("samples_published", "samples_expected", "messages_recorded"))
+    or key == "replay.messages"
+}
+
+
+# -- pure helpers -------------------------------------------------------------------------------
+def test_figure_median_and_range() -> None:
+    f = figure("rtf", "x", [3.0, 1.0, 2.0], ">= 5", lambda v: v >= 5)
+    assert (f["value"], f["min"], f["median"], f["max"], f["repetitions"]) == (
+        2.0,
+        1.0,
+        2.0,
+        3.0,
+        3,
+    )
+    assert f["meets"] is False
+    single = figure("lost", "msg", [0], "0", lambda v: v == 0)
+    assert single["value"] == 0 and single["min"] is None and single["meets"] is True
+    empty = figure("none", "ms", [None])
+    assert empty["value"] is None and empty["repetitions"] == 0 and empty["meets"] is None
+
+
+def test_loss_accounting_per_topic() -> None:
+    loss = loss_accounting({"/a": 10, "/b": 5}, {"/a": 8, "/b": 5, "/c": 1})
+    assert loss["lost"] == 2 and loss["extra"] == 1
+    assert loss["topics"]["/a"] == {"published": 10, "recorded": 8}
+
+
+def test_report_orders_sections_and_marks_targets() -> None:
+    figures = {
+        "startup.to_first_step_s": figure("startup", "s", [1.0]),
+        "realtime.idle.samples_share": figure("samples", "%", [100.0], "100", lambda v: v >= 100),
+        "core.closed_loop_wall_s": figure("core", "s", [2.0, 3.0], "<= 5", lambda v: v <= 5),
+    }
+    assert section_of("realtime.loaded.samples_share") == "realtime loaded"
+    rows = figure_rows(figures)
+    assert [r[0] for r in rows] == ["core", "samples", "startup"]
+    assert rows[0][-1] == "<= 5 (met)" and rows[0][3] == "2"
+    machine = dict.fromkeys(
+        ("cores", "cpu", "os", "python", "rclpy", "numpy", "rmw", "git_revision", "date"), "x"
+    )
+    text = markdown_report(
+        {
+            "machine": {**machine, "load_average_at_start": None},
+            "command": "servo-sil bench",
+            "elapsed_s": 1.0,
+            "figures": figures,
+        }
+    )
+    assert "| figure" in text and "servo-sil bench" in text and "Missed" not in text
+
+
+# -- the command ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """``servo-sil bench --quick`` once for the module: its JSON, Markdown and stdout."""
+    folder = tmp_path_factory.mktemp("bench")
+    command = [
+        sys.executable, "-m", "servo_sil", "bench", "--quick",
+        "--json", str(folder / "bench.json"), "--md", str(folder / "bench.md"),
+        "--work-dir", str(folder / "work"),
+    ]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return {
+        "json": json.loads((folder / "bench.json").read_text()),
+        "md": (folder / "bench.md").read_text(),
+        "stdout": done.stdout,
+        "stderr": done.stderr,
+    }
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_every_figure_present_with_its_unit(quick_bench: dict[str, Any]) -> None:
+    figures = quick_bench["json"]["figures"]
+    assert set(UNITS) <= set(figures), f"missing: {sorted(set(UNITS) - set(figures))}"
+    for key, unit in UNITS.items():
+        f = figures[key]
+        assert f["unit"] == unit, key
+        assert f["label"], key
+        assert f["repetitions"] >= 1, key
+        assert isinstance(f["value"], int | float) and math.isfinite(f["value"]), key
+        if f["repetitions"] > 1:
+            assert f["min"] <= f["median"] <= f["max"], key
+        if key in POSITIVE:
+            assert f["value"] > 0, key
+        else:
+            assert f["value"] >= 0, key
+        if unit == "%":
+            assert f["value"] <= 100.0, key
+        if unit in ("msg", "samples", "commands", "steps"):
+            assert f["value"] == int(f["value"]), key
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
+    result = quick_bench["json"]
+    figures = result["figures"]
+    value = {key: f["value"] for key, f in figures.items()}
+    for load in ("idle", "loaded"):
+        # The simulator catches up missed ticks, it never drops one.
+        assert (
+            value[f"realtime.{load}.samples_published"]
+            == value[f"realtime.{load}.samples_expected"]
+        )
+    assert value["realtime.idle.samples_recorded"] == value["realtime.idle.samples_expected"]
+    # Nothing is lost by the recorder in lockstep or idle real time, nor by the replay. (With every
+    # core busy, a starved graph may drop samples: that is a benchmark figure, not asserted.)
+    calm = [
+        r for r in result["runs"] if r.get("loss") and not r["name"].startswith("realtime_loaded")
+    ]
+    assert calm and all(r["loss"]["lost"] == 0 for r in calm), [r["loss"] for r in calm]
+    assert value["realtime.idle.messages_lost"] == 0
+    assert value["replay.messages_lost"] == 0
+    recorded = sum(r["loss"]["recorded"] for r in result["runs"] if r.get("loss"))
+    assert value["recorder.messages_recorded"] == recorded
+    assert value["lockstep.commands_missing"] == 0
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_report_names_the_machine_and_every_figure(quick_bench: dict[str, Any]) -> None:
+    result = quick_bench["json"]
+    machine = result["machine"]
+    assert machine["cores"] >= 1 and machine["python"] and machine["numpy"]
+    assert machine["rclpy"], "rclpy version not found (ros-jazzy-rclpy or ros-rclpy)"
+    assert result["settings"]["quick"] is True
+    assert result["settings"]["repetitions"] == 1
+    md = quick_bench["md"]
+    assert md.strip() in quick_bench["stdout"]
+    for f in result["figures"].values():
+        assert f["label"] in md
+    assert "rclpy " + machine["rclpy"] in md

@@ -33,7 +33,7 @@ def load_band_width() -> float:
 
 
 def time_after_which(t: np.ndarray, condition: np.ndarray) -> float | None:
-    """Earliest sample time from which ``condition`` holds at every sample; None if it ends false."""
+    """Earliest sample time from which ``condition`` holds to the end; None if it ends false."""
     if len(t) == 0 or not condition[-1]:
         return None
     failing = np.flatnonzero(~condition)

@@ -18,7 +18,8 @@ What is measured and how:
 - lockstep: real-time factor (simulated s / wall s of the stepping loop) of the graph with
   recording on and off, with every node on rclpy's ``SingleThreadedExecutor``
   (``SERVO_SIL_EXECUTOR=single``) next to the default events executor, and with the graph's
-  lighter options (:data:`LEAN_OVERRIDES`); repetitions interleaved;
+  per-step traffic of the paper-literal stream (:data:`DENSE_OVERRIDES`: /clock every step and a
+  one-point reference per sample, instead of config/graph.yaml); repetitions interleaved;
 - real time: samples published (the simulator's count) and in the bag (distinct stamps) vs
   ``duration / Ts``, publish lateness against the absolute schedule, share of commands applied
   before the next tick, command latency; idle and with every core loaded by CPU-bound processes
@@ -52,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from servo_sil.errors import SilError
+from servo_sil.launch import published_counts
 from servo_sil.progress import format_value, markdown_table
 from servo_sil.stats import summarize
 
@@ -61,6 +63,7 @@ Say = Callable[[str], None]
 SECTIONS: tuple[str, ...] = (
     "core",
     "sweep",
+    "round_trip",
     "lockstep",
     "realtime idle",
     "realtime loaded",
@@ -142,7 +145,7 @@ class BenchOptions:
             "repetitions": self.repetitions,
             "controller": self.controller,
             "overrides": dict(self.overrides),
-            "lean_overrides": dict(LEAN_OVERRIDES),
+            "dense_overrides": dict(DENSE_OVERRIDES),
             "core": {"duration_s": self.core_duration, "step_s": self.core_step},
             "sweep": {"plants": self.sweep_samples, "duration_s": self.sweep_duration},
             "lockstep_duration_s": self.lockstep_duration,
@@ -323,6 +326,36 @@ def measure_sweep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     return figures
 
 
+def measure_round_trip(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """The bare rclpy round trip (two processes, graph QoS and executor): the floor of a step."""
+    from servo_sil.processes import ProcessGroup, node_command, ros_environment
+
+    count = 500 if options.quick else 3000
+    env = ros_environment(log_dir=options.work_dir / "pingpong" / "ros_log")
+    with ProcessGroup(env, log_dir=options.work_dir / "pingpong") as group:
+        group.start("bench_echo", [*node_command("servo_sil.pingpong", ()), "echo"])
+        done = subprocess.run(
+            [sys.executable, "-m", "servo_sil.pingpong", "ping", "--count", str(count)],
+            env=env, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    if done.returncode != 0:
+        raise BenchError(f"round-trip measurement failed: {done.stderr.strip()[-400:]}")
+    times = json.loads(done.stdout)
+    stats = summarize(times) or {}
+    say(f"  round trip: p50 {1e6 * stats['p50']:.0f} us, p99 {1e6 * stats['p99']:.0f} us")
+    return {
+        "round_trip.p50_us": figure(
+            "rclpy round trip (JointState out and back), p50", "us", [1e6 * stats["p50"]]
+        ),
+        "round_trip.p99_us": figure("rclpy round trip, p99", "us", [1e6 * stats["p99"]]),
+        "round_trip.rtf_ceiling": figure(
+            "lockstep ceiling: 1 ms / round-trip p50 (nothing else in the step)",
+            "x",
+            [1e-3 / stats["p50"]],
+        ),
+    }
+
+
 # -- graph runs -----------------------------------------------------------------------------
 @contextlib.contextmanager
 def environ(values: Mapping[str, str | None]) -> Iterator[None]:
@@ -341,15 +374,6 @@ def environ(values: Mapping[str, str | None]) -> Iterator[None]:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
-
-
-def published_counts(run_dir: Path) -> dict[str, int]:
-    """Messages published per topic by every node of a run (``published/<node>.<pid>.json``)."""
-    counts: dict[str, int] = {}
-    for path in sorted((run_dir / "published").glob("*.json")):
-        for topic, n in json.loads(path.read_text()).items():
-            counts[topic] = counts.get(topic, 0) + int(n)
-    return counts
 
 
 def bag_counts(bag: Path) -> dict[str, int]:
@@ -466,21 +490,21 @@ def _describe(run: Mapping[str, Any]) -> str:
 
 
 # -- lockstep -------------------------------------------------------------------------------
-#: Options of the graph that take traffic off the step: /clock every 10 steps, the reference in
-#: messages of 10 samples (``clock_divider`` of the simulator, ``chunk`` of the reference node).
-LEAN_OVERRIDES: dict[str, Any] = {"clock_divider": 10, "chunk": 10}
+#: The dense stream, for comparison with config/graph.yaml's defaults: /clock every step and one
+#: reference sample per message (``clock_divider`` of the simulator, ``chunk`` of the reference).
+DENSE_OVERRIDES: dict[str, Any] = {"clock_divider": 1, "chunk": 1}
 
 #: (tag, recording, executor, extra overrides) of the lockstep runs, interleaved per repetition.
 LOCKSTEP_CONFIGS: tuple[tuple[str, bool, str, Mapping[str, Any]], ...] = (
     ("events_rec", True, "events", {}),
     ("events_norec", False, "events", {}),
     ("single_rec", True, "single", {}),
-    ("events_rec_lean", True, "events", LEAN_OVERRIDES),
+    ("events_rec_dense", True, "events", DENSE_OVERRIDES),
 )
 
 
 def measure_lockstep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
-    """Real-time factor with recording on/off, with the single-threaded executor, and lean.
+    """Real-time factor with recording on/off, with the single-threaded executor, and dense.
 
     The configurations are interleaved in each repetition so that a slow spell of a shared
     machine hits them alike; the executor ratio is taken per repetition.
@@ -521,12 +545,10 @@ def measure_lockstep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
             "x",
             rtf["single_rec"],
         ),
-        "lockstep.rtf_recording_lean": figure(
-            f"{what}, recording on, {_settings_text(LEAN_OVERRIDES)}: real-time factor",
+        "lockstep.rtf_recording_dense": figure(
+            f"{what}, recording on, {_settings_text(DENSE_OVERRIDES)}: real-time factor",
             "x",
-            rtf["events_rec_lean"],
-            f">= {LOCKSTEP_TARGET:g}",
-            lambda v: v >= LOCKSTEP_TARGET,
+            rtf["events_rec_dense"],
         ),
         "lockstep.single_over_events": figure(
             "SingleThreadedExecutor / EventsExecutor real-time factor (same repetition)",
@@ -961,6 +983,7 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     steps: list[tuple[str, Callable[[], dict[str, Any]]]] = [
         ("offline core", lambda: measure_core(options, say)),
         ("sweep", lambda: measure_sweep(options, say)),
+        ("rclpy round trip", lambda: measure_round_trip(options, say)),
         ("lockstep", lambda: measure_lockstep(options, say)),
         ("real time, idle", lambda: measure_realtime(options, False, say)),
         ("real time, loaded", lambda: measure_realtime(options, True, say)),

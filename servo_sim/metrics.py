@@ -89,6 +89,20 @@ def run_metrics(log: Any, band_width: float | None = None) -> dict[str, Any]:
     )
 
 
+#: The figures of merit of :func:`compute_metrics` (all its keys but the sample count and duration).
+FIGURES_OF_MERIT: tuple[str, ...] = (
+    "max_abs_position_error",
+    "max_abs_sliding",
+    "fraction_within_band",
+    "time_to_band",
+    "settling_time",
+    "rms_torque",
+    "mean_abs_torque",
+    "max_abs_torque",
+    "torque_variation",
+    "final_gain",
+)
+
 METRIC_UNITS: dict[str, str] = {
     "max_abs_position_error": "rad",
     "max_abs_sliding": "rad/s",

@@ -18,7 +18,14 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controller
 from servo_sil.progress import format_value, markdown_table
-from servo_sim.metrics import METRIC_UNITS, PaperClaims, load_band_width, load_claims, run_metrics
+from servo_sim.metrics import (
+    FIGURES_OF_MERIT,
+    METRIC_UNITS,
+    PaperClaims,
+    load_band_width,
+    load_claims,
+    run_metrics,
+)
 from servo_sim.parameters import CASES, SimulationSettings, load_plant, load_simulation
 from servo_sim.simulation import RunLog, simulate, write_csv
 
@@ -31,18 +38,7 @@ PAPER_CONTROLLERS: tuple[str, ...] = (CLASSICAL, ADAPTIVE)
 EFFORT_DEFINITIONS: tuple[str, ...] = ("rms_torque", "mean_abs_torque", "max_abs_torque")
 
 #: Metrics shown in the per-run table (all of ``compute_metrics`` but the sample count).
-TABLE_METRICS: tuple[str, ...] = (
-    "max_abs_position_error",
-    "max_abs_sliding",
-    "fraction_within_band",
-    "time_to_band",
-    "settling_time",
-    "rms_torque",
-    "mean_abs_torque",
-    "max_abs_torque",
-    "torque_variation",
-    "final_gain",
-)
+TABLE_METRICS: tuple[str, ...] = FIGURES_OF_MERIT
 
 ProgressFactory = Callable[[str], Callable[[float], None] | None]
 RunKey = tuple[str, str, str]  # (rate key, case, controller)

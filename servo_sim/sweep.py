@@ -20,7 +20,7 @@ import numpy as np
 
 from servo_control.base import Controller
 from servo_control.registry import make_controller
-from servo_sim.metrics import compute_metrics, load_band_width, load_claims
+from servo_sim.metrics import FIGURES_OF_MERIT, compute_metrics, load_band_width, load_claims
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -35,18 +35,7 @@ from servo_sim.reference import reference
 from servo_sim.simulation import initial_state, sample_count, sample_time
 
 #: Metrics summarised per controller (all of ``compute_metrics`` that vary between plants).
-SWEEP_METRICS: tuple[str, ...] = (
-    "max_abs_position_error",
-    "max_abs_sliding",
-    "fraction_within_band",
-    "time_to_band",
-    "settling_time",
-    "rms_torque",
-    "mean_abs_torque",
-    "max_abs_torque",
-    "torque_variation",
-    "final_gain",
-)
+SWEEP_METRICS: tuple[str, ...] = FIGURES_OF_MERIT
 
 #: Statistics over the plants of a sweep, in table order.
 STATISTICS: tuple[str, ...] = ("p50", "p95", "max")

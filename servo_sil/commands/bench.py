@@ -12,15 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
+from servo_sil.commands.arguments import positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, metavar="PATH", help="write every figure as JSON")
     parser.add_argument("--md", type=Path, metavar="PATH", help="write the Markdown table")
     parser.add_argument(
-        "--repeat", type=_positive_int, metavar="N",
+        "--repeat", type=positive_int, metavar="N",
         help="repetitions of the core, lockstep and startup figures (default 3, --quick 1)",
     )  # fmt: skip
     parser.add_argument(

@@ -11,46 +11,28 @@ import os
 import sys
 from pathlib import Path
 
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = 0.0
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if value < 0.0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
+from servo_sil.commands.arguments import non_negative_float, positive_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``replay``."""
     parser.add_argument("bag", type=Path, help="bag folder")
     parser.add_argument(
-        "-r", "--rate", type=_positive, default=1.0, help="speed factor (default 1: recorded)"
+        "-r", "--rate", type=positive_float, default=1.0, help="speed factor (default 1: recorded)"
     )
     parser.add_argument("-l", "--loop", action="store_true", help="replay again and again")
     parser.add_argument("--topics", nargs="+", metavar="T", help="replay only these topics")
     parser.add_argument("--exclude", nargs="+", default=[], metavar="T", help="skip these topics")
     parser.add_argument(
         "--start-offset",
-        type=_non_negative,
+        type=non_negative_float,
         default=0.0,
         metavar="S",
         help="skip the first S seconds of the bag",
     )
     parser.add_argument(
         "--clock",
-        type=_positive,
+        type=positive_float,
         nargs="?",
         const=100.0,
         metavar="HZ",
@@ -63,14 +45,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start paused; resume with Enter or by setting parameter /bag_player paused false",
     )
     parser.add_argument(
-        "-d", "--delay", type=_non_negative, default=0.0, metavar="S", help="wait S s first"
+        "-d", "--delay", type=non_negative_float, default=0.0, metavar="S", help="wait S s first"
     )
     parser.add_argument(
         "--wait-for-subscribers",
         action="store_true",
         help="start once every topic has a subscriber (at most --wait-timeout s)",
     )
-    parser.add_argument("--wait-timeout", type=_positive, default=10.0, metavar="S")
+    parser.add_argument("--wait-timeout", type=positive_float, default=10.0, metavar="S")
     parser.add_argument(
         "--domain-id", type=int, help="ROS_DOMAIN_ID to publish on (default: the environment's)"
     )

@@ -14,40 +14,11 @@ import sys
 import time
 from typing import Any
 
+from servo_sil.commands.arguments import non_negative_int, positive_float, positive_int
 from servo_sil.errors import SilError
 
 #: With --duration, hz gives up when no message arrived this long after subscribing.
 HZ_FIRST_MESSAGE_TIMEOUT = 10.0
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = 0.0
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
 
 
 def _add_graph_options(parser: argparse.ArgumentParser) -> None:
@@ -55,7 +26,7 @@ def _add_graph_options(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--domain-id",
-        type=_non_negative_int,
+        type=non_negative_int,
         help="ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)",
     )
     parser.add_argument(
@@ -121,11 +92,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--once", action="store_true", help="print the first message and exit")
     p.add_argument(
-        "-n", "--count", type=_positive_int, metavar="N", help="print N messages and exit"
+        "-n", "--count", type=positive_int, metavar="N", help="print N messages and exit"
     )
     p.add_argument(
         "--timeout",
-        type=_positive_float,
+        type=positive_float,
         metavar="S",
         help="stop after S seconds; with --once or -n, fewer messages than asked is an error",
     )
@@ -143,7 +114,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-l",
         "--truncate-length",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=DEFAULT_TRUNCATE_LENGTH,
         metavar="N",
         help=f"truncate arrays and strings after N (default: {DEFAULT_TRUNCATE_LENGTH})",
@@ -159,7 +130,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("volatile", "transient_local"),
         help="override the durability (default: what every publisher offers)",
     )
-    p.add_argument("--qos-depth", type=_positive_int, default=5, metavar="N", help="queue depth")
+    p.add_argument("--qos-depth", type=positive_int, default=5, metavar="N", help="queue depth")
     p.set_defaults(verb_handler=run_echo)
 
     p = verbs.add_parser(
@@ -173,21 +144,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-w",
         "--window",
-        type=_positive_int,
+        type=positive_int,
         default=DEFAULT_HZ_WINDOW,
         metavar="N",
         help=f"messages in the sliding window (default: {DEFAULT_HZ_WINDOW})",
     )
     p.add_argument(
         "--duration",
-        type=_positive_float,
+        type=positive_float,
         metavar="S",
         help="measure for S seconds from the first message, print the summary and exit"
         " (default: until Ctrl-C)",
     )
     p.add_argument(
         "--timeout",
-        type=_positive_float,
+        type=positive_float,
         metavar="S",
         help="longest wait for the first message, s (default: no limit, or"
         f" {HZ_FIRST_MESSAGE_TIMEOUT:g} s with --duration)",

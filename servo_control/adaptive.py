@@ -81,6 +81,9 @@ class AdaptiveSlidingModeController:
     def observe_applied_torque(self, torque: Value) -> None:
         """Not needed by this law (its adaptation uses s only)."""
 
+    def note_gap(self, missed: int) -> None:
+        """Nothing to do: K and eta simply advance once for the sample that is seen."""
+
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         """Torque of Eq. (6) for one sample, then the state update for the next one."""
         p = self.params

@@ -47,6 +47,11 @@ class Controller(Protocol):
         period (after clamping, watchdog or while on standby); laws that need it keep it."""
         ...
 
+    def note_gap(self, missed: int) -> None:
+        """Told, before the next :meth:`compute`, that ``missed`` samples were never seen (a
+        real-time controller that fell behind skips to the newest state)."""
+        ...
+
 
 def tracking_errors(measurement: ServoState, ref: ReferenceSample) -> tuple[Value, Value]:
     """``(e1, e2) = (x - x_d, x' - x_d')``."""

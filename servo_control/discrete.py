@@ -98,6 +98,12 @@ class DiscreteSlidingModeController:
         """
         self.last_torque = torque
 
+    def note_gap(self, missed: int) -> None:
+        """The last sample is not one period back: skip one update of the disturbance estimate
+        (a difference over several periods divided by Ts would be wrong), keep the estimate."""
+        if missed > 0:
+            self.previous = None
+
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         """Torque for one sample, then the state update for the next one."""
         p = self.params

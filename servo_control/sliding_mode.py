@@ -90,6 +90,9 @@ class SlidingModeController:
     def observe_applied_torque(self, torque: Value) -> None:
         """Not needed by this law."""
 
+    def note_gap(self, missed: int) -> None:
+        """Nothing to do: the law is static."""
+
     def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
         """Torque of (A.10) for one sample."""
         p = self.params

@@ -111,6 +111,8 @@ class ControllerNode(Node):
     def _answer(self, step: int, stamp: int, state: ServoState) -> None:
         if step <= self.last_step:
             return
+        if self.last_step >= 0 and step > self.last_step + 1:
+            self.law.note_gap(step - self.last_step - 1)
         out = self.law.compute(state, self.references.pop(step))
         self.last_step = step
         self.command_pub.publish(effort_msg(stamp, float(out.torque), self.name))

@@ -211,3 +211,23 @@ def test_sample_aware_band_decides_the_regime() -> None:
     assert out.in_band == 1.0
     paper = asmc(0.0)
     assert paper.compute(ServoState(0.0, s), ReferenceSample(0.0, 0.0, 0.0)).in_band == 0.0
+
+
+def test_a_gap_skips_one_estimate_update_and_keeps_the_estimate() -> None:
+    """After skipped samples the difference over several periods must not be used as if one."""
+    from servo_control.registry import make_controller
+    from servo_sim.plant import ServoState
+    from servo_sim.reference import reference
+
+    law = make_controller("dsmc", 1e-3)
+    law.compute(ServoState(0.001, 0.0), reference(0.0))
+    law.observe_applied_torque(5.0)
+    law.compute(ServoState(0.001, 0.02), reference(1e-3))
+    estimate = law.disturbance
+    assert estimate != 0.0
+    law.note_gap(3)
+    law.compute(ServoState(0.0012, 0.5), reference(5e-3))
+    assert law.disturbance == estimate
+    law.observe_applied_torque(1.0)
+    law.compute(ServoState(0.0013, 0.51), reference(6e-3))
+    assert law.disturbance != estimate

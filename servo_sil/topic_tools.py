@@ -569,7 +569,9 @@ class GraphSession:
         )
         return types, nodes, tuple(sorted(endpoints))
 
-    def wait_for_graph(self, spin_time: float, topic: str | None = None) -> bool:
+    def wait_for_graph(
+        self, spin_time: float, topic: str | None = None, complete: bool = False
+    ) -> bool:
         """Wait for discovery: until the graph (or ``topic``) is seen and stable, or ``spin_time``.
 
         Stable means unchanged for :data:`SETTLE_TIME` with another node seen (or ``topic`` seen
@@ -586,9 +588,10 @@ class GraphSession:
             now = time.monotonic()
             if snapshot != previous:
                 previous, stable_since = snapshot, now
-            if topic is None:
-                # A listing waits the whole spin time: on a busy graph the endpoints of a
-                # participant can trickle in for seconds, and a listing should show them all.
+            if topic is None or complete:
+                # A listing (of topics, or of a topic's endpoints) waits the whole spin time:
+                # on a busy graph the endpoints of a participant can trickle in for seconds,
+                # and a listing should show them all.
                 ready = False
             else:
                 # A topic is ready once a publisher of it is seen with every endpoint's node;
@@ -601,7 +604,7 @@ class GraphSession:
             if ready and now - stable_since >= SETTLE_TIME:
                 return True
             if now >= deadline:
-                return topic is None and bool(snapshot[1])
+                return bool(snapshot[1]) if topic is None else bool(complete and snapshot[0])
             time.sleep(min(0.05, max(deadline - now, 0.0)))
 
     def topic_types(self, topic: str) -> list[str]:

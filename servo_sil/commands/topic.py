@@ -226,7 +226,7 @@ def run_info(args: argparse.Namespace) -> int:
     """``topic info``: type and counts; with ``-v`` every endpoint with GID and QoS."""
     with _session(args) as session:
         topic = session.expand(args.topic_name)
-        session.wait_for_graph(args.spin_time, topic)
+        session.wait_for_graph(args.spin_time, topic, complete=True)
         types = session.topic_types(topic)
         publishers = session.node.get_publishers_info_by_topic(topic)
         subscriptions = session.node.get_subscriptions_info_by_topic(topic)

@@ -42,7 +42,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path) -> None:
 
         for key, args in (
             ("list", ["list", "-t", "--spin-time", "8"]),
-            ("info", ["info", interfaces.JOINT_STATE_TOPIC, "-v"]),
+            ("info", ["info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"]),
             ("hz", ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "2"]),
         ):
             threading.Thread(target=worker, args=(key, args), daemon=True).start()

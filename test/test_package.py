@@ -32,8 +32,7 @@ def test_package_xml_is_format_3_ament_python() -> None:
 @pytest.fixture(scope="module")
 def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``colcon build`` of a copy of the package files; the install prefix of the package."""
-    if not COLCON.is_file():
-        pytest.skip(f"colcon is not installed next to {sys.executable}")
+    assert COLCON.is_file(), f"colcon is not installed next to {sys.executable} (requirements-dev)"
     workspace = tmp_path_factory.mktemp("colcon_ws")
     source = workspace / "src" / PACKAGE
     source.mkdir(parents=True)
@@ -88,3 +87,28 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
         timeout=60,
     )
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.slow
+def test_colcon_test_passes(colcon_install: Path) -> None:
+    """``colcon test`` of the built package runs its pure (non-ROS, non-slow) tests and passes."""
+    workspace = colcon_install.parents[1]
+    source = workspace / "src" / PACKAGE
+    shutil.copytree(REPO / "test", source / "test",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))  # fmt: skip
+    shutil.copy2(REPO / "pyproject.toml", source / "pyproject.toml")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
+    done = subprocess.run(
+        [str(COLCON), "test", "--base-paths", "src", "--return-code-on-test-failure",
+         "--pytest-args", "-m", "not ros and not slow", "-q"],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = subprocess.run(
+        [str(COLCON), "test-result", "--test-result-base", "build", "--all"],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    summary = results.stdout.strip().splitlines()[-1]
+    assert "0 errors, 0 failures" in summary, results.stdout
+    tests = int(summary.split("Summary:")[1].split("tests")[0])
+    assert tests > 50, summary

@@ -5,3 +5,6 @@
     chunk: 10           # reference samples per /servo/reference message
     lookahead: 50       # reference samples published ahead of /clock
     state_queue_depth: 1000  # states a controller queues; servo-sil run --clock realtime sets 1
+    first_command_timeout: 10.0  # s: lockstep wait for the command of step 0 (start-up)
+    lockstep_timeout: 0.5        # s: lockstep wall-time wait for each later command
+    startup_timeout: 30.0        # s: wait for the expected graph before t = 0

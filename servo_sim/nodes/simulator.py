@@ -97,12 +97,13 @@ class ServoSimulatorNode(Node):
         self.switch_to: str = self._declare_choice(
             "switch_to", self.active_controller, self.controllers, "controller to switch to", False
         )
+        graph = load_parameters("graph")
         self.first_command_timeout: float = self.declare_parameter(
-            "first_command_timeout", 10.0,
+            "first_command_timeout", graph["first_command_timeout"],
             ParameterDescriptor(description="lockstep: wait for the first command [s]"),
         ).value  # fmt: skip
         self.clock_divider: int = self.declare_parameter(
-            "clock_divider", load_parameters("graph")["clock_divider"],
+            "clock_divider", graph["clock_divider"],
             ParameterDescriptor(
                 description="publish /clock every N steps (1: every step)", read_only=True
             ),
@@ -110,22 +111,24 @@ class ServoSimulatorNode(Node):
         if self.clock_divider < 1:
             raise NodeStartupError(f"clock_divider must be >= 1, got {self.clock_divider}")
         self.lockstep_timeout: float = self.declare_parameter(
-            "lockstep_timeout", 0.5,
+            "lockstep_timeout", graph["lockstep_timeout"],
             ParameterDescriptor(description="lockstep: wall-time wait for each command [s]"),
         ).value  # fmt: skip
         self.startup_timeout: float = self.declare_parameter(
-            "startup_timeout", 30.0,
+            "startup_timeout", graph["startup_timeout"],
             ParameterDescriptor(description="wait for the expected graph [s]", read_only=True),
         ).value  # fmt: skip
-        self.expected_graph: dict[str, list[int]] = json.loads(
-            self.declare_parameter(
-                "expected_graph", "",
-                ParameterDescriptor(
-                    description='JSON {topic: [min_publishers, min_subscribers]} to wait for',
-                    read_only=True,
-                ),
-            ).value or "{}"
-        )  # fmt: skip
+        expected = self.declare_parameter(
+            "expected_graph", "",
+            ParameterDescriptor(
+                description='JSON {topic: [min_publishers, min_subscribers]} to wait for',
+                read_only=True,
+            ),
+        ).value  # fmt: skip
+        try:
+            self.expected_graph: dict[str, list[int]] = json.loads(expected or "{}")
+        except json.JSONDecodeError as error:
+            raise NodeStartupError(f"expected_graph is not valid JSON: {error}") from None
         self.stats_file: str = self.declare_parameter(
             "stats_file", "", ParameterDescriptor(description="write run statistics (JSON) here")
         ).value

@@ -171,6 +171,7 @@ class ServoSimulatorNode(Node):
             "watchdog_steps": 0,
         }
         self.awaiting: set[int] = set()
+        self.refused: set[int] = set()
         self.switches: list[dict[str, Any]] = []
         self.step = 0
         self._pending_active: str | None = None
@@ -259,6 +260,7 @@ class ServoSimulatorNode(Node):
         if not math.isfinite(torque):
             if active:
                 self.counts["commands_refused"] += 1
+                self.refused.add(step)
             self.get_logger().warn(
                 f"refused a non-finite command ({torque}) from {controller} for step {step}",
                 throttle_duration_sec=1.0,
@@ -281,8 +283,9 @@ class ServoSimulatorNode(Node):
             self.counts["commands_late"] += 1
 
     def _has_command(self, step: int) -> bool:
+        """The active controller answered ``step`` (a refused answer counts: no more waiting)."""
         latest = self.latest.get(self.active_controller)
-        return latest is not None and latest[0] >= step
+        return (latest is not None and latest[0] >= step) or step in self.refused
 
     def _torque_for(self, step: int) -> tuple[float, str]:
         """Torque over [t_k, t_k+1) and who it came from, with the watchdog rule."""
@@ -291,11 +294,15 @@ class ServoSimulatorNode(Node):
             self.counts["commands_on_time"] += 1
             fresh = True
         else:
-            self.awaiting.add(step)
-            # Lockstep already waited command_timeout for this step; real time holds the latest
-            # command while it is younger than command_timeout.
+            if step not in self.refused:
+                self.awaiting.add(step)  # late or missing: settled when (if) it arrives
+            # Real time, or a refused (non-finite) answer: the latest valid command stays in
+            # force while it is younger than command_timeout. Lockstep without an answer has
+            # already waited for one: the watchdog takes over.
             age = math.inf if latest is None else (step - latest[0]) * self.settings.control_period
-            fresh = self.clock_mode == "realtime" and age <= self.settings.command_timeout
+            holds = self.clock_mode == "realtime" or step in self.refused
+            fresh = holds and age <= self.settings.command_timeout
+            self.refused.discard(step)
         if fresh:
             if self._watchdog_active:
                 self._watchdog_active = False

@@ -180,6 +180,9 @@ def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
     assert set(data["source"][-100:]) == {"smc"}
     assert stats["commands_on_time"] + stats["watchdog_steps"] == 1500
     assert outcome.status != 0 and "smc_controller was killed by signal 9" in outcome.failures[0]
+    # The outage is said once, and its end once.
+    log = (outcome.run_dir / "logs" / "servo_simulator.log").read_text()
+    assert log.count("applying zero torque") == 1 and log.count("resumed") == 1
 
 
 def test_realtime_publishes_every_sample(tmp_path: Path) -> None:
@@ -219,3 +222,38 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
     time.sleep(0.2)
     for name, pid in pids.items():
         assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"{name} ({pid}) left over"
+
+
+def test_non_finite_commands_are_refused_and_large_ones_clamped(
+    tmp_path: Path, processes: object
+) -> None:
+    """NaN and Inf are refused (the previous command stays), beyond max_torque is clamped."""
+    stats_file, trace_file = tmp_path / "stats.json", tmp_path / "trace.npz"
+    params = tmp_path / "sim.yaml"
+    params.write_text(
+        "/servo_simulator:\n  ros__parameters:\n    controllers: [smc]\n"
+        f"    active_controller: smc\n    duration: 0.1\n    stats_file: '{stats_file}'\n"
+        f"    trace_file: '{trace_file}'\n"
+    )
+    processes.start("bad_controller", [sys.executable, str(Path(__file__).with_name(
+        "bad_controller.py"))])  # fmt: skip
+    simulator = processes.start(
+        "servo_simulator",
+        [sys.executable, "-m", "servo_sim.nodes.simulator", "--ros-args", "--params-file",
+         str(params)],
+    )  # fmt: skip
+    assert simulator.popen.wait(timeout=120) == 0, simulator.log_tail()
+    stats = json.loads(stats_file.read_text())
+    assert stats["commands_refused"] == 20  # steps 3, 5, 13, 15, ... of 100
+    assert stats["commands_clamped"] == 10
+    with np.load(trace_file) as data:
+        u, source = data["u"], data["source"]
+    k = np.arange(len(u))
+    max_torque = load_simulation().max_torque
+    np.testing.assert_array_equal(u[k % 10 == 7], max_torque)
+    # A refused command leaves the previous valid one (1 N m, one step old) in force.
+    refused = (k % 10 == 3) | (k % 10 == 5)
+    assert set(source[refused]) == {"smc"} and stats["watchdog_steps"] == 0
+    np.testing.assert_array_equal(u[refused], 1.0)
+    np.testing.assert_array_equal(u[np.isin(k % 10, [0, 1, 2, 4, 6, 8, 9])], 1.0)
+    assert stats["commands_on_time"] == 80 and stats["commands_missing"] == 0

@@ -380,9 +380,9 @@ def launch(
                     write_pids(run.run_dir, group)
                     continue
                 # A dead controller leaves the simulator's watchdog in charge; without the
-                # reference or the recorder the run cannot go on.
+                # reference or the recorder, or before t = 0, the run cannot go on.
                 failures.append(describe_exit(procs.pop(node)))
-                fatal = fatal or not is_controller
+                fatal = fatal or not is_controller or startup_seconds is None
             if fatal:
                 break
             lines = log_lines(simulator)

@@ -58,6 +58,8 @@ class ParameterGuard:
         self._node = node
         self._specs: dict[str, ParameterSpec] = {}
         self._checks: list[Callable[[dict[str, Any]], str | None]] = []
+        #: Why the last change was refused (shown when a declaration fails at start-up).
+        self.last_refusal: str | None = None
         node.add_on_set_parameters_callback(self._on_set)
 
     def add_specs(self, specs: Sequence[ParameterSpec]) -> None:
@@ -83,7 +85,8 @@ class ParameterGuard:
             values.update({p.name: p.value for p in parameters})
             problems = [r for check in self._checks if (r := check(values)) is not None]
         if problems:
-            return SetParametersResult(successful=False, reason="; ".join(problems))
+            self.last_refusal = "; ".join(problems)
+            return SetParametersResult(successful=False, reason=self.last_refusal)
         return SetParametersResult(successful=True)
 
 
@@ -112,9 +115,10 @@ def declare_parameter_set(
                 spec.name, default, descriptor_for(spec)
             ).value
         except Exception as error:  # rclpy raises several unrelated exception types here
+            reason = guard.last_refusal or str(error)
             raise NodeStartupError(
-                f"{node.get_name()}: parameter {spec.name} refused: {error}."
-                f" Fix it in the parameter file or -p override ({source})."
+                f"{node.get_name()}: {reason}. Fix it in the parameter file or override"
+                f" (defaults: {source})."
             ) from None
     try:
         return build(parameter_class, values, f"{node.get_name()} ({source})")
@@ -145,9 +149,7 @@ def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default
     try:
         value = node.declare_parameter(spec.name, float(default), descriptor_for(spec)).value
     except Exception as error:  # rclpy raises several unrelated exception types here
-        raise NodeStartupError(
-            f"{node.get_name()}: parameter {spec.name} refused: {error}"
-        ) from None
+        raise NodeStartupError(f"{node.get_name()}: {guard.last_refusal or error}") from None
     if (problem := spec.problem(value)) is not None:
         raise NodeStartupError(f"{node.get_name()}: {problem}")
     return float(value)
@@ -220,7 +222,7 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SilError as error:
-        print(f"[{node.get_name() if node else 'node'}] error: {error}", file=sys.stderr)
+        print(f"error: {error}", file=sys.stderr)
         status = 2
     finally:
         if node is not None:

@@ -1,0 +1,169 @@
+"""``servo-sil param list|get|set|describe``: a node's parameters through the standard services.
+
+The stand-in for ``ros2 param`` (not installable here): it calls ``/<node>/list_parameters``,
+``get_parameters``, ``set_parameters`` and ``describe_parameters`` of the live graph, so e.g.
+``servo-sil param set servo_simulator active_controller smc`` swaps controllers at runtime.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from servo_sil.commands.arguments import positive_float
+from servo_sil.errors import SilError
+
+TYPE_NAMES = {
+    1: "bool", 2: "integer", 3: "double", 4: "string", 5: "byte array",
+    6: "bool array", 7: "integer array", 8: "double array", 9: "string array",
+}  # fmt: skip
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Verbs of ``param``."""
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
+    parser.add_argument("--timeout", type=positive_float, default=10.0, metavar="S",
+                        help="wait this long for the node's parameter services")  # fmt: skip
+    verbs = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    listing = verbs.add_parser("list", help="names of a node's parameters")
+    listing.add_argument("node")
+    get = verbs.add_parser("get", help="value of one parameter")
+    get.add_argument("node")
+    get.add_argument("name")
+    describe = verbs.add_parser("describe", help="type, description, range, read-only")
+    describe.add_argument("node")
+    describe.add_argument("name")
+    set_ = verbs.add_parser("set", help="set one parameter (the node may refuse it, with a reason)")
+    set_.add_argument("node")
+    set_.add_argument("name")
+    set_.add_argument("value", help="YAML scalar or list, e.g. smc, 0.02, 10, [smc, asmc]")
+
+
+def parameter_value(value: Any) -> Any:
+    """An ``rcl_interfaces/ParameterValue`` of a Python value (bool, int, float, str, lists)."""
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    if isinstance(value, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value)
+    if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
+        return ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value]
+        )
+    raise SilError(f"cannot send {value!r} as a parameter value")
+
+
+def python_value(value: Any) -> Any:
+    """The Python value of an ``rcl_interfaces/ParameterValue``."""
+    field = {
+        1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value",
+        5: "byte_array_value", 6: "bool_array_value", 7: "integer_array_value",
+        8: "double_array_value", 9: "string_array_value",
+    }.get(value.type)  # fmt: skip
+    return None if field is None else getattr(value, field)
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value as YAML (``10`` int, ``0.02`` float, ``[a, b]`` list, else text)."""
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if isinstance(value, str):
+        try:
+            return float(value)  # YAML 1.1 reads 1e-3 as a string
+        except ValueError:
+            return value
+    return value
+
+
+def call(session: Any, node: str, service: str, request: Any, timeout: float) -> Any:
+    """Call ``/<node>/<service>`` and return the response, or a SilError saying why not."""
+    import rclpy
+
+    name = f"/{node.lstrip('/')}/{service}"
+    client = session.node.create_client(_srv(service), name)
+    try:
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise SilError(
+                f"no parameter service {name} within {timeout:g} s: is node {node} running on"
+                f" domain {session.domain_id} (ROS_DOMAIN_ID or --domain-id)?"
+            )
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(
+            session.node, future, executor=session.executor, timeout_sec=timeout
+        )
+        if future.result() is None:
+            raise SilError(f"{name} did not answer within {timeout:g} s")
+        return future.result()
+    finally:
+        session.node.destroy_client(client)
+
+
+def _srv(service: str) -> type:
+    from rcl_interfaces import srv
+
+    return {
+        "list_parameters": srv.ListParameters,
+        "get_parameters": srv.GetParameters,
+        "set_parameters": srv.SetParameters,
+        "describe_parameters": srv.DescribeParameters,
+    }[service]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one verb and print its result like ``ros2 param``."""
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import (
+        DescribeParameters,
+        GetParameters,
+        ListParameters,
+        SetParameters,
+    )
+
+    from servo_sil.topic_tools import GraphSession
+
+    with GraphSession(args.domain_id) as session:
+        if args.verb == "list":
+            response = call(session, args.node, "list_parameters", ListParameters.Request(),
+                            args.timeout)  # fmt: skip
+            for name in sorted(response.result.names):
+                print(f"  {name}")
+            return 0
+        if args.verb == "get":
+            response = call(session, args.node, "get_parameters",
+                            GetParameters.Request(names=[args.name]), args.timeout)  # fmt: skip
+            value = response.values[0] if response.values else None
+            if value is None or value.type == 0:
+                raise SilError(f"node {args.node} has no parameter {args.name}")
+            print(f"{TYPE_NAMES.get(value.type, '?').capitalize()} value is: "
+                  f"{python_value(value)}")  # fmt: skip
+            return 0
+        if args.verb == "describe":
+            request = DescribeParameters.Request(names=[args.name])
+            response = call(session, args.node, "describe_parameters", request, args.timeout)
+            (d,) = response.descriptors
+            print(f"Parameter name: {d.name}\n  Type: {TYPE_NAMES.get(d.type, 'not set')}")
+            print(f"  Description: {d.description}\n  Read only: {d.read_only}")
+            for r in d.floating_point_range:
+                print(f"  Range: [{r.from_value:g}, {r.to_value:g}]")
+            return 0
+        value = parse_value(args.value)
+        request = SetParameters.Request(
+            parameters=[Parameter(name=args.name, value=parameter_value(value))]
+        )
+        (result,) = call(session, args.node, "set_parameters", request, args.timeout).results
+        if not result.successful:
+            print(f"Setting parameter failed: {result.reason}")
+            return 1
+        print("Set parameter successful")
+        return 0

@@ -1,0 +1,77 @@
+"""``servo-sil param`` against the live graph: read, describe, refuse, and swap controllers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from servo_sil.launch import GraphRun, launch
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+
+
+def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
+    run = GraphRun(
+        controller="asmc", standby=("smc",), duration=12.0, clock_mode="realtime",
+        record=False, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
+    )  # fmt: skip
+    results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
+
+    def drive(processes: dict) -> None:
+        domain = json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"]
+        env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
+
+        def worker() -> None:
+            log = processes["servo_simulator"].log_path
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and "starting:" not in (
+                log.read_text(errors="replace") if log.exists() else ""
+            ):
+                time.sleep(0.05)
+
+            def one(args: list[str]) -> None:
+                results.append((args, subprocess.run(
+                    [sys.executable, "-m", "servo_sil", "param", *args], env=env,
+                    capture_output=True, text=True, timeout=60,
+                )))  # fmt: skip
+
+            first = [
+                threading.Thread(target=one, args=(args,))
+                for args in (
+                    ["get", "servo_simulator", "active_controller"],
+                    ["describe", "servo_simulator", "inertia"],
+                    ["list", "servo_simulator"],
+                    ["set", "servo_simulator", "active_controller", "pid"],
+                    ["set", "servo_simulator", "inertia", "0.3"],
+                )
+            ]
+            for thread in first:
+                thread.start()
+            for thread in first:
+                thread.join()
+            one(["set", "servo_simulator", "active_controller", "smc"])
+
+        threading.Thread(target=worker, daemon=True).start()
+
+    outcome = launch(run, say=print, on_started=drive)
+    assert outcome.status == 0, outcome.failures
+    out = {" ".join(args): (r.returncode, r.stdout + r.stderr) for args, r in results}
+    assert out["get servo_simulator active_controller"] == (0, "String value is: asmc\n")
+    code, text = out["describe servo_simulator inertia"]
+    assert code == 0 and "Type: double" in text and "Read only: True" in text
+    assert "kg m^2" in text
+    code, text = out["list servo_simulator"]
+    assert code == 0 and "  active_controller" in text and "  command_timeout" in text
+    code, text = out["set servo_simulator active_controller pid"]
+    assert code == 1 and "must be one of asmc, smc" in text
+    code, text = out["set servo_simulator inertia 0.3"]
+    assert code == 1 and "read-only" in text.lower()
+    assert out["set servo_simulator active_controller smc"] == (0, "Set parameter successful\n")
+    assert [s["to"] for s in outcome.stats["switches"]] == ["smc"]

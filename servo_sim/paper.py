@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controller
-from servo_sil.progress import format_value, markdown_table
 from servo_sim.metrics import (
     FIGURES_OF_MERIT,
     METRIC_UNITS,
@@ -28,6 +27,7 @@ from servo_sim.metrics import (
 )
 from servo_sim.parameters import CASES, SimulationSettings, load_plant, load_simulation
 from servo_sim.simulation import RunLog, simulate, write_csv
+from servo_sim.tables import format_value, markdown_table
 
 #: The two laws the paper compares: effort and chattering claims are ASMC against SMC.
 ADAPTIVE = "asmc"

@@ -42,7 +42,10 @@ def test_importing_the_core_does_not_import_rclpy() -> None:
 def test_the_core_does_not_depend_on_the_shell() -> None:
     """servo_sim and servo_control (outside nodes/) import nothing of servo_sil."""
     imports = "; ".join(f"import {name}" for name in core_modules())
-    probe = f"import sys; {imports}; print(sorted(m for m in sys.modules if 'servo_sil' in m))"
+    probe = (
+        f"import sys; {imports}; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'servo_sil'))"
+    )
     done = subprocess.run(
         [sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60
     )

@@ -13,7 +13,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -462,8 +461,3 @@ def log_lines(proc: ManagedProcess) -> list[str]:
     if proc.log_path is None or not proc.log_path.exists():
         return []
     return proc.log_path.read_text(errors="replace").splitlines()
-
-
-def python_executable() -> str:
-    """The interpreter the node processes run with (the venv's, which carries the wheels)."""
-    return sys.executable

@@ -146,10 +146,6 @@ class ProcessGroup:
         for process in reversed(self.processes):
             self.stop(process, grace)
 
-    def failed(self) -> list[ManagedProcess]:
-        """Children that have exited with a non-zero status."""
-        return [p for p in self.processes if p.popen.poll() not in (None, 0)]
-
     def wait_until(self, predicate: Callable[[], bool], timeout: float, poll: float = 0.05) -> bool:
         """Poll ``predicate()`` until true or ``timeout`` seconds pass; False on timeout."""
         deadline = time.monotonic() + timeout

@@ -472,8 +472,12 @@ def graph_run(
         "run_dir": str(outcome.run_dir),
         "bag": str(outcome.bag) if outcome.bag else None,
     }
-    if outcome.bag is not None:
-        result["loss"] = loss_accounting(published_counts(outcome.run_dir), bag_counts(outcome.bag))
+    if outcome.recording is not None:
+        # The launcher already counted published vs recorded per topic; reuse it.
+        result["loss"] = loss_accounting(
+            {topic: published for topic, (published, _) in outcome.recording.items()},
+            {topic: recorded for topic, (_, recorded) in outcome.recording.items()},
+        )
     return result
 
 

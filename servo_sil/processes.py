@@ -23,9 +23,30 @@ FASTDDS_PROFILES = "fastdds_profiles.xml"
 DOMAIN_ID_RANGE = (1, 101)
 
 
+#: Optional ``LO-HI`` override of the range, for developers who run several test suites at once.
+DOMAIN_ID_RANGE_ENV = "SIL_DOMAIN_IDS"
+
+
+def domain_id_range() -> tuple[int, int]:
+    """The inclusive range default domain ids are drawn from (``SIL_DOMAIN_IDS`` narrows it)."""
+    spec = os.environ.get(DOMAIN_ID_RANGE_ENV, "").strip()
+    if not spec:
+        return DOMAIN_ID_RANGE
+    try:
+        low, high = (int(part) for part in spec.split("-", 1))
+    except ValueError:
+        raise SilError(f"{DOMAIN_ID_RANGE_ENV} must be LO-HI (e.g. 21-40), got {spec!r}") from None
+    if not DOMAIN_ID_RANGE[0] <= low <= high <= DOMAIN_ID_RANGE[1]:
+        raise SilError(
+            f"{DOMAIN_ID_RANGE_ENV} must lie within "
+            f"{DOMAIN_ID_RANGE[0]}-{DOMAIN_ID_RANGE[1]}, got {spec!r}"
+        )
+    return low, high
+
+
 def fresh_domain_id() -> int:
     """A random ROS_DOMAIN_ID, so that parallel runs never see each other."""
-    return random.SystemRandom().randint(*DOMAIN_ID_RANGE)
+    return random.SystemRandom().randint(*domain_id_range())
 
 
 def ros_environment(

@@ -2,8 +2,11 @@
 
 :func:`play_bag` is what ``servo-sil replay`` runs. Message i is published at the absolute
 deadline ``T0 + (log_time_i - log_time_0) / rate`` (monotonic clock; a late message is published
-at once and the schedule does not drift). Publishers use the recorded topics' types and QoS
-(reliable / transient-local when every recorded publisher offered it), keep-last 1000.
+at once and the schedule does not drift). A bag recorded on the simulation timeline (log time =
+simulation time, :mod:`servo_sil.bag.timeline`) is thus paced at simulation time: rate 1 replays
+a 2 s run in 2 s. An older bag (wall-clock log times) is paced as it was recorded. Publishers use
+the recorded topics' types and QoS (reliable / transient-local when every recorded publisher
+offered it), keep-last 1000.
 
 Clock: every recorded topic is replayed, ``/clock`` included (that is how ``use_sim_time`` nodes
 follow a replayed run). ``clock_hz`` (``--clock``) makes sure of it: a recorded ``/clock`` is
@@ -32,6 +35,7 @@ import numpy as np
 from servo_sil.bag.errors import BagError
 from servo_sil.bag.reader import BagReader, TopicInfo
 from servo_sil.bag.schemas import message_class
+from servo_sil.bag.timeline import WALL_CLOCK
 from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, PLAYER_NODE
 
 PUBLISHER_DEPTH = 1000
@@ -242,6 +246,11 @@ def play_bag(
     say = say or (lambda _line: None)
     report = PlayReport()
     with BagReader(path) as bag:
+        if bag.timeline == WALL_CLOCK:
+            say(
+                f"{bag.path.name}: log times are wall clock (an older or foreign bag): paced as"
+                " recorded, not at simulation time"
+            )
         names = select_topics(bag.topics, options)
         topics = {n: bag.topics[n] for n in names}
         start_ns = bag.start_ns + round(options.start_offset * NS)

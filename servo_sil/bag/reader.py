@@ -20,6 +20,7 @@ import yaml
 
 from servo_sil.bag.errors import BagReaderError
 from servo_sil.bag.schemas import typestore
+from servo_sil.bag.timeline import timeline_of
 from servo_sil.bag.writer import METADATA_FILE, SETTINGS_KEY
 
 
@@ -172,6 +173,12 @@ class BagReader:
     @property
     def custom_data(self) -> dict[str, str]:
         return dict(self.information.get("custom_data") or {})
+
+    @property
+    def timeline(self) -> str:
+        """``simulation`` (log time = simulation time) or ``wall_clock`` (older bags, other
+        tools); see :mod:`servo_sil.bag.timeline`."""
+        return timeline_of(self.custom_data)
 
     @property
     def settings(self) -> dict[str, Any] | None:

@@ -23,6 +23,10 @@ chunk_size : int, flush_interval : float
     Bag chunking (bytes, seconds); ``flush_interval`` bounds the data a SIGKILL loses.
 depth : int
     History depth of each subscription (reliable, keep-last).
+timeline : str
+    ``simulation`` (default): log and publish times on the simulation clock
+    (:mod:`servo_sil.bag.timeline`); ``wall_clock``: the system clock at reception, as a plain
+    ``ros2 bag record`` (for graphs without a simulated clock).
 
 Readiness
 ---------
@@ -41,8 +45,11 @@ so the middleware's receive timestamp is not available.
 
 Timing
 ------
-Log time (and MCAP publish time) is the system clock, ns since the epoch, when the message is
-taken from the middleware, as ``ros2 bag record`` stamps it; header stamps stay in the bytes.
+On the simulation timeline (the default), as ``ros2 bag record --use-sim-time``: the log time
+and MCAP publish time of a stamped message (every graph topic, ``/clock`` included) are its
+source stamp, read from the CDR bytes; an unstamped message gets the newest ``/clock`` (see
+:mod:`servo_sil.bag.timeline`). The bag says so in ``custom_data`` (``servo_sil_timeline:
+simulation``). With ``timeline:=wall_clock`` both are the system clock at reception.
 
 Stopping
 --------
@@ -79,6 +86,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from servo_sil.bag.errors import BagError
 from servo_sil.bag.schemas import message_class
+from servo_sil.bag.timeline import SIMULATION, TIMELINE_KEY, WALL_CLOCK, SimTimeline
 from servo_sil.bag.writer import (
     DEFAULT_CHUNK_SIZE,
     DEFAULT_FLUSH_INTERVAL,
@@ -232,6 +240,12 @@ class RecorderNode(Node):
             self.declare_parameter("flush_interval", DEFAULT_FLUSH_INTERVAL).value
         )
         self._depth = int(self.declare_parameter("depth", DEFAULT_DEPTH).value)
+        timeline = str(self.declare_parameter("timeline", SIMULATION).value)
+        if timeline not in (SIMULATION, WALL_CLOCK):
+            raise NodeStartupError(
+                f"parameter timeline must be {SIMULATION} or {WALL_CLOCK}, got {timeline!r}"
+            )
+        self._timeline = SimTimeline() if timeline == SIMULATION else None
         try:
             settings = json.loads(settings_json) if settings_json else None
         except ValueError as error:
@@ -242,6 +256,7 @@ class RecorderNode(Node):
         self.writer = BagWriter(
             output, settings=settings, chunk_size=chunk_size, flush_interval=flush_interval
         )
+        self.writer.set_custom_data(TIMELINE_KEY, timeline)
         try:
             self.writer.open()
         except BagError as error:
@@ -313,21 +328,31 @@ class RecorderNode(Node):
         self._subscriptions_by_topic[topic] = self.create_subscription(
             message_class(msgtype),
             topic,
-            self._callback(topic_id),
+            self._callback(topic, msgtype, topic_id),
             subscription_qos(offers, self._depth),
             raw=True,
         )
 
-    def _callback(self, topic_id: int) -> Callable[[bytes], None]:
-        # rclpy 7.1's EventsExecutor cannot call (message, info) callbacks, so the receive time
-        # is taken here, as ros2 bag record does (its clock at the callback).
+    def _callback(self, topic: str, msgtype: str, topic_id: int) -> Callable[[bytes], None]:
         write = self.writer.write
-        now = time.time_ns
+        timeline = self._timeline
+        if timeline is None:
+            # rclpy 7.1's EventsExecutor cannot call (message, info) callbacks, so the receive
+            # time is taken here, as ros2 bag record does (its clock at the callback).
+            now = time.time_ns
 
-        def on_message(data: bytes) -> None:
-            write(topic_id, now(), data)
+            def on_message(data: bytes) -> None:
+                write(topic_id, now(), data)
 
-        return on_message
+            return on_message
+        times = timeline.times
+        stamped = timeline.stamped(topic, msgtype)
+
+        def on_sim_message(data: bytes) -> None:
+            log_time, publish_time = times(topic, stamped, data)
+            write(topic_id, log_time, data, publish_time)
+
+        return on_sim_message
 
     def _check_ready(self) -> None:
         subscriptions = self._subscriptions_by_topic

@@ -26,6 +26,7 @@ import yaml
 from servo_sil.bag.errors import BagError
 from servo_sil.bag.schemas import MessageDefinition, message_definition
 from servo_sil.bag.writer import (
+    CUSTOM_DATA_RECORD,
     METADATA_FILE,
     SETTINGS_RECORD,
     BagWriter,
@@ -188,7 +189,9 @@ class BagWriterFactory:
     exist_ok: bool
     writer: BagWriter | None = None
 
-    def get(self, settings: dict[str, Any] | None) -> BagWriter:
+    def get(
+        self, settings: dict[str, Any] | None, custom_data: dict[str, str] | None = None
+    ) -> BagWriter:
         if self.writer is None:
             self.writer = BagWriter(
                 self.path,
@@ -198,6 +201,8 @@ class BagWriterFactory:
                 file_name=self.file_name,
                 exist_ok=self.exist_ok,
             )
+            for key, value in (custom_data or {}).items():
+                self.writer.set_custom_data(key, value)
             self.writer.open()
         return self.writer
 
@@ -213,6 +218,7 @@ def _rewrite(source: Path, factory: BagWriterFactory, report: RepairReport) -> N
     channels: dict[int, Any] = {}
     topic_ids: dict[int, int] = {}
     settings: dict[str, Any] | None = None
+    custom: dict[str, str] = {}
     start, end = 2**63 - 1, 0
     good_offset = 0
     with open(source, "rb") as stream:
@@ -231,11 +237,13 @@ def _rewrite(source: Path, factory: BagWriterFactory, report: RepairReport) -> N
                         settings = None
                     if factory.writer is not None and settings is not None:
                         factory.writer.set_settings(settings)
+                elif isinstance(record, Metadata) and record.name == CUSTOM_DATA_RECORD:
+                    custom.update(record.metadata)
                 elif isinstance(record, Message):
                     channel = channels.get(record.channel_id)
                     if channel is None:
                         continue
-                    writer = factory.get(settings)
+                    writer = factory.get(settings, custom)
                     if record.channel_id not in topic_ids:
                         schema = schemas.get(channel.schema_id)
                         definition = _definition(schema, channel)
@@ -262,7 +270,7 @@ def _rewrite(source: Path, factory: BagWriterFactory, report: RepairReport) -> N
         if report.stop_reason == "end of file":
             good_offset = report.bytes_total
         report.bytes_dropped = max(0, report.bytes_total - good_offset)
-    writer = factory.get(settings)
+    writer = factory.get(settings, custom)
     summary = writer.close()
     report.recovered = summary.topics
     report.start_ns, report.end_ns = (start, end) if summary.message_count else (0, 0)

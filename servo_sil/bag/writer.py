@@ -54,6 +54,9 @@ ROS_DISTRO = "jazzy"
 #: ``custom_data`` key of metadata.yaml and name of the MCAP metadata record holding the settings.
 SETTINGS_KEY = "servo_sil_settings"
 SETTINGS_RECORD = "servo_sil"
+#: MCAP metadata record holding the ``custom_data`` entries set before the file was opened
+#: (e.g. the timeline), so that ``bag repair`` restores them.
+CUSTOM_DATA_RECORD = "servo_sil_custom_data"
 #: Name and key of the MCAP metadata record rosbag2 writes with a copy of metadata.yaml.
 ROSBAG2_RECORD = "rosbag2"
 ROSBAG2_RECORD_KEY = "serialized_metadata"
@@ -317,6 +320,8 @@ class BagWriter:
         self._mcap.start(profile=PROFILE, library="servo_sil.bag")
         if self._settings_text is not None:
             self._mcap.add_metadata(SETTINGS_RECORD, {"settings": self._settings_text})
+        if self._custom_data:
+            self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self._custom_data))
         self._file.flush()
 
     def close(self) -> BagSummary:

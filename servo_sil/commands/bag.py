@@ -12,7 +12,13 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from servo_sil.bag.timeline import SIMULATION, WALL_CLOCK
+
 NS = 1_000_000_000
+TIMELINE_TEXT = {
+    SIMULATION: "simulation time (log time = source stamp; t = 0 is the first step)",
+    WALL_CLOCK: "wall clock (log time = reception; an older or foreign bag)",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,6 +100,7 @@ def bag_summary(path: Path) -> dict[str, Any]:
                 }
                 for t in bag.topics.values()
             ],
+            "timeline": bag.timeline,
             "settings": bag.settings,
         }
 
@@ -114,6 +121,7 @@ def run_info(args: argparse.Namespace) -> int:
         label("Start:") + format_time(info["start_ns"]),
         label("End:") + format_time(info["end_ns"]),
         label("Messages:") + str(info["message_count"]),
+        label("Timeline:") + TIMELINE_TEXT[info["timeline"]],
     ]
     topics = [
         f"Topic: {t['name']} | Type: {t['type']} | Count: {t['count']}"

@@ -5,7 +5,8 @@ The reference is a pure function of time, so it is published ``lookahead`` sampl
 needs) and never sits on the critical path of a step. Each message is a JointTrajectory of
 ``chunk`` points (position, velocity, acceleration; ``config/graph.yaml``), stamped with the time
 of its first sample, each point at its offset; with ``chunk`` > 1 the node and its subscribers
-wake up ``chunk`` times less often.
+wake up ``chunk`` times less often. It ends with the run: no sample past the final state's stamp
+(``duration``), so a bag's span is the simulated span.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from servo_sil.ros.node_support import (
 )
 from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
 from servo_sim.reference import reference
-from servo_sim.simulation import sample_time
+from servo_sim.simulation import sample_count, sample_time
 
 
 class ReferenceNode(Node):
@@ -41,10 +42,12 @@ class ReferenceNode(Node):
     def __init__(self) -> None:
         super().__init__(interfaces.REFERENCE_NODE)
         guard = ParameterGuard(self)
-        period_spec = next(s for s in specs_of(SimulationSettings) if s.name == "control_period")
+        specs = {s.name: s for s in specs_of(SimulationSettings)}
+        defaults = load_parameters("simulation")
         self.control_period = declare_spec(
-            self, guard, period_spec, load_parameters("simulation")["control_period"]
+            self, guard, specs["control_period"], defaults["control_period"]
         )
+        duration = declare_spec(self, guard, specs["duration"], defaults["duration"])
         graph = load_parameters("graph")
         self.lookahead: int = self.declare_parameter(
             "lookahead", graph["lookahead"],
@@ -64,6 +67,8 @@ class ReferenceNode(Node):
                 f"chunk must lie in [1, lookahead = {self.lookahead}], got {self.chunk}"
             )
         self.clock = SampleClock(self.control_period)
+        #: Step of the final state the simulator publishes: the reference stops there.
+        self.final_step = sample_count(duration, self.control_period)
         self.publisher = CountedPublisher(
             self, JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
         )
@@ -73,8 +78,9 @@ class ReferenceNode(Node):
 
     def publish_until(self, last_step: int) -> None:
         """Publish, in messages of ``chunk`` samples, every sample up to ``last_step`` at least."""
+        last_step = min(last_step, self.final_step)
         while self.next_step <= last_step:
-            steps = range(self.next_step, self.next_step + self.chunk)
+            steps = range(self.next_step, min(self.next_step + self.chunk, self.final_step + 1))
             self.publisher.publish(
                 reference_msg(
                     [
@@ -83,7 +89,7 @@ class ReferenceNode(Node):
                     ]
                 )
             )
-            self.next_step += self.chunk
+            self.next_step = steps.stop
 
     def _on_clock(self, msg: Clock) -> None:
         self.publish_until(self.clock.step_of(stamp_ns_of(msg.clock)) + self.lookahead)

@@ -27,12 +27,13 @@ def replay_command(bag: Path, *options: str) -> list[str]:
 
 
 def record(processes, tmp_path: Path, name: str, topics: list[str]):
-    """Start a recorder of ``topics`` into tmp_path/name; returns (process, bag path)."""
+    """Start a recorder of ``topics`` into tmp_path/name; returns (process, bag path). It logs
+    reception times (``timeline:=wall_clock``): the tests measure when the replay published."""
     ready = tmp_path / f"{name}.ready"
     proc = processes.start(
         f"recorder_{name}",
         recorder_command(tmp_path / name, ready_file=ready, topics=topics,
-                         extra={"ready_delay": 0.0}),
+                         extra={"ready_delay": 0.0, "timeline": "wall_clock"}),
     )  # fmt: skip
     return proc, ready
 

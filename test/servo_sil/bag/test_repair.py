@@ -24,6 +24,7 @@ def killed_bag(folder: Path, cut_bytes: int) -> tuple[dict[str, list[bytes]], in
     """
     written: dict[str, list[bytes]] = {JOINT_STATE_TOPIC: [], REFERENCE_TOPIC: []}
     bag = BagWriter(folder, settings={"clock_mode": "realtime"}, chunk_size=2048)
+    bag.set_custom_data("servo_sil_timeline", "simulation")
     bag.open()
     ids = {
         JOINT_STATE_TOPIC: bag.add_topic(
@@ -65,6 +66,7 @@ def test_repair_in_place_recovers_every_complete_chunk(tmp_path: Path) -> None:
         for message in bag.messages():
             got[message.topic].append(message.data)
         assert bag.settings == {"clock_mode": "realtime"}
+        assert bag.timeline == "simulation"  # custom data set before open survives the kill
         latched = bag.topics[REFERENCE_TOPIC].offered_qos_profiles[0]["durability"]
         assert latched == "transient_local"
     for topic, data in got.items():

@@ -22,7 +22,13 @@ class AsmcParameters:
     band_width: float = field(
         metadata=spec("epsilon, half width of the band |s| <= eps", "rad/s", positive=True)
     )
-    initial_gain: float = field(metadata=spec("K(0), initial switching gain", "N m", positive=True))
+    initial_gain: float = field(
+        metadata=spec(
+            "K(0), initial switching gain", "N m", positive=True,
+            read_only="K(0) is the adaptation's initial state, used at start-up only; while the"
+            " graph runs K evolves from its current value (set gain_rate, gain_floor instead)",
+        )
+    )  # fmt: skip
     gain_rate: float = field(
         metadata=spec("alpha, dK/dt = alpha |s| outside the band", "N m/rad", positive=True)
     )
@@ -60,10 +66,15 @@ class AdaptiveSlidingModeController:
     name = "asmc"
 
     def __init__(self, params: AsmcParameters, control_period: float) -> None:
-        self.params = params
         self.control_period = control_period
-        self._filter_pole = math.exp(-control_period / params.filter_time_constant)
+        self.update_parameters(params)
         self.reset()
+
+    def update_parameters(self, params: AsmcParameters) -> None:
+        """New constants from the next sample; K, beta, eta and the regime carry on unchanged
+        (a new tau changes the filter's pole, not its output)."""
+        self.params = params
+        self._filter_pole = math.exp(-self.control_period / params.filter_time_constant)
 
     def reset(self) -> None:
         """K = K(0), eta = 0, reaching regime, beta = K(0)."""

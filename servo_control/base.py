@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from servo_sim.numerics import Value
 from servo_sim.plant import ServoState
@@ -33,6 +33,7 @@ class Controller(Protocol):
     """A sampled controller with explicit state: one :meth:`compute` call per control period."""
 
     name: str
+    params: Any
 
     def reset(self) -> None:
         """Return to the initial state."""
@@ -50,6 +51,11 @@ class Controller(Protocol):
     def note_gap(self, missed: int) -> None:
         """Told, before the next :meth:`compute`, that ``missed`` samples were never seen (a
         real-time controller that fell behind skips to the newest state)."""
+        ...
+
+    def update_parameters(self, params: Any) -> None:
+        """Use ``params`` (validated, same class) from the next :meth:`compute` on, keeping the
+        law's state (gain, filter, estimate) continuous: live tuning and scheduled changes."""
         ...
 
 

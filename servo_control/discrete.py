@@ -78,10 +78,16 @@ class DiscreteSlidingModeController:
     name = "dsmc"
 
     def __init__(self, params: DsmcParameters, control_period: float) -> None:
-        self.params = params
         self.control_period = control_period
-        self.input_effect = control_period * (1.0 + 0.5 * params.surface_slope * control_period)
+        self.update_parameters(params)
         self.reset()
+
+    def update_parameters(self, params: DsmcParameters) -> None:
+        """New constants from the next sample; the disturbance estimate, the previous sample and
+        the last applied torque carry on unchanged."""
+        self.params = params
+        ts = self.control_period
+        self.input_effect = ts * (1.0 + 0.5 * params.surface_slope * ts)
 
     def reset(self) -> None:
         """No previous sample, disturbance estimate 0, no torque applied yet."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -10,7 +10,16 @@ from servo_control.adaptive import AdaptiveSlidingModeController, AsmcParameters
 from servo_control.base import Controller
 from servo_control.discrete import DiscreteSlidingModeController, DsmcParameters
 from servo_control.sliding_mode import SlidingModeController, SmcParameters
-from servo_sim.parameters import ParameterError, build, load_parameters
+from servo_sim.parameters import (
+    ParameterError,
+    PlantParameters,
+    SimulationSettings,
+    build,
+    load_parameters,
+    load_plant,
+    specs_of,
+)
+from servo_sim.schedule import LoopParameters
 
 
 @dataclass(frozen=True)
@@ -82,3 +91,32 @@ def make_controller(
         kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})"
     )
     return kind.factory(params, control_period)
+
+
+def loop_parameters(
+    case: str,
+    controllers: Sequence[str],
+    settings: SimulationSettings,
+    overrides: Mapping[str, Any] | None = None,
+) -> LoopParameters:
+    """The parameter values a run starts with: plant of ``case``, ``settings``, and every law of
+    ``controllers`` (the first one active), each with the ``overrides`` that name its fields."""
+    overrides = dict(overrides or {})
+    plant_fields = {s.name for s in specs_of(PlantParameters)}
+    plant = load_plant(case, {k: v for k, v in overrides.items() if k in plant_fields})
+    laws = {}
+    for name in controllers:
+        kind = controller_kind(name)
+        fields = {s.name for s in specs_of(kind.parameter_class)}
+        values = controller_parameter_values(
+            name, {k: v for k, v in overrides.items() if k in fields}
+        )
+        laws[name] = build(kind.parameter_class, values, f"{name} parameters")
+    return LoopParameters(plant, settings, controllers[0], laws)
+
+
+def make_controllers(
+    names: Sequence[str], control_period: float, overrides: Mapping[str, Any] | None = None
+) -> list[Controller]:
+    """One controller per name (duplicates dropped, order kept), as :func:`make_controller`."""
+    return [make_controller(name, control_period, overrides) for name in dict.fromkeys(names)]

@@ -84,6 +84,10 @@ class SlidingModeController:
     def __init__(self, params: SmcParameters) -> None:
         self.params = params
 
+    def update_parameters(self, params: SmcParameters) -> None:
+        """New constants from the next sample (the law has no state to keep)."""
+        self.params = params
+
     def reset(self) -> None:
         """Nothing to reset: the law is static."""
 

@@ -8,18 +8,16 @@ from __future__ import annotations
 
 from typing import Any
 
+# The simulator's and the controllers' names are the core's (parameter changes address them).
+from servo_sim.schedule import SIMULATOR_NODE as SIMULATOR_NODE
+from servo_sim.schedule import controller_node_name as controller_node_name
+
 JOINT_NAME = "servo_joint"
 
 # Nodes.
-SIMULATOR_NODE = "servo_simulator"
 REFERENCE_NODE = "reference_generator"
 RECORDER_NODE = "bag_recorder"
 PLAYER_NODE = "bag_player"
-
-
-def controller_node_name(controller: str) -> str:
-    """Node name of a controller, e.g. ``smc_controller``."""
-    return f"{controller}_controller"
 
 
 # Topics and their types.
@@ -88,6 +86,18 @@ def graph_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
         topics[command_topic(name)] = COMMAND_TYPE
         topics[internals_topic(name)] = INTERNALS_TYPE
     return topics
+
+
+#: Every parameter change as it took effect, live or scheduled (published by the node that
+#: applied it): std_msgs/String holding the JSON of ``servo_sim.schedule.AppliedChange``
+#: (node, name, old, new, step, t, source). No standard message carries old and new value and
+#: the step; JSON in a String is decoded by every ROS tool, Foxglove and PlotJuggler alike.
+PARAMETER_CHANGES_TOPIC = "/servo/parameter_changes"
+PARAMETER_CHANGES_TYPE = "std_msgs/msg/String"
+
+def run_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """Topic -> type of everything a run records: the streams and the parameter changes."""
+    return {**graph_topics(controllers), PARAMETER_CHANGES_TOPIC: PARAMETER_CHANGES_TYPE}
 
 
 # Simulator parameters that are not physical constants.

@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from servo_control.registry import CONTROLLERS, controller_kind
+from servo_control.registry import CONTROLLERS, controller_kind, loop_parameters
 from servo_sil import interfaces
 from servo_sil.errors import SilError
 from servo_sil.processes import (
@@ -38,9 +38,19 @@ from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
     load_parameters,
+    load_simulation,
     parameter_file,
     specs_of,
 )
+from servo_sim.schedule import (
+    ACTIVE_CONTROLLER,
+    SIMULATOR_NODE,
+    AppliedChange,
+    ParameterChange,
+    Schedule,
+    check_schedule,
+)
+from servo_sim.simulation import sample_count
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SIMULATOR_MODULE = "servo_sim.nodes.simulator"
@@ -89,6 +99,8 @@ class GraphRun:
     respawn: bool = False
     timeout: float | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
+    #: Parameter changes at simulation times (``--set-at``); ``switch_at``/``switch_to`` add one.
+    schedule: Schedule = field(default_factory=Schedule)
     runs_root: Path = field(default_factory=lambda: default_root("runs"))
     bags_root: Path = field(default_factory=lambda: default_root("bags"))
 
@@ -104,6 +116,18 @@ class GraphRun:
             )
         if (self.switch_at is None) != (self.switch_to is None):
             raise SilError("--switch-at and --to go together")
+        if self.switch_at is not None and self.switch_to is not None:
+            switch = ParameterChange(
+                float(self.switch_at), SIMULATOR_NODE, ACTIVE_CONTROLLER, self.switch_to
+            )
+            if switch not in self.schedule.changes:
+                self.schedule = Schedule((*self.schedule.changes, switch))
+        for target in self.schedule.switch_targets():
+            if target not in CONTROLLERS:
+                raise SilError(
+                    f"--set-at {SIMULATOR_NODE}:{ACTIVE_CONTROLLER}={target}: unknown controller;"
+                    f" choose one of {', '.join(CONTROLLERS)}"
+                )
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
@@ -118,9 +142,7 @@ class GraphRun:
     @property
     def controllers(self) -> list[str]:
         """Every controller process of the run, the active one first."""
-        names = [self.controller, *self.standby]
-        if self.switch_to:
-            names.append(self.switch_to)
+        names = [self.controller, *self.standby, *self.schedule.switch_targets()]
         return list(dict.fromkeys(names))
 
     @property
@@ -144,6 +166,16 @@ class GraphRun:
         if self.substep is not None:
             values["substep"] = float(self.substep)
         return values
+
+    def checked_schedule(self) -> list[AppliedChange]:
+        """Every scheduled change tried in order on the run's initial parameters (what each will
+        do); a :class:`ParameterError` names the first one that cannot be applied."""
+        settings = load_simulation({**self.overrides, **self.simulation_overrides()})
+        loop = loop_parameters(self.case, self.controllers, settings, self.overrides)
+        period = settings.control_period
+        return check_schedule(
+            self.schedule, loop, sample_count(settings.duration, period), period
+        )
 
 
 @dataclass
@@ -187,7 +219,7 @@ def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]
     }
     published = published_counts(run_dir)
     return {topic: (published.get(topic, 0), recorded.get(topic, 0)) for topic in sorted(
-        set(recorded) | (set(published) & set(interfaces.graph_topics(list(CONTROLLERS))))
+        set(recorded) | (set(published) & set(interfaces.run_topics(list(CONTROLLERS))))
     )}  # fmt: skip
 
 
@@ -204,6 +236,7 @@ def expected_graph(run: GraphRun) -> dict[str, list[int]]:
     for name in run.controllers:
         graph[interfaces.command_topic(name)] = [1, 1 + recorder]
         graph[interfaces.internals_topic(name)] = [1, recorder]
+    graph[interfaces.PARAMETER_CHANGES_TOPIC] = [1 + n, recorder]
     return graph
 
 
@@ -233,6 +266,10 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
         "duration": simulation["duration"],
         "switch_at": run.switch_at,
         "switch_to": run.switch_to,
+        "schedule": [
+            {**change.to_dict(), "step": change.step(simulation["control_period"])}
+            for change in run.schedule
+        ],
         "ros_domain_id": domain_id,
         "git_revision": git_revision(),
         "started": datetime.now().isoformat(timespec="seconds"),
@@ -258,19 +295,24 @@ def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path)
                 "clock_mode": run.clock_mode,
                 "active_controller": run.controller,
                 "controllers": run.controllers,
-                "switch_at": -1.0 if run.switch_at is None else float(run.switch_at),
-                "switch_to": run.switch_to or run.controller,
+                "schedule": run.schedule.for_node(interfaces.SIMULATOR_NODE).to_json(),
                 "expected_graph": json.dumps(expected_graph(run)),
                 "stats_file": str(run.run_dir / "simulator_stats.json"),
                 "trace_file": str(run.run_dir / "trace.npz"),
             }
         },
     }
+    for name in run.controllers:
+        node = interfaces.controller_node_name(name)
+        if run.schedule.for_node(node):
+            sections[f"/{node}"] = {
+                "ros__parameters": {"schedule": run.schedule.for_node(node).to_json()}
+            }
     if run.record:
         sections[f"/{interfaces.RECORDER_NODE}"] = {
             "ros__parameters": {
                 "output": str(run.bag_dir),
-                "topics": list(interfaces.graph_topics(run.controllers)),
+                "topics": list(interfaces.run_topics(run.controllers)),
                 "settings_json": json.dumps(settings),
             }
         }
@@ -327,6 +369,8 @@ def launch(
     ``on_started(processes)`` is called once every node process has been started (tests use it
     to inject faults). The node PIDs are also written to ``<run dir>/pids.json``.
     """
+    if run.schedule:
+        run.checked_schedule()
     domain_id = run.domain_id if run.domain_id is not None else fresh_domain_id()
     run.run_dir.mkdir(parents=True, exist_ok=True)
     if run.bag_dir is not None and run.bag_dir.exists():

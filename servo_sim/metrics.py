@@ -82,6 +82,52 @@ def compute_metrics(
     }
 
 
+def change_metrics(
+    t: np.ndarray,
+    e1: np.ndarray,
+    change_times: Any,
+    claims: PaperClaims | None = None,
+) -> list[dict[str, Any]]:
+    """How the loop met each parameter change (a disturbance, a new gain), in time order.
+
+    For the change at ``T`` with the next one at ``T'`` (or the end of the run):
+    ``max_abs_position_error_before`` over ``[max(metrics_start, previous change), T)`` (None
+    when that window is empty), ``max_abs_position_error_after`` over ``[T, T')``, and
+    ``recovery_time``: from ``T`` until ``|e1| <= position_error_bound`` holds up to ``T'``
+    (0 if it never left the bound, None if it is not within it at ``T'``).
+    """
+    claims = claims or load_claims()
+    t, e1 = np.asarray(t, dtype=float), np.asarray(e1, dtype=float)
+    times = sorted(float(c) for c in change_times)
+    results = []
+    for i, start in enumerate(times):
+        stop = times[i + 1] if i + 1 < len(times) else np.inf
+        before_start = max(claims.metrics_start, times[i - 1] if i else -np.inf)
+        before = (t >= before_start) & (t < start)
+        after = (t >= start) & (t < stop)
+        recovered = time_after_which(t[after], np.abs(e1[after]) <= claims.position_error_bound)
+        results.append(
+            {
+                "t": start,
+                "max_abs_position_error_before": (
+                    float(np.max(np.abs(e1[before]))) if before.any() else None
+                ),
+                "max_abs_position_error_after": (
+                    float(np.max(np.abs(e1[after]))) if after.any() else None
+                ),
+                "recovery_time": None if recovered is None else max(0.0, recovered - start),
+            }
+        )
+    return results
+
+
+CHANGE_METRIC_UNITS: dict[str, str] = {
+    "max_abs_position_error_before": "rad",
+    "max_abs_position_error_after": "rad",
+    "recovery_time": "s",
+}
+
+
 def run_metrics(log: Any, band_width: float | None = None) -> dict[str, Any]:
     """:func:`compute_metrics` of a :class:`~servo_sim.simulation.RunLog`-like object."""
     return compute_metrics(

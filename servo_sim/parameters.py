@@ -45,8 +45,9 @@ class ParameterSpec:
         Closed bounds, or open where ``exclusive_minimum`` is set.
     exclusive_minimum : bool
         The value must be strictly greater than ``minimum``.
-    read_only : bool
-        Changing it while a node runs would be unsafe.
+    read_only_reason : str
+        Empty when the value may change while the graph runs (from the next sample, the law's
+        state kept); otherwise why changing it mid-run would be unsafe or meaningless.
     """
 
     name: str
@@ -55,7 +56,12 @@ class ParameterSpec:
     minimum: float = -math.inf
     maximum: float = math.inf
     exclusive_minimum: bool = False
-    read_only: bool = True
+    read_only_reason: str = ""
+
+    @property
+    def read_only(self) -> bool:
+        """The value is fixed for the whole run (see ``read_only_reason``)."""
+        return bool(self.read_only_reason)
 
     def problem(self, value: Any) -> str | None:
         """Return why ``value`` is not admissible, or ``None`` when it is."""
@@ -81,9 +87,13 @@ def spec(
     minimum: float = -math.inf,
     maximum: float = math.inf,
     positive: bool = False,
-    read_only: bool = True,
+    read_only: str = "",
 ) -> dict[str, Any]:
-    """Field metadata describing a parameter; ``positive`` means strictly greater than zero."""
+    """Field metadata describing a parameter; ``positive`` means strictly greater than zero.
+
+    ``read_only`` is empty for a value that may change while the graph runs, else the reason it
+    may not (shown in the ROS parameter descriptor and in the refusal).
+    """
     return {
         "parameter": {
             "description": description,
@@ -91,7 +101,7 @@ def spec(
             "minimum": 0.0 if positive else minimum,
             "maximum": maximum,
             "exclusive_minimum": positive,
-            "read_only": read_only,
+            "read_only_reason": read_only,
         }
     }
 
@@ -126,6 +136,21 @@ def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "pa
     if check is not None and (reason := check()) is not None:
         raise ParameterError(f"{source}: {reason}")
     return instance
+
+
+def replaced(params: T, changes: Mapping[str, Any], source: str = "parameters") -> T:
+    """``params`` with ``changes`` applied, validated by :func:`build` as at start-up.
+
+    Raises
+    ------
+    ParameterError
+        A name is not a field of the set, or the new set breaks a range or a consistency rule.
+    """
+    fields = {f.name for f in dataclasses.fields(params)}
+    unknown = sorted(set(changes) - fields)
+    if unknown:
+        raise ParameterError(f"{source}: unknown parameter(s) {', '.join(unknown)}")
+    return build(type(params), {**dataclasses.asdict(params), **changes}, source)
 
 
 def config_dir() -> Path:
@@ -213,27 +238,41 @@ class SimulationSettings:
     """Sampling, integration, initial condition and actuator limits (``config/simulation.yaml``)."""
 
     control_period: float = field(
-        metadata=spec("Ts, controller sample period", "s", positive=True, maximum=1.0)
-    )
+        metadata=spec(
+            "Ts, controller sample period", "s", positive=True, maximum=1.0,
+            read_only="the sample grid of every node (stamps, reference, lockstep) and the laws'"
+            " discretisation (filter pole, estimator) are built for it at start-up",
+        )
+    )  # fmt: skip
     substep: float = field(
-        metadata=spec("h, fixed RK4 step of the plant (Ts/h integer)", "s", positive=True)
-    )
+        metadata=spec(
+            "h, fixed RK4 step of the plant (Ts/h integer)", "s", positive=True,
+            read_only="the integrator's fixed step, a whole fraction of Ts, is set at start-up",
+        )
+    )  # fmt: skip
     paper_step: float = field(
-        metadata=spec("fine step of the paper comparison", "s", positive=True, maximum=1.0)
+        metadata=spec(
+            "fine step of the paper comparison", "s", positive=True, maximum=1.0,
+            read_only="used only by the offline paper comparison",
+        )
+    )  # fmt: skip
+    duration: float = field(
+        metadata=spec(
+            "simulated duration", "s", positive=True,
+            read_only="the run's length (steps, trace size, schedule) is fixed at start-up",
+        )
+    )  # fmt: skip
+    initial_position_error: float = field(
+        metadata=spec("e1(0)", "rad", read_only="an initial condition, used only at t = 0")
     )
-    duration: float = field(metadata=spec("simulated duration", "s", positive=True))
-    initial_position_error: float = field(metadata=spec("e1(0)", "rad"))
-    initial_velocity_error: float = field(metadata=spec("e2(0)", "rad/s"))
+    initial_velocity_error: float = field(
+        metadata=spec("e2(0)", "rad/s", read_only="an initial condition, used only at t = 0")
+    )
     max_torque: float = field(
         metadata=spec("actuator torque limit; larger commands are clamped", "N m", positive=True)
     )
     command_timeout: float = field(
-        metadata=spec(
-            "no fresh command for this long means zero torque",
-            "s",
-            positive=True,
-            read_only=False,
-        )
+        metadata=spec("no fresh command for this long means zero torque", "s", positive=True)
     )
 
     def consistency_problem(self) -> str | None:

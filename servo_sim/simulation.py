@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +12,15 @@ from servo_control.base import Controller
 from servo_sim.parameters import PlantParameters, SimulationSettings
 from servo_sim.plant import ServoState, advance
 from servo_sim.reference import reference
+from servo_sim.schedule import (
+    SCHEDULED,
+    SIMULATOR_NODE,
+    AppliedChange,
+    LoopParameters,
+    Schedule,
+    ScheduleCursor,
+    controller_of_node,
+)
 
 #: Columns of a run log, in CSV order. The first eleven are the ``simulate --csv`` contract.
 RUN_COLUMNS: tuple[str, ...] = (
@@ -26,6 +35,8 @@ class RunLog:
 
     columns: dict[str, np.ndarray]
     control_period: float
+    #: Parameter changes in the order they took effect (a scheduled run).
+    changes: tuple[AppliedChange, ...] = ()
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -73,6 +84,8 @@ def simulate(
     settings: SimulationSettings,
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
+    schedule: Schedule | None = None,
+    standby: Sequence[Controller] = (),
 ) -> RunLog:
     """Run the sampled closed loop offline and log every control sample.
 
@@ -82,7 +95,7 @@ def simulate(
     Parameters
     ----------
     controller : Controller
-        A freshly reset controller; its state is advanced in place.
+        A freshly reset controller; its state is advanced in place. It is the active one at t = 0.
     plant : PlantParameters
         The plant that is simulated (nominal or perturbed).
     settings : SimulationSettings
@@ -91,6 +104,13 @@ def simulate(
         Simulated time, s; ``settings.duration`` when omitted.
     progress : callable, optional
         Called with the completed fraction about every 5 %.
+    schedule : Schedule, optional
+        Parameter changes, each applied at its step (``servo_sim.schedule``): plant, actuator
+        limit and ``active_controller`` of ``servo_simulator``, the constants of each law.
+    standby : sequence of Controller
+        Further controllers that run on every sample, as in the graph's hot standby (their
+        commands are applied once ``active_controller`` names them); every law is told the
+        torque that was applied.
     """
     period = settings.control_period
     substeps = settings.substeps_per_sample
@@ -98,10 +118,26 @@ def simulate(
     rows = np.empty((steps, len(RUN_COLUMNS)))
     state = initial_state(settings)
     report_every = max(1, steps // 20)
+    laws = {law.name: law for law in (controller, *standby)}
+    params = {n: getattr(c, "params", None) for n, c in laws.items()}
+    loop = LoopParameters(plant, settings, controller.name, params)
+    cursor = ScheduleCursor(schedule or Schedule(), period)
+    applied: list[AppliedChange] = []
+    active = controller
     for k in range(steps):
         t = sample_time(k, period)
+        if cursor.next_step is not None and k >= cursor.next_step:
+            for change in cursor.due(k):
+                applied.append(loop.apply(change, k, t, SCHEDULED))
+                if change.node != SIMULATOR_NODE:
+                    law = laws[str(controller_of_node(change.node))]
+                    law.update_parameters(loop.laws[law.name])
+            plant, settings, active = loop.plant, loop.settings, laws[loop.active]
         ref = reference(t)
-        out = controller.compute(state, ref)
+        out = active.compute(state, ref)
+        for law in laws.values():
+            if law is not active:
+                law.compute(state, ref)
         torque, _ = saturate(out.torque, settings.max_torque)
         rows[k] = (
             t, state.position, state.velocity, ref.position, ref.velocity, ref.acceleration,
@@ -109,12 +145,14 @@ def simulate(
             out.gain, out.eta, out.in_band, out.equivalent_control,
         )  # fmt: skip
         state = advance(t, state, torque, settings.substep, substeps, plant)
-        controller.observe_applied_torque(torque)
+        for law in laws.values():
+            law.observe_applied_torque(torque)
         if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
             raise FloatingPointError(f"the plant state diverged at t = {t:.6f} s")
         if progress is not None and (k + 1) % report_every == 0:
             progress((k + 1) / steps)
-    return RunLog({name: rows[:, i].copy() for i, name in enumerate(RUN_COLUMNS)}, period)
+    columns = {name: rows[:, i].copy() for i, name in enumerate(RUN_COLUMNS)}
+    return RunLog(columns, period, tuple(applied))
 
 
 def write_csv(log: RunLog, path: str, columns: tuple[str, ...] = RUN_COLUMNS[:11]) -> None:

@@ -5,6 +5,11 @@ reference sample of the same stamp, calls the law's ``compute`` once per sample 
 publishes the torque command (stamped with the state's stamp, ``frame_id`` = controller name) and
 the law's internals. Every controller runs all the time; the simulator applies only the active
 one's commands (a standby controller keeps its state warm on the measured signals).
+
+Every constant of the law that is not read-only can be set while the node runs (the standard
+``set_parameters`` service, ``servo-sil param set``, Foxglove, or a ``schedule``): validated as at
+start-up, it takes effect from the next sample, and the law's state carries on
+(``update_parameters``); each change is published on ``/servo/parameter_changes``.
 """
 
 from __future__ import annotations
@@ -36,9 +41,12 @@ from servo_sil.ros.node_support import (
     declare_spec,
     run_node,
 )
-from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
+from servo_sil.ros.tuning import RuntimeChanges
+from servo_sim.parameters import SimulationSettings, load_parameters, replaced, specs_of
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
+from servo_sim.schedule import AppliedChange, writable_specs
+from servo_sim.simulation import sample_time
 
 
 class ControllerNode(Node):
@@ -67,6 +75,10 @@ class ControllerNode(Node):
         if depth < 1:
             raise NodeStartupError(f"state_queue_depth must be >= 1, got {depth}")
         self.law = kind.factory(params, control_period)
+        self.control_period = control_period
+        self.changes = RuntimeChanges(
+            self, control_period, writable_specs(kind.parameter_class)
+        )
         self.clock = SampleClock(control_period)
         self.references: dict[int, ReferenceSample] = {}
         self.pending: dict[int, tuple[int, ServoState]] = {}
@@ -113,6 +125,7 @@ class ControllerNode(Node):
             return
         if self.last_step >= 0 and step > self.last_step + 1:
             self.law.note_gap(step - self.last_step - 1)
+        self._apply_changes(step)
         out = self.law.compute(state, self.references.pop(step))
         self.last_step = step
         self.command_pub.publish(effort_msg(stamp, float(out.torque), self.name))
@@ -121,6 +134,25 @@ class ControllerNode(Node):
             del self.references[old]
         for old in [k for k in self.pending if k <= step]:
             del self.pending[old]
+
+
+    def _apply_changes(self, step: int) -> None:
+        """Put the changes accepted since the last sample (and those scheduled for ``step``) in
+        force for this sample, keeping the law's state."""
+        pending = self.changes.due(step)
+        if not pending:
+            return
+        params = self.law.params
+        t = sample_time(step, self.control_period)
+        for name, value, source in pending:
+            # Each was validated on the whole set when it was accepted (ParameterGuard).
+            updated = replaced(params, {name: value}, self.get_name())
+            self.changes.took_effect(AppliedChange(
+                step, t, self.get_name(), name, getattr(params, name), getattr(updated, name),
+                source,
+            ))  # fmt: skip
+            params = updated
+        self.law.update_parameters(params)
 
 
 def controller_main(name: str, args: list[str] | None = None) -> int:

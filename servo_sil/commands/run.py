@@ -9,6 +9,7 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.commands.arguments import add_schedule_arguments, schedule_from_args
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sil.progress import format_value, markdown_table
@@ -24,9 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
     parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
-    parser.add_argument("--switch-at", type=float, metavar="T", help="switch controller at T s")
-    parser.add_argument("--to", choices=sorted(CONTROLLERS), metavar="CONTROLLER",
-                        help="controller to switch to at --switch-at")  # fmt: skip
+    add_schedule_arguments(parser, sorted(CONTROLLERS))
     parser.add_argument(
         "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
         help="also run these controllers (hot standby, switchable at runtime)",
@@ -77,8 +76,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         bag=args.bag,
         name=args.name,
         standby=tuple(args.standby),
-        switch_at=args.switch_at,
-        switch_to=args.to,
+        schedule=schedule_from_args(args),
         control_period=args.control_period,
         substep=args.substep,
         domain_id=args.domain_id,
@@ -124,6 +122,14 @@ def summary_table(outcome: RunOutcome) -> str:
         rows.append(
             (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")
         )
+    for change in s.get("changes", []):
+        if change["name"] != "active_controller":
+            rows.append((
+                f"{change['node']}:{change['name']} {change['old']} -> {change['new']}",
+                f"t = {change['t']:.3f}, step {change['step']} ({change['source']})", "s",
+            ))  # fmt: skip
+    for refused in s.get("changes_refused", []):
+        rows.append(("scheduled change refused", refused, ""))
     return markdown_table(
         ("figure", "value", "unit"), [(a, format_value(b), c) for a, b, c in rows]
     )

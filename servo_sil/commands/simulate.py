@@ -7,11 +7,15 @@ import json
 import sys
 from pathlib import Path
 
-from servo_control.registry import CONTROLLERS, make_controller
+from typing import Any
+
+from servo_control.registry import CONTROLLERS, make_controllers
+from servo_sil.commands.arguments import add_schedule_arguments, schedule_from_args
 from servo_sil.progress import markdown_table, progress_printer
-from servo_sim.metrics import METRIC_UNITS, run_metrics
+from servo_sim.metrics import CHANGE_METRIC_UNITS, METRIC_UNITS, change_metrics, run_metrics
 from servo_sim.parameters import CASES, load_plant, load_simulation
-from servo_sim.simulation import simulate, write_csv
+from servo_sim.schedule import LoopParameters, check_schedule
+from servo_sim.simulation import RunLog, sample_count, simulate, write_csv
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="simulated time, s (config: 2 s)")
     parser.add_argument("--control-period", type=float, help="Ts, s (config: 1e-3)")
     parser.add_argument("--substep", type=float, help="RK4 step h, s; Ts/h integer (default: Ts)")
+    parser.add_argument(
+        "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
+        help="also run these controllers on every sample (hot standby, as in the graph)",
+    )  # fmt: skip
+    add_schedule_arguments(parser, sorted(CONTROLLERS))
     parser.add_argument("--csv", metavar="PATH", help="write one row per control sample")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument(
@@ -86,24 +95,56 @@ def run_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def changes_report(log: RunLog) -> list[dict[str, Any]]:
+    """Every change of a scheduled run as it took effect, with the loop's response to it."""
+    responses = change_metrics(log["t"], log["e1"], sorted({c.t for c in log.changes}))
+    by_time = {r["t"]: r for r in responses}
+    return [{**c.to_dict(), **by_time[c.t]} for c in log.changes]
+
+
+def changes_table(records: list[dict[str, Any]]) -> str:
+    """The changes of a run and how the loop met each, as a Markdown table."""
+    keys = list(CHANGE_METRIC_UNITS)
+    header = ("t (s)", "step", "change", *(f"{k} ({CHANGE_METRIC_UNITS[k]})" for k in keys))
+    rows = [
+        (r["t"], r["step"], f"{r['node']}:{r['name']} {r['old']} -> {r['new']}",
+         *(r[k] if r[k] is not None else "never" if k == "recovery_time" else None for k in keys))
+        for r in records
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run one offline simulation (or the paper comparison) and report it."""
     if args.paper:
         return run_paper(args)
     settings = settings_from_args(args)
-    controller = make_controller(args.controller, settings.control_period)
-    log = simulate(controller, load_plant(args.case), settings)
+    schedule = schedule_from_args(args)
+    names = [args.controller, *args.standby, *schedule.switch_targets()]
+    controllers = make_controllers(names, settings.control_period)
+    plant = load_plant(args.case)
+    loop = LoopParameters(plant, settings, args.controller, {c.name: c.params for c in controllers})
+    check_schedule(schedule, loop, sample_count(settings.duration, settings.control_period),
+                   settings.control_period)  # fmt: skip
+    log = simulate(controllers[0], plant, settings, schedule=schedule, standby=controllers[1:])
     if args.csv:
         write_csv(log, args.csv)
     metrics = run_metrics(log)
+    changes = changes_report(log)
     if args.json:
-        json.dump({"controller": args.controller, "case": args.case, **metrics}, sys.stdout)
+        document = {"controller": args.controller, "case": args.case, **metrics}
+        if changes:
+            document["changes"] = changes
+        json.dump(document, sys.stdout)
         sys.stdout.write("\n")
     else:
         title = f"{args.controller} on {args.case} parameters, Ts = {settings.control_period:g} s,"
         print(f"{title} h = {settings.substep:g} s, {log.duration:g} s simulated")
         rows = [(k, v, METRIC_UNITS.get(k, "")) for k, v in metrics.items()]
         print(markdown_table(("metric", "value", "unit"), rows))
+        if changes:
+            print("\nparameter changes (recovery: back within the paper's |e1| bound):")
+            print(changes_table(changes))
         if args.csv:
             print(f"samples written to {args.csv}")
     return 0

@@ -36,9 +36,19 @@ def ensure_localhost_discovery() -> None:
 
 
 def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
-    """A ``ParameterDescriptor`` with description, unit, range and read-only flag of ``spec``."""
+    """A ``ParameterDescriptor`` with description, unit, range and read-only flag of ``spec``.
+
+    A read-only parameter says why in ``additional_constraints`` and in its description; a
+    writable one says that it takes effect from the next sample.
+    """
+    if spec.read_only:
+        when = f"read-only: {spec.read_only_reason}"
+    else:
+        when = "settable while running: takes effect from the next sample"
     descriptor = ParameterDescriptor(
-        description=f"{spec.description} [{spec.unit}]", read_only=spec.read_only
+        description=f"{spec.description} [{spec.unit}] ({when})",
+        read_only=spec.read_only,
+        additional_constraints=when,
     )
     if math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
         descriptor.floating_point_range = [
@@ -104,6 +114,19 @@ def declare_parameter_set(
     """
     specs = specs_of(parameter_class)
     guard.add_specs(specs)
+    label = f"{node.get_name()} ({source})"
+
+    def consistent(after: dict[str, Any]) -> str | None:
+        """The whole set after a runtime change, validated as at start-up (cross rules too)."""
+        if any(spec.name not in after for spec in specs):
+            return None  # still declaring: the set is validated as a whole below
+        try:
+            build(parameter_class, {spec.name: after[spec.name] for spec in specs}, label)
+        except ParameterError as error:
+            return str(error)
+        return None
+
+    guard.add_check(consistent)
     values: dict[str, Any] = {}
     for spec in specs:
         try:
@@ -121,7 +144,7 @@ def declare_parameter_set(
                 f" (defaults: {source})."
             ) from None
     try:
-        return build(parameter_class, values, f"{node.get_name()} ({source})")
+        return build(parameter_class, values, label)
     except ParameterError as error:
         raise NodeStartupError(str(error)) from None
 

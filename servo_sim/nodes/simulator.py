@@ -18,6 +18,11 @@ integrates. Two clock modes:
     the tick k+1; a late command is applied from the period in which it arrived (zero-order hold
     of the latest command), and counted late.
 
+Parameter changes: the plant's parameters, ``max_torque``, ``command_timeout`` and
+``active_controller`` can be set while it runs (``set_parameters``) and on a ``schedule``; each acts
+from the next step (a scheduled one at its step exactly, ``servo_sim.schedule``) and is
+published on ``/servo/parameter_changes``.
+
 Command rules: a non-finite command is refused (counted; the previous command stays in force);
 a command beyond ``max_torque`` is clamped (counted); no fresh command for ``command_timeout``
 means zero torque (said once, counted; said again when commands resume).
@@ -57,14 +62,17 @@ from servo_sil.ros.node_support import (
     declare_parameter_set,
     run_node,
 )
+from servo_sil.ros.tuning import RuntimeChanges
 from servo_sil.stats import summarize
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
     load_parameters,
+    replaced,
     substep_problem,
 )
 from servo_sim.plant import advance
+from servo_sim.schedule import ACTIVE_CONTROLLER, SCHEDULED, AppliedChange, writable_specs
 from servo_sim.simulation import initial_state, sample_count, sample_time, saturate
 
 WATCHDOG_SOURCE = "watchdog"
@@ -88,15 +96,9 @@ class ServoSimulatorNode(Node):
             "clock_mode", "lockstep", interfaces.CLOCK_MODES, "lockstep or realtime", True
         )
         self.active_controller: str = self._declare_choice(
-            "active_controller", self.controllers[0], self.controllers,
+            ACTIVE_CONTROLLER, self.controllers[0], self.controllers,
             "controller whose commands are applied (switchable at runtime)", False,
         )  # fmt: skip
-        self.switch_at: float = self.declare_parameter(
-            "switch_at", -1.0, ParameterDescriptor(description="switch time in s (<0: none)")
-        ).value
-        self.switch_to: str = self._declare_choice(
-            "switch_to", self.active_controller, self.controllers, "controller to switch to", False
-        )
         graph = load_parameters("graph")
         self.first_command_timeout: float = self.declare_parameter(
             "first_command_timeout", graph["first_command_timeout"],
@@ -137,6 +139,11 @@ class ServoSimulatorNode(Node):
             ParameterDescriptor(description="write t, x, v, u, source per step (.npz) here"),
         ).value  # fmt: skip
         self.add_post_set_parameters_callback(self._after_set)
+        self.changes = RuntimeChanges(
+            self, self.settings.control_period,
+            [*writable_specs(PlantParameters), *writable_specs(SimulationSettings),
+             ACTIVE_CONTROLLER],
+        )  # fmt: skip
 
         self.clock = SampleClock(self.settings.control_period)
         self.clock_pub = CountedPublisher(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
@@ -174,7 +181,6 @@ class ServoSimulatorNode(Node):
         self.refused: set[int] = set()
         self.switches: list[dict[str, Any]] = []
         self.step = 0
-        self._pending_active: str | None = None
         self._watchdog_active = False
         #: time.time() at step 0 (wall clock, s since the epoch): startup measurements.
         self.first_step_wall_time: float | None = None
@@ -238,18 +244,8 @@ class ServoSimulatorNode(Node):
 
     def _after_set(self, parameters: list[Parameter]) -> None:
         for p in parameters:
-            if p.name == "active_controller":
-                self._pending_active = p.value
-            elif p.name == "lockstep_timeout":
+            if p.name == "lockstep_timeout":
                 self.lockstep_timeout = p.value
-            elif p.name == "switch_at":
-                self.switch_at = p.value
-            elif p.name == "switch_to":
-                self.switch_to = p.value
-            elif p.name == "command_timeout":
-                self.settings = SimulationSettings(
-                    **{**asdict(self.settings), "command_timeout": p.value}
-                )
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, controller: str, msg: JointState) -> None:
@@ -319,20 +315,35 @@ class ServoSimulatorNode(Node):
             )
         return 0.0, WATCHDOG_SOURCE
 
-    def _apply_switches(self, step: int) -> None:
-        target = None
-        if self._pending_active is not None:
-            target, self._pending_active = self._pending_active, None
-            reason = "set_parameters"
+    def _apply_changes(self, step: int) -> None:
+        """Put the changes accepted since the last step (and those scheduled for ``step``) in
+        force for step ``step``: the plant integrates [t_k, t_k+1) with them, the command of the
+        active controller for sample k is applied."""
+        pending = self.changes.due(step)
+        if not pending:
+            return
         t = sample_time(step, self.settings.control_period)
-        if self.switch_at >= 0.0 and t >= self.switch_at - 1e-12:
-            target, reason = self.switch_to, f"scheduled at {self.switch_at:g} s"
-            self.switch_at = -1.0
-        if target is not None and target != getattr(self, "_applied_active", None):
-            self.active_controller = target
-            self.switches.append({"step": step, "t": t, "to": target, "reason": reason})
-            self.get_logger().info(f"active controller -> {target} at t = {t:.6f} s ({reason})")
-        self._applied_active = self.active_controller
+        for name, value, source in pending:
+            if name == ACTIVE_CONTROLLER:
+                old: Any = self.active_controller
+                self.active_controller = new = str(value)
+                if new != old:
+                    reason = f"scheduled at {t:g} s" if source == SCHEDULED else source
+                    self.switches.append({"step": step, "t": t, "to": new, "reason": reason})
+                    self.get_logger().info(
+                        f"active controller -> {new} at t = {t:.6f} s ({reason})"
+                    )
+            elif name in writable_specs(PlantParameters):
+                old = getattr(self.plant, name)
+                self.plant = replaced(self.plant, {name: value}, self.get_name())
+                new = getattr(self.plant, name)
+            else:
+                old = getattr(self.settings, name)
+                self.settings = replaced(self.settings, {name: value}, self.get_name())
+                new = getattr(self.settings, name)
+            self.changes.took_effect(
+                AppliedChange(step, t, self.get_name(), name, old, new, source)
+            )
 
     # -- main loop ----------------------------------------------------------------------------
     def wait_for_graph(self, executor: Any) -> None:
@@ -383,10 +394,9 @@ class ServoSimulatorNode(Node):
         report_every = max(1, steps // 10)
         self.first_step_wall_time = time.time()
         wall_start = time.perf_counter()
-        self._applied_active = self.active_controller
         for k in range(steps):
             self.step = k
-            self._apply_switches(k)
+            self._apply_changes(k)
             stamp = self.clock.stamp_ns(k)
             if realtime:
                 deadline = wall_start + k * period
@@ -414,7 +424,7 @@ class ServoSimulatorNode(Node):
                 if k == 0:
                     timeout = self.first_command_timeout
                 elif self._watchdog_active:
-                    timeout = settings.command_timeout
+                    timeout = self.settings.command_timeout
                 else:
                     timeout = self.lockstep_timeout
                 give_up = time.perf_counter() + timeout
@@ -472,6 +482,8 @@ class ServoSimulatorNode(Node):
             "command_latency_s": summarize(self.latencies),
             "publish_lateness_s": summarize(self.lateness) if self.lateness else None,
             "switches": self.switches,
+            "changes": [change.to_dict() for change in self.changes.applied],
+            "changes_refused": self.changes.refused,
             "active_controller": self.active_controller,
         }
         if self.stats_file:

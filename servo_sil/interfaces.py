@@ -95,6 +95,7 @@ def graph_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
 PARAMETER_CHANGES_TOPIC = "/servo/parameter_changes"
 PARAMETER_CHANGES_TYPE = "std_msgs/msg/String"
 
+
 def run_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
     """Topic -> type of everything a run records: the streams and the parameter changes."""
     return {**graph_topics(controllers), PARAMETER_CHANGES_TOPIC: PARAMETER_CHANGES_TYPE}

@@ -173,9 +173,7 @@ class GraphRun:
         settings = load_simulation({**self.overrides, **self.simulation_overrides()})
         loop = loop_parameters(self.case, self.controllers, settings, self.overrides)
         period = settings.control_period
-        return check_schedule(
-            self.schedule, loop, sample_count(settings.duration, period), period
-        )
+        return check_schedule(self.schedule, loop, sample_count(settings.duration, period), period)
 
 
 @dataclass

@@ -76,9 +76,7 @@ class ControllerNode(Node):
             raise NodeStartupError(f"state_queue_depth must be >= 1, got {depth}")
         self.law = kind.factory(params, control_period)
         self.control_period = control_period
-        self.changes = RuntimeChanges(
-            self, control_period, writable_specs(kind.parameter_class)
-        )
+        self.changes = RuntimeChanges(self, control_period, writable_specs(kind.parameter_class))
         self.clock = SampleClock(control_period)
         self.references: dict[int, ReferenceSample] = {}
         self.pending: dict[int, tuple[int, ServoState]] = {}
@@ -134,7 +132,6 @@ class ControllerNode(Node):
             del self.references[old]
         for old in [k for k in self.pending if k <= step]:
             del self.pending[old]
-
 
     def _apply_changes(self, step: int) -> None:
         """Put the changes accepted since the last sample (and those scheduled for ``step``) in

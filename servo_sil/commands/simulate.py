@@ -6,7 +6,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
 from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controllers

@@ -28,6 +28,7 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from servo_sil.runs import LoadedRun
 from servo_sim.metrics import load_band_width, load_claims
+from servo_sim.schedule import ACTIVE_CONTROLLER, controller_of_node
 
 matplotlib.use("Agg")
 
@@ -445,6 +446,33 @@ def mark_switches(ax: Axes, ctx: FigureContext) -> None:
             )  # fmt: skip
 
 
+def change_marks(ctx: FigureContext) -> list[tuple[float, str, str]]:
+    """``(t, label, colour)`` of every parameter change but controller switches (marked apart):
+    one mark per change, in black when several runs of the figure share it."""
+    colours: dict[tuple[float, str], list[str]] = {}
+    for pr in ctx.runs:
+        for change in pr.run.changes:
+            if change.name == ACTIVE_CONTROLLER:
+                continue
+            law = controller_of_node(change.node)
+            text = f"{law.upper()}: {change.label}" if law else change.label
+            colours.setdefault((change.t, text), []).append(pr.color)
+    return [
+        (t, text, used[0] if len(used) == 1 else "black")
+        for (t, text), used in sorted(colours.items())
+    ]
+
+
+def mark_changes(ax: Axes, ctx: FigureContext) -> None:
+    """A dash-dot vertical line, labelled at the top, where a parameter changed."""
+    for i, (t, text, colour) in enumerate(change_marks(ctx)):
+        ax.axvline(t, color=colour, linestyle="-.", linewidth=1.0, alpha=0.8)
+        ax.text(
+            t, 0.99 - 0.05 * (i % 4), f" {text}", transform=ax.get_xaxis_transform(),
+            color=colour, fontsize=7, ha="left", va="top",
+        )  # fmt: skip
+
+
 def finish(
     ax: Axes,
     ylabel: str,
@@ -456,6 +484,7 @@ def finish(
     """Axis labels, grid, controller swaps and a legend placed away from the data and inset."""
     if ctx is not None:
         mark_switches(ax, ctx)
+        mark_changes(ax, ctx)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)

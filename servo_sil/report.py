@@ -10,7 +10,39 @@ from typing import Any
 
 from servo_sil.progress import markdown_table
 from servo_sil.runs import LoadedRun
-from servo_sim.metrics import METRIC_UNITS, compute_metrics, load_claims
+from servo_sim.metrics import (
+    CHANGE_METRIC_UNITS,
+    METRIC_UNITS,
+    change_metrics,
+    compute_metrics,
+    load_claims,
+)
+from servo_sim.schedule import AppliedChange
+from servo_sim.simulation import RunLog
+
+
+def changes_report(log: RunLog, changes: Sequence[AppliedChange]) -> list[dict[str, Any]]:
+    """Every change of a run as it took effect, with the loop's response to it: |e1| before and
+    after, and the time it took to get back within the paper's bound (``change_metrics``)."""
+    responses = change_metrics(log["t"], log["e1"], sorted({c.t for c in changes}))
+    by_time = {r["t"]: r for r in responses}
+    return [{**c.to_dict(), **by_time[c.t]} for c in changes]
+
+
+def changes_table(records: Sequence[dict[str, Any]], with_label: bool = False) -> str:
+    """Changes and how the loop met each, as a Markdown table ("never": not back in bound)."""
+    keys = list(CHANGE_METRIC_UNITS)
+    header = [
+        *(["run"] if with_label else []), "t (s)", "step", "change", "source",
+        *(f"{k} ({CHANGE_METRIC_UNITS[k]})" for k in keys),
+    ]  # fmt: skip
+    rows = [
+        [*([r["label"]] if with_label else []), r["t"], r["step"],
+         f"{r['node']}:{r['name']} {r['old']} -> {r['new']}", r["source"],
+         *(r[k] if r[k] is not None else "never" if k == "recovery_time" else None for k in keys)]
+        for r in records
+    ]  # fmt: skip
+    return markdown_table(header, rows)
 
 
 def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
@@ -25,11 +57,22 @@ def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
     )  # fmt: skip
 
 
+def run_changes_of(run: LoadedRun) -> list[dict[str, Any]]:
+    """``changes_report`` of a loaded run over its complete samples."""
+    if not run.changes:
+        return []
+    mask = run.complete_mask()
+    complete = RunLog({name: run.log[name][mask] for name in ("t", "e1")}, run.log.control_period)
+    return changes_report(complete, run.changes)
+
+
 def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
-    """One JSON-ready record per run: who it is, then the keys of ``simulate --json``."""
+    """One JSON-ready record per run: who it is, then the keys of ``simulate --json`` (and
+    ``changes`` for a run with parameter changes)."""
     records = []
     for run in runs:
         metrics = run_metrics_of(run)
+        changes = run_changes_of(run)
         records.append(
             {
                 "label": run.label,
@@ -40,6 +83,7 @@ def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
                 "incomplete_samples": run.incomplete_samples,
                 **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in metrics.items()},
+                **({"changes": changes} if changes else {}),
             }
         )  # fmt: skip
     return records
@@ -64,9 +108,20 @@ def write_metrics(runs: Sequence[LoadedRun], out: str | Path) -> tuple[str, list
     table = metrics_markdown(records)
     md = out / "metrics.md"
     sources = "\n".join(f"- {r['label']}: `{r['source']}`" for r in records)
+    changes = [{"label": r["label"], **c} for r in records for c in r.get("changes", [])]
+    section = ""
+    if changes:
+        claims = load_claims()
+        section = (
+            "\n## Parameter changes\n\nEach change as it took effect, |e1| before it (from"
+            f" {claims.metrics_start:g} s or the previous change) and after it (to the next"
+            " change or the end), and the time from the change until |e1| stays within"
+            f" {claims.position_error_bound:g} rad (0: it never left; never: not back).\n\n"
+            f"{changes_table(changes, with_label=True)}\n"
+        )
     md.write_text(
         "# Metrics\n\nDefinitions as in `servo-sil simulate --json` (steady state: t >= "
-        f"{load_claims().metrics_start:g} s).\n\n{table}\n\nRuns:\n\n{sources}\n",
+        f"{load_claims().metrics_start:g} s).\n\n{table}\n{section}\nRuns:\n\n{sources}\n",
         encoding="utf-8",
     )
     js = out / "metrics.json"

@@ -8,6 +8,8 @@ controller whose command was applied at that sample, with NaN where a message is
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import math
 import re
@@ -22,6 +24,7 @@ from servo_control.base import INTERNAL_SIGNALS
 from servo_sil import interfaces
 from servo_sil.errors import SilError
 from servo_sim.parameters import CASES
+from servo_sim.schedule import AppliedChange
 from servo_sim.simulation import RUN_COLUMNS, RunLog, read_csv
 
 #: Internals signal name (``INTERNAL_SIGNALS``) -> RunLog column.
@@ -69,6 +72,8 @@ class LoadedRun:
         Stream -> number of samples without a message on it.
     label_given : bool
         True when the label was given by the user rather than built from controller and case.
+    changes : tuple of AppliedChange
+        Parameter changes (live or scheduled) in the order they took effect.
     """
 
     log: RunLog
@@ -82,6 +87,7 @@ class LoadedRun:
     metadata: dict[str, Any] = field(default_factory=dict)
     missing: dict[str, int] = field(default_factory=dict)
     label_given: bool = False
+    changes: tuple[AppliedChange, ...] = ()
 
     def setting(self, name: str) -> Any:
         """A run setting or parameter value stored with the run, None if it has none.
@@ -265,6 +271,7 @@ def loaded_from_log(
         active=np.full(n, controller, dtype=object),
         metadata={"source": str(source), "kind": "offline"},
         label_given=label is not None,
+        changes=log.changes,
     )
 
 
@@ -360,9 +367,17 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
             **{interfaces.internals_topic(name): name for name in reporters},
         }
         streams = {key: _Stream() for key in wanted.values()}
-        connections = [c for c in reader.connections if c.topic in wanted]
+        changes: list[AppliedChange] = []
+        connections = [
+            c for c in reader.connections
+            if c.topic in wanted or c.topic == interfaces.PARAMETER_CHANGES_TOPIC
+        ]  # fmt: skip
         for connection, _, raw in reader.messages(connections=connections):
             message = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == interfaces.PARAMETER_CHANGES_TOPIC:
+                with contextlib.suppress(ValueError, KeyError, TypeError):
+                    changes.append(AppliedChange.from_dict(json.loads(message.data)))
+                continue
             key = wanted[connection.topic]
             ns = stamp_ns(message)
             if key == "state":
@@ -379,7 +394,9 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
         duration_ns = int(reader.duration)
     finally:
         reader.close()
-    return _assemble(path, label, settings, streams, commanders, reporters, duration_ns)
+    loaded = _assemble(path, label, settings, streams, commanders, reporters, duration_ns)
+    ordered = tuple(sorted(changes, key=lambda c: (c.step, c.node)))
+    return dataclasses.replace(loaded, changes=ordered)
 
 
 def _assemble(

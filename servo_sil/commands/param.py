@@ -17,6 +17,7 @@ TYPE_NAMES = {
     1: "bool", 2: "integer", 3: "double", 4: "string", 5: "byte array",
     6: "bool array", 7: "integer array", 8: "double array", 9: "string array",
 }  # fmt: skip
+DOUBLE_TYPE = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -154,10 +155,18 @@ def run(args: argparse.Namespace) -> int:
             (d,) = response.descriptors
             print(f"Parameter name: {d.name}\n  Type: {TYPE_NAMES.get(d.type, 'not set')}")
             print(f"  Description: {d.description}\n  Read only: {d.read_only}")
+            if d.additional_constraints:
+                print(f"  Constraints: {d.additional_constraints}")
             for r in d.floating_point_range:
                 print(f"  Range: [{r.from_value:g}, {r.to_value:g}]")
             return 0
         value = parse_value(args.value)
+        if isinstance(value, int) and not isinstance(value, bool):
+            # ``5000`` for a double parameter means 5000.0 (ros2 param set would refuse it).
+            request = DescribeParameters.Request(names=[args.name])
+            described = call(session, args.node, "describe_parameters", request, args.timeout)
+            if described.descriptors and described.descriptors[0].type == DOUBLE_TYPE:
+                value = float(value)
         request = SetParameters.Request(
             parameters=[Parameter(name=args.name, value=parameter_value(value))]
         )

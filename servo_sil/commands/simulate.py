@@ -6,15 +6,15 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controllers
 from servo_sil.commands.arguments import add_schedule_arguments, schedule_from_args
 from servo_sil.progress import markdown_table, progress_printer
-from servo_sim.metrics import CHANGE_METRIC_UNITS, METRIC_UNITS, change_metrics, run_metrics
+from servo_sil.report import changes_report, changes_table
+from servo_sim.metrics import METRIC_UNITS, run_metrics
 from servo_sim.parameters import CASES, load_plant, load_simulation
 from servo_sim.schedule import LoopParameters, check_schedule
-from servo_sim.simulation import RunLog, sample_count, simulate, write_csv
+from servo_sim.simulation import sample_count, simulate, write_csv
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,25 +94,6 @@ def run_paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def changes_report(log: RunLog) -> list[dict[str, Any]]:
-    """Every change of a scheduled run as it took effect, with the loop's response to it."""
-    responses = change_metrics(log["t"], log["e1"], sorted({c.t for c in log.changes}))
-    by_time = {r["t"]: r for r in responses}
-    return [{**c.to_dict(), **by_time[c.t]} for c in log.changes]
-
-
-def changes_table(records: list[dict[str, Any]]) -> str:
-    """The changes of a run and how the loop met each, as a Markdown table."""
-    keys = list(CHANGE_METRIC_UNITS)
-    header = ("t (s)", "step", "change", *(f"{k} ({CHANGE_METRIC_UNITS[k]})" for k in keys))
-    rows = [
-        (r["t"], r["step"], f"{r['node']}:{r['name']} {r['old']} -> {r['new']}",
-         *(r[k] if r[k] is not None else "never" if k == "recovery_time" else None for k in keys))
-        for r in records
-    ]  # fmt: skip
-    return markdown_table(header, rows)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run one offline simulation (or the paper comparison) and report it."""
     if args.paper:
@@ -129,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.csv:
         write_csv(log, args.csv)
     metrics = run_metrics(log)
-    changes = changes_report(log)
+    changes = changes_report(log, log.changes)
     if args.json:
         document = {"controller": args.controller, "case": args.case, **metrics}
         if changes:

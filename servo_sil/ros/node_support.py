@@ -41,14 +41,14 @@ def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
     A read-only parameter says why in ``additional_constraints`` and in its description; a
     writable one says that it takes effect from the next sample.
     """
+    description = f"{spec.description} [{spec.unit}]"
     if spec.read_only:
         when = f"read-only: {spec.read_only_reason}"
+        description += f" ({when})"
     else:
         when = "settable while running: takes effect from the next sample"
     descriptor = ParameterDescriptor(
-        description=f"{spec.description} [{spec.unit}] ({when})",
-        read_only=spec.read_only,
-        additional_constraints=when,
+        description=description, read_only=spec.read_only, additional_constraints=when
     )
     if math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
         descriptor.floating_point_range = [

@@ -834,6 +834,62 @@ def plot_group(
     return written
 
 
+#: Window of the recovery figure around a change: this long before it, and after it at most.
+CHANGE_WINDOW_BEFORE = 0.1
+CHANGE_WINDOW_AFTER = 0.5
+
+
+def plot_changes(
+    runs: Sequence[LoadedRun], group: str, out: Path, fmt: str = "png", title: str | None = None
+) -> list[Path]:
+    """``<group>_changes``: |e1| of every run around each parameter change (up to 3 changes,
+    switches aside), on a symmetric log scale that is linear within the paper's bound, with the
+    bound drawn and each run's recovery time (``metrics.change_metrics``) in the legend."""
+    from servo_sim.metrics import change_metrics
+
+    ctx = context_of(runs)
+    marks = change_marks(ctx)
+    if not marks:
+        return []
+    times = sorted({t for t, _, _ in marks})[:3]
+    texts = {t: "; ".join(text for tt, text, _ in marks if tt == t) for t in times}
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(8.0, 3.6 * len(times)))
+        axes = np.atleast_1d(fig.subplots(len(times), 1))
+        fig.subplots_adjust(left=0.11, right=0.985, bottom=0.12 / len(times), top=0.9,
+                            hspace=0.45)  # fmt: skip
+        for ax, t in zip(axes, times, strict=True):
+            window = (max(0.0, t - CHANGE_WINDOW_BEFORE), min(ctx.t_end, t + CHANGE_WINDOW_AFTER))
+            for pr in ctx.runs:
+                log = pr.log
+                change_times = sorted({c.t for c in pr.run.changes if c.name != ACTIVE_CONTROLLER})
+                response = {r["t"]: r for r in change_metrics(log["t"], log["e1"], change_times)}
+                recovery = response.get(t, {}).get("recovery_time")
+                how = "never back within" if recovery is None else f"back within in {recovery:g} s"
+                mask = window_mask(log["t"], *window)
+                ax.plot(log["t"][mask], log["e1"][mask], label=f"{pr.name}: {how}",
+                        **pr.style())  # fmt: skip
+            for sign in (-1, 1):
+                ax.axhline(sign * ctx.error_bound, color="0.3", linestyle=":", linewidth=0.9)
+            ax.axvline(t, color="black", linestyle="-.", linewidth=1.0)
+            ax.set_yscale("symlog", linthresh=ctx.error_bound, linscale=1.5)
+            ax.set_xlim(*window)
+            ax.set_title(f"{texts[t]} at t = {t:g} s", fontsize=10)
+            ax.set_xlabel("time t (s)")
+            ax.set_ylabel("$e_1$ (rad), symlog")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+        heading = CASE_TITLES.get(group, group)
+        fig.suptitle(
+            f"{title + ': ' if title else ''}position error around each parameter change, "
+            f"{heading}; dotted: $\\pm${compact_number(ctx.error_bound)} rad",
+            fontsize=10,
+        )
+        path = out / f"{group}_changes.{fmt}"
+        save_figure(fig, path, dpi=110)
+    return [path]
+
+
 _STYLE: dict[str, Any] = {
     "font.size": 9,
     "axes.titlesize": 10,
@@ -853,4 +909,5 @@ def plot_runs(
     written: list[Path] = []
     for group, members in group_by_case(runs).items():
         written += plot_group(members, group, out, fmt, title)
+        written += plot_changes(members, group, out, fmt, title)
     return written

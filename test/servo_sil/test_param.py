@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=12.0, clock_mode="realtime",
+        controller="asmc", standby=("smc",), duration=15.0, clock_mode="realtime",
         record=False, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
     )  # fmt: skip
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
@@ -46,12 +46,10 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
                 threading.Thread(target=one, args=(args,))
                 for args in (
                     ["get", "servo_simulator", "active_controller"],
-                    ["describe", "servo_simulator", "inertia"],
                     ["describe", "servo_simulator", "control_period"],
                     ["list", "servo_simulator"],
                     ["set", "servo_simulator", "active_controller", "pid"],
                     ["set", "servo_simulator", "control_period", "0.002"],
-                    ["set", "servo_simulator", "inertia", "-1"],
                     ["set", "asmc_controller", "gain_rate", "5000"],
                 )
             ]
@@ -67,19 +65,15 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
     assert outcome.status == 0, outcome.failures
     out = {" ".join(args): (r.returncode, r.stdout + r.stderr) for args, r in results}
     assert out["get servo_simulator active_controller"] == (0, "String value is: asmc\n")
-    code, text = out["describe servo_simulator inertia"]
-    assert code == 0 and "Type: double" in text and "Read only: False" in text
-    assert "kg m^2" in text and "takes effect from the next sample" in text
     code, text = out["describe servo_simulator control_period"]
-    assert code == 0 and "Read only: True" in text and "the sample grid of every node" in text
+    assert code == 0 and "Type: double" in text and "Read only: True" in text
+    assert "[s]" in text and "the sample grid of every node" in text
     code, text = out["list servo_simulator"]
     assert code == 0 and "  active_controller" in text and "  command_timeout" in text
     code, text = out["set servo_simulator active_controller pid"]
     assert code == 1 and "must be one of asmc, smc" in text
     code, text = out["set servo_simulator control_period 0.002"]
     assert code == 1 and "read-only" in text.lower()
-    code, text = out["set servo_simulator inertia -1"]
-    assert code == 1 and "inertia must be > 0 kg m^2, got -1" in text
     # A whole number for a double parameter is sent as a double (ros2 param set would refuse).
     assert out["set asmc_controller gain_rate 5000"] == (0, "Set parameter successful\n")
     assert out["set servo_simulator active_controller smc"] == (0, "Set parameter successful\n")

@@ -175,3 +175,42 @@ def test_build_rejects_booleans_and_reports_every_problem() -> None:
     assert message.startswith("test source: ")
     assert "inertia must be a number" in message
     assert "stribeck_velocity must be > 0" in message
+
+
+def test_what_may_change_while_running() -> None:
+    """Every gain and every plant parameter is settable; what is fixed says why."""
+    from servo_control.registry import CONTROLLERS
+    from servo_sim.parameters import PlantParameters, SimulationSettings, replaced, specs_of
+
+    classes = [
+        PlantParameters,
+        SimulationSettings,
+        *(k.parameter_class for k in CONTROLLERS.values()),
+    ]
+    fixed = {s.name for cls in classes for s in specs_of(cls) if s.read_only}
+    assert fixed == {
+        "control_period", "substep", "paper_step", "duration", "initial_position_error",
+        "initial_velocity_error", "initial_gain",
+    }  # fmt: skip
+    for cls in classes:
+        for s in specs_of(cls):
+            assert not s.read_only or len(s.read_only_reason) > 20, s
+    plant = load_plant("nominal")
+    assert replaced(plant, {"load_torque": 4.0}).load_torque == 4.0
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        replaced(plant, {"gain_rate": 1.0})
+    with pytest.raises(ParameterError, match="stribeck_velocity must be > 0"):
+        replaced(plant, {"stribeck_velocity": 0.0})
+
+
+def test_descriptors_say_when_a_value_takes_effect_or_why_it_cannot_change() -> None:
+    from servo_sil.ros.node_support import descriptor_for
+    from servo_sim.parameters import SimulationSettings, specs_of
+
+    by_name = {s.name: s for s in specs_of(SimulationSettings)}
+    period = descriptor_for(by_name["control_period"])
+    assert period.read_only and "read-only: the sample grid" in period.additional_constraints
+    assert "read-only" in period.description
+    timeout = descriptor_for(by_name["command_timeout"])
+    assert not timeout.read_only
+    assert "takes effect from the next sample" in timeout.additional_constraints

@@ -189,6 +189,8 @@ class RunOutcome:
     startup_seconds: float | None = None
     total_seconds: float | None = None
     recording: dict[str, tuple[int, int]] | None = None
+    #: Parameter changes as they took effect: from the bag (every node's), else the simulator's.
+    changes: list[AppliedChange] = field(default_factory=list)
 
     @property
     def messages_lost(self) -> int | None:
@@ -219,6 +221,20 @@ def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]
     return {topic: (published.get(topic, 0), recorded.get(topic, 0)) for topic in sorted(
         set(recorded) | (set(published) & set(interfaces.run_topics(list(CONTROLLERS))))
     )}  # fmt: skip
+
+
+def recorded_changes(bag: Path) -> list[AppliedChange]:
+    """The parameter changes recorded in a bag (every node's), in the order they took effect."""
+    from servo_sil.bag.reader import BagReader
+
+    with BagReader(bag) as reader:
+        if interfaces.PARAMETER_CHANGES_TOPIC not in reader.topics:
+            return []
+        changes = [
+            AppliedChange.from_dict(json.loads(message.data))
+            for _, _, message in reader.decoded([interfaces.PARAMETER_CHANGES_TOPIC])
+        ]
+    return sorted(changes, key=lambda change: change.step)
 
 
 def expected_graph(run: GraphRun) -> dict[str, list[int]]:
@@ -456,11 +472,14 @@ def launch(
         recording = recording_accounting(run.run_dir, run.bag_dir)
     elif run.bag_dir is not None and stats is not None:
         failures.append(f"the bag {run.bag_dir} was not finalised (no metadata.yaml)")
+    changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
+    if recording is not None and run.bag_dir is not None:
+        changes = recorded_changes(run.bag_dir)
     if failures and status == 0:
         status = 1
     return RunOutcome(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
-        startup_seconds, time.monotonic() - started, recording,
+        startup_seconds, time.monotonic() - started, recording, changes,
     )  # fmt: skip
 
 

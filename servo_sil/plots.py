@@ -854,10 +854,11 @@ def plot_changes(
     times = sorted({t for t, _, _ in marks})[:3]
     texts = {t: "; ".join(text for tt, text, _ in marks if tt == t) for t in times}
     with matplotlib.rc_context(_STYLE):
-        fig = Figure(figsize=(8.0, 3.6 * len(times)))
+        height = 0.9 + 3.3 * len(times)
+        fig = Figure(figsize=(8.0, height))
         axes = np.atleast_1d(fig.subplots(len(times), 1))
-        fig.subplots_adjust(left=0.11, right=0.985, bottom=0.12 / len(times), top=0.9,
-                            hspace=0.45)  # fmt: skip
+        fig.subplots_adjust(left=0.11, right=0.985, bottom=0.45 / height, top=1 - 0.95 / height,
+                            hspace=0.5)  # fmt: skip
         for ax, t in zip(axes, times, strict=True):
             window = (max(0.0, t - CHANGE_WINDOW_BEFORE), min(ctx.t_end, t + CHANGE_WINDOW_AFTER))
             for pr in ctx.runs:
@@ -865,7 +866,11 @@ def plot_changes(
                 change_times = sorted({c.t for c in pr.run.changes if c.name != ACTIVE_CONTROLLER})
                 response = {r["t"]: r for r in change_metrics(log["t"], log["e1"], change_times)}
                 recovery = response.get(t, {}).get("recovery_time")
-                how = "never back within" if recovery is None else f"back within in {recovery:g} s"
+                how = (
+                    "not within the bound at the end" if recovery is None
+                    else "never left the bound" if recovery == 0.0
+                    else f"back within the bound after {recovery:g} s"
+                )  # fmt: skip
                 mask = window_mask(log["t"], *window)
                 ax.plot(log["t"][mask], log["e1"][mask], label=f"{pr.name}: {how}",
                         **pr.style())  # fmt: skip
@@ -881,8 +886,8 @@ def plot_changes(
             ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
         heading = CASE_TITLES.get(group, group)
         fig.suptitle(
-            f"{title + ': ' if title else ''}position error around each parameter change, "
-            f"{heading}; dotted: $\\pm${compact_number(ctx.error_bound)} rad",
+            f"{title + ': ' if title else ''}position error around each parameter change\n"
+            f"{heading}; dotted: $\\pm${compact_number(ctx.error_bound)} rad (paper's bound)",
             fontsize=10,
         )
         path = out / f"{group}_changes.{fmt}"

@@ -14,6 +14,7 @@ from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
+from servo_sim.schedule import ACTIVE_CONTROLLER
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -122,11 +123,11 @@ def summary_table(outcome: RunOutcome) -> str:
         rows.append(
             (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")
         )
-    for change in s.get("changes", []):
-        if change["name"] != "active_controller":
+    for change in outcome.changes:
+        if change.name != ACTIVE_CONTROLLER:
             rows.append((
-                f"{change['node']}:{change['name']} {change['old']} -> {change['new']}",
-                f"t = {change['t']:.3f}, step {change['step']} ({change['source']})", "s",
+                f"{change.node}:{change.name} {change.old} -> {change.new}",
+                f"t = {change.t:.3f}, step {change.step} ({change.source})", "s",
             ))  # fmt: skip
     for refused in s.get("changes_refused", []):
         rows.append(("scheduled change refused", refused, ""))

@@ -73,6 +73,9 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
         expected
     )
     assert {c.source for c in loaded.changes} == {SCHEDULED}
+    assert [(c.step, c.node, c.name) for c in runs[0].changes] == [
+        (c.step, c.node, c.name) for c in sorted(loaded.changes, key=lambda c: c.step)
+    ]
     settings = json.loads((runs[0].run_dir / "settings.json").read_text())
     assert [(c["time"], c["node"], c["name"], c["step"]) for c in settings["schedule"]][1] == (
         0.1, "servo_simulator", "load_torque", 100,

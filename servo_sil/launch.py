@@ -234,7 +234,7 @@ def recorded_changes(bag: Path) -> list[AppliedChange]:
             AppliedChange.from_dict(json.loads(message.data))
             for _, _, message in reader.decoded([interfaces.PARAMETER_CHANGES_TOPIC])
         ]
-    return sorted(changes, key=lambda change: change.step)
+    return sorted(changes, key=lambda change: (change.step, change.node))
 
 
 def expected_graph(run: GraphRun) -> dict[str, list[int]]:

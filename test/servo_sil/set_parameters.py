@@ -3,20 +3,57 @@
 ``set_parameters.py TRIGGER JSON``: JSON is a list of ``[node, name, value]``; the helper connects
 to every service first, waits until the file TRIGGER exists (max 60 s), then makes the calls in
 order, as fast as they answer, and prints one JSON line per call: ``[node, name, successful,
-reason]``.
+reason]``. Tests call :func:`set_while_running` (``import set_parameters``).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+
+
+def set_while_running(
+    processes: dict, run_dir: Path, calls: list[list[Any]], when: str, answers: list[Any]
+) -> None:
+    """From a launch ``on_started`` hook: start this script against the run's graph at once (so
+    its own start-up, seconds on a loaded machine, does not decide when the calls land), and make
+    the calls once the simulator's log shows ``when``; the answers are appended to ``answers``."""
+    domain = json.loads((run_dir / "settings.json").read_text())["ros_domain_id"]
+    env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
+    log = processes["servo_simulator"].log_path
+    trigger = run_dir / "set-parameters-now"
+    client = subprocess.Popen(
+        [sys.executable, __file__, str(trigger), json.dumps(calls)], env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+    def worker() -> None:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and when not in (
+            log.read_text(errors="replace") if log.exists() else ""
+        ):
+            time.sleep(0.02)
+        trigger.touch()
+        try:
+            text, _ = client.communicate(timeout=60)
+        finally:
+            if client.poll() is None:
+                client.kill()
+                client.wait()
+        answers.extend(json.loads(line) for line in text.splitlines() if line.startswith("["))
+
+    threading.Thread(target=worker, daemon=True).start()
 
 
 def main(trigger: str, calls_json: str) -> int:

@@ -19,6 +19,9 @@ from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from set_parameters import set_while_running
+
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
 
@@ -86,42 +89,18 @@ def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
 def test_runtime_switch_through_set_parameters(tmp_path: Path) -> None:
     """Switch the active controller while the graph runs, with the standard service."""
     run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=3.0)  # fmt: skip
-    result: dict[str, object] = {}
 
-    trigger = tmp_path / "switch-now"
+    answers: list = []
 
     def switch_when_running(processes: dict) -> None:
-        # The service client starts with the graph and waits for the trigger file, so its own
-        # start-up time (seconds on a loaded machine) does not decide when the switch lands.
-        env = os.environ | {"ROS_DOMAIN_ID": str(json.loads(
-            (run.run_dir / "settings.json").read_text())["ros_domain_id"])}  # fmt: skip
-        script = Path(__file__).with_name("set_parameter.py")
-        command = [sys.executable, str(script), str(trigger), "servo_simulator",
-                   "active_controller", "pid", "smc"]  # fmt: skip
-
-        def worker() -> None:
-            client = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, text=True)
-            log = processes["servo_simulator"].log_path
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "progress 20 %" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.02)
-            trigger.touch()
-            try:
-                result["stdout"], _ = client.communicate(timeout=60)
-            finally:
-                if client.poll() is None:
-                    client.kill()
-                    client.wait()
-
-        threading.Thread(target=worker, daemon=True).start()
+        calls = [["servo_simulator", "active_controller", v] for v in ("pid", "smc")]
+        set_while_running(processes, run.run_dir, calls, "progress 20 %", answers)
 
     outcome = launch(run, say=print, on_started=switch_when_running)
     assert_clean(outcome)
-    bad, good = result["stdout"].splitlines()
-    assert bad.startswith("pid: successful=False") and "must be one of" in bad
-    assert good.startswith("smc: successful=True")
+    (_, _, bad_ok, bad_reason), (_, _, good_ok, _) = answers
+    assert not bad_ok and "must be one of" in bad_reason
+    assert good_ok
     switches = outcome.stats["switches"]
     assert [s["to"] for s in switches] == ["smc"] and switches[0]["reason"] == "set_parameters"
     data = trace(outcome)

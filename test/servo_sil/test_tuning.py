@@ -7,8 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,9 @@ from servo_sil.runs import load_run
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.schedule import LIVE, SCHEDULED, Schedule, schedule_from_specs
 from servo_sim.simulation import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from set_parameters import set_while_running
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -74,7 +75,7 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
     )
     assert {c.source for c in loaded.changes} == {SCHEDULED}
     assert [(c.step, c.node, c.name) for c in runs[0].changes] == [
-        (c.step, c.node, c.name) for c in sorted(loaded.changes, key=lambda c: c.step)
+        (c.step, c.node, c.name) for c in loaded.changes
     ]
     settings = json.loads((runs[0].run_dir / "settings.json").read_text())
     assert [(c["time"], c["node"], c["name"], c["step"]) for c in settings["schedule"]][1] == (
@@ -108,38 +109,13 @@ def test_live_changes_take_effect_at_their_step_and_bad_ones_are_refused(
         ["servo_simulator", "inertia", 0.0],
         ["servo_simulator", "load_torque", 4.0],
     ]
-    trigger = tmp_path / "set-now"
-    output: dict[str, str] = {}
+    answers: list = []
 
     def drive(processes: dict) -> None:
-        domain = json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"]
-        env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
-        log = processes["servo_simulator"].log_path
-        script = Path(__file__).with_name("set_parameters.py")
-        client = subprocess.Popen(
-            [sys.executable, str(script), str(trigger), json.dumps(calls)], env=env,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
-
-        def worker() -> None:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "progress 20 %" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.02)
-            trigger.touch()
-            try:
-                output["text"], _ = client.communicate(timeout=60)
-            finally:
-                if client.poll() is None:
-                    client.kill()
-                    client.wait()
-
-        threading.Thread(target=worker, daemon=True).start()
+        set_while_running(processes, run.run_dir, calls, "progress 20 %", answers)
 
     outcome = launch(run, say=print, on_started=drive)
     assert outcome.status == 0, outcome.failures
-    answers = [json.loads(line) for line in output["text"].splitlines() if line.startswith("[")]
     assert [a[2] for a in answers] == [True, False, False, False, False, False, True], answers
     reasons = [a[3] for a in answers]
     assert "gain_rate must be > 0 N m/rad, got -5" in reasons[1]

@@ -16,7 +16,7 @@ from servo_sil.interfaces import (
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,
     command_topic,
-    graph_topics,
+    run_topics,
 )
 from servo_sil.launch import GraphRun, controller_module, launch
 from servo_sil.processes import node_command
@@ -57,7 +57,7 @@ def record_run(tmp_path: Path, clock_mode: str, controller: str = "smc", duratio
 def test_graph_bag_holds_every_published_message(tmp_path: Path, clock_mode: str) -> None:
     outcome = record_run(tmp_path, clock_mode)
     published = published_counts(outcome.run_dir)
-    assert set(published) == set(graph_topics(["smc"]))
+    assert set(published) == set(run_topics(["smc"]))
     with BagReader(outcome.bag) as bag:
         recorded = {name: topic.message_count for name, topic in bag.topics.items()}
         assert bag.settings["clock_mode"] == clock_mode

@@ -192,3 +192,39 @@ def test_moving_average() -> None:
     mean = moving_average(y, 10)
     np.testing.assert_allclose(mean[10:-10], 5.0)
     np.testing.assert_array_equal(moving_average(y, 1), y)
+
+
+def test_parameter_changes_are_marked_and_reported(tmp_path: Path) -> None:
+    """A scheduled load step: its mark on every panel, the recovery figure, metrics split."""
+    from servo_control.registry import make_controller
+    from servo_sil.plots import change_marks, context_of, plot_runs
+    from servo_sil.report import write_metrics
+    from servo_sil.runs import loaded_from_log
+    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.schedule import Schedule, schedule_from_specs
+    from servo_sim.simulation import simulate
+
+    settings = load_simulation({"duration": DURATION})
+    schedule = schedule_from_specs([("0.3", "servo_simulator:load_torque=4.0"),
+                                    ("0.4", "dsmc_controller:switching_gain=250")])  # fmt: skip
+    runs = []
+    for name in ("asmc", "dsmc"):
+        own = schedule if name == "dsmc" else Schedule(schedule.changes[:1])  # no DSMC to tune
+        law = make_controller(name, settings.control_period)
+        log = simulate(law, load_plant("nominal"), settings, schedule=own)
+        runs.append(loaded_from_log(log, name, "nominal", tmp_path / f"{name}.csv"))
+    marks = change_marks(context_of(runs))
+    assert [(t, text) for t, text, _ in marks] == [
+        (0.3, "load_torque 2 -> 4"), (0.4, "DSMC: switching_gain 300 -> 250"),
+    ]  # fmt: skip
+    assert marks[0][2] == "black"  # shared by both runs
+    written = plot_runs(runs, tmp_path / "out")
+    assert tmp_path / "out" / "nominal_changes.png" in written
+    assert_real_image(tmp_path / "out" / "nominal_changes.png")
+    write_metrics(runs, tmp_path / "out")
+    text = (tmp_path / "out" / "metrics.md").read_text()
+    assert "## Parameter changes" in text
+    assert "servo_simulator:load_torque 2.0 -> 4.0" in text
+    records = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert [c["step"] for c in records[1]["changes"]] == [300, 400]
+    assert records[1]["changes"][0]["max_abs_position_error_after"] is not None

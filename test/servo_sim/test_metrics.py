@@ -97,3 +97,21 @@ def test_run_metrics_reads_a_run_log() -> None:
     log = RunLog({"t": T, "e1": E1, "s": S, "u": U, "K": K}, 0.25)
     direct = compute_metrics(T, E1, S, U, K, 0.25, band_width=0.45)
     assert run_metrics(log, band_width=0.45) == direct
+
+
+def test_change_metrics_split_before_and_after_each_change() -> None:
+    from servo_sim.metrics import change_metrics
+
+    t = np.arange(0, 2.0, 1e-3)
+    e1 = np.full_like(t, 1e-4)
+    e1[(t >= 1.0) & (t < 1.2)] = 5e-3  # the first change knocks e1 out of the bound for 0.2 s
+    e1[t >= 1.5] = 3e-3  # the second one for good
+    first, second = change_metrics(t, e1, [1.5, 1.0])
+    assert first["t"] == 1.0 and second["t"] == 1.5
+    assert first["max_abs_position_error_before"] == pytest.approx(1e-4)
+    assert first["max_abs_position_error_after"] == pytest.approx(5e-3)
+    assert first["recovery_time"] == pytest.approx(0.2)
+    assert second["max_abs_position_error_before"] == pytest.approx(5e-3)  # from 1.0 s
+    assert second["recovery_time"] is None
+    (quiet,) = change_metrics(t, np.full_like(t, 1e-4), [0.3])
+    assert quiet["recovery_time"] == 0.0 and quiet["max_abs_position_error_before"] is None

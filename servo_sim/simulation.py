@@ -118,26 +118,32 @@ def simulate(
     rows = np.empty((steps, len(RUN_COLUMNS)))
     state = initial_state(settings)
     report_every = max(1, steps // 20)
-    laws = {law.name: law for law in (controller, *standby)}
+    laws: dict[str, Controller] = {}
+    for law in (controller, *standby):
+        laws.setdefault(law.name, law)  # one law per name, the active one first
     params = {n: getattr(c, "params", None) for n, c in laws.items()}
     loop = LoopParameters(plant, settings, controller.name, params)
     cursor = ScheduleCursor(schedule or Schedule(), period)
     applied: list[AppliedChange] = []
     active = controller
+    everyone = tuple(laws.values())
+    others = everyone[1:]
+    next_change = steps if cursor.next_step is None else cursor.next_step
     for k in range(steps):
         t = sample_time(k, period)
-        if cursor.next_step is not None and k >= cursor.next_step:
+        if k == next_change:
             for change in cursor.due(k):
                 applied.append(loop.apply(change, k, t, SCHEDULED))
                 if change.node != SIMULATOR_NODE:
                     law = laws[str(controller_of_node(change.node))]
                     law.update_parameters(loop.laws[law.name])
             plant, settings, active = loop.plant, loop.settings, laws[loop.active]
+            others = tuple(law for law in everyone if law is not active)
+            next_change = steps if cursor.next_step is None else cursor.next_step
         ref = reference(t)
         out = active.compute(state, ref)
-        for law in laws.values():
-            if law is not active:
-                law.compute(state, ref)
+        for law in others:
+            law.compute(state, ref)
         torque, _ = saturate(out.torque, settings.max_torque)
         rows[k] = (
             t, state.position, state.velocity, ref.position, ref.velocity, ref.acceleration,
@@ -145,7 +151,7 @@ def simulate(
             out.gain, out.eta, out.in_band, out.equivalent_control,
         )  # fmt: skip
         state = advance(t, state, torque, settings.substep, substeps, plant)
-        for law in laws.values():
+        for law in everyone:
             law.observe_applied_torque(torque)
         if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
             raise FloatingPointError(f"the plant state diverged at t = {t:.6f} s")

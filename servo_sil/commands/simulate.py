@@ -64,7 +64,9 @@ def run_paper(args: argparse.Namespace) -> int:
     )
 
     ignored = [opt for opt, value in (("--control-period", args.control_period),
-               ("--substep", args.substep), ("--csv", args.csv)) if value is not None]  # fmt: skip
+               ("--substep", args.substep), ("--csv", args.csv),
+               ("--set-at", args.set_at or None), ("--switch-at", args.switch_at),
+               ("--standby", args.standby or None)) if value is not None]  # fmt: skip
     if ignored:
         print(f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
               " config/simulation.yaml)", file=sys.stderr)  # fmt: skip

@@ -31,6 +31,8 @@ SCHEDULE = [
     ("0.2", "servo_simulator:active_controller=dsmc"),
     ("0.25", "dsmc_controller:switching_gain=250"),
     ("0.25", "servo_simulator:inertia=0.25"),
+    ("0.27", "smc_controller:gain_margin=2.0"),
+    ("0.28", "servo_simulator:active_controller=smc"),
 ]
 
 
@@ -61,13 +63,14 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
     first, second = (trace(o.run_dir) for o in runs)
     for column in ("x", "v", "u"):
         np.testing.assert_array_equal(first[column], second[column])
-    log = offline(["asmc", "dsmc"], schedule, 0.3)
+    log = offline(["asmc", "dsmc", "smc"], schedule, 0.3)
     np.testing.assert_array_equal(first["x"], log["x"])
     np.testing.assert_array_equal(first["u"], log["u"])
     assert list(first["source"][:200]) == ["asmc"] * 200
-    assert list(first["source"][200:]) == ["dsmc"] * 100
+    assert list(first["source"][200:280]) == ["dsmc"] * 80
+    assert list(first["source"][280:]) == ["smc"] * 20
     expected = [(c.step, c.node, c.name, c.old, c.new) for c in log.changes]
-    assert [c[0] for c in expected] == [50, 100, 150, 200, 250, 250]
+    assert [c[0] for c in expected] == [50, 100, 150, 200, 250, 250, 270, 280]
     # Every change is in the bag, with the step it took effect (the controllers' too).
     loaded = load_run(runs[0].bag)
     assert sorted((c.step, c.node, c.name, c.old, c.new) for c in loaded.changes) == sorted(
@@ -83,7 +86,7 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
     )  # fmt: skip
     stats = runs[0].stats
     assert [c["name"] for c in stats["changes"]] == [
-        "max_torque", "load_torque", "active_controller", "inertia",
+        "max_torque", "load_torque", "active_controller", "inertia", "active_controller",
     ]  # fmt: skip
     assert stats["switches"][0]["step"] == 200 and stats["changes_refused"] == []
 

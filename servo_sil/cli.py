@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "plot": "plot one or more runs (bags or CSV files) like the paper's figures",
     "topic": "inspect a live graph: list, info, echo, hz",
     "param": "a live node's parameters: list, get, describe, set (like ros2 param)",
+    "live": "serve a running graph to the Foxglove app over the Foxglove WebSocket protocol",
     "bench": "measure speed and timing of the core and the graph",
     "sweep": "robustness sweep over the Table A.1 box, vectorised across plants",
 }

@@ -18,6 +18,7 @@ JOINT_NAME = "servo_joint"
 REFERENCE_NODE = "reference_generator"
 RECORDER_NODE = "bag_recorder"
 PLAYER_NODE = "bag_player"
+LIVE_NODE = "live_bridge"
 
 
 # Topics and their types.

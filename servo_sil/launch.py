@@ -56,6 +56,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 SIMULATOR_MODULE = "servo_sim.nodes.simulator"
 REFERENCE_MODULE = "servo_sim.nodes.reference"
 RECORDER_MODULE = "servo_sil.bag.recorder_node"
+LIVE_MODULE = "servo_sil.live.bridge_node"
 
 
 def default_root(kind: str) -> Path:
@@ -76,6 +77,15 @@ def float_parameter_names() -> set[str]:
 def controller_module(name: str) -> str:
     """Python module of a controller's node executable."""
     return f"servo_control.nodes.{name}"
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """The live view of a run (``--live``): port, bind address, per-topic rate limit (Hz)."""
+
+    port: int
+    address: str = "127.0.0.1"
+    max_rate: float = 100.0
 
 
 @dataclass
@@ -101,6 +111,7 @@ class GraphRun:
     overrides: dict[str, Any] = field(default_factory=dict)
     #: Parameter changes at simulation times (``--set-at``); ``switch_at``/``switch_to`` add one.
     schedule: Schedule = field(default_factory=Schedule)
+    live: LiveOptions | None = None
     runs_root: Path = field(default_factory=lambda: default_root("runs"))
     bags_root: Path = field(default_factory=lambda: default_root("bags"))
 
@@ -344,6 +355,12 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     last = ["--params-file", str(launch_params)]
     sim_time = ["-p", "use_sim_time:=true"]
     commands: dict[str, list[str]] = {}
+    if run.live is not None:  # first: listening before the graph starts
+        from servo_sil.live.bridge_node import bridge_arguments
+
+        commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, bridge_arguments(
+            run.live.port, run.live.address, run.live.max_rate, run.run_dir / "live.ready"
+        ))  # fmt: skip
     if run.record:
         commands[interfaces.RECORDER_NODE] = node_command(RECORDER_MODULE, last)
     commands[interfaces.REFERENCE_NODE] = node_command(
@@ -416,6 +433,8 @@ def launch(
         for node, command in commands.items():
             procs[node] = group.start(node, command)
         write_pids(run.run_dir, group)
+        if run.live is not None:
+            say(live_banner(run, procs[interfaces.LIVE_NODE]))
         if on_started is not None:
             on_started(dict(procs))
         simulator = procs[interfaces.SIMULATOR_NODE]
@@ -428,6 +447,9 @@ def launch(
             fatal = False
             for node, proc in list(procs.items()):
                 if node == interfaces.SIMULATOR_NODE or proc.alive():
+                    continue
+                if node == interfaces.LIVE_NODE:  # the loop and the bag go on without it
+                    failures.append(describe_exit(procs.pop(node)))
                     continue
                 is_controller = node.removesuffix("_controller") in CONTROLLERS
                 if is_controller and run.respawn and proc.popen.returncode != 2:
@@ -481,6 +503,17 @@ def launch(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
         startup_seconds, time.monotonic() - started, recording, changes,
     )  # fmt: skip
+
+
+def live_banner(run: GraphRun, bridge: ManagedProcess) -> str:
+    """Wait until the live bridge listens; the line that says where (SilError if it died)."""
+    from servo_sil.live.bridge_node import wait_for_bridge
+
+    ready = wait_for_bridge(run.run_dir / "live.ready", 20.0, bridge)
+    return (
+        f"  live view: ws://{ready['address']}:{ready['port']} (Foxglove app: Open connection,"
+        " Foxglove WebSocket)"
+    )
 
 
 def write_pids(run_dir: Path, group: ProcessGroup) -> None:

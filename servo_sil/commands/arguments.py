@@ -23,6 +23,7 @@ positive_float = _number(float, lambda v: v > 0.0, "a positive number")
 non_negative_float = _number(float, lambda v: v >= 0.0, "a number >= 0")
 positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
 non_negative_int = _number(int, lambda v: v >= 0, "a whole number >= 0")
+port_number = _number(int, lambda v: 0 <= v <= 65535, "a TCP port in [0, 65535]")
 
 
 def add_schedule_arguments(parser: argparse.ArgumentParser, controllers: list[str]) -> None:

@@ -9,9 +9,10 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
-from servo_sil.commands.arguments import add_schedule_arguments, schedule_from_args
+from servo_sil.commands.arguments import add_schedule_arguments, port_number, schedule_from_args
+from servo_sil.commands.live import add_bridge_options, live_defaults
 from servo_sil.errors import SilError
-from servo_sil.launch import GraphRun, RunOutcome, launch
+from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
 from servo_sim.schedule import ACTIVE_CONTROLLER
@@ -44,6 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="PARAM=VALUE",
         help="override a parameter in every node that declares it, e.g. --set inertia=0.25",
     )  # fmt: skip
+    parser.add_argument(
+        "--live", nargs="?", type=port_number, const=int(live_defaults()["port"]), metavar="PORT",
+        help="serve the graph to the Foxglove app while it runs (Foxglove WebSocket on PORT,"
+        f" default {live_defaults()['port']}; see servo-sil live)",
+    )  # fmt: skip
+    add_bridge_options(parser, prefix="live-")
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -85,7 +92,10 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         respawn=args.respawn,
         timeout=args.timeout,
         overrides=parse_overrides(args.set),
-    )
+        live=None if args.live is None else LiveOptions(
+            args.live, args.live_address, args.live_max_rate
+        ),
+    )  # fmt: skip
 
 
 def percentiles_ms(summary: dict[str, Any] | None) -> str:

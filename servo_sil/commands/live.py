@@ -1,0 +1,62 @@
+"""``servo-sil live``: serve a running graph to the Foxglove app (the foxglove_bridge stand-in).
+
+``servo-sil live`` serves whatever graph runs on the domain until Ctrl-C; ``servo-sil run
+--live`` starts the same bridge with the run. See :mod:`servo_sil.live.bridge_node`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from servo_sil.commands.arguments import non_negative_float, port_number
+from servo_sim.parameters import load_parameters
+
+
+def live_defaults() -> dict[str, object]:
+    """The bridge's defaults (``config/live.yaml``)."""
+    return load_parameters("live")
+
+
+def add_bridge_options(parser: argparse.ArgumentParser, prefix: str = "") -> None:
+    """``--address`` and ``--max-rate`` (``--live-address``, ... with ``prefix="live-"``)."""
+    defaults = live_defaults()
+    parser.add_argument(
+        f"--{prefix}address", metavar="ADDR", default=str(defaults["address"]),
+        help=f"bind address (default {defaults['address']}: this machine only; another address"
+        " is served with a warning: anyone reaching it sees the graph and can set parameters)",
+    )  # fmt: skip
+    parser.add_argument(
+        f"--{prefix}max-rate", type=non_negative_float, metavar="HZ",
+        default=float(defaults["max_rate"]),
+        help=f"at most HZ messages per topic and second (default {defaults['max_rate']:g}; 0: all)",
+    )  # fmt: skip
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``live``."""
+    defaults = live_defaults()
+    parser.add_argument(
+        "--port", type=port_number, default=int(defaults["port"]),
+        help=f"TCP port (default {defaults['port']}; 0: a free one, printed at start)",
+    )  # fmt: skip
+    add_bridge_options(parser)
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until Ctrl-C (or SIGTERM)."""
+    from servo_sil.live.bridge_node import bridge_arguments, main
+
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    print(
+        f"serving the graph of ROS_DOMAIN_ID={domain} to the Foxglove app (Open connection,"
+        " Foxglove WebSocket, at the address below); Ctrl-C stops",
+        file=sys.stderr,
+        flush=True,
+    )
+    ros_args = bridge_arguments(args.port, args.address, args.max_rate)
+    return main([sys.argv[0], "--ros-args", *ros_args])

@@ -13,6 +13,7 @@ NODE_EXECUTABLES = [
     "asmc_controller = servo_control.nodes.asmc:main",
     "dsmc_controller = servo_control.nodes.dsmc:main",
     "bag_recorder = servo_sil.bag.recorder_node:main",
+    "live_bridge = servo_sil.live.bridge_node:main",
 ]
 
 setup(

@@ -428,6 +428,7 @@ def graph_run(
     executor: str = "events",
     say: Say = print,
     overrides: Mapping[str, Any] | None = None,
+    live: Any = None,
 ) -> dict[str, Any]:
     """One SIL run through :func:`servo_sil.launch.launch`; its statistics and bag accounting.
 
@@ -448,6 +449,7 @@ def graph_run(
         runs_root=options.work_dir / "runs",
         bags_root=options.work_dir / "bags",
         overrides={**options.overrides, **(overrides or {})},
+        live=live,
     )
 
     def quiet(line: str) -> None:
@@ -980,6 +982,8 @@ def measure_startup(options: BenchOptions, say: Say = print) -> dict[str, Any]:
 # -- everything -----------------------------------------------------------------------------
 def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     """Every measurement, in one go; returns machine, settings, figures and the graph runs."""
+    from servo_sil.live.bench import measure_live
+
     started = time.monotonic()
     machine = machine_info()
     figures: dict[str, Any] = {}
@@ -994,6 +998,7 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         ("recorder", lambda: recorder_figures(runs)),
         ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
         ("startup", lambda: measure_startup(options, say)),
+        ("live view", lambda: measure_live(options, say)),
     ]
     for index, (title, step) in enumerate(steps, 1):
         say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")

@@ -64,6 +64,22 @@ UNITS: dict[str, str] = {
     "startup.to_first_step_s": "s",
     "startup.to_clean_exit_s": "s",
     "startup.shutdown_s": "s",
+    "live.lockstep_rtf_off": "x",
+    "live.lockstep_rtf_live": "x",
+    "live.lockstep_rtf_live_all": "x",
+    "live.lockstep_live_over_off": "x",
+    "live.lockstep_live_all_over_off": "x",
+    "live.client_joint_states": "msg",
+    "live.client_joint_states_all": "msg",
+    **{
+        f"live.realtime_{tag}.{name}": unit
+        for tag in ("off", "live")
+        for name, unit in {
+            "commands_on_time_share": "%",
+            "command_latency_p99": "ms",
+            "publish_lateness_p99": "ms",
+        }.items()
+    },
 }
 
 #: Figures that must be strictly positive (speeds, durations, counts of work done).

@@ -728,7 +728,8 @@ def measure_realtime(options: BenchOptions, loaded: bool, say: Say = print) -> d
 def recorder_figures(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Sustained recording rate (lockstep runs) and messages lost over every recorded run."""
     recorded = [r for r in runs if r.get("loss")]
-    lockstep = [r for r in recorded if r["clock_mode"] == "lockstep" and r["executor"] == "events"]
+    lockstep = [r for r in recorded if r["clock_mode"] == "lockstep" and r["executor"] == "events"
+                and not r.get("live_client")]  # fmt: skip
     rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in lockstep]
     realtime = [r for r in recorded if r["clock_mode"] == "realtime"]
     rt_rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in realtime]
@@ -995,10 +996,10 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         ("lockstep", lambda: measure_lockstep(options, say)),
         ("real time, idle", lambda: measure_realtime(options, False, say)),
         ("real time, loaded", lambda: measure_realtime(options, True, say)),
+        ("live view", lambda: measure_live(options, say)),
         ("recorder", lambda: recorder_figures(runs)),
         ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
         ("startup", lambda: measure_startup(options, say)),
-        ("live view", lambda: measure_live(options, say)),
     ]
     for index, (title, step) in enumerate(steps, 1):
         say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 
-from servo_sil.commands.arguments import non_negative_float, port_number
+from servo_sil.commands.arguments import non_negative_float, port_number, positive_float
 from servo_sim.parameters import load_parameters
 
 
@@ -35,8 +36,25 @@ def add_bridge_options(parser: argparse.ArgumentParser, prefix: str = "") -> Non
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``live``."""
+    """Options of ``live`` (serve) and of its ``probe`` verb."""
     defaults = live_defaults()
+    verbs = parser.add_subparsers(dest="verb", metavar="[probe]")
+    probe = verbs.add_parser(
+        "probe", help="watch a live view as the Foxglove app would, without the app",
+        description="Connect to a live view, subscribe for a while, print what arrived per topic"
+        " (--plot: draw it).",
+    )  # fmt: skip
+    probe.add_argument("--url", default=f"ws://127.0.0.1:{defaults['port']}",
+                       help="the live view (default %(default)s)")  # fmt: skip
+    probe.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="TOPIC",
+        help="topics to subscribe (default: the state, reference, applied torque)",
+    )
+    probe.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
+                       help="how long to watch, wall seconds (default 5)")  # fmt: skip
+    probe.add_argument("--plot", type=Path, metavar="PNG", help="draw what arrived")
     parser.add_argument(
         "--port", type=port_number, default=int(defaults["port"]),
         help=f"TCP port (default {defaults['port']}; 0: a free one, printed at start)",
@@ -45,8 +63,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
 
 
+def run_probe(args: argparse.Namespace) -> int:
+    """``live probe``: the table of what arrived, and the plot."""
+    from servo_sil.live.probe import DEFAULT_TOPICS, plot_probe, probe
+    from servo_sil.progress import format_value, markdown_table
+
+    result = probe(args.url, args.topics or DEFAULT_TOPICS, args.duration)
+    rows = [(t, ty, n, format_value(r), span) for t, ty, n, r, span in result.rows()]
+    print(markdown_table(("topic", "type", "messages", "rate (Hz)", "simulation time"), rows))
+    if args.plot is not None:
+        print(f"plot: {plot_probe(result, args.plot)}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    """Serve until Ctrl-C (or SIGTERM)."""
+    """Serve until Ctrl-C (or SIGTERM); ``probe``: watch one."""
+    if args.verb == "probe":
+        return run_probe(args)
     from servo_sil.live.bridge_node import bridge_arguments, main
 
     if args.domain_id is not None:

@@ -50,8 +50,16 @@ def watching(run_dir: Path, controllers: list[str], timeout: float = 60.0) -> It
             ready = wait_for_bridge(run_dir / "live.ready", timeout)
             with LiveClient(f"ws://127.0.0.1:{ready['port']}", keep=False) as client:
                 wanted = set(graph_topics(controllers))
-                client.wait_for(lambda: wanted <= set(client.topics()), timeout)
-                client.subscribe(sorted(wanted & set(client.topics())))
+                # Subscribe as early as possible (the run may be short): to what is there once
+                # /joint_states is, then to the rest as it appears.
+                client.wait_for(lambda: JOINT_STATE_TOPIC in client.topics(), timeout)
+                subscribed: set[str] = set()
+                while not stop.is_set() and subscribed != wanted:
+                    new = (wanted & set(client.topics())) - subscribed
+                    if new:
+                        client.subscribe(sorted(new))
+                        subscribed |= new
+                    stop.wait(0.05)
                 result["connected"] = True
                 started = time.monotonic()
                 stop.wait(timeout * 10)
@@ -85,12 +93,10 @@ def _run(
     return run
 
 
-def _received(run: Mapping[str, Any]) -> int | None:
-    """/joint_states messages the client received (None: it never subscribed)."""
+def _received(run: Mapping[str, Any]) -> int:
+    """/joint_states messages the client received (0 if it never got to subscribe)."""
     client = run.get("live_client") or {}
-    if not client.get("connected"):
-        return None
-    return int(client["counts"].get(JOINT_STATE_TOPIC, 0))
+    return int(client.get("counts", {}).get(JOINT_STATE_TOPIC, 0))
 
 
 def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
@@ -101,13 +107,16 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
     n = options.repetitions
     runs: list[dict[str, Any]] = []
     rtf: dict[str, list[float]] = {tag: [] for tag, _ in LIVE_CONFIGS}
-    rates: dict[str, list[int | None]] = {tag: [] for tag, _ in LIVE_CONFIGS}
+    rates: dict[str, list[int]] = {tag: [] for tag, _ in LIVE_CONFIGS}
     for i in range(n):
         for tag, rate in LIVE_CONFIGS:
             what = "no live view" if rate is None else f"--live, max rate {rate:g} Hz"
             say(f"  lockstep {i + 1}/{n}: {what}")
             run = _run(options, f"live_lockstep_{tag}_{i + 1}", "lockstep", duration, rate, say)
-            say(f"    {_describe(run)}")
+            client = run.get("live_client") or {}
+            received = f", the client received {_received(run)} states" if rate is not None else ""
+            problem = f" (client: {client['error']})" if client.get("error") else ""
+            say(f"    {_describe(run)}{received}{problem}")
             runs.append(run)
             rtf[tag].append(float(run["stats"]["real_time_factor"]))
             rates[tag].append(_received(run))

@@ -1,0 +1,136 @@
+"""``servo-sil live probe``: watch a live view as the Foxglove app would, without the app.
+
+Connects to a bridge, lists the advertised channels, subscribes to the servo's topics for a
+while, decodes what arrives (rosbags, from the channels' CDR bytes) and prints one row per
+topic: messages, rate, simulation-time span. ``--plot PNG`` draws what arrived: angle and
+reference, position error, and the applied torque coloured by the controller that produced it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from servo_sil.interfaces import (
+    APPLIED_EFFORT_TOPIC,
+    JOINT_STATE_TOPIC,
+    REFERENCE_TOPIC,
+    reference_points,
+)
+
+NS = 1_000_000_000
+DEFAULT_TOPICS = (JOINT_STATE_TOPIC, REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC)
+
+
+@dataclass
+class ProbeResult:
+    """What a probe saw: channels (topic -> type), per-topic decoded messages with log time."""
+
+    channels: dict[str, str] = field(default_factory=dict)
+    messages: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def rows(self) -> list[tuple[str, str, int, float, str]]:
+        """(topic, type, messages, rate Hz of wall time, simulation-time span)."""
+        out = []
+        for topic, received in self.messages.items():
+            span = "-"
+            if received:
+                span = f"{received[0][0] / NS:.3f} .. {received[-1][0] / NS:.3f} s"
+            rate = len(received) / self.seconds if self.seconds else 0.0
+            out.append((topic, self.channels.get(topic, "?"), len(received), rate, span))
+        return out
+
+
+def probe(
+    url: str, topics: Sequence[str], duration: float, say: Callable[[str], None] = print
+) -> ProbeResult:
+    """Subscribe to ``topics`` at ``url`` for ``duration`` s (wall) and decode what arrives."""
+    from servo_sil.bag.schemas import typestore
+    from servo_sil.errors import SilError
+    from servo_sil.live.client import LiveClient
+
+    try:
+        client = LiveClient(url)
+    except Exception as error:  # OSError, websockets' handshake errors
+        raise SilError(f"cannot connect to {url}: {error}") from None
+    result = ProbeResult()
+    with client:
+        client.wait_for(lambda: set(topics) <= set(client.topics()), 10.0)
+        advertised = client.topics()
+        result.channels = {t: c["schemaName"] for t, c in sorted(advertised.items())}
+        say(f"{url}: {len(advertised)} channels, capabilities"
+            f" {', '.join((client.server_info or {}).get('capabilities', []))}")  # fmt: skip
+        wanted = [t for t in topics if t in advertised]
+        missing = sorted(set(topics) - set(wanted))
+        if missing:
+            say(f"not advertised (yet): {', '.join(missing)}")
+        if not wanted:
+            raise SilError(f"{url} advertises none of {', '.join(topics)}: is a graph running?")
+        client.subscribe(wanted)
+        started = time.monotonic()
+        time.sleep(duration)
+        result.seconds = time.monotonic() - started
+        received = list(client.messages)
+    store = typestore()
+    result.messages = {t: [] for t in wanted}
+    for message in received:
+        msgtype = result.channels[message.topic]
+        result.messages[message.topic].append(
+            (message.log_time_ns, store.deserialize_cdr(message.data, msgtype))
+        )
+    return result
+
+
+def plot_probe(result: ProbeResult, out: Path) -> Path:
+    """Angle and reference, position error, applied torque by source, against simulation time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    states = result.messages.get(JOINT_STATE_TOPIC, [])
+    if not states:
+        from servo_sil.errors import SilError
+
+        raise SilError(f"nothing received on {JOINT_STATE_TOPIC}: nothing to plot")
+    t = np.array([stamp for stamp, _ in states]) / NS
+    x = np.array([m.position[0] for _, m in states])
+    reference = {
+        stamp: xd
+        for _, msg in result.messages.get(REFERENCE_TOPIC, [])
+        for stamp, xd, _v, _a in reference_points(msg)
+    }
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True, constrained_layout=True)
+    axes[0].plot(t, x, ".", ms=3, label="angle x (/joint_states)")
+    paired = [(s / NS, x[i] - reference[s]) for i, (s, _) in enumerate(states) if s in reference]
+    if reference:
+        ref_t = np.array(sorted(reference)) / NS
+        axes[0].plot(ref_t, [reference[s] for s in sorted(reference)], "-", lw=1,
+                     label="reference x_d (/servo/reference)")  # fmt: skip
+    axes[0].set_ylabel("rad")
+    axes[0].legend(loc="upper right", fontsize=8)
+    if paired:
+        axes[1].plot(*zip(*paired, strict=True), ".", ms=3, color="C3")
+    axes[1].set_ylabel("e1 = x - x_d (rad)")
+    axes[1].axhline(0.0, color="k", lw=0.5)
+    applied = result.messages.get(APPLIED_EFFORT_TOPIC, [])
+    sources = sorted({m.header.frame_id for _, m in applied})
+    for i, source in enumerate(sources):
+        points = [(s / NS, m.effort[0]) for s, m in applied if m.header.frame_id == source]
+        axes[2].plot(*zip(*points, strict=True), ".", ms=3, color=f"C{i}", label=source)
+    if sources:
+        axes[2].legend(title="applied by", loc="upper right", fontsize=8)
+    axes[2].set_ylabel("torque (N m)")
+    axes[2].set_xlabel("simulation time (s): message log time as received")
+    rates = ", ".join(f"{topic} {n} msgs" for topic, _t, n, _r, _s in result.rows())
+    axes[0].set_title(f"What a live-view client received in {result.seconds:.1f} s: {rates}",
+                      fontsize=9)  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

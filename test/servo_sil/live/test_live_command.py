@@ -35,7 +35,7 @@ def serve(processes, *args: str):
     raise AssertionError(proc.log_tail())
 
 
-def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes) -> None:
+def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes, tmp_path: Path) -> None:
     processes.start("publisher", [sys.executable, str(PUBLISHER), "--rate", "50",
                                   "--duration", "60"])  # fmt: skip
     live, port = serve(processes, "--port", "0", "--max-rate", "0")
@@ -56,8 +56,32 @@ def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes) -> None:
         assert [m.log_time_ns for m in client.messages[: len(stamps)]] == stamps
         # --max-rate 0: every message (stamps 1 ms apart in this publisher).
         assert {b - a for a, b in itertools.pairwise(stamps)} == {1_000_000}
+    # live probe: the same from the command line, as a table and a plot.
+    png = tmp_path / "probe.png"
+    out = subprocess.run(
+        [sys.executable, "-m", "servo_sil", "live", "probe", "--url", f"ws://127.0.0.1:{port}",
+         "--topics", "/joint_states", "--duration", "1", "--plot", str(png)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    row = next(line for line in out.stdout.splitlines() if line.startswith("| /joint_states"))
+    assert int(row.split("|")[3]) >= 20
+    assert png.stat().st_size > 10_000
     live.popen.send_signal(signal.SIGINT)
     assert live.popen.wait(timeout=20) == 0, live.log_tail()
+
+
+def test_no_server_is_a_clear_error_for_probe() -> None:
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    out = subprocess.run(
+        [sys.executable, "-m", "servo_sil", "live", "probe", "--url", f"ws://127.0.0.1:{port}"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 2
+    assert f"cannot connect to ws://127.0.0.1:{port}" in out.stderr
+    assert "Traceback" not in out.stderr
 
 
 def test_a_busy_port_is_a_clear_error() -> None:

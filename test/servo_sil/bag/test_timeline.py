@@ -136,9 +136,12 @@ def test_log_time_is_the_source_stamp(runs: dict[str, Path], mode: str) -> None:
     bag = runs[mode]
     records = raw_records(bag)
     assert set(records) >= {CLOCK_TOPIC, JOINT_STATE_TOPIC, REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC}
+    with BagReader(bag) as reader:
+        types = {name: t.msgtype for name, t in reader.topics.items()}
     for topic, rows in records.items():
         logs = np.array([log for log, _, _ in rows])
-        assert [log for log, _, _ in rows] == [stamp_of(topic, m) for _, _, m in rows], topic
+        if has_source_stamp(types[topic]):  # else: the newest /clock (e.g. change records)
+            assert [log for log, _, _ in rows] == [stamp_of(topic, m) for _, _, m in rows], topic
         assert [pub for _, pub, _ in rows] == list(logs), topic
         assert np.all(np.diff(logs) >= 0), f"{topic}: log times go back"
     # The state every 1 ms from 0 to the end; nothing starts before the first /clock.

@@ -40,7 +40,8 @@ def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes, tmp_path:
                                   "--duration", "60"])  # fmt: skip
     live, port = serve(processes, "--port", "0", "--max-rate", "0")
     with LiveClient(f"ws://127.0.0.1:{port}") as client:
-        assert client.wait_for(lambda: "/joint_states" in client.topics(), 30)
+        wanted = {"/joint_states", "/servo/reference"}
+        assert client.wait_for(lambda: wanted <= set(client.topics()), 30)
         assert client.topics()["/servo/reference"]["schemaName"] == (
             "trajectory_msgs/msg/JointTrajectory"
         )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -51,17 +52,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``servo-sil`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``servo-sil`` console script.
+
+    Errors a user can act on are one line and exit status 2; Ctrl-C is "interrupted" and 130
+    (also while the modules load); anything else is reported as an internal error (status 70)
+    without a traceback, unless ``SERVO_SIL_TRACEBACK=1``.
+    """
+    command = "servo-sil"
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = f"servo-sil {args.command}"
         return int(args.handler(args) or 0)
     except (SilError, ParameterError, FileNotFoundError) as error:
-        print(f"servo-sil {args.command}: error: {error}", file=sys.stderr)
+        print(f"{command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"servo-sil {args.command}: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(f"{command}: error: out of memory; ask for less work (shorter --duration,"
+              " fewer samples)", file=sys.stderr)  # fmt: skip
+        return 2
+    except OSError as error:
+        print(f"{command}: error: {error}", file=sys.stderr)
+        return 2
+    except Exception as error:  # a bug: say so in one line, keep the traceback on request
+        if os.environ.get("SERVO_SIL_TRACEBACK") == "1":
+            raise
+        print(
+            f"{command}: internal error (a bug; SERVO_SIL_TRACEBACK=1 shows the traceback):"
+            f" {type(error).__name__}: {error}",
+            file=sys.stderr,
+        )
+        return 70
 
 
 if __name__ == "__main__":

@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,23 +24,26 @@ from typing import Any
 import yaml
 
 from servo_control.registry import CONTROLLERS, controller_kind, loop_parameters
-from servo_sil import interfaces
+from servo_sil import interfaces, shm
+from servo_sil.commands.arguments import format_bytes, require_memory
 from servo_sil.errors import SilError
+from servo_sil.overrides import applied, check_overrides
 from servo_sil.processes import (
+    ForcedStopError,
     ManagedProcess,
     ProcessGroup,
-    fresh_domain_id,
+    StopRequestedError,
+    StopSignals,
     node_command,
+    reserve_domain,
     ros_environment,
 )
+from servo_sil.trace import finish_trace, part_path
 from servo_sim.parameters import (
     CASES,
-    PlantParameters,
-    SimulationSettings,
     load_parameters,
     load_simulation,
     parameter_file,
-    specs_of,
 )
 from servo_sim.schedule import (
     ACTIVE_CONTROLLER,
@@ -64,14 +67,14 @@ def default_root(kind: str) -> Path:
     return Path(os.environ.get(f"SERVO_SIL_{kind.upper()}_ROOT", Path.cwd() / kind))
 
 
-def float_parameter_names() -> set[str]:
-    """Names of every floating-point parameter of the core (so ``--set inertia=2`` is a double)."""
-    classes = [
-        PlantParameters,
-        SimulationSettings,
-        *(k.parameter_class for k in CONTROLLERS.values()),
-    ]
-    return {spec.name for cls in classes for spec in specs_of(cls)}
+#: Memory the simulator's statistics grow by per step (latency and lateness samples, bytes).
+SIMULATOR_BYTES_PER_STEP = 64
+#: Disk per step: the trace (5 doubles streamed, then the .npz with its source strings).
+TRACE_BYTES_PER_STEP = 112
+#: Disk per step and controller of a bag: 145 B measured for a one-controller run (4.5 s,
+#: 571 kB: state, reference, clock, applied torque, command, internals), counted per controller
+#: as an upper bound.
+BAG_BYTES_PER_STEP = 145
 
 
 def controller_module(name: str) -> str:
@@ -142,13 +145,29 @@ class GraphRun:
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
-        floats = float_parameter_names()
-        self.overrides = {
-            k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
-            for k, v in self.overrides.items()
-        }
+        self.overrides = check_overrides(self.overrides)
         if not re.fullmatch(r"[A-Za-z0-9_.\-]+", self.name):
             raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
+
+    def check_resources(self) -> None:
+        """Refuse a run whose statistics would not fit in memory or whose bag and trace would
+        not fit on the disk (SilError saying how much and what to do)."""
+        simulation = applied(load_parameters("simulation"), self.applied_overrides())
+        steps = float(simulation["duration"]) / float(simulation["control_period"])
+        hint = "shorten --duration (or lengthen --control-period)"
+        what = f"a run of {steps:.3g} steps"
+        require_memory(steps * SIMULATOR_BYTES_PER_STEP, f"{what} (simulator statistics)", hint)
+        needed = steps * (
+            TRACE_BYTES_PER_STEP + BAG_BYTES_PER_STEP * len(self.controllers) * self.record
+        )
+        folder = self.bag_dir if self.bag_dir is not None else self.run_dir
+        existing = next((p for p in (folder, *folder.parents) if p.exists()), Path("/"))
+        free = shutil.disk_usage(existing).free
+        if needed > free:
+            raise SilError(
+                f"{what} would write about {format_bytes(needed)} (bag and trace) but"
+                f" {existing} has {format_bytes(free)} free: {hint}, or --no-bag"
+            )
 
     @property
     def controllers(self) -> list[str]:
@@ -167,7 +186,7 @@ class GraphRun:
         return self.bag if self.bag is not None else self.bags_root / str(self.name)
 
     def simulation_overrides(self) -> dict[str, Any]:
-        """Simulation settings given on the command line."""
+        """Simulation settings given on the command line (options, then ``--set``)."""
         values: dict[str, Any] = {}
         if self.duration is not None:
             values["duration"] = float(self.duration)
@@ -185,6 +204,14 @@ class GraphRun:
         loop = loop_parameters(self.case, self.controllers, settings, self.overrides)
         period = settings.control_period
         return check_schedule(self.schedule, loop, sample_count(settings.duration, period), period)
+
+    def graph_overrides(self) -> dict[str, Any]:
+        """Graph settings of the run: realtime controllers answer the newest state only."""
+        return {"state_queue_depth": 1} if self.clock_mode == "realtime" else {}
+
+    def applied_overrides(self) -> dict[str, Any]:
+        """Every value the run sets in every node (``--set`` last: it wins, as in the nodes)."""
+        return {**self.simulation_overrides(), **self.graph_overrides(), **self.overrides}
 
 
 @dataclass
@@ -209,6 +236,13 @@ class RunOutcome:
         if self.recording is None:
             return None
         return sum(max(0, published - recorded) for published, recorded in self.recording.values())
+
+    @property
+    def messages_foreign(self) -> int | None:
+        """Messages in the bag that this graph did not publish: another graph on the domain."""
+        if self.recording is None:
+            return None
+        return sum(max(0, recorded - published) for published, recorded in self.recording.values())
 
 
 def published_counts(run_dir: Path) -> dict[str, int]:
@@ -279,7 +313,8 @@ def git_revision() -> str | None:
 
 def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
     """The settings stored with the bag: options, every parameter value, git revision."""
-    simulation = load_parameters("simulation", overrides=run.simulation_overrides())
+    values = run.applied_overrides()
+    simulation = applied(load_parameters("simulation"), values)
     return {
         "run_name": run.name,
         "controller": run.controller,
@@ -299,10 +334,11 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
         "git_revision": git_revision(),
         "started": datetime.now().isoformat(timespec="seconds"),
         "parameters": {
-            "plant": load_parameters(CASES[run.case]),
+            "plant": applied(load_parameters(CASES[run.case]), values),
             "simulation": simulation,
+            "graph": applied(load_parameters("graph"), values),
             **{
-                name: load_parameters(*controller_kind(name).parameter_files)
+                name: applied(load_parameters(*controller_kind(name).parameter_files), values)
                 for name in run.controllers
             },
             "overrides": run.overrides,
@@ -312,9 +348,8 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
 
 def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path) -> Path:
     """One parameter file with the run's per-node settings (after the config files)."""
-    graph = {"state_queue_depth": 1} if run.clock_mode == "realtime" else {}
     sections: dict[str, Any] = {
-        "/**": {"ros__parameters": {**run.simulation_overrides(), **graph, **run.overrides}},
+        "/**": {"ros__parameters": run.applied_overrides()},
         f"/{interfaces.SIMULATOR_NODE}": {
             "ros__parameters": {
                 "clock_mode": run.clock_mode,
@@ -382,30 +417,38 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     return commands
 
 
-class _TerminatedError(Exception):
-    """Raised from the SIGTERM handler so that the run stops in order."""
-
-
-def _raise_terminate(signum: int, frame: Any) -> None:
-    raise _TerminatedError
-
-
 def launch(
     run: GraphRun,
     say: Callable[[str], None] = print,
     on_started: Callable[[dict[str, ManagedProcess]], None] | None = None,
 ) -> RunOutcome:
-    """Run the graph to completion (or Ctrl-C / SIGTERM) and return what it reported.
+    """Run the graph to completion (or Ctrl-C / SIGTERM / SIGHUP) and return what it reported.
 
     ``on_started(processes)`` is called once every node process has been started (tests use it
-    to inject faults). The node PIDs are also written to ``<run dir>/pids.json``.
+    to inject faults). The node PIDs are also written to ``<run dir>/pids.json``. The run's
+    domain id is locked (``servo_sil.locks``) by this process and its nodes until the last of
+    them exits; every node stops when this process dies (``processes.watch_lifeline``).
     """
-    if run.schedule:
-        run.checked_schedule()
-    domain_id = run.domain_id if run.domain_id is not None else fresh_domain_id()
-    run.run_dir.mkdir(parents=True, exist_ok=True)
     if run.bag_dir is not None and run.bag_dir.exists():
         raise SilError(f"bag folder {run.bag_dir} exists already: choose another --name or --bag")
+    if run.schedule:
+        run.checked_schedule()
+    run.check_resources()
+    domain = reserve_domain(run.domain_id, str(run.name))
+    try:
+        return _launch(run, domain.domain_id, domain.fd, say, on_started)
+    finally:
+        domain.release()
+
+
+def _launch(
+    run: GraphRun,
+    domain_id: int,
+    domain_fd: int | None,
+    say: Callable[[str], None],
+    on_started: Callable[[dict[str, ManagedProcess]], None] | None,
+) -> RunOutcome:
+    run.run_dir.mkdir(parents=True, exist_ok=True)
     settings = run_settings(run, domain_id)
     (run.run_dir / "settings.json").write_text(json.dumps(settings, indent=2))
     launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
@@ -419,70 +462,90 @@ def launch(
     stats: dict[str, Any] | None = None
     started = time.monotonic()
     startup_seconds = None
-    in_main_thread = threading.current_thread() is threading.main_thread()
-    if in_main_thread:
-        previous_term = signal.signal(signal.SIGTERM, _raise_terminate)
-    group = ProcessGroup(env, log_dir=run.run_dir / "logs")
+    inherit = (domain_fd,) if domain_fd is not None else ()
+    group = ProcessGroup(env, log_dir=run.run_dir / "logs", inherit_fds=inherit)
+    # Shared memory a killed earlier run on this domain left behind (this run holds its lock).
+    shm.clean(shm.recorded(shm.registry(domain_id)), domain_id)
+    segments: set[str] = set()
     status = 0
-    try:
-        say(
-            f"run {run.name}: {', '.join(run.controllers)} on {run.case} parameters,"
-            f" {run.clock_mode}, {duration:g} s, ROS_DOMAIN_ID={domain_id}"
-        )
-        procs: dict[str, ManagedProcess] = {}
-        for node, command in commands.items():
-            procs[node] = group.start(node, command)
-        write_pids(run.run_dir, group)
-        if run.live is not None:
-            say(live_banner(run, procs[interfaces.LIVE_NODE]))
-        if on_started is not None:
-            on_started(dict(procs))
-        simulator = procs[interfaces.SIMULATOR_NODE]
-        deadline = time.monotonic() + timeout
-        progress_seen = 0
-        while simulator.alive():
-            if time.monotonic() > deadline:
-                failures.append(f"{interfaces.SIMULATOR_NODE} did not finish within {timeout:g} s")
-                break
-            fatal = False
-            for node, proc in list(procs.items()):
-                if node == interfaces.SIMULATOR_NODE or proc.alive():
-                    continue
-                if node == interfaces.LIVE_NODE:  # the loop and the bag go on without it
+    with StopSignals() as signals:
+        try:
+            say(
+                f"run {run.name}: {', '.join(run.controllers)} on {run.case} parameters,"
+                f" {run.clock_mode}, {duration:g} s, ROS_DOMAIN_ID={domain_id}"
+            )
+            procs: dict[str, ManagedProcess] = {}
+            for node, command in commands.items():
+                with signals.deferred():
+                    procs[node] = group.start(node, command)
+            write_pids(run.run_dir, group)
+            if run.live is not None:
+                say(live_banner(run, procs[interfaces.LIVE_NODE]))
+            if on_started is not None:
+                on_started(dict(procs))
+            simulator = procs[interfaces.SIMULATOR_NODE]
+            deadline = time.monotonic() + timeout
+            progress_seen = 0
+            while simulator.alive():
+                if time.monotonic() > deadline:
+                    failures.append(
+                        f"{interfaces.SIMULATOR_NODE} did not finish within {timeout:g} s"
+                        " (--timeout): stopped"
+                    )
+                    break
+                fatal = False
+                for node, proc in list(procs.items()):
+                    if node == interfaces.SIMULATOR_NODE or proc.alive():
+                        continue
+                    if node == interfaces.LIVE_NODE:  # the loop and the bag go on without it
+                        failures.append(describe_exit(procs.pop(node)))
+                        continue
+                    is_controller = node.removesuffix("_controller") in CONTROLLERS
+                    if is_controller and run.respawn and proc.popen.returncode != 2:
+                        say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
+                        respawns.append(proc.name)
+                        with signals.deferred():
+                            procs[node] = group.start(f"{node}.{len(respawns)}", commands[node])
+                        write_pids(run.run_dir, group)
+                        segments |= track_shared_memory(run, domain_id, group)
+                        continue
+                    # A dead controller leaves the simulator's watchdog in charge; without the
+                    # reference or the recorder, or before t = 0, the run cannot go on.
                     failures.append(describe_exit(procs.pop(node)))
-                    continue
-                is_controller = node.removesuffix("_controller") in CONTROLLERS
-                if is_controller and run.respawn and proc.popen.returncode != 2:
-                    say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
-                    respawns.append(proc.name)
-                    procs[node] = group.start(f"{node}.{len(respawns)}", commands[node])
-                    write_pids(run.run_dir, group)
-                    continue
-                # A dead controller leaves the simulator's watchdog in charge; without the
-                # reference or the recorder, or before t = 0, the run cannot go on.
-                failures.append(describe_exit(procs.pop(node)))
-                fatal = fatal or not is_controller or startup_seconds is None
-            if fatal:
-                break
-            lines = log_lines(simulator)
-            if startup_seconds is None and any("starting:" in line for line in lines):
-                startup_seconds = time.monotonic() - started
-            for line in [line for line in lines if "progress" in line][progress_seen:]:
-                say("  " + line.split("]: ", 1)[-1])
-                progress_seen += 1
-            time.sleep(0.05)
-        if simulator.popen.poll() not in (None, 0):
-            failures.append(describe_exit(simulator))
-    except KeyboardInterrupt:
-        say("interrupted: stopping the graph")
-        status = 130
-    except _TerminatedError:
-        say("terminated: stopping the graph")
-        status = 143
-    finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous_term)
-        stop_in_order(group)
+                    fatal = fatal or not is_controller or startup_seconds is None
+                if fatal:
+                    break
+                lines = log_lines(simulator)
+                if startup_seconds is None and any("starting:" in line for line in lines):
+                    startup_seconds = time.monotonic() - started
+                    segments |= track_shared_memory(run, domain_id, group)
+                for line in [line for line in lines if "progress" in line][progress_seen:]:
+                    say("  " + line.split("]: ", 1)[-1])
+                    progress_seen += 1
+                time.sleep(0.05)
+            if simulator.popen.poll() not in (None, 0):
+                failures.append(describe_exit(simulator))
+        except StopRequestedError as stop:
+            name = signal.Signals(stop.signum).name
+            say(f"{name}: stopping the graph in order (twice more forces it)")
+            status = stop.status
+        finally:
+            signals.stopping()
+            try:
+                stop_in_order(group)
+            except ForcedStopError:
+                killed = group.kill_all()
+                say(f"forced stop: killed {', '.join(killed) or 'nothing'}")
+                if run.bag_dir is not None:
+                    say(f"the bag was not finalised: run `servo-sil bag repair {run.bag_dir}`")
+                status = status or 137
+            group.close()
+    segments |= set(shm.recorded(run.run_dir / "shm.json"))
+    if not any(proc.alive() for proc in group.processes):
+        shm.clean(segments, domain_id)  # what killed nodes left in /dev/shm
+    trace_path = run.run_dir / "trace.npz"
+    if not trace_path.exists() and part_path(trace_path).exists():
+        finish_trace(trace_path)  # the simulator was killed: keep the steps it streamed
     stats_path = run.run_dir / "simulator_stats.json"
     if stats_path.exists():
         stats = json.loads(stats_path.read_text())
@@ -492,6 +555,14 @@ def launch(
     recording = None
     if run.bag_dir is not None and (run.bag_dir / "metadata.yaml").is_file():
         recording = recording_accounting(run.run_dir, run.bag_dir)
+        foreign = {t: pr for t, pr in recording.items() if pr[1] > pr[0]}
+        if foreign:
+            detail = ", ".join(f"{t} {r} recorded / {p} published" for t, (p, r) in foreign.items())
+            failures.append(
+                f"the bag holds messages this graph did not publish ({detail}): another graph"
+                f" was live on ROS_DOMAIN_ID={domain_id} and mixed into this run; run again on"
+                " a free domain (leave --domain-id out)"
+            )
     elif run.bag_dir is not None and stats is not None:
         failures.append(f"the bag {run.bag_dir} was not finalised (no metadata.yaml)")
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
@@ -514,6 +585,14 @@ def live_banner(run: GraphRun, bridge: ManagedProcess) -> str:
         f"  live view: ws://{ready['address']}:{ready['port']} (Foxglove app: Open connection,"
         " Foxglove WebSocket)"
     )
+
+
+def track_shared_memory(run: GraphRun, domain_id: int, group: ProcessGroup) -> set[str]:
+    """The Fast DDS segments the run's nodes hold now, recorded (``servo_sil.shm``)."""
+    held = shm.segments_held_by(proc.pid for proc in group.processes if proc.alive())
+    known = set(shm.recorded(run.run_dir / "shm.json")) | held
+    shm.remember(known, run.run_dir / "shm.json", shm.registry(domain_id))
+    return known
 
 
 def write_pids(run_dir: Path, group: ProcessGroup) -> None:

@@ -49,6 +49,8 @@ def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
     """``compute_metrics`` of a loaded run over its complete samples, with its own eps."""
     mask = run.complete_mask()
     log = run.log
+    if not mask.any():  # nothing to measure (e.g. no controller internals): no figures
+        return {name: 0 if name == "samples" else None for name in METRIC_UNITS}
     eps = run.setting("band_width")
     band = float(eps) if isinstance(eps, (int, float)) and eps > 0 else None
     return compute_metrics(

@@ -121,9 +121,16 @@ class LoadedRun:
         return mask
 
     def notes(self) -> list[str]:
-        """One line per stream with missing samples (empty when the run is complete)."""
+        """One line per damaged chunk skipped and per stream with missing samples (empty when
+        the run is complete)."""
         n = len(self.log)
-        return [
+        lines = [f"{self.label}: warning: {text}" for text in self.metadata.get("damage", [])]
+        if self.metadata.get("undecodable_messages"):
+            lines.append(
+                f"{self.label}: warning: {self.metadata['undecodable_messages']} message(s)"
+                " could not be decoded and were skipped"
+            )
+        return lines + [
             f"{self.label}: {count} of {n} samples have no {stream} value (left as NaN)"
             for stream, count in self.missing.items()
             if count
@@ -231,6 +238,19 @@ def load_csv(path: Path, label: str | None = None) -> LoadedRun:
         ) from None
     if n < 2:
         raise SilError(f"{path}: the CSV has {n} sample(s); a run needs at least 2")
+    t = np.atleast_1d(log["t"]).astype(float)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if len(bad):
+        raise SilError(
+            f"{path}: line {int(bad[0]) + 2} has no number in column t (text or empty?);"
+            f" {HOW_TO_GET_A_RUN}"
+        )
+    backwards = np.flatnonzero(np.diff(t) <= 0)
+    if len(backwards):
+        raise SilError(
+            f"{path}: time goes backwards or stands still at line {int(backwards[0]) + 3};"
+            " a run CSV has one row per sample in time order"
+        )
     columns = {
         name: np.atleast_1d(log.columns[name]).astype(float)
         if name in log.columns
@@ -338,65 +358,72 @@ class _Stream:
 
 
 def load_bag(path: Path, label: str | None = None) -> LoadedRun:
-    """Load a rosbag2 folder of a SIL run (see the module docstring for the alignment)."""
-    from rosbags.highlevel import AnyReader
+    """Load a rosbag2 folder of a SIL run (see the module docstring for the alignment).
 
+    A damaged chunk is skipped with a note (``LoadedRun.notes``) naming the chunk and its log
+    times; its samples are NaN like any missing message.
+    """
+    from servo_sil.bag.errors import BagError
+    from servo_sil.bag.reader import BagReader
+
+    damage: list[str] = []
+    undecodable = 0
     try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as error:  # rosbags raises several unrelated error types here
-        raise SilError(
-            f"{path}: cannot open the bag ({error}); if the recording was cut off, run"
-            f" `servo-sil bag repair {path}`"
-        ) from None
-    try:
-        settings = parse_custom_data(bag_custom_data(path))
-        topics = sorted(reader.topics)
-        for needed in (interfaces.JOINT_STATE_TOPIC, interfaces.REFERENCE_TOPIC):
-            if needed not in topics:
-                raise SilError(
-                    f"{path}: the bag has no {needed} topic, so it is not a recording of the"
-                    f" servo graph (topics: {', '.join(topics) or 'none'})"
-                )
-        commanders = topic_controllers(topics, interfaces.command_topic)
-        reporters = topic_controllers(topics, interfaces.internals_topic)
-        wanted = {
-            interfaces.JOINT_STATE_TOPIC: "state",
-            interfaces.REFERENCE_TOPIC: "reference",
-            interfaces.APPLIED_EFFORT_TOPIC: "applied",
-            **{interfaces.internals_topic(name): name for name in reporters},
-        }
-        streams = {key: _Stream() for key in wanted.values()}
-        changes: list[AppliedChange] = []
-        connections = [
-            c for c in reader.connections
-            if c.topic in wanted or c.topic == interfaces.PARAMETER_CHANGES_TOPIC
-        ]  # fmt: skip
-        for connection, _, raw in reader.messages(connections=connections):
-            message = reader.deserialize(raw, connection.msgtype)
-            if connection.topic == interfaces.PARAMETER_CHANGES_TOPIC:
-                with contextlib.suppress(ValueError, KeyError, TypeError):
-                    changes.append(AppliedChange.from_dict(json.loads(message.data)))
-                continue
-            key = wanted[connection.topic]
-            ns = stamp_ns(message)
-            if key == "state":
-                streams[key].add(
-                    ns, (first(message.position), first(message.velocity), first(message.effort))
-                )
-            elif key == "reference":
-                for point_ns, x_ref, v_ref, a_ref in interfaces.reference_points(message):
-                    streams[key].add(point_ns, (x_ref, v_ref, a_ref))
-            elif key == "applied":
-                streams[key].add(ns, (first(message.effort), message.header.frame_id))
-            else:
-                streams[key].add(ns, dict(zip(message.name, message.position, strict=False)))
-        duration_ns = int(reader.duration)
-    finally:
-        reader.close()
+        with BagReader(path) as reader:
+            settings = parse_custom_data(bag_custom_data(path))
+            topics = sorted(reader.topics)
+            for needed in (interfaces.JOINT_STATE_TOPIC, interfaces.REFERENCE_TOPIC):
+                if needed not in topics:
+                    raise SilError(
+                        f"{path}: the bag has no {needed} topic, so it is not a recording of the"
+                        f" servo graph (topics: {', '.join(topics) or 'none'})"
+                    )
+            commanders = topic_controllers(topics, interfaces.command_topic)
+            reporters = topic_controllers(topics, interfaces.internals_topic)
+            wanted = {
+                interfaces.JOINT_STATE_TOPIC: "state",
+                interfaces.REFERENCE_TOPIC: "reference",
+                interfaces.APPLIED_EFFORT_TOPIC: "applied",
+                **{interfaces.internals_topic(name): name for name in reporters},
+            }
+            streams = {key: _Stream() for key in wanted.values()}
+            changes: list[AppliedChange] = []
+            present = [
+                t for t in reader.topics
+                if t in wanted or t == interfaces.PARAMETER_CHANGES_TOPIC
+            ]  # fmt: skip
+            for raw in reader.messages(present, on_damage=damage.append):
+                try:
+                    message = reader.deserialize(raw)
+                    if raw.topic == interfaces.PARAMETER_CHANGES_TOPIC:
+                        with contextlib.suppress(ValueError, KeyError, TypeError):
+                            changes.append(AppliedChange.from_dict(json.loads(message.data)))
+                        continue
+                    _take(streams[wanted[raw.topic]], wanted[raw.topic], message)
+                except (BagError, AttributeError, IndexError, TypeError, ValueError):
+                    undecodable += 1
+            duration_ns = int(reader.duration_ns)
+    except BagError as error:
+        raise SilError(str(error)) from None
     loaded = _assemble(path, label, settings, streams, commanders, reporters, duration_ns)
+    loaded.metadata["damage"] = damage
+    loaded.metadata["undecodable_messages"] = undecodable
     ordered = tuple(sorted(changes, key=lambda c: (c.step, c.node)))
     return dataclasses.replace(loaded, changes=ordered)
+
+
+def _take(stream: _Stream, key: str, message: Any) -> None:
+    """Add one decoded message to its stream."""
+    ns = stamp_ns(message)
+    if key == "state":
+        stream.add(ns, (first(message.position), first(message.velocity), first(message.effort)))
+    elif key == "reference":
+        for point_ns, x_ref, v_ref, a_ref in interfaces.reference_points(message):
+            stream.add(point_ns, (x_ref, v_ref, a_ref))
+    elif key == "applied":
+        stream.add(ns, (first(message.effort), message.header.frame_id))
+    else:
+        stream.add(ns, dict(zip(message.name, message.position, strict=False)))
 
 
 def _assemble(

@@ -15,6 +15,7 @@ start-up, it takes effect from the next sample, and the law's state carries on
 from __future__ import annotations
 
 import math
+import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -24,12 +25,12 @@ from trajectory_msgs.msg import JointTrajectory
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
 from servo_sil.ros.messages import (
-    REFERENCE_QOS,
     STREAM_QOS,
     SampleClock,
     effort_msg,
     internals_msg,
     reference_from_msg,
+    reference_reader_qos,
     stamp_ns_of,
     state_qos,
 )
@@ -88,12 +89,32 @@ class ControllerNode(Node):
             self, JointState, interfaces.internals_topic(name), STREAM_QOS
         )
         self.create_subscription(
-            JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS
-        )
+            JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference,
+            reference_reader_qos(*self._reference_shape()),
+        )  # fmt: skip
         self.create_subscription(
             JointState, interfaces.JOINT_STATE_TOPIC, self._on_state, state_qos(depth)
         )
         self.get_logger().info(f"{kind.title} ready: {params}")
+        self._ready_at = time.monotonic()
+        self._first_state_at: float | None = None
+
+    def _reference_shape(self) -> tuple[int, int]:
+        """The reference node's ``lookahead`` and ``chunk`` (same parameters, same files)."""
+        graph = load_parameters("graph")
+        values = [
+            self.declare_parameter(
+                name,
+                graph[name],
+                ParameterDescriptor(
+                    description=f"the reference's {name} (sizes the queue)", read_only=True
+                ),
+            ).value
+            for name in ("lookahead", "chunk")
+        ]
+        if min(values) < 1:
+            raise NodeStartupError(f"lookahead and chunk must be >= 1, got {values}")
+        return values[0], values[1]
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         for stamp, sample in reference_from_msg(msg):
@@ -108,6 +129,8 @@ class ControllerNode(Node):
         step = self.clock.step_of(stamp)
         if step <= self.last_step:
             return  # a duplicate or an old sample: the law must see each sample once, in order
+        if self._first_state_at is None:
+            self._first_state_at = time.monotonic()
         state = ServoState(msg.position[0], msg.velocity[0])
         if step > 0 and len(msg.effort) and math.isfinite(msg.effort[0]):
             # effort = the torque that acted over the period ending now (any controller's, or
@@ -125,6 +148,12 @@ class ControllerNode(Node):
             self.law.note_gap(step - self.last_step - 1)
         self._apply_changes(step)
         out = self.law.compute(state, self.references.pop(step))
+        if self.last_step < 0:
+            now = time.monotonic()
+            self.get_logger().info(
+                f"first command: step {step}, {1e3 * (now - self._first_state_at):.1f} ms after"
+                f" the first state received, {1e3 * (now - self._ready_at):.1f} ms after start-up"
+            )
         self.last_step = step
         self.command_pub.publish(effort_msg(stamp, float(out.torque), self.name))
         self.internals_pub.publish(internals_msg(stamp, self.name, out))

@@ -162,6 +162,7 @@ class PlayerNode:
         }
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="bag_player_spin", daemon=True)
         self._thread.start()
 
@@ -169,7 +170,7 @@ class PlayerNode:
         from rclpy.executors import ExternalShutdownException
 
         try:
-            while self.node.context.ok():
+            while not self._stop.is_set() and self.node.context.ok():
                 self._executor.spin_once(timeout_sec=0.1)
         except (ExternalShutdownException, Exception):  # the context went down: stop spinning
             return
@@ -210,6 +211,10 @@ class PlayerNode:
             publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NS)))
 
     def destroy(self) -> None:
+        # Join the spin thread before anything goes down: a thread still inside the executor at
+        # interpreter exit aborts the process (std::terminate, SIGABRT).
+        self._stop.set()
+        self._thread.join(timeout=10.0)
         self._executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
 
@@ -296,7 +301,9 @@ def play_bag(
             while True:
                 stream: Iterator[tuple[int, str, bytes]] = (
                     (m.log_time_ns, m.topic, m.data)
-                    for m in bag.messages(recorded, start_ns=start_ns)
+                    for m in bag.messages(
+                        recorded, start_ns=start_ns, on_damage=lambda text: say(f"warning: {text}")
+                    )
                 )
                 if report.generated_clock:
                     stream = heapq.merge(

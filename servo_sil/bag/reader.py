@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from servo_sil.bag.errors import BagReaderError
+from servo_sil.bag.scan import Damage, NotMcapError, ScanEnd, check_magic, scan
 from servo_sil.bag.schemas import typestore
 from servo_sil.bag.timeline import timeline_of
 from servo_sil.bag.writer import METADATA_FILE, SETTINGS_KEY
@@ -117,12 +118,25 @@ class BagReader:
                 raise BagReaderError(
                     f"bag at {self.path} lists {name} in {METADATA_FILE} but the file is missing"
                 )
+        for path in self.storage_files():
+            if path.suffix == ".mcap":
+                try:
+                    check_magic(path)
+                except NotMcapError as error:
+                    raise BagReaderError(f"bag at {self.path}: {error}") from None
+                except OSError as error:
+                    raise BagReaderError(f"bag at {self.path} cannot be read: {error}") from None
         try:
             reader = AnyReader([self.path], default_typestore=typestore())
             reader.open()
         except (AnyReaderError, FileNotFoundError, OSError, ValueError, KeyError) as error:
             raise BagReaderError(
                 f"bag at {self.path} cannot be read ({error}): {repair_hint(self.path)}"
+            ) from None
+        except Exception as error:  # a damaged summary: struct, zstd, index errors
+            raise BagReaderError(
+                f"bag at {self.path} has a damaged summary ({type(error).__name__}: {error}):"
+                f" {repair_hint(self.path)}"
             ) from None
         self._reader = reader
 
@@ -191,8 +205,14 @@ class BagReader:
         topics: Iterable[str] | None = None,
         start_ns: int | None = None,
         stop_ns: int | None = None,
+        on_damage: Callable[[str], None] | None = None,
     ) -> Iterator[BagMessage]:
-        """Messages in log-time order; ``topics`` None = all, ``[start_ns, stop_ns)`` window."""
+        """Messages in log-time order; ``topics`` None = all, ``[start_ns, stop_ns)`` window.
+
+        A damaged chunk of an MCAP file raises :class:`BagReaderError` naming the chunk and its
+        log times, or, with ``on_damage``, is reported to it and skipped (every intact chunk
+        after it is still read).
+        """
         reader = self._require()
         wanted = None if topics is None else set(topics)
         if wanted is not None:
@@ -202,6 +222,11 @@ class BagReader:
                     f"bag at {self.path} has no topic {', '.join(sorted(unknown))}; it has"
                     f" {', '.join(sorted(self.topics))}"
                 )
+        files = self.storage_files()
+        if files and all(f.suffix == ".mcap" for f in files):
+            for path in files:
+                yield from self._scan_messages(path, wanted, start_ns, stop_ns, on_damage)
+            return
         connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
         try:
             for connection, timestamp, data in reader.messages(
@@ -215,6 +240,76 @@ class BagReader:
                 f"bag at {self.path} is damaged ({type(error).__name__}: {error}):"
                 f" {repair_hint(self.path)}"
             ) from None
+
+    def storage_files(self) -> list[Path]:
+        """The bag's storage files, as ``metadata.yaml`` lists them."""
+        return [self.path / name for name in self.information.get("relative_file_paths") or []]
+
+    def _scan_messages(
+        self,
+        path: Path,
+        wanted: set[str] | None,
+        start_ns: int | None,
+        stop_ns: int | None,
+        on_damage: Callable[[str], None] | None,
+    ) -> Iterator[BagMessage]:
+        from mcap.records import Channel, Message, Schema
+
+        types = {c.topic: c.msgtype for c in self._require().connections}
+        channels: dict[int, tuple[str, str]] = {}
+        schemas: dict[int, str] = {}
+        try:
+            for record in scan(path, ordered=True):
+                if isinstance(record, Message):
+                    topic, msgtype = channels.get(record.channel_id, ("", ""))
+                    if not topic or (wanted is not None and topic not in wanted):
+                        continue
+                    if start_ns is not None and record.log_time < start_ns:
+                        continue
+                    if stop_ns is not None and record.log_time >= stop_ns:
+                        continue
+                    yield BagMessage(topic, msgtype, record.log_time, bytes(record.data))
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    msgtype = types.get(record.topic) or schemas.get(record.schema_id, "")
+                    channels.setdefault(record.id, (record.topic, msgtype))
+                elif isinstance(record, Damage):
+                    origin = self.start_ns
+                    text = f"{record.describe(path.name, origin)}; its messages are skipped"
+                    if on_damage is None:
+                        raise BagReaderError(
+                            f"bag at {self.path}: {text}. `servo-sil bag repair --out DIR"
+                            f" {self.path}` writes a bag of every intact chunk"
+                        )
+                    on_damage(text)
+                elif isinstance(record, ScanEnd) and not record.finished:
+                    text = f"{path.name}: {record.reason}"
+                    if on_damage is None:
+                        raise BagReaderError(
+                            f"bag at {self.path}: {text}: {repair_hint(self.path)}"
+                        )
+                    on_damage(text)
+        except NotMcapError as error:
+            raise BagReaderError(f"bag at {self.path}: {error}") from None
+        except OSError as error:
+            raise BagReaderError(f"bag at {self.path} cannot be read: {error}") from None
+
+    def damage(self) -> list[str]:
+        """Every damaged chunk or cut-off end of the bag's MCAP files (empty: all intact)."""
+        found: list[str] = []
+        for path in self.storage_files():
+            if path.suffix != ".mcap":
+                continue
+            try:
+                for record in scan(path):
+                    if isinstance(record, Damage):
+                        found.append(record.describe(path.name, self.start_ns))
+                    elif isinstance(record, ScanEnd) and not record.finished:
+                        found.append(f"{path.name}: {record.reason}")
+            except (NotMcapError, OSError) as error:
+                found.append(str(error))
+        return found
 
     def deserialize(self, message: BagMessage) -> Any:
         """Decode a message (a rosbags dataclass with the ROS field names)."""

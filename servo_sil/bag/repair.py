@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 
 from servo_sil.bag.errors import BagError
+from servo_sil.bag.scan import Damage, NotMcapError, ScanEnd, check_magic, scan
 from servo_sil.bag.schemas import MessageDefinition, message_definition
 from servo_sil.bag.writer import (
     CUSTOM_DATA_RECORD,
@@ -31,9 +32,9 @@ from servo_sil.bag.writer import (
     SETTINGS_RECORD,
     BagWriter,
 )
+from servo_sil.locks import locked_by
 
 DAMAGED_SUFFIX = ".damaged"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class BagRepairError(BagError):
@@ -55,6 +56,8 @@ class RepairReport:
     damaged_copy: Path | None = None
     settings_found: bool = False
     stop_reason: str = ""
+    #: Every damaged chunk or record skipped (the intact chunks after it are recovered).
+    damage: list[str] = field(default_factory=list)
 
     @property
     def message_count(self) -> int:
@@ -62,16 +65,15 @@ class RepairReport:
 
 
 def mcap_is_intact(path: Path) -> tuple[bool, str]:
-    """Whether an MCAP file has its footer and summary (then readers can open it)."""
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as stream:
-            summary = make_reader(stream).get_summary()
-    except Exception:  # mcap raises many types for a truncated file
-        return False, "no valid footer or summary: the recording did not finish"
-    if summary is None:
-        return False, "no summary section"
+    """Whether an MCAP file is finished (footer) with every chunk intact, else what is wrong."""
+    problems: list[str] = []
+    for record in scan(path):
+        if isinstance(record, Damage):
+            problems.append(record.describe())
+        elif isinstance(record, ScanEnd) and not record.finished:
+            return False, record.reason
+    if problems:
+        return False, "; ".join(problems)
     return True, ""
 
 
@@ -129,9 +131,20 @@ def repair_bag(
     """
     source = find_mcap(Path(path))
     folder = source.parent
-    with open(source, "rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise BagRepairError(f"{source} is not an MCAP file (no MCAP magic at its start)")
+    writer_pid = locked_by(source)
+    if writer_pid is not None:
+        who = f"process {writer_pid}" if writer_pid else "another process"
+        raise BagRepairError(
+            f"{source} is still being written by {who} (a live recorder): not touching it."
+            " Stop the run (Ctrl-C) and it finalises the bag itself; repair only a bag whose"
+            " recorder is dead"
+        )
+    try:
+        check_magic(source)
+    except NotMcapError as error:
+        raise BagRepairError(
+            f"{error}: nothing to repair (an unfinished MCAP file has it)"
+        ) from None
     intact, problem = mcap_is_intact(source)
     has_metadata = (folder / METADATA_FILE).is_file()
     report = RepairReport(folder, True, "", bytes_total=source.stat().st_size)
@@ -140,7 +153,7 @@ def repair_bag(
         report.reason = "the bag is intact (MCAP summary and metadata.yaml present)"
         return report
     report.reason = (
-        f"MCAP file {source.name} is not finalised ({problem})"
+        f"MCAP file {source.name} is not intact ({problem})"
         if not intact
         else f"{METADATA_FILE} is missing"
         if not has_metadata
@@ -208,11 +221,10 @@ class BagWriterFactory:
 
 
 def _rewrite(source: Path, factory: BagWriterFactory, report: RepairReport) -> None:
-    """Stream ``source`` up to its first bad record and write everything before it."""
+    """Write every intact message of ``source`` (damaged chunks skipped, see ``bag.scan``)."""
     import json
 
     from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
 
     schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
@@ -220,56 +232,52 @@ def _rewrite(source: Path, factory: BagWriterFactory, report: RepairReport) -> N
     settings: dict[str, Any] | None = None
     custom: dict[str, str] = {}
     start, end = 2**63 - 1, 0
-    good_offset = 0
-    with open(source, "rb") as stream:
-        reader = StreamReader(stream, validate_crcs=True)
-        try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels.setdefault(record.id, record)
-                elif isinstance(record, Metadata) and record.name == SETTINGS_RECORD:
-                    try:
-                        settings = json.loads(record.metadata.get("settings", "null"))
-                        report.settings_found = True
-                    except ValueError:
-                        settings = None
-                    if factory.writer is not None and settings is not None:
-                        factory.writer.set_settings(settings)
-                elif isinstance(record, Metadata) and record.name == CUSTOM_DATA_RECORD:
-                    custom.update(record.metadata)
-                elif isinstance(record, Message):
-                    channel = channels.get(record.channel_id)
-                    if channel is None:
-                        continue
-                    writer = factory.get(settings, custom)
-                    if record.channel_id not in topic_ids:
-                        schema = schemas.get(channel.schema_id)
-                        definition = _definition(schema, channel)
-                        topic_ids[record.channel_id] = writer.add_topic(
-                            channel.topic,
-                            definition.msgtype,
-                            offered_qos_profiles=_qos_profiles(channel),
-                            definition=definition,
-                        )
-                    writer.write(
-                        topic_ids[record.channel_id],
-                        record.log_time,
-                        record.data,
-                        record.publish_time,
-                        record.sequence,
-                    )
-                    start, end = min(start, record.log_time), max(end, record.log_time)
-                    good_offset = stream.tell()  # just past the chunk holding this message
-            report.stop_reason = "end of file"
-        except BagError:
-            raise
-        except Exception as error:  # the truncated tail: EndOfFile, CRC, struct, zstd errors
-            report.stop_reason = f"{type(error).__name__} {error}".strip()
-        if report.stop_reason == "end of file":
-            good_offset = report.bytes_total
-        report.bytes_dropped = max(0, report.bytes_total - good_offset)
+    dropped = 0
+    for record in scan(source):
+        if isinstance(record, Schema):
+            schemas.setdefault(record.id, record)
+        elif isinstance(record, Channel):
+            channels.setdefault(record.id, record)
+        elif isinstance(record, Metadata) and record.name == SETTINGS_RECORD:
+            try:
+                settings = json.loads(record.metadata.get("settings", "null"))
+                report.settings_found = True
+            except ValueError:
+                settings = None
+            if factory.writer is not None and settings is not None:
+                factory.writer.set_settings(settings)
+        elif isinstance(record, Metadata) and record.name == CUSTOM_DATA_RECORD:
+            custom.update(record.metadata)
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                continue
+            writer = factory.get(settings, custom)
+            if record.channel_id not in topic_ids:
+                schema = schemas.get(channel.schema_id)
+                definition = _definition(schema, channel)
+                topic_ids[record.channel_id] = writer.add_topic(
+                    channel.topic,
+                    definition.msgtype,
+                    offered_qos_profiles=_qos_profiles(channel),
+                    definition=definition,
+                )
+            writer.write(
+                topic_ids[record.channel_id],
+                record.log_time,
+                record.data,
+                record.publish_time,
+                record.sequence,
+            )
+            start, end = min(start, record.log_time), max(end, record.log_time)
+        elif isinstance(record, Damage):
+            report.damage.append(record.describe())
+            dropped += record.length
+        elif isinstance(record, ScanEnd):
+            report.stop_reason = "footer" if record.finished else record.reason
+            if not record.finished:
+                dropped += max(0, report.bytes_total - record.offset)
+    report.bytes_dropped = dropped
     writer = factory.get(settings, custom)
     summary = writer.close()
     report.recovered = summary.topics

@@ -46,6 +46,7 @@ from servo_sil.bag.schemas import (
     MessageDefinition,
     message_definition,
 )
+from servo_sil.locks import lock_file
 
 #: rosbag2 metadata version written (Jazzy's).
 METADATA_VERSION = 9
@@ -312,6 +313,7 @@ class BagWriter:
             self._file = open(self.mcap_path, "xb")  # noqa: SIM115 - closed in close()
         except OSError as error:
             raise BagWriterError(f"cannot create bag {self.path}: {error}") from None
+        lock_file(self._file.fileno())
         self._mcap = McapWriter(
             self._file,
             chunk_size=2**62,  # chunks are cut here (size and age), not by the mcap writer
@@ -338,8 +340,8 @@ class BagWriter:
         try:
             mcap.add_metadata(ROSBAG2_RECORD, {ROSBAG2_RECORD_KEY: dump_yaml(information)})
             mcap.finish()
-            self._file.close()
             write_metadata_file(self.path, information)
+            self._file.close()  # releases the writer's lock only now: the bag is complete
         except OSError as error:
             raise BagWriterError(f"cannot finalise bag {self.path}: {error}") from None
         return self.summary()

@@ -1,28 +1,98 @@
-"""Argument types shared by the sub-commands: numbers with a sign rule, with a clear message."""
+"""Argument types and checks shared by the sub-commands: every number validated, clear messages.
+
+Each type rejects text that is not a number, non-finite values (``nan``, ``inf``) and values
+outside its range, with argparse's usual ``argument --x: expected ..., got '...'`` message and
+exit status 2, so no numeric option reaches the code unchecked. :func:`require_memory` refuses,
+before anything is allocated, work whose arrays would not fit in the machine's memory.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 from collections.abc import Callable
+
+from servo_sil.errors import SilError
+
+#: ROS 2 domain ids: 0-232 map to valid DDS port ranges (101 and up only on some systems).
+DOMAIN_ID_MAX = 232
+
+#: Share of the memory available now that one command may plan to use.
+MEMORY_SHARE = 0.5
 
 
 def _number(kind: type, accept: Callable[[float], bool], wanted: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
             value = kind(text)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise argparse.ArgumentTypeError(f"expected {wanted}, got {text!r}") from None
-        if not accept(value):
+        if not math.isfinite(value) or not accept(value):
             raise argparse.ArgumentTypeError(f"expected {wanted}, got {text!r}")
         return value
 
+    parse.__name__ = wanted  # argparse names the type in some messages
     return parse
 
 
+finite_float = _number(float, lambda v: True, "a finite number")
 positive_float = _number(float, lambda v: v > 0.0, "a positive number")
 non_negative_float = _number(float, lambda v: v >= 0.0, "a number >= 0")
+fraction = _number(float, lambda v: 0.0 <= v <= 1.0, "a number in [0, 1]")
+spread_fraction = _number(float, lambda v: 0.0 <= v < 1.0, "a number in [0, 1)")
 positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
 non_negative_int = _number(int, lambda v: v >= 0, "a whole number >= 0")
+domain_id = _number(
+    int, lambda v: 0 <= v <= DOMAIN_ID_MAX, f"a ROS domain id, a whole number 0-{DOMAIN_ID_MAX}"
+)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to new allocations now (``MemAvailable``), None if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as stream:
+            for line in stream:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def format_bytes(count: float) -> str:
+    """``1.5 GiB``, ``209 GiB``, ``12 MiB``."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(count) < 1024 or unit == "PiB":
+            return f"{count:.3g} {unit}"
+        count /= 1024
+    return f"{count:.3g} PiB"  # pragma: no cover
+
+
+def require_memory(needed: float, what: str, hint: str) -> None:
+    """Refuse (``SilError``) work that needs more than half the memory available now.
+
+    Parameters
+    ----------
+    needed : float
+        Bytes the work would allocate.
+    what : str
+        What it is, e.g. ``"2e9 samples of 14 columns"``.
+    hint : str
+        What the user can do instead.
+    """
+    available = available_memory()
+    if available is None or needed <= MEMORY_SHARE * available:
+        return
+    raise SilError(
+        f"{what} would need {format_bytes(needed)} of memory, more than half of the"
+        f" {format_bytes(available)} available: {hint}"
+    )
+
+
 port_number = _number(int, lambda v: 0 <= v <= 65535, "a TCP port in [0, 65535]")
 
 
@@ -34,7 +104,7 @@ def add_schedule_arguments(parser: argparse.ArgumentParser, controllers: list[st
         " --set-at 1.0 servo_simulator:load_torque=4.0 --set-at 0.5"
         " asmc_controller:gain_rate=5000 (repeatable)",
     )  # fmt: skip
-    parser.add_argument("--switch-at", type=float, metavar="T",
+    parser.add_argument("--switch-at", type=non_negative_float, metavar="T",
                         help="switch controller at T s (= --set-at T"
                         " servo_simulator:active_controller=C)")  # fmt: skip
     parser.add_argument("--to", choices=controllers, metavar="CONTROLLER",

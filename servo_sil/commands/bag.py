@@ -102,6 +102,7 @@ def bag_summary(path: Path) -> dict[str, Any]:
             ],
             "timeline": bag.timeline,
             "settings": bag.settings,
+            "damage": bag.damage(),
         }
 
 
@@ -143,6 +144,17 @@ def run_info(args: argparse.Namespace) -> int:
         if nested:
             scalars.append(f"({', '.join(nested)}: see --settings)")
         lines.append(label("Settings:") + ("\n" + label("")).join(scalars or ["{}"]))
+    damage = info["damage"]
+    verdict = (
+        f"{len(damage)} damaged part(s); readers skip them with a warning"
+        if damage
+        else "every chunk intact (checksums verified)"
+    )
+    lines.append(label("Integrity:") + verdict)
+    lines += [label("") + text for text in damage]
+    if damage:
+        lines.append(label("") + f"`servo-sil bag repair --out DIR {args.bag}` keeps every intact"
+                     " chunk")  # fmt: skip
     print("\n".join(lines))
     return 0
 
@@ -162,9 +174,10 @@ def run_repair(args: argparse.Namespace) -> int:
     span = (report.end_ns - report.start_ns) / NS if report.message_count else 0.0
     print(
         f"recovered {report.message_count} messages over {span:.3f} s"
-        f" ({report.bytes_dropped} bytes of an unfinished chunk dropped; stopped at:"
-        f" {report.stop_reason})"
+        f" ({report.bytes_dropped} bytes dropped; end: {report.stop_reason})"
     )
+    for text in report.damage:
+        print(f"  skipped: {text}")
     if report.recovered:
         rows = [(topic, count) for topic, count in report.recovered.items()]
         print(markdown_table(("topic", "messages recovered"), rows))

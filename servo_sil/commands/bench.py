@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark, print progress (stderr) and the table (stdout), write the files."""
     from servo_sil.bench import BenchError, BenchOptions, json_ready, markdown_report, run_benchmark
-    from servo_sil.commands.run import parse_overrides
+    from servo_sil.overrides import parse_overrides
 
     overrides = parse_overrides(args.set)
 

@@ -10,6 +10,7 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.commands.arguments import positive_float
 from servo_sil.commands.run import percentiles_ms, summary_table
 from servo_sil.launch import GraphRun, RunOutcome, default_root, launch
 from servo_sil.progress import format_value, markdown_table
@@ -23,7 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
                         default=list(CONTROLLERS), help="controllers (default: all)")  # fmt: skip
     parser.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
-    parser.add_argument("--duration", type=float, help="simulated time per run, s (config: 2 s)")
+    parser.add_argument(
+        "--duration", type=positive_float, help="simulated time per run, s (config: 2 s)"
+    )
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     parser.add_argument("--name", default=DEMO_NAME,
                         help="bags go to bags/NAME/, figures and logs to runs/NAME/")  # fmt: skip

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from servo_sil.commands.arguments import positive_float
+from servo_sil.commands.arguments import domain_id, positive_float
 from servo_sil.errors import SilError
 
 TYPE_NAMES = {
@@ -20,11 +20,24 @@ TYPE_NAMES = {
 DOUBLE_TYPE = 3
 
 
+def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
+    """--domain-id and --timeout; on the verbs with SUPPRESS, so ``param set N P V --domain-id 3``
+    works like ``param --domain-id 3 set N P V`` (a verb's default must not undo the other)."""
+    default: dict[str, Any] = {"default": argparse.SUPPRESS} if suppress else {}
+    parser.add_argument(
+        "--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: the environment's)",
+        **default,
+    )  # fmt: skip
+    parser.add_argument(
+        "--timeout", type=positive_float, metavar="S",
+        help="wait this long for the node's parameter services (default 10)",
+        **(default or {"default": 10.0}),
+    )  # fmt: skip
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Verbs of ``param``."""
-    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
-    parser.add_argument("--timeout", type=positive_float, default=10.0, metavar="S",
-                        help="wait this long for the node's parameter services")  # fmt: skip
+    """Verbs of ``param``; the options go before or after the verb and its arguments."""
+    _add_common(parser, suppress=False)
     verbs = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
     listing = verbs.add_parser("list", help="names of a node's parameters")
     listing.add_argument("node")
@@ -38,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     set_.add_argument("node")
     set_.add_argument("name")
     set_.add_argument("value", help="YAML scalar or list, e.g. smc, 0.02, 10, [smc, asmc]")
+    for verb in (listing, get, describe, set_):
+        _add_common(verb, suppress=True)
 
 
 def parameter_value(value: Any) -> Any:

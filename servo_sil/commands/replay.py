@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from servo_sil.commands.arguments import non_negative_float, positive_float
+from servo_sil.commands.arguments import domain_id, non_negative_float, positive_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,7 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--wait-timeout", type=positive_float, default=10.0, metavar="S")
     parser.add_argument(
-        "--domain-id", type=int, help="ROS_DOMAIN_ID to publish on (default: the environment's)"
+        "--domain-id",
+        type=domain_id,
+        help="ROS_DOMAIN_ID to publish on (default: the environment's)",
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
 

@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
-from servo_sil.commands.arguments import add_schedule_arguments, port_number, schedule_from_args
+from servo_sil.commands.arguments import (
+    add_schedule_arguments,
+    domain_id,
+    port_number,
+    positive_float,
+    schedule_from_args,
+)
 from servo_sil.commands.live import add_bridge_options, live_defaults
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
+from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
 from servo_sim.schedule import ACTIVE_CONTROLLER
@@ -22,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``run``."""
     parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
     parser.add_argument("--case", choices=sorted(CASES), default="nominal")
-    parser.add_argument("--duration", type=float, help="simulated time, s (config: 2 s)")
+    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
@@ -32,15 +38,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
         help="also run these controllers (hot standby, switchable at runtime)",
     )  # fmt: skip
-    parser.add_argument("--control-period", type=float, help="Ts, s (config: 1e-3)")
-    parser.add_argument("--substep", type=float, help="RK4 step h, s (default: Ts)")
-    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a fresh one)")
+    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
+    parser.add_argument("--substep", type=positive_float, help="RK4 step h, s (default: Ts)")
+    parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
     parser.add_argument(
         "--discovery-range", default="LOCALHOST", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
         help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: LOCALHOST)",
     )  # fmt: skip
     parser.add_argument("--respawn", action="store_true", help="restart a controller that dies")
-    parser.add_argument("--timeout", type=float, help="give up after this many wall seconds")
+    parser.add_argument(
+        "--timeout", type=positive_float, help="give up after this many wall seconds"
+    )
     parser.add_argument(
         "--set", action="append", default=[], metavar="PARAM=VALUE",
         help="override a parameter in every node that declares it, e.g. --set inertia=0.25",
@@ -53,29 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bridge_options(parser, prefix="live-")
 
 
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``PARAM=VALUE`` pairs, values parsed as YAML scalars (``10`` int, ``1e-3`` float)."""
-    import yaml
-
-    values: dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not name:
-            raise SilError(f"--set {item!r}: expected PARAM=VALUE")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            value = text
-        if isinstance(value, str):
-            with contextlib.suppress(ValueError):
-                value = float(value)  # YAML 1.1 reads 1e-3 as a string
-        values[name] = value
-    return values
-
-
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
-    """The GraphRun the options describe."""
-    return GraphRun(
+    """The GraphRun the options describe (checked: it fits in memory and on the disk)."""
+    run = GraphRun(
         controller=args.controller,
         case=args.case,
         duration=args.duration,
@@ -96,6 +84,8 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
             args.live, args.live_address, args.live_max_rate
         ),
     )  # fmt: skip
+    run.check_resources()
+    return run
 
 
 def percentiles_ms(summary: dict[str, Any] | None) -> str:
@@ -110,7 +100,11 @@ def summary_table(outcome: RunOutcome) -> str:
     s = outcome.stats or {}
     latency = s.get("command_latency_s")
     lateness = s.get("publish_lateness_s")
-    rows = [
+    rows = []
+    if s.get("stopped_at") is not None:
+        rows.append(("stopped early", f"stopped at t = {s['stopped_at']:.3f} s"
+                     f" ({s.get('stopped_by')}): figures up to there", "s"))  # fmt: skip
+    rows += [
         ("steps", s.get("steps"), "1"),
         ("simulated time", s.get("simulated_seconds"), "s"),
         ("wall time (stepping)", s.get("wall_seconds"), "s"),
@@ -129,6 +123,9 @@ def summary_table(outcome: RunOutcome) -> str:
         recorded = sum(r for _, r in outcome.recording.values())
         rows.append(("messages recorded", recorded, "1"))
         rows.append(("messages lost (published - recorded)", outcome.messages_lost, "1"))
+        if outcome.messages_foreign:
+            rows.append(("messages recorded but not published: ERROR", outcome.messages_foreign,
+                         "1"))  # fmt: skip
     for switch in s.get("switches", []):
         rows.append(
             (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")

@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 
 from servo_control.registry import CONTROLLERS, make_controllers
-from servo_sil.commands.arguments import add_schedule_arguments, schedule_from_args
+from servo_sil.commands.arguments import (
+    add_schedule_arguments,
+    positive_float,
+    require_memory,
+    schedule_from_args,
+)
 from servo_sil.progress import markdown_table, progress_printer
 from servo_sil.report import changes_report, changes_table
 from servo_sim.metrics import METRIC_UNITS, run_metrics
@@ -21,9 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``simulate``."""
     parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
     parser.add_argument("--case", choices=sorted(CASES), default="nominal")
-    parser.add_argument("--duration", type=float, help="simulated time, s (config: 2 s)")
-    parser.add_argument("--control-period", type=float, help="Ts, s (config: 1e-3)")
-    parser.add_argument("--substep", type=float, help="RK4 step h, s; Ts/h integer (default: Ts)")
+    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
+    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
+    parser.add_argument(
+        "--substep", type=positive_float, help="RK4 step h, s; Ts/h integer (default: Ts)"
+    )
     parser.add_argument(
         "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
         help="also run these controllers on every sample (hot standby, as in the graph)",
@@ -53,6 +60,19 @@ def settings_from_args(args: argparse.Namespace):  # -> SimulationSettings
     return load_simulation(overrides)
 
 
+def check_log_memory(duration: float, control_period: float, runs: int = 1) -> None:
+    """Refuse a run whose in-memory log (one row of ``RUN_COLUMNS`` per sample) would not fit."""
+    from servo_sim.simulation import RUN_COLUMNS
+
+    samples = duration / control_period + 1
+    require_memory(
+        runs * samples * len(RUN_COLUMNS) * 8.0,
+        f"{samples:.3g} samples ({duration:g} s at Ts = {control_period:g} s)"
+        + (f" for each of {runs} runs" if runs > 1 else ""),
+        "shorten --duration or lengthen --control-period",
+    )
+
+
 def run_paper(args: argparse.Namespace) -> int:
     """``simulate --paper [--out DIR] [--duration S] [--json]``: claims table, metrics, and with
     ``--out`` the data and the paper's figures (every controller on the same axes) per rate."""
@@ -70,6 +90,10 @@ def run_paper(args: argparse.Namespace) -> int:
     if ignored:
         print(f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
               " config/simulation.yaml)", file=sys.stderr)  # fmt: skip
+    fine = load_simulation().paper_step
+    check_log_memory(
+        args.duration or load_simulation().duration, fine, runs=len(CASES) * len(CONTROLLERS)
+    )
     result = paper_comparison(
         duration=args.duration, progress=lambda label: progress_printer(label, sys.stderr)
     )
@@ -101,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     if args.paper:
         return run_paper(args)
     settings = settings_from_args(args)
+    check_log_memory(settings.duration, settings.control_period)
     schedule = schedule_from_args(args)
     names = [args.controller, *args.standby, *schedule.switch_targets()]
     controllers = make_controllers(names, settings.control_period)

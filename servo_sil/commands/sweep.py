@@ -10,6 +10,13 @@ from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS
+from servo_sil.commands.arguments import (
+    fraction,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    spread_fraction,
+)
 from servo_sil.progress import format_value, markdown_table, progress_printer
 from servo_sim.metrics import METRIC_UNITS, load_claims
 from servo_sim.sweep import STATISTICS, SWEEP_METRICS, SweepResult, run_sweep
@@ -31,24 +38,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="controller to sweep; repeat for several (default: all registered)",
     )
     parser.add_argument(
-        "--samples", type=int, help="number of plants N (default: config/sweep.yaml)"
+        "--samples", type=positive_int, help="number of plants N (default: config/sweep.yaml)"
     )
     parser.add_argument(
-        "--seed", type=int, help="seed of the plant draw (default: config/sweep.yaml)"
+        "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
     )
     parser.add_argument(
         "--duration",
-        type=float,
+        type=positive_float,
         help="simulated time per plant, s (default: config/simulation.yaml)",
     )
     parser.add_argument(
         "--spread",
-        type=float,
+        type=spread_fraction,
         help="relative half width of the box around Table 1 (default: config/sweep.yaml)",
     )
     parser.add_argument(
         "--late-fraction",
-        type=float,
+        type=fraction,
         help="probability per tick that the new command is late and the plant applies the previous"
         " one (default: config/sweep.yaml)",
     )

@@ -14,7 +14,13 @@ import sys
 import time
 from typing import Any
 
-from servo_sil.commands.arguments import non_negative_int, positive_float, positive_int
+from servo_sil.commands.arguments import (
+    domain_id,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from servo_sil.errors import SilError
 
 #: With --duration, hz gives up when no message arrived this long after subscribing.
@@ -26,12 +32,12 @@ def _add_graph_options(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--domain-id",
-        type=non_negative_int,
+        type=domain_id,
         help="ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)",
     )
     parser.add_argument(
         "--spin-time",
-        type=float,
+        type=non_negative_float,
         default=DEFAULT_SPIN_TIME,
         metavar="S",
         help="longest wait for discovery, s; ends earlier once the graph is stable"

@@ -47,6 +47,25 @@ REFERENCE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+def reference_reader_qos(lookahead: int, chunk: int) -> QoSProfile:
+    """What a controller takes from /servo/reference: transient-local, but only as many messages
+    as can be outstanding (``lookahead`` samples ahead, in ``chunk``-sample messages, twice over).
+
+    A controller that starts late or restarts then gets the newest samples of the publisher's
+    deep history (DDS drops the older ones below Python, at no cost), not seconds of old
+    references to work through before it can answer the newest state.
+    """
+    depth = 2 * (-(-(lookahead + chunk) // chunk)) + 8
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=HISTORY_DEPTH,

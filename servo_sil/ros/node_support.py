@@ -18,7 +18,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from servo_sil.errors import SilError
-from servo_sil.interfaces import COUNTS_DIR_ENV
+from servo_sil.interfaces import COUNTS_DIR_ENV, RECORDER_NODE, REFERENCE_NODE, SIMULATOR_NODE
+from servo_sil.processes import watch_lifeline
 from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
 T = TypeVar("T")
@@ -149,6 +150,29 @@ def declare_parameter_set(
         raise NodeStartupError(str(error)) from None
 
 
+def graph_intruders(node: Node, expected: Mapping[str, Sequence[int]]) -> str | None:
+    """Why another graph seems live on this domain (more publishers than the run has on one of
+    its topics, or one of its node names twice), or None. Run just before t = 0."""
+    extra = [
+        f"{topic} has {seen} publishers (this run has {wanted[0]})"
+        for topic, wanted in expected.items()
+        if (seen := node.count_publishers(topic)) > wanted[0]
+    ]
+    names = [name for name, _namespace in node.get_node_names_and_namespaces()]
+    ours = {SIMULATOR_NODE, REFERENCE_NODE, RECORDER_NODE}
+    twice = sorted(
+        {n for n in names if names.count(n) > 1 and (n in ours or n.endswith("_controller"))}
+    )
+    extra += [f"node {name} runs {names.count(name)} times" for name in twice]
+    if not extra:
+        return None
+    domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    return (
+        f"another graph is live on ROS_DOMAIN_ID={domain}: {'; '.join(extra)}. Two graphs on one"
+        " domain mix their messages: stop the other one or run on another domain"
+    )
+
+
 EXECUTOR_ENV = "SERVO_SIL_EXECUTOR"
 EXECUTORS = ("events", "single")
 
@@ -228,6 +252,7 @@ def run_node(
     own loop. A :class:`NodeStartupError` is printed as one line and the process exits with 2.
     """
     ensure_localhost_discovery()
+    watch_lifeline()  # stop with the launcher, whatever kills it
     rclpy.init(args=list(args) if args is not None else sys.argv)
     node: Node | None = None
     status = 0

@@ -37,7 +37,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -60,10 +59,13 @@ from servo_sil.ros.node_support import (
     NodeStartupError,
     ParameterGuard,
     declare_parameter_set,
+    graph_intruders,
     run_node,
 )
+from servo_sil.ros.stopping import is_stop, stopped_by
 from servo_sil.ros.tuning import RuntimeChanges
 from servo_sil.stats import summarize
+from servo_sil.trace import TraceWriter
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -373,6 +375,8 @@ class ServoSimulatorNode(Node):
         settle = time.monotonic() + 0.3
         while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.02)
+        if self.expected_graph and (intruders := graph_intruders(self, self.expected_graph)):
+            raise NodeStartupError(intruders)
 
     def run(self, executor: Any) -> None:
         """Wait for the graph, then run ``duration`` seconds of simulation (0: until stopped)."""
@@ -380,20 +384,47 @@ class ServoSimulatorNode(Node):
         settings = self.settings
         steps = sample_count(settings.duration, settings.control_period)
         state = initial_state(settings)
-        period = settings.control_period
-        substeps = settings.substeps_per_sample
-        realtime = self.clock_mode == "realtime"
         self.get_logger().info(
-            f"starting: {steps} steps of {period * 1e3:g} ms, {self.clock_mode},"
+            f"starting: {steps} steps of {settings.control_period * 1e3:g} ms, {self.clock_mode},"
             f" active controller {self.active_controller}"
         )
-        last_effort = 0.0
-        last_applied = (0.0, WATCHDOG_SOURCE)
-        trace = np.empty((steps, 4)) if self.trace_file else None
-        sources: list[str] = []
+        trace = (
+            TraceWriter(self.trace_file, [*self.controllers, WATCHDOG_SOURCE])
+            if self.trace_file
+            else None
+        )
         report_every = max(1, steps // 10)
         self.first_step_wall_time = time.time()
         wall_start = time.perf_counter()
+        done = 0  # steps integrated: what a stopped run keeps
+        try:
+            done = self._steps(executor, steps, state, trace, report_every, wall_start)
+        except BaseException as error:
+            # SIGINT, SIGTERM (the context shut down), --timeout, a dead recorder, a diverged
+            # plant: keep the statistics and the trace of the steps that ran, then stop.
+            stopped = stopped_by(error) if self.step < steps else None
+            self._finish(self.step, time.perf_counter() - wall_start, trace, stopped)
+            if is_stop(error):
+                return
+            raise
+        self._finish(done, self.wall_seconds, trace)
+
+    def _steps(
+        self,
+        executor: Any,
+        steps: int,
+        state: Any,
+        trace: TraceWriter | None,
+        report_every: int,
+        wall_start: float,
+    ) -> int:
+        """Run the steps; returns how many were integrated."""
+        settings = self.settings
+        period = settings.control_period
+        substeps = settings.substeps_per_sample
+        realtime = self.clock_mode == "realtime"
+        last_effort = 0.0
+        last_applied = (0.0, WATCHDOG_SOURCE)
         for k in range(steps):
             self.step = k
             self._apply_changes(k)
@@ -434,17 +465,17 @@ class ServoSimulatorNode(Node):
                     executor.spin_once(timeout_sec=remaining)
             torque, source = self._torque_for(k)
             if trace is not None:
-                trace[k] = (sample_time(k, period), state.position, state.velocity, torque)
-                sources.append(source)
+                trace.append(sample_time(k, period), state.position, state.velocity, torque, source)
             state = advance(sample_time(k, period), state, torque, settings.substep, substeps,
                             self.plant)  # fmt: skip
             last_effort = torque
             last_applied = (torque, source)
+            self.step = k + 1  # integrated
             if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
                 self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
-        wall = time.perf_counter() - wall_start
+        self.wall_seconds = time.perf_counter() - wall_start
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
         self.state_pub.publish(
@@ -458,15 +489,13 @@ class ServoSimulatorNode(Node):
         # The launcher stops the recorder once this process exits: make sure it has everything.
         for publisher in (self.state_pub, self.clock_pub, self.applied_pub):
             publisher.wait_for_all_acked(2.0)
-        if trace is not None:
-            Path(self.trace_file).parent.mkdir(parents=True, exist_ok=True)
-            np.savez(
-                self.trace_file, t=trace[:, 0], x=trace[:, 1], v=trace[:, 2], u=trace[:, 3],
-                source=np.array(sources),
-            )  # fmt: skip
-        self._finish(steps, wall)
+        return steps
 
-    def _finish(self, steps: int, wall: float) -> None:
+    def _finish(
+        self, steps: int, wall: float, trace: TraceWriter | None, stopped: str | None = None
+    ) -> None:
+        if trace is not None:
+            trace.close()
         simulated = steps * self.settings.control_period
         self.counts["commands_missing"] = len(self.awaiting)
         stats = {
@@ -485,10 +514,17 @@ class ServoSimulatorNode(Node):
             "changes": [change.to_dict() for change in self.changes.applied],
             "changes_refused": self.changes.refused,
             "active_controller": self.active_controller,
+            # A run stopped early: the time its last integrated step ended, and why it stopped.
+            "stopped_at": simulated if stopped else None,
+            "stopped_by": stopped,
         }
         if self.stats_file:
             Path(self.stats_file).parent.mkdir(parents=True, exist_ok=True)
             Path(self.stats_file).write_text(json.dumps(stats, indent=2))
+        if stopped:
+            print(f"[{self.get_name()}] stopped at t = {simulated:.3f} s ({stopped}) after"
+                  f" {steps} steps; statistics and trace kept", flush=True)  # fmt: skip
+            return
         self.get_logger().info(
             f"done: {steps} steps, real-time factor {stats['real_time_factor']:.2f},"
             f" {self.counts['commands_missing']} missing, {self.counts['commands_late']} late"

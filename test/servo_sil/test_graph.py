@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controller
+from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
@@ -113,7 +114,11 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path) -> None:
 
 
 def test_bad_parameter_is_refused_with_its_name(tmp_path: Path) -> None:
-    outcome = launch(graph_run(tmp_path, overrides={"inertia": -0.2}), say=print)
+    with pytest.raises(SilError, match=r"inertia must be > 0 kg m\^2, got -0.2"):
+        graph_run(tmp_path, overrides={"inertia": -0.2})  # refused before the graph starts
+    run = graph_run(tmp_path)
+    run.overrides = {"inertia": -0.2}  # past the launcher's check: the node refuses it too
+    outcome = launch(run, say=print)
     assert outcome.status != 0
     message = "\n".join(outcome.failures)
     assert "servo_simulator" in message and "inertia" in message
@@ -121,8 +126,9 @@ def test_bad_parameter_is_refused_with_its_name(tmp_path: Path) -> None:
 
 
 def test_nan_parameter_is_refused(tmp_path: Path) -> None:
-    outcome = launch(graph_run(tmp_path, overrides={"filter_time_constant": float("nan")}),
-                     say=print)  # fmt: skip
+    run = graph_run(tmp_path)
+    run.overrides = {"filter_time_constant": float("nan")}  # the node's own check
+    outcome = launch(run, say=print)
     assert outcome.status != 0
     assert "filter_time_constant" in "\n".join(outcome.failures)
 
@@ -197,7 +203,7 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 143, out
-    assert "terminated" in out
+    assert "SIGTERM: stopping the graph in order" in out
     time.sleep(0.2)
     for name, pid in pids.items():
         assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"{name} ({pid}) left over"

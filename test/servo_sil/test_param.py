@@ -17,6 +17,10 @@ from servo_sil.launch import GraphRun, launch
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 
+def run_domain(run: GraphRun) -> int:
+    return int(json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"])
+
+
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
     run = GraphRun(
         controller="asmc", standby=("smc",), duration=15.0, clock_mode="realtime",
@@ -57,7 +61,10 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
                 thread.start()
             for thread in first:
                 thread.join()
-            one(["set", "servo_simulator", "active_controller", "smc"])
+            # Options after the verb's arguments, as with ros2 param (the README's form); the
+            # environment names another domain, so only --domain-id can reach the graph.
+            env["ROS_DOMAIN_ID"] = str((domain + 1) % 100)
+            one(["set", "servo_simulator", "active_controller", "smc", "--domain-id", str(domain)])
 
         threading.Thread(target=worker, daemon=True).start()
 
@@ -76,5 +83,6 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
     assert code == 1 and "read-only" in text.lower()
     # A whole number for a double parameter is sent as a double (ros2 param set would refuse).
     assert out["set asmc_controller gain_rate 5000"] == (0, "Set parameter successful\n")
-    assert out["set servo_simulator active_controller smc"] == (0, "Set parameter successful\n")
+    swap = out[f"set servo_simulator active_controller smc --domain-id {run_domain(run)}"]
+    assert swap == (0, "Set parameter successful\n")
     assert [s["to"] for s in outcome.stats["switches"]] == ["smc"]

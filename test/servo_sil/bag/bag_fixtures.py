@@ -74,6 +74,7 @@ def write_small_bag(
     settings: dict | None = None,
     start_ns: int = 1_700_000_000 * NS,
     gap_every: int = 0,
+    chunk_size: int | None = None,
 ) -> dict[str, list[tuple[int, bytes]]]:
     """A bag with one message per topic of SMALL_TOPICS per tick; returns what it holds.
 
@@ -82,7 +83,8 @@ def write_small_bag(
     from servo_sil.bag.writer import BagWriter, qos_profile
 
     content: dict[str, list[tuple[int, bytes]]] = {t: [] for t in SMALL_TOPICS}
-    with BagWriter(path, settings=settings) as bag:
+    sizes = {"chunk_size": chunk_size} if chunk_size else {}
+    with BagWriter(path, settings=settings, **sizes) as bag:
         ids = {
             topic: bag.add_topic(topic, msgtype, offered_qos_profiles=[qos_profile(depth=1000)])
             for topic, msgtype in SMALL_TOPICS.items()

@@ -16,7 +16,6 @@ from servo_sil.commands.arguments import (
     schedule_from_args,
 )
 from servo_sil.commands.live import add_bridge_options, live_defaults
-from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
 from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table

@@ -21,6 +21,7 @@ interactive terminal, Enter (Enter again pauses). The schedule resumes where it 
 from __future__ import annotations
 
 import heapq
+import itertools
 import signal
 import sys
 import threading
@@ -349,9 +350,14 @@ def _play_once(
     errors = report.errors_ns
     clock = time.monotonic_ns
     span = max(1, end_ns - start_ns)
+    # The first message is read before the schedule starts: opening the file (and its chunk
+    # index pass) must not make the first messages late.
+    first = next(stream, None)
+    if first is None:
+        return
     origin = clock()
     next_progress = origin + NS // 2
-    for log_time, topic, data in stream:
+    for log_time, topic, data in itertools.chain((first,), stream):
         offset = round((log_time - start_ns) / rate)
         while True:
             if player.paused.is_set():

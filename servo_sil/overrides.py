@@ -18,6 +18,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from servo_sil.commands.param import parse_value
 from servo_sil.errors import SilError
 from servo_sim.parameters import (
     ParameterSpec,
@@ -105,22 +106,6 @@ def checked_value(entry: Settable, value: Any, text: str) -> Any:
     return value
 
 
-def parse_scalar(text: str) -> Any:
-    """A command-line value as a YAML scalar (``10`` int, ``1e-3`` float, ``true``), else text."""
-    import yaml
-
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
-    if isinstance(value, str):
-        try:
-            return float(value)  # YAML 1.1 reads 1e-3 as a string
-        except ValueError:
-            return value
-    return value
-
-
 def check_overrides(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Overrides given as values (``GraphRun(overrides=...)``), checked as ``--set`` checks text."""
     return _checked((name, value, str(value)) for name, value in overrides.items())
@@ -134,7 +119,7 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
         name, text = name.strip(), text.strip()
         if not sep or not name or not text:
             raise SilError(f"--set {item!r}: expected PARAM=VALUE, e.g. --set inertia=0.25")
-        parsed.append((name, parse_scalar(text), text))
+        parsed.append((name, parse_value(text), text))
     return _checked(parsed)
 
 

@@ -23,7 +23,7 @@ def run_domain(run: GraphRun) -> int:
 
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=15.0, clock_mode="realtime",
+        controller="asmc", standby=("smc",), duration=25.0, clock_mode="realtime",
         record=False, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
     )  # fmt: skip
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []

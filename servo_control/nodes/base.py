@@ -75,6 +75,9 @@ class ControllerNode(Node):
         ).value  # fmt: skip
         if depth < 1:
             raise NodeStartupError(f"state_queue_depth must be >= 1, got {depth}")
+        #: Depth 1 (real time): a controller that fell behind, or (re)started and waits for its
+        #: reference, answers the newest state only, never a backlog of stale ones.
+        self.newest_only = depth == 1
         self.law = kind.factory(params, control_period)
         self.control_period = control_period
         self.changes = RuntimeChanges(self, control_period, writable_specs(kind.parameter_class))
@@ -139,6 +142,8 @@ class ControllerNode(Node):
         if step in self.references:
             self._answer(step, stamp, state)
         else:
+            if self.newest_only:
+                self.pending.clear()  # waiting for its reference: answer only the newest state
             self.pending[step] = (stamp, state)
 
     def _answer(self, step: int, stamp: int, state: ServoState) -> None:

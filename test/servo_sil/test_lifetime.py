@@ -19,8 +19,8 @@ import pytest
 from servo_sil.bag.repair import BagRepairError, repair_bag
 from servo_sil.bag.writer import BagWriter
 from servo_sil.errors import SilError
-from servo_sil.locks import DomainInUseError, DomainLock, locked_by
-from servo_sil.processes import reserve_domain
+from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free, locked_by
+from servo_sil.processes import domain_id_range, reserve_domain
 
 
 def alive(pid: int) -> bool:
@@ -178,12 +178,15 @@ def test_domain_locks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert caught.value.owner["run"] == "run-a" and caught.value.owner["pid"] == os.getpid()
     held.release()
     DomainLock(5, folder).acquire("run-b").release()  # free again once released
-    monkeypatch.setenv("SIL_DOMAIN_IDS", "38-39")
+    # Two neighbouring ids nobody holds now (a test run before may still be stopping its nodes).
+    low, high = domain_id_range()
+    lo = next(d for d in range(low, high) if domain_is_free(d) and domain_is_free(d + 1))
+    monkeypatch.setenv("SIL_DOMAIN_IDS", f"{lo}-{lo + 1}")
     a = reserve_domain(None, "a")
     b = reserve_domain(None, "b")
     try:
-        assert {a.domain_id, b.domain_id} == {38, 39}
-        with pytest.raises(SilError, match="every ROS_DOMAIN_ID of 38-39 is in use"):
+        assert {a.domain_id, b.domain_id} == {lo, lo + 1}
+        with pytest.raises(SilError, match=f"every ROS_DOMAIN_ID of {lo}-{lo + 1} is in use"):
             reserve_domain(None, "c")
         with pytest.raises(SilError, match=f"ROS_DOMAIN_ID={a.domain_id} is in use by run a"):
             reserve_domain(a.domain_id, "c")

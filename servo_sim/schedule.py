@@ -73,9 +73,9 @@ def effect_step(time: float, control_period: float) -> int:
     return math.ceil(ratio)
 
 
-def parse_value(text: str) -> Scalar:
-    """A value as typed on a command line: YAML scalar (``5`` int, ``5.0``/``1e-3`` float,
-    ``true`` bool, anything else text)."""
+def parse_value(text: str) -> Any:
+    """A value as typed on a command line (``--set-at``, ``--set``, ``param set``): YAML
+    (``5`` int, ``5.0``/``1e-3`` float, ``true`` bool, ``[a, b]`` list), anything else text."""
     import yaml
 
     try:
@@ -86,7 +86,7 @@ def parse_value(text: str) -> Scalar:
         with contextlib.suppress(ValueError):
             return float(value)  # YAML 1.1 reads 1e-3 as a string
         return value
-    if isinstance(value, (bool, int, float)):
+    if isinstance(value, (bool, int, float, list)):
         return value
     return text
 

@@ -12,6 +12,7 @@ from typing import Any
 
 from servo_sil.commands.arguments import domain_id, positive_float
 from servo_sil.errors import SilError
+from servo_sim.schedule import parse_value as parse_value  # one parser for every command line
 
 TYPE_NAMES = {
     1: "bool", 2: "integer", 3: "double", 4: "string", 5: "byte array",
@@ -84,22 +85,6 @@ def python_value(value: Any) -> Any:
         8: "double_array_value", 9: "string_array_value",
     }.get(value.type)  # fmt: skip
     return None if field is None else getattr(value, field)
-
-
-def parse_value(text: str) -> Any:
-    """A command-line value as YAML (``10`` int, ``0.02`` float, ``[a, b]`` list, else text)."""
-    import yaml
-
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
-    if isinstance(value, str):
-        try:
-            return float(value)  # YAML 1.1 reads 1e-3 as a string
-        except ValueError:
-            return value
-    return value
 
 
 def call(session: Any, node: str, service: str, request: Any, timeout: float) -> Any:

@@ -233,6 +233,10 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
                 yield ScanEnd(False, f"chunk {chunk_number + 1} is cut off at byte {size} (the"
                               " recording did not finish)", pos)  # fmt: skip
                 return
+            if nxt >= size and opcode in KNOWN_OPCODES:  # the last record, cut off
+                yield ScanEnd(False, f"the file ends inside a record at byte {size} (the"
+                              " recording did not finish)", pos)  # fmt: skip
+                return
             why = (
                 f"unknown record type 0x{opcode:02x}"
                 if opcode not in KNOWN_OPCODES

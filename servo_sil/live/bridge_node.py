@@ -39,6 +39,9 @@ ready_file : str
 discovery_period, parameter_timeout : float
     Seconds between looks at the graph; wait for a node's parameter services.
 
+Priority: the process runs at nice 19 (``config/live.yaml`` ``niceness``), so that on a busy
+machine the loop's processes get the CPU first and the bridge drops its own samples instead.
+
 Threads: the ROS side (subscriptions, discovery, ``/clock``, parameter events) runs in the
 node's executor; the server calls the listener from its own threads. Subscribe requests are
 queued for the executor; parameter requests are answered from a second node (same process,
@@ -47,6 +50,7 @@ own executor thread) whose service clients the listener waits on.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import threading
@@ -478,8 +482,26 @@ class LiveBridge(Node):
         self.broker.close()
 
 
+def lower_priority(niceness: int) -> int:
+    """Raise the nice level of every thread of this process to ``niceness`` (never lowers it);
+    returns the main thread's level.
+
+    Called before rclpy starts, so that the middleware's threads, which do most of the
+    receiving, inherit it (Linux applies nice per thread; a new thread inherits its creator's).
+    """
+    import os
+
+    tasks = Path("/proc/self/task")
+    for tid in [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]:
+        with contextlib.suppress(OSError):
+            if os.getpriority(os.PRIO_PROCESS, tid) < niceness:
+                os.setpriority(os.PRIO_PROCESS, tid, niceness)
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
 def main(args: Sequence[str] | None = None) -> int:
-    """Entry point of ``live_bridge``."""
+    """Entry point of ``live_bridge``: lowest CPU priority (``config/live.yaml``), then spin."""
+    lower_priority(int(load_parameters("live").get("niceness", 0)))
     return run_node(LiveBridge, args)
 
 

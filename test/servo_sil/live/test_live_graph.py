@@ -135,6 +135,14 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         with socket.create_connection(("127.0.0.1", ready["port"]), timeout=5) as raw:
             raw.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n" + bytes(range(256)))
             time.sleep(0.2)
+        seen["gain"] = client.set_parameters({"/dsmc_controller.switching_gain": 250})
+        seen["bad_gain"] = client.set_parameters({"/dsmc_controller.switching_gain": -1.0})
+        seen["gain_refusals"] = [  # (statuses go to every client: the garbage's too)
+            s["message"] for s in client.statuses if "switching_gain" in s["message"]
+        ]
+        seen["cli_gain_refusal"] = param_set_output(
+            domain, "dsmc_controller", "switching_gain", "-1.0"
+        )
         seen["switched"] = client.set_parameters({ACTIVE: "dsmc"})
         count = client.counts.get(JOINT_STATE_TOPIC, 0)
         assert client.wait_for(lambda: client.counts.get(JOINT_STATE_TOPIC, 0) >= count + 50, 30)
@@ -202,6 +210,10 @@ def test_parameters_get_refuse_and_set_like_param_set(session) -> None:
     assert errors == session["cli_refusals"]
     assert "active_controller must be one of" in errors[0]
     assert "inertia" in errors[1]
+    # A law's live-tunable gain, a whole number sent for a double (JSON has no 250.0).
+    assert session["gain"] == {"/dsmc_controller.switching_gain": 250.0}
+    assert session["bad_gain"] == {"/dsmc_controller.switching_gain": 250.0}
+    assert session["gain_refusals"] == [session["cli_gain_refusal"]]
     assert session["switched"] == {ACTIVE: "dsmc"}
     assert {"name": ACTIVE, "value": "dsmc"} in session["updates"]
 

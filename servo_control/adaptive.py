@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from servo_control.base import ControlOutput, sliding_variable, tracking_errors
-from servo_sim.numerics import Value, select, sign
+from servo_sim.numerics import Value, exp, select, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
@@ -74,7 +73,7 @@ class AdaptiveSlidingModeController:
         """New constants from the next sample; K, beta, eta and the regime carry on unchanged
         (a new tau changes the filter's pole, not its output)."""
         self.params = params
-        self._filter_pole = math.exp(-self.control_period / params.filter_time_constant)
+        self._filter_pole = exp(-self.control_period / params.filter_time_constant)
 
     def reset(self) -> None:
         """K = K(0), eta = 0, reaching regime, beta = K(0)."""

@@ -19,7 +19,8 @@ def progress_printer(label: str, stream: Any = sys.stderr) -> Callable[[float], 
     def report(fraction: float) -> None:
         elapsed = time.perf_counter() - start
         end = "\n" if fraction >= 1.0 else "\r"
-        stream.write(f"  {label}: {100.0 * fraction:5.1f} %  ({elapsed:5.1f} s){end}")
+        left = f", {elapsed * (1.0 - fraction) / fraction:5.1f} s left" if 0 < fraction < 1 else ""
+        stream.write(f"  {label}: {100.0 * fraction:5.1f} %  ({elapsed:5.1f} s{left}){end}")
         stream.flush()
 
     return report

@@ -20,7 +20,7 @@ import numpy as np
 
 from servo_control.base import Controller
 from servo_control.registry import make_controller
-from servo_sim.metrics import FIGURES_OF_MERIT, compute_metrics, load_band_width, load_claims
+from servo_sim.metrics import FIGURES_OF_MERIT, PaperClaims, load_band_width, load_claims
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -60,10 +60,13 @@ class SweepSettings:
             minimum=0.0, maximum=1.0,
         )
     )  # fmt: skip
+    chunk: float = field(
+        metadata=spec("plants run at once (bounds the memory of a sweep)", "1", minimum=1.0)
+    )
 
     def consistency_problem(self) -> str | None:
         """Why the settings cannot be used (a fractional count or seed), or ``None``."""
-        for name in ("samples", "seed"):
+        for name in ("samples", "seed", "chunk"):
             value = getattr(self, name)
             if value != round(value):
                 return f"{name} must be a whole number, got {value:g}"
@@ -108,6 +111,91 @@ def plant_count(plants: PlantParameters) -> int:
     return int(np.size(plants.inertia))
 
 
+def plant_slice(plants: PlantParameters, start: int, stop: int) -> PlantParameters:
+    """Plants ``start`` to ``stop - 1`` of an array-valued :class:`PlantParameters` (views)."""
+    return PlantParameters(
+        **{f.name: getattr(plants, f.name)[start:stop] for f in dataclasses.fields(plants)}
+    )
+
+
+def plant_take(plants: PlantParameters, indices: np.ndarray) -> PlantParameters:
+    """The plants at ``indices`` (repeats allowed: one copy per candidate of a tuning run)."""
+    return PlantParameters(
+        **{f.name: np.asarray(getattr(plants, f.name))[indices] for f in dataclasses.fields(plants)}
+    )
+
+
+#: Ticks of lateness drawn at once per plant (any value gives the same draws; it bounds memory).
+LATE_BLOCK = 500
+
+
+class LateCommands:
+    """Which ticks each plant applies the previous command, drawn per plant, seeded.
+
+    Plant ``i`` has its own stream ``default_rng([*seed, i])``, so a plant's draws do not depend on
+    how the plants are split into chunks, nor on how many plants are swept.
+    """
+
+    def __init__(self, fraction: float, seed: Sequence[int], first: int, count: int) -> None:
+        self.fraction = fraction
+        self.streams = [np.random.default_rng([*seed, first + i]) for i in range(count)]
+        self.block = np.empty((0, count), dtype=bool)
+        self.block_start = 0
+
+    def late(self, k: int) -> np.ndarray:
+        """Per plant: is the command of tick ``k`` late? (ticks are asked for in order)"""
+        row = k - self.block_start
+        if row >= len(self.block):
+            draws = np.column_stack([stream.random(LATE_BLOCK) for stream in self.streams])
+            self.block, self.block_start, row = draws < self.fraction, k, 0
+        return self.block[row]
+
+
+Recorder = Callable[[int, np.ndarray, Any, np.ndarray, Any], None]
+
+
+def closed_loop(
+    controller: Controller,
+    plants: PlantParameters,
+    settings: SimulationSettings,
+    steps: int,
+    record: Recorder,
+    late: LateCommands | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> None:
+    """The sampled loop of :func:`~servo_sim.simulation.simulate` for every plant at once.
+
+    Calls ``record(k, e1, sliding, applied_torque, gain)`` at every sample and ``progress(k + 1)``
+    after it. With ``late``, a plant whose command is late applies the previous command (zero
+    before the first); the torque that acted is reported to the controller
+    (``observe_applied_torque``), as the simulator's ``/joint_states`` effort reports it.
+    """
+    n = plant_count(plants)
+    period = settings.control_period
+    substeps = settings.substeps_per_sample
+    start = initial_state(settings)
+    state = ServoState(np.full(n, start.position), np.full(n, start.velocity))
+    observe = getattr(controller, "observe_applied_torque", None)
+    previous = np.zeros(n)  # the last command received; zero torque before the first one
+    for k in range(steps):
+        t = sample_time(k, period)
+        ref = reference(t)
+        out = controller.compute(state, ref)
+        command = np.clip(
+            np.broadcast_to(out.torque, (n,)), -settings.max_torque, settings.max_torque
+        )
+        applied = command
+        if late is not None:
+            applied = np.where(late.late(k), previous, command)
+        previous = command
+        if observe is not None:
+            observe(applied)
+        record(k, state.position - ref.position, out.sliding, applied, out.gain)
+        state = advance(t, state, applied, settings.substep, substeps, plants)
+        if progress is not None:
+            progress(k + 1)
+
+
 @dataclass(frozen=True)
 class BatchLog:
     """Samples of a vectorised run: ``t`` (steps,) and per-plant traces (steps, plants)."""
@@ -121,6 +209,17 @@ class BatchLog:
     elapsed: float
 
 
+def every_twentieth(steps: int, progress: Callable[[float], None] | None) -> Callable[[int], None]:
+    """A per-sample callback that reports the completed fraction about every 5 %."""
+    report_every = max(1, steps // 20)
+
+    def report(done: int) -> None:
+        if progress is not None and done % report_every == 0:
+            progress(done / steps)
+
+    return report
+
+
 def simulate_batch(
     controller: Controller,
     plants: PlantParameters,
@@ -128,76 +227,187 @@ def simulate_batch(
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
     late_fraction: float = 0.0,
-    seed: int | Sequence[int] = 0,
+    seed: Sequence[int] = (0,),
 ) -> BatchLog:
-    """The sampled closed loop of :func:`~servo_sim.simulation.simulate` for all plants at once.
+    """:func:`closed_loop` keeping every trace: 32 bytes per plant and sample, for small batches.
 
-    With ``late_fraction`` > 0, at each tick and for each plant independently (seeded), the new
-    command misses its tick and the plant applies the previous command instead, as the real-time
-    node graph does (``late_fraction = 1``: a constant one-period delay). The torque that acted is
-    reported to controllers that take it (``observe_applied_torque``), as the simulator's
-    ``/joint_states`` effort reports it.
+    With ``late_fraction`` > 0, at each tick and for each plant independently (stream
+    ``[*seed, plant index]``), the new command misses its tick and the plant applies the previous
+    command instead, as the real-time node graph does (``late_fraction = 1``: a constant
+    one-period delay). :func:`sweep_figures` gives the figures of merit without the traces.
     """
     n = plant_count(plants)
     period = settings.control_period
-    substeps = settings.substeps_per_sample
     steps = sample_count(settings.duration if duration is None else duration, period)
-    start = initial_state(settings)
-    state = ServoState(np.full(n, start.position), np.full(n, start.velocity))
     t = np.array([sample_time(k, period) for k in range(steps)])
-    e1, sliding, torque_log, gain = (np.empty((steps, n)) for _ in range(4))
-    observe = getattr(controller, "observe_applied_torque", None)
-    rng = np.random.default_rng(seed)
-    previous = np.zeros(n)  # the last command received; zero torque before the first one
-    report_every = max(1, steps // 20)
+    e1, sliding, torque, gain = (np.empty((steps, n)) for _ in range(4))
+
+    def record(k: int, e: np.ndarray, s: Any, u: np.ndarray, g: Any) -> None:
+        e1[k], sliding[k], torque[k], gain[k] = e, s, u, g
+
+    late = LateCommands(late_fraction, seed, 0, n) if late_fraction > 0.0 else None
     begin = time.perf_counter()
-    for k in range(steps):
-        ref = reference(t[k])
-        out = controller.compute(state, ref)
-        command = np.clip(
-            np.broadcast_to(out.torque, (n,)), -settings.max_torque, settings.max_torque
-        )
-        applied = command
-        if late_fraction > 0.0:
-            applied = np.where(rng.random(n) < late_fraction, previous, command)
-        previous = command
-        if observe is not None:
-            observe(applied)
-        e1[k] = state.position - ref.position
-        sliding[k] = out.sliding
-        torque_log[k] = applied
-        gain[k] = out.gain
-        state = advance(t[k], state, applied, settings.substep, substeps, plants)
-        if progress is not None and (k + 1) % report_every == 0:
-            progress((k + 1) / steps)
-    return BatchLog(t, e1, sliding, torque_log, gain, period, time.perf_counter() - begin)
+    closed_loop(controller, plants, settings, steps, record, late, every_twentieth(steps, progress))
+    return BatchLog(t, e1, sliding, torque, gain, period, time.perf_counter() - begin)
 
 
-def batch_metrics(log: BatchLog, band_width: float | None = None) -> list[dict[str, Any]]:
-    """:func:`~servo_sim.metrics.compute_metrics` of every plant of a batch (diverged: NaN)."""
-    claims = load_claims()
-    eps = load_band_width() if band_width is None else band_width
-    metrics = []
-    for i in range(log.e1.shape[1]):
-        columns = (log.e1[:, i], log.sliding[:, i], log.torque[:, i], log.gain[:, i])
-        if all(np.all(np.isfinite(c)) for c in columns):
-            metrics.append(compute_metrics(log.t, *columns, log.control_period, eps, claims))
-        else:
-            metrics.append({name: math.nan for name in SWEEP_METRICS} | {"diverged": True})
-    return metrics
+class MetricStream:
+    """:func:`~servo_sim.metrics.compute_metrics` of many plants, accumulated sample by sample.
+
+    Memory is a few arrays of one value per plant, whatever the duration. A plant whose e1, s, u
+    or gain is ever non-finite is marked diverged and all its figures are NaN; a figure that is
+    undefined (``time_to_band`` or ``settling_time`` never reached for good, steady-state figures
+    of a run shorter than ``metrics_start``) is NaN too.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        steps: int,
+        control_period: float,
+        band_width: float | None = None,
+        claims: PaperClaims | None = None,
+    ) -> None:
+        self.claims = claims or load_claims()
+        self.eps = load_band_width() if band_width is None else band_width
+        self.steps = steps
+        self.control_period = control_period
+        self.steady_samples = 0
+        zeros = np.zeros(n)
+        self.max_e1, self.max_s, self.within = zeros.copy(), zeros.copy(), zeros.copy()
+        self.sum_u2, self.sum_abs_u, self.max_u, self.sum_du = (zeros.copy() for _ in range(4))
+        self.probe, self.previous_u, self.final_gain = zeros.copy(), zeros.copy(), zeros.copy()
+        self.outside_band = np.full(n, -1)  # last sample with |s| > eps
+        self.unsettled = np.full(n, -1)  # last sample with |e1| > the claimed bound
+
+    def add(self, k: int, e1: np.ndarray, s: Any, u: np.ndarray, gain: Any) -> None:
+        """Take sample ``k`` (in order from 0) of every plant."""
+        abs_e1, abs_s, abs_u = np.abs(e1), np.abs(s), np.abs(u)
+        self.probe += e1 + s + u + gain  # non-finite for good once any of them is
+        in_band = abs_s <= self.eps
+        self.outside_band = np.where(in_band, self.outside_band, k)
+        self.unsettled = np.where(abs_e1 <= self.claims.position_error_bound, self.unsettled, k)
+        if sample_time(k, self.control_period) >= self.claims.metrics_start:
+            self.steady_samples += 1
+            np.maximum(self.max_e1, abs_e1, out=self.max_e1)
+            np.maximum(self.max_s, abs_s, out=self.max_s)
+            self.within += in_band
+        self.sum_u2 += u * u
+        self.sum_abs_u += abs_u
+        np.maximum(self.max_u, abs_u, out=self.max_u)
+        if k > 0:
+            self.sum_du += np.abs(u - self.previous_u)
+        self.previous_u = u
+        if k == self.steps - 1:
+            self.final_gain = self.final_gain + gain
+
+    def figures(self) -> dict[str, np.ndarray]:
+        """Every figure of :data:`SWEEP_METRICS` per plant, and ``diverged`` (bool)."""
+        steps, period = self.steps, self.control_period
+        duration = steps * period
+        undefined = np.full_like(self.max_e1, math.nan)
+
+        def reached_after(last_failing: np.ndarray) -> np.ndarray:
+            return np.where(last_failing == steps - 1, math.nan, (last_failing + 1) * period)
+
+        steady = self.steady_samples > 0
+        figures = {
+            "max_abs_position_error": self.max_e1 if steady else undefined,
+            "max_abs_sliding": self.max_s if steady else undefined,
+            "fraction_within_band": self.within / self.steady_samples if steady else undefined,
+            "time_to_band": reached_after(self.outside_band),
+            "settling_time": reached_after(self.unsettled),
+            "rms_torque": np.sqrt(self.sum_u2 / steps),
+            "mean_abs_torque": self.sum_abs_u / steps,
+            "max_abs_torque": self.max_u.copy(),
+            "torque_variation": self.sum_du / duration,
+            "final_gain": self.final_gain,
+        }
+        diverged = ~np.isfinite(self.probe)
+        return {
+            name: np.where(diverged, math.nan, np.asarray(values, dtype=float))
+            for name, values in figures.items()
+        } | {"diverged": diverged}
 
 
-def summarize(metrics: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    """p50, p95, max, min of each metric over the plants; ``undefined`` counts None/NaN values.
+def batch_metrics(log: BatchLog, band_width: float | None = None) -> dict[str, np.ndarray]:
+    """:class:`MetricStream` figures of every plant of a batch with traces (diverged: NaN)."""
+    stream = MetricStream(log.e1.shape[1], len(log.t), log.control_period, band_width)
+    for k in range(len(log.t)):
+        stream.add(k, log.e1[k], log.sliding[k], log.torque[k], log.gain[k])
+    return stream.figures()
 
-    ``time_to_band`` and ``settling_time`` are None for a plant that never gets there for good;
-    such plants are counted in ``undefined`` and left out of the percentiles.
+
+#: Bytes of a sweep's result per plant and controller: the figures, ``diverged``, slack.
+RESULT_BYTES_PER_PLANT = 8 * (len(FIGURES_OF_MERIT) + 4)
+
+
+def sweep_memory_bytes(samples: int, controllers: int) -> int:
+    """Memory a sweep's results take (the plants, every figure of every controller), bytes.
+
+    The working set of the run itself is bounded by the chunk size and does not grow with N.
+    """
+    plant_fields = len(dataclasses.fields(PlantParameters))
+    return samples * (8 * plant_fields + controllers * RESULT_BYTES_PER_PLANT)
+
+
+def sweep_figures(
+    make: Callable[[int, int], Controller],
+    plants: PlantParameters,
+    settings: SimulationSettings,
+    duration: float | None = None,
+    chunk: int = 4096,
+    late_fraction: float = 0.0,
+    seed: Sequence[int] = (0,),
+    progress: Callable[[float], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Figures of merit of every plant, run ``chunk`` plants at a time with no trace kept.
+
+    ``make(start, stop)`` builds a fresh controller for plants ``start`` to ``stop - 1`` (arrays
+    of gains may differ per plant). Memory is bounded by ``chunk`` whatever the number of plants
+    and the duration; the figures equal one unchunked run's, lateness included (its draws are per
+    plant). ``progress`` receives the completed fraction of the whole run about every 5 %.
+    """
+    n = plant_count(plants)
+    period = settings.control_period
+    steps = sample_count(settings.duration if duration is None else duration, period)
+    total = n * steps
+    report_every = max(1, total // 20)
+    reported = 0
+    results: dict[str, np.ndarray] = {}
+    for start in range(0, n, chunk):
+        stop = min(n, start + chunk)
+        stream = MetricStream(stop - start, steps, period)
+        late = LateCommands(late_fraction, seed, start, stop - start) if late_fraction else None
+
+        def tick(done: int, start: int = start, stop: int = stop) -> None:
+            nonlocal reported
+            work = start * steps + done * (stop - start)
+            if progress is not None and work - reported >= report_every:
+                reported = work
+                progress(work / total)
+
+        closed_loop(make(start, stop), plant_slice(plants, start, stop), settings, steps,
+                    stream.add, late, tick)  # fmt: skip
+        for name, values in stream.figures().items():
+            if name not in results:
+                results[name] = np.empty(n, dtype=values.dtype)
+            results[name][start:stop] = values
+    if progress is not None and reported < total:
+        progress(1.0)
+    return results
+
+
+def summarize(metrics: Mapping[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """p50, p95, max, min of each metric over the plants; ``undefined`` counts NaN values.
+
+    ``time_to_band`` and ``settling_time`` are NaN for a plant that never gets there for good, as
+    is every figure of a diverged plant; such plants are counted in ``undefined`` and left out of
+    the percentiles.
     """
     summary = {}
     for name in SWEEP_METRICS:
-        values = np.array(
-            [m[name] if m.get(name) is not None else math.nan for m in metrics], dtype=float
-        )
+        values = np.asarray(metrics[name], dtype=float)
         defined = values[np.isfinite(values)]
         stats: dict[str, Any] = {"undefined": int(len(values) - len(defined))}
         if len(defined):
@@ -213,15 +423,19 @@ def summarize(metrics: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]
     return summary
 
 
+def json_values(values: np.ndarray) -> list[float | None]:
+    """A float array as a JSON-ready list, NaN as None."""
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float)]
+
+
 @dataclass(frozen=True)
 class ControllerSweep:
-    """One controller over all plants: per-plant metrics, their summary and the run time."""
+    """One controller over all plants: per-plant figures (arrays), their summary, the run time."""
 
     controller: str
-    metrics: list[dict[str, Any]]
+    metrics: dict[str, np.ndarray]
     summary: dict[str, dict[str, Any]]
     elapsed: float
-    log: BatchLog | None
 
 
 @dataclass(frozen=True)
@@ -237,7 +451,7 @@ class SweepResult:
 
     def worst_plant(self, controller: str, metric: str = "max_abs_position_error") -> int:
         """Index of the plant with the largest ``metric`` under ``controller`` (NaN first)."""
-        values = np.array([m[metric] for m in self.runs[controller].metrics], dtype=float)
+        values = np.asarray(self.runs[controller].metrics[metric], dtype=float)
         return int(np.argmax(np.where(np.isnan(values), np.inf, values)))
 
     def to_json(self) -> dict[str, Any]:
@@ -258,8 +472,9 @@ class SweepResult:
                     "elapsed_s": run.elapsed,
                     "summary": run.summary,
                     "worst_plant": self.worst_plant(name),
+                    "diverged": int(np.count_nonzero(run.metrics["diverged"])),
                     "per_plant": {
-                        metric: [m[metric] for m in run.metrics] for metric in SWEEP_METRICS
+                        metric: json_values(run.metrics[metric]) for metric in SWEEP_METRICS
                     },
                 }
                 for name, run in self.runs.items()
@@ -276,38 +491,45 @@ def run_sweep(
     late_fraction: float | None = None,
     simulation: SimulationSettings | None = None,
     progress: ProgressFactory | None = None,
-    keep_logs: bool = False,
+    chunk: int | None = None,
+    gains: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> SweepResult:
     """Draw the plants and run every controller over all of them, vectorised (benchmark entry).
 
     Parameters left ``None`` come from ``config/sweep.yaml`` and ``config/simulation.yaml``; the
     box is centred on Table 1 (``config/plant_nominal.yaml``). ``progress(name)`` may return a
-    callback that receives the completed fraction of controller ``name``'s run. The traces
-    (``ControllerSweep.log``) are kept only with ``keep_logs``: 1,000 plants x 2 s take 64 MB.
+    callback that receives the completed fraction of controller ``name``'s run. ``gains[name]``
+    overrides parameters of controller ``name`` (a ``--params-file``). The plants are run
+    ``chunk`` at a time (``config/sweep.yaml``), so memory does not grow with their number beyond
+    :func:`sweep_memory_bytes`.
     """
-    given = {"samples": samples, "seed": seed, "spread": spread, "late_fraction": late_fraction}
+    given = {"samples": samples, "seed": seed, "spread": spread, "late_fraction": late_fraction,
+             "chunk": chunk}  # fmt: skip
     overrides = {k: v for k, v in given.items() if v is not None}
     settings = load_sweep_settings(overrides)
-    simulation = simulation or load_simulation()
+    if simulation is None:
+        simulation = load_simulation({} if duration is None else {"duration": duration})
     run_duration = simulation.duration if duration is None else duration
     nominal = load_plant("nominal")
     plants = draw_plants(nominal, int(settings.samples), settings.spread, int(settings.seed))
     runs = {}
     for name in controllers:
-        controller = make_controller(name, simulation.control_period)
-        log = simulate_batch(
-            controller,
+        overrides_of = dict((gains or {}).get(name, {}))
+        make_controller(name, simulation.control_period, overrides_of)  # validate once, clearly
+        begin = time.perf_counter()
+        metrics = sweep_figures(
+            lambda _start, _stop, name=name, values=overrides_of: make_controller(
+                name, simulation.control_period, values
+            ),
             plants,
             simulation,
             run_duration,
-            progress(name) if progress is not None else None,
+            int(settings.chunk),
             settings.late_fraction,
             (int(settings.seed), 1),  # lateness draws: a stream apart from the plant draw
+            progress(name) if progress is not None else None,
         )
-        metrics = batch_metrics(log)
-        runs[name] = ControllerSweep(
-            name, metrics, summarize(metrics), log.elapsed, log if keep_logs else None
-        )
+        runs[name] = ControllerSweep(name, metrics, summarize(metrics), time.perf_counter() - begin)
     return SweepResult(
         plants, parameter_box(nominal, settings.spread), settings, simulation, run_duration, runs
     )

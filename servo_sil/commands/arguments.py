@@ -129,3 +129,13 @@ def schedule_from_args(args: argparse.Namespace):  # -> servo_sim.schedule.Sched
         switch = ParameterChange(args.switch_at, SIMULATOR_NODE, ACTIVE_CONTROLLER, args.to)
         schedule = Schedule((*schedule.changes, switch))
     return schedule
+
+
+def add_params_file_argument(parser: argparse.ArgumentParser) -> None:
+    """``--params-file FILE``: controller gains over config/ (``servo-sil tune`` writes them)."""
+    parser.add_argument(
+        "--params-file",
+        metavar="FILE",
+        help="controller parameters over config/, in its format with one section per controller"
+        " node (e.g. runs/tune/dsmc_tuned.yaml written by servo-sil tune)",
+    )

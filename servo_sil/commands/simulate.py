@@ -7,13 +7,15 @@ import json
 import sys
 from pathlib import Path
 
-from servo_control.registry import CONTROLLERS, make_controllers
+from servo_control.registry import CONTROLLERS, make_controller
 from servo_sil.commands.arguments import (
+    add_params_file_argument,
     add_schedule_arguments,
     positive_float,
     require_memory,
     schedule_from_args,
 )
+from servo_sil.params_file import gains_for
 from servo_sil.progress import markdown_table, progress_printer
 from servo_sil.report import changes_report, changes_table
 from servo_sim.metrics import METRIC_UNITS, run_metrics
@@ -45,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " and print each claim of the paper beside what the model gives",
     )
     parser.add_argument("--out", metavar="DIR", help="with --paper: where the table and plots go")
+    add_params_file_argument(parser)
 
 
 def settings_from_args(args: argparse.Namespace):  # -> SimulationSettings
@@ -86,7 +89,8 @@ def run_paper(args: argparse.Namespace) -> int:
     ignored = [opt for opt, value in (("--control-period", args.control_period),
                ("--substep", args.substep), ("--csv", args.csv),
                ("--set-at", args.set_at or None), ("--switch-at", args.switch_at),
-               ("--standby", args.standby or None)) if value is not None]  # fmt: skip
+               ("--standby", args.standby or None),
+               ("--params-file", args.params_file)) if value is not None]  # fmt: skip
     if ignored:
         print(f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
               " config/simulation.yaml)", file=sys.stderr)  # fmt: skip
@@ -128,7 +132,11 @@ def run(args: argparse.Namespace) -> int:
     check_log_memory(settings.duration, settings.control_period)
     schedule = schedule_from_args(args)
     names = [args.controller, *args.standby, *schedule.switch_targets()]
-    controllers = make_controllers(names, settings.control_period)
+    gains = gains_for(args.params_file)
+    controllers = [
+        make_controller(name, settings.control_period, gains.get(name))
+        for name in dict.fromkeys(names)
+    ]
     plant = load_plant(args.case)
     loop = LoopParameters(plant, settings, args.controller, {c.name: c.params for c in controllers})
     check_schedule(schedule, loop, sample_count(settings.duration, settings.control_period),
@@ -147,6 +155,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         title = f"{args.controller} on {args.case} parameters, Ts = {settings.control_period:g} s,"
         print(f"{title} h = {settings.substep:g} s, {log.duration:g} s simulated")
+        for name, values in gains.items():
+            given = ", ".join(f"{k} = {v:g}" for k, v in values.items())
+            print(f"{name} gains from {args.params_file}: {given}")
         rows = [(k, v, METRIC_UNITS.get(k, "")) for k, v in metrics.items()]
         print(markdown_table(("metric", "value", "unit"), rows))
         if changes:

@@ -11,15 +11,26 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil.commands.arguments import (
+    add_params_file_argument,
     fraction,
     non_negative_int,
     positive_float,
     positive_int,
+    require_memory,
     spread_fraction,
 )
+from servo_sil.params_file import gains_for
 from servo_sil.progress import format_value, markdown_table, progress_printer
 from servo_sim.metrics import METRIC_UNITS, load_claims
-from servo_sim.sweep import STATISTICS, SWEEP_METRICS, SweepResult, run_sweep
+from servo_sim.sweep import (
+    STATISTICS,
+    SWEEP_METRICS,
+    SweepResult,
+    load_sweep_settings,
+    plant_count,
+    run_sweep,
+    sweep_memory_bytes,
+)
 
 #: Metrics drawn in the figure: (metric, axis label, logarithmic axis).
 PLOTTED: tuple[tuple[str, str, bool], ...] = (
@@ -59,6 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="probability per tick that the new command is late and the plant applies the previous"
         " one (default: config/sweep.yaml)",
     )
+    parser.add_argument(
+        "--chunk",
+        type=positive_int,
+        help="plants run at once; bounds the memory whatever N (default: config/sweep.yaml)",
+    )
+    add_params_file_argument(parser)
     parser.add_argument("--out", metavar="DIR", help="write sweep.md, sweep.json and sweep.png")
 
 
@@ -91,7 +108,7 @@ def format_summary(result: SweepResult) -> str:
     header = ["metric", "unit"] + [f"{n} {s}" for n in names for s in STATISTICS]
     sim = result.simulation
     lines = [
-        f"Sweep of {len(result.runs[names[0]].metrics)} plants (seed {int(result.settings.seed)},"
+        f"Sweep of {plant_count(result.plants)} plants (seed {int(result.settings.seed)},"
         f" every parameter within +-{100 * result.settings.spread:g} % of Table 1),"
         f" Ts = {sim.control_period:g} s, h = {sim.substep:g} s, {result.duration:g} s each,"
         f" late-command fraction {result.settings.late_fraction:g}.",
@@ -105,7 +122,7 @@ def format_summary(result: SweepResult) -> str:
         params = ", ".join(
             f"{k} = {format_value(float(getattr(result.plants, k)[worst]))}" for k in result.box
         )
-        error = run.metrics[worst]["max_abs_position_error"]
+        error = float(run.metrics["max_abs_position_error"][worst])
         lines.append(
             f"- {name}: worst max|e1| {format_value(error)} rad on plant {worst} ({params});"
             f" {run.elapsed:.2f} s for the vectorised run."
@@ -126,7 +143,7 @@ def write_plot(result: SweepResult, path: Path) -> None:
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.0))
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
         for name, run in result.runs.items():
-            values = np.sort(np.array([m[metric] for m in run.metrics], dtype=float))
+            values = np.sort(np.asarray(run.metrics[metric], dtype=float))
             values = values[np.isfinite(values)]
             fraction = np.arange(1, len(values) + 1) / len(values)
             ax.step(values, fraction, where="post", label=CONTROLLERS[name].title)
@@ -141,7 +158,7 @@ def write_plot(result: SweepResult, path: Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(
-        f"{len(next(iter(result.runs.values())).metrics)} plants within"
+        f"{plant_count(result.plants)} plants within"
         f" +-{100 * result.settings.spread:g} % of Table 1,"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
@@ -150,9 +167,22 @@ def write_plot(result: SweepResult, path: Path) -> None:
     plt.close(fig)
 
 
+def check_memory(samples: int | None, controllers: int) -> None:
+    """Refuse a sweep whose results alone would not fit in the memory this machine has free (the
+    run itself works in chunks of plants: its memory does not grow with N)."""
+    n = samples if samples is not None else int(load_sweep_settings().samples)
+    require_memory(
+        sweep_memory_bytes(n, controllers),
+        f"the results of {n} plants x {controllers} controller(s)",
+        "use fewer --samples",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the sweep, print the table, and write the files when ``--out`` is given."""
     controllers = args.controller or list(CONTROLLERS)
+    check_memory(args.samples, len(controllers))
+    gains = gains_for(args.params_file)
     start = time.perf_counter()
     result = run_sweep(
         controllers,
@@ -162,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         late_fraction=args.late_fraction,
         progress=lambda name: progress_printer(f"sweep {name}"),
+        chunk=args.chunk,
+        gains=gains,
     )
     text = format_summary(result)
     print(text)

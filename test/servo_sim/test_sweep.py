@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from servo_sim.reference import reference
 from servo_sim.simulation import initial_state, sample_time, saturate, simulate
 from servo_sim.sweep import (
     SWEEP_METRICS,
+    BatchLog,
     batch_metrics,
     draw_plants,
     load_sweep_settings,
@@ -27,6 +29,7 @@ from servo_sim.sweep import (
     run_sweep,
     simulate_batch,
     summarize,
+    sweep_figures,
 )
 
 FIELDS = [f.name for f in dataclasses.fields(PlantParameters)]
@@ -76,9 +79,9 @@ def test_vectorised_run_equals_scalar_simulate_runs(controller: str) -> None:
         scalar = run_metrics(log)
         for name in SWEEP_METRICS:
             if scalar[name] is None:
-                assert metrics[i][name] is None
+                assert np.isnan(metrics[name][i])
             else:
-                assert_allclose(metrics[i][name], scalar[name], rtol=1e-7, atol=1e-12)
+                assert_allclose(metrics[name][i], scalar[name], rtol=1e-7, atol=1e-12)
 
 
 def test_every_tick_late_is_a_one_period_delay_of_the_commands() -> None:
@@ -101,10 +104,8 @@ def test_every_tick_late_is_a_one_period_delay_of_the_commands() -> None:
 
 def test_summary_percentiles_and_undefined_counts() -> None:
     values = np.arange(1.0, 102.0)  # 1 .. 101
-    template = compute_metrics(
-        np.arange(3) * 1e-3, np.zeros(3), np.zeros(3), np.ones(3), np.ones(3), 1e-3
-    )
-    metrics = [dict(template, rms_torque=v, settling_time=None if v > 91 else v) for v in values]
+    metrics = {name: np.ones(len(values)) for name in SWEEP_METRICS}
+    metrics |= {"rms_torque": values, "settling_time": np.where(values > 91, np.nan, values)}
     summary = summarize(metrics)
     assert_allclose(
         [summary["rms_torque"][k] for k in ("p50", "p95", "max", "min")], [51, 96, 101, 1]
@@ -124,7 +125,8 @@ def test_run_sweep_reports_every_controller_and_is_json_ready() -> None:
         assert len(run["per_plant"]["max_abs_position_error"]) == 4
         assert run["summary"]["rms_torque"]["max"] == max(run["per_plant"]["rms_torque"])
     again = run_sweep(["dsmc"], samples=4, seed=3, duration=0.2)
-    assert again.runs["dsmc"].metrics == result.runs["dsmc"].metrics
+    for name in SWEEP_METRICS:
+        assert_array_equal(again.runs["dsmc"].metrics[name], result.runs["dsmc"].metrics[name])
 
 
 def test_sweep_command_writes_table_json_and_plot(tmp_path: Path, capsys) -> None:
@@ -139,3 +141,88 @@ def test_sweep_command_writes_table_json_and_plot(tmp_path: Path, capsys) -> Non
     assert (out / "sweep.md").read_text().startswith("# Robustness sweep")
     assert json.loads((out / "sweep.json").read_text())["samples"] == 3
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_streamed_figures_equal_compute_metrics_on_made_up_traces() -> None:
+    rng = np.random.default_rng(4)
+    steps, n, period = 900, 5, 1e-3
+    t = np.arange(steps) * period
+    e1 = rng.normal(0.0, 3e-4, (steps, n)) * np.exp(-t)[:, None]
+    s = rng.normal(0.0, 0.05, (steps, n))
+    s[-1, 1] = 0.5  # plant 1 leaves the band at the last sample: time_to_band undefined
+    s[:, 2] = 0.0  # plant 2 never leaves it: time_to_band = 0
+    u, gain = rng.normal(0.0, 30.0, (steps, n)), rng.uniform(1.0, 2.0, (steps, n))
+    u[400, 3] = np.inf  # plant 3 diverges
+    log = BatchLog(t, e1, s, u, gain, period, 0.0)
+    figures = batch_metrics(log)
+    for i in range(n):
+        if i == 3:
+            assert figures["diverged"][i] and all(np.isnan(figures[m][i]) for m in SWEEP_METRICS)
+            continue
+        expected = compute_metrics(t, e1[:, i], s[:, i], u[:, i], gain[:, i], period)
+        assert not figures["diverged"][i]
+        for name in SWEEP_METRICS:
+            if expected[name] is None:
+                assert np.isnan(figures[name][i]), name
+            else:
+                assert_allclose(figures[name][i], expected[name], rtol=1e-12, err_msg=name)
+    assert np.isnan(figures["time_to_band"][1]) and figures["time_to_band"][2] == 0.0
+
+
+@pytest.mark.parametrize("late_fraction", [0.0, 0.3])
+def test_chunked_sweep_equals_the_unchunked_run(late_fraction: float) -> None:
+    settings = load_simulation()
+    plants = draw_plants(load_plant("nominal"), 7, 0.25, 9)
+
+    def make(_start: int, _stop: int):
+        return make_controller("dsmc", settings.control_period)
+
+    whole = sweep_figures(make, plants, settings, 0.6, chunk=7, late_fraction=late_fraction,
+                          seed=(3, 1))  # fmt: skip
+    chunked = sweep_figures(make, plants, settings, 0.6, chunk=3, late_fraction=late_fraction,
+                            seed=(3, 1))  # fmt: skip
+    for name in (*SWEEP_METRICS, "diverged"):
+        assert_array_equal(chunked[name], whole[name], err_msg=name)
+    # And both equal the run that keeps every trace (same lateness draws, per plant).
+    log = simulate_batch(make(0, 7), plants, settings, 0.6, late_fraction=late_fraction,
+                         seed=(3, 1))  # fmt: skip
+    traced = batch_metrics(log)
+    for name in SWEEP_METRICS:
+        assert_allclose(whole[name], traced[name], rtol=1e-12, err_msg=name)
+    if late_fraction:
+        undelayed = sweep_figures(make, plants, settings, 0.6, chunk=7)
+        assert not np.array_equal(undelayed["torque_variation"], whole["torque_variation"])
+
+
+def test_sweep_progress_reaches_one_and_grows(capsys) -> None:
+    fractions: list[float] = []
+    settings = load_simulation()
+    plants = draw_plants(load_plant("nominal"), 5, 0.25, 1)
+    sweep_figures(lambda a, b: make_controller("smc", settings.control_period), plants, settings,
+                  0.1, chunk=2, progress=fractions.append)  # fmt: skip
+    assert fractions[-1] == 1.0 and len(fractions) >= 10
+    assert all(b > a for a, b in itertools.pairwise(fractions))
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["--duration", "0"], "--duration"),
+        (["--duration", "-1"], "--duration"),
+        (["--samples", "0"], "--samples"),
+        (["--samples", "1e3"], "--samples"),
+        (["--spread", "2"], "spread"),
+        (["--late-fraction", "1.5"], "late_fraction"),
+        (["--samples", "1000000000000"], "memory"),
+    ],
+)
+def test_sweep_refuses_bad_options_without_traceback(
+    options: list[str], message: str, capsys
+) -> None:
+    try:
+        status = main(["sweep", "--controller", "dsmc", *options])
+    except SystemExit as exit_:  # argparse refuses it
+        status = exit_.code
+    assert status == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "live": "serve a running graph to the Foxglove app over the Foxglove WebSocket protocol",
     "bench": "measure speed and timing of the core and the graph",
     "sweep": "robustness sweep over the Table A.1 box, vectorised across plants",
+    "tune": "robust tuning of a law's gains over the Table A.1 box (writes a --params-file)",
 }
 
 

@@ -98,9 +98,11 @@ def loop_parameters(
     controllers: Sequence[str],
     settings: SimulationSettings,
     overrides: Mapping[str, Any] | None = None,
+    gains: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LoopParameters:
     """The parameter values a run starts with: plant of ``case``, ``settings``, and every law of
-    ``controllers`` (the first one active), each with the ``overrides`` that name its fields."""
+    ``controllers`` (the first one active), each with its ``gains`` (a ``--params-file``) and then
+    the ``overrides`` that name its fields."""
     overrides = dict(overrides or {})
     plant_fields = {s.name for s in specs_of(PlantParameters)}
     plant = load_plant(case, {k: v for k, v in overrides.items() if k in plant_fields})
@@ -109,7 +111,8 @@ def loop_parameters(
         kind = controller_kind(name)
         fields = {s.name for s in specs_of(kind.parameter_class)}
         values = controller_parameter_values(
-            name, {k: v for k, v in overrides.items() if k in fields}
+            name,
+            {**(gains or {}).get(name, {}), **{k: v for k, v in overrides.items() if k in fields}},
         )
         laws[name] = build(kind.parameter_class, values, f"{name} parameters")
     return LoopParameters(plant, settings, controllers[0], laws)

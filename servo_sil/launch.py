@@ -28,6 +28,7 @@ from servo_sil import interfaces, shm
 from servo_sil.commands.arguments import format_bytes, require_memory
 from servo_sil.errors import SilError
 from servo_sil.overrides import applied, check_overrides
+from servo_sil.params_file import read_params_file, write_params_file
 from servo_sil.processes import (
     ForcedStopError,
     ManagedProcess,
@@ -115,6 +116,8 @@ class GraphRun:
     #: Parameter changes at simulation times (``--set-at``); ``switch_at``/``switch_to`` add one.
     schedule: Schedule = field(default_factory=Schedule)
     live: LiveOptions | None = None
+    params_file: Path | None = None
+    gains: dict[str, dict[str, float]] = field(default_factory=dict)
     runs_root: Path = field(default_factory=lambda: default_root("runs"))
     bags_root: Path = field(default_factory=lambda: default_root("bags"))
 
@@ -142,6 +145,8 @@ class GraphRun:
                     f"--set-at {SIMULATOR_NODE}:{ACTIVE_CONTROLLER}={target}: unknown controller;"
                     f" choose one of {', '.join(CONTROLLERS)}"
                 )
+        if self.params_file is not None:
+            self.gains = read_params_file(self.params_file)
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
@@ -201,7 +206,7 @@ class GraphRun:
         """Every scheduled change tried in order on the run's initial parameters (what each will
         do); a :class:`ParameterError` names the first one that cannot be applied."""
         settings = load_simulation({**self.overrides, **self.simulation_overrides()})
-        loop = loop_parameters(self.case, self.controllers, settings, self.overrides)
+        loop = loop_parameters(self.case, self.controllers, settings, self.overrides, self.gains)
         period = settings.control_period
         return check_schedule(self.schedule, loop, sample_count(settings.duration, period), period)
 
@@ -338,9 +343,14 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
             "simulation": simulation,
             "graph": applied(load_parameters("graph"), values),
             **{
-                name: applied(load_parameters(*controller_kind(name).parameter_files), values)
+                name: applied(
+                    load_parameters(*controller_kind(name).parameter_files)
+                    | run.gains.get(name, {}),
+                    values,
+                )
                 for name in run.controllers
             },
+            "params_file": None if run.params_file is None else str(run.params_file),
             "overrides": run.overrides,
         },
     }
@@ -388,6 +398,10 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
         "--params-file", str(parameter_file("graph")),
     ]  # fmt: skip
     last = ["--params-file", str(launch_params)]
+    tuned: list[str] = []
+    if run.gains:  # the --params-file, validated and normalised: after config/, before --set
+        copy = write_params_file(run.gains, run.run_dir / "params_file.yaml", str(run.params_file))
+        tuned = ["--params-file", str(copy)]
     sim_time = ["-p", "use_sim_time:=true"]
     commands: dict[str, list[str]] = {}
     if run.live is not None:  # first: listening before the graph starts
@@ -408,7 +422,7 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
             for arg in ("--params-file", str(parameter_file(f)))
         ]
         commands[interfaces.controller_node_name(name)] = node_command(
-            controller_module(name), [*common, *files, *last, *sim_time]
+            controller_module(name), [*common, *files, *tuned, *last, *sim_time]
         )
     commands[interfaces.SIMULATOR_NODE] = node_command(
         SIMULATOR_MODULE,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from servo_sim.numerics import Value, exp, sign
+from servo_sim.numerics import Value, exp_negative, sign
 from servo_sim.parameters import PlantParameters
 
 
@@ -20,7 +20,7 @@ def friction_torque(velocity: Value, params: PlantParameters) -> Value:
     discontinuity at ``v = 0`` (see ``docs/model.md``).
     """
     ratio = velocity / params.stribeck_velocity
-    weight = exp(-(ratio * ratio))
+    weight = exp_negative(ratio * ratio)
     magnitude = (
         params.stiction_torque * weight
         + params.coulomb_torque * (1.0 - weight)

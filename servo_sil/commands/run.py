@@ -9,6 +9,7 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.commands.arguments import (
+    add_params_file_argument,
     add_schedule_arguments,
     domain_id,
     port_number,
@@ -58,6 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f" default {live_defaults()['port']}; see servo-sil live)",
     )  # fmt: skip
     add_bridge_options(parser, prefix="live-")
+    add_params_file_argument(parser)
 
 
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
@@ -82,6 +84,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         live=None if args.live is None else LiveOptions(
             args.live, args.live_address, args.live_max_rate
         ),
+        params_file=None if args.params_file is None else Path(args.params_file),
     )  # fmt: skip
     run.check_resources()
     return run

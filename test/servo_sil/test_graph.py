@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controller
+from servo_sil.cli import main
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
+from servo_sil.params_file import read_params_file
 from servo_sim.parameters import load_plant, load_simulation
-from servo_sim.simulation import simulate
+from servo_sim.simulation import read_csv, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from set_parameters import set_while_running
@@ -65,6 +67,32 @@ def test_lockstep_equals_offline(tmp_path: Path, controller: str) -> None:
     assert outcome.stats is not None
     assert outcome.stats["commands_on_time"] == 300
     assert outcome.stats["commands_missing"] == 0
+
+
+def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Path) -> None:
+    out = tmp_path / "tune"
+    assert main(["tune", "--controller", "dsmc", "--quick", "--samples", "10", "--check-samples",
+                 "10", "--duration", "0.6", "--out", str(out)]) == 0  # fmt: skip
+    tuned = out / "dsmc_tuned.yaml"
+    outcome = launch(graph_run(tmp_path, controller="dsmc", params_file=tuned), say=print)
+    assert_clean(outcome)
+    graph = trace(outcome)
+    csv = tmp_path / "simulate.csv"
+    assert main(["simulate", "--controller", "dsmc", "--duration", "0.3", "--params-file",
+                 str(tuned), "--csv", str(csv)]) == 0  # fmt: skip
+    offline = read_csv(str(csv))
+    assert len(graph["t"]) == len(offline) == 300
+    np.testing.assert_allclose(graph["x"], offline["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(graph["u"], offline["u"], rtol=0, atol=1e-9)
+    # The file did change the law: the config gains give another trajectory.
+    settings = load_simulation({"duration": 0.3})
+    default = simulate(make_controller("dsmc", settings.control_period), load_plant("nominal"),
+                       settings)  # fmt: skip
+    assert np.max(np.abs(default["u"] - offline["u"])) > 1.0
+    recorded = json.loads((outcome.run_dir / "settings.json").read_text())["parameters"]
+    gains = read_params_file(tuned)["dsmc"]
+    assert {k: recorded["dsmc"][k] for k in gains} == gains
+    assert recorded["params_file"] == str(tuned)
 
 
 def test_two_lockstep_runs_are_identical(tmp_path: Path) -> None:

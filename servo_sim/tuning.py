@@ -43,7 +43,13 @@ from servo_sim.parameters import (
     spec,
     specs_of,
 )
-from servo_sim.sweep import draw_plants, plant_count, plant_take, sweep_figures
+from servo_sim.sweep import (
+    draw_plants,
+    load_sweep_settings,
+    plant_count,
+    plant_take,
+    sweep_figures,
+)
 
 #: Objectives: the statistic of max|e1| (t >= 0.5 s) over the plants that is minimised.
 OBJECTIVES: dict[str, float] = {"max": 100.0, "p99": 99.0, "p95": 95.0, "p50": 50.0}
@@ -178,7 +184,20 @@ def draw_figures(figures: Mapping[str, np.ndarray], limits: Limits) -> dict[str,
 
     bound = load_parameters("paper_claims")["position_error_bound"]
     clamped = int(np.count_nonzero(np.asarray(figures["max_abs_torque"]) >= limits.max_torque))
+    broken = [
+        text
+        for text, failed in (
+            (f"rms torque > {limits.rms_torque:g} N m",
+             (worst("rms_torque") or 0.0) > limits.rms_torque),
+            (f"torque variation > {limits.torque_variation:g} N m/s",
+             (worst("torque_variation") or 0.0) > limits.torque_variation),
+            ("clamped", clamped > 0),
+            ("diverged", bool(diverged.any())),
+        )
+        if failed
+    ]  # fmt: skip
     return {
+        "constraints_broken": broken,
         "plants": len(error),
         "max_abs_position_error": {k: stat(q) for k, q in OBJECTIVES.items()},
         "plants_within_bound": int(np.count_nonzero(finite <= bound)),
@@ -364,8 +383,7 @@ def tune(
     ranges = search_box(controller, searched)
     simulation = simulation or load_simulation({} if duration is None else {"duration": duration})
     run_duration = simulation.duration if duration is None else duration
-    if spread is None:
-        spread = float(load_parameters("sweep")["spread"])
+    spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread
     limits = Limits(settings.rms_torque_limit, settings.torque_variation_limit,
                     simulation.max_torque)  # fmt: skip
     nominal = load_plant("nominal")

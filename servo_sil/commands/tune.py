@@ -21,6 +21,7 @@ from servo_sil.commands.arguments import (
     positive_int,
 )
 from servo_sil.errors import SilError
+from servo_sil.launch import default_root
 from servo_sil.params_file import gains_for, write_params_file
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.metrics import load_claims
@@ -83,9 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="a small run: 100 plants, 3 generations"
     )
     add_params_file_argument(parser)
-    parser.add_argument(
-        "--out", metavar="DIR", default="runs/tune", help="output folder (default: runs/tune)"
-    )
+    parser.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune)")
 
 
 def tune_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -122,6 +121,22 @@ def figure_rows(result: TuneResult) -> list[list[Any]]:
     for key, label in labels.items():
         rows.append([label] + [cell(*c, key) for c in columns])
     return rows
+
+
+def verdict(result: TuneResult) -> str:
+    """Whether the tuned gains meet every constraint on every plant of both draws."""
+    broken = {
+        f"{draw} draw: {', '.join(result.figures['after'][draw]['constraints_broken'])}"
+        for draw in ("tuning", "fresh")
+        if result.figures["after"][draw]["constraints_broken"]
+    }
+    if not broken:
+        return "Constraints: met on every plant of both draws."
+    return (
+        "Constraints: **not met** by the best gains found ("
+        + "; ".join(sorted(broken))
+        + "); widen the search box or the limits, or run more generations."
+    )
 
 
 def report_text(result: TuneResult, params_path: Path) -> str:
@@ -172,6 +187,7 @@ def report_text(result: TuneResult, params_path: Path) -> str:
             figure_rows(result),
         ),
         "",
+        verdict(result),
         f"After: worst max|e1| {format_value(tuning['max_abs_position_error']['max'])} rad on the"
         f" tuning draw, {format_value(fresh['max_abs_position_error']['max'])} rad on the fresh"
         f" draw ({fresh['plants_within_bound']} of {fresh['plants']} plants within"
@@ -240,7 +256,7 @@ def progress_line(entry: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Tune, print the report, write the parameter file, report and plot."""
-    out = Path(args.out)
+    out = Path(args.out) if args.out else default_root("runs") / "tune"
     if out.resolve() == config_dir().resolve() or config_dir().resolve() in out.resolve().parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
     start = gains_for(args.params_file).get(args.controller)

@@ -15,6 +15,8 @@ What is measured and how:
   sub-steps;
 - sweep: :func:`servo_sim.sweep.run_sweep` of every registered controller over N plants x 2 s at
   Ts = 1 ms (the elapsed time of each controller's vectorised run, and the whole call);
+- sweep_large, tune: ``servo-sil sweep --samples 100000`` and ``servo-sil tune --controller dsmc``
+  (1,000 plants) as subprocesses: wall time and peak resident memory (``wait4``);
 - lockstep: real-time factor (simulated s / wall s of the stepping loop) of the graph with
   recording on and off, with every node on rclpy's ``SingleThreadedExecutor``
   (``SERVO_SIL_EXECUTOR=single``) next to the default events executor, and with the graph's
@@ -63,6 +65,8 @@ Say = Callable[[str], None]
 SECTIONS: tuple[str, ...] = (
     "core",
     "sweep",
+    "sweep_large",
+    "tune",
     "round_trip",
     "lockstep",
     "realtime idle",
@@ -77,6 +81,8 @@ SAMPLES_TARGET = 100.0
 ON_TIME_TARGET = 99.0
 SWEEP_TARGET_S = 10.0
 CORE_TARGET_S = 5.0
+TUNE_TARGET_S = 300.0
+LARGE_SWEEP_SAMPLES = 100_000
 
 
 class BenchError(SilError):
@@ -324,6 +330,66 @@ def measure_sweep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         f"run_sweep of {len(controllers)} controllers (draw, runs, metrics)", "s", [total]
     )
     return figures
+
+
+def timed_command(arguments: Sequence[str], log: Path) -> tuple[float, float]:
+    """Wall time (s) and peak resident memory (MB) of ``python -m servo_sil ARGUMENTS``."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    with log.open("w") as out:
+        child = subprocess.Popen([sys.executable, "-m", "servo_sil", *arguments], stdout=out,
+                                 stderr=subprocess.STDOUT)  # fmt: skip
+        _, status, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - start
+    if child.returncode != 0:
+        raise BenchError(f"servo-sil {' '.join(arguments)} failed (status {child.returncode}):"
+                         f" see {log}")  # fmt: skip
+    return wall, usage.ru_maxrss / 1024.0  # Linux: kB
+
+
+def measure_sweep_large(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """``servo-sil sweep`` of the DSMC over 100,000 plants (quick: 5,000): time, peak memory."""
+    n = 5000 if options.quick else LARGE_SWEEP_SAMPLES
+    wall, peak = timed_command(["sweep", "--controller", "dsmc", "--samples", str(n)],
+                               options.work_dir / "sweep_large.log")  # fmt: skip
+    say(f"  sweep dsmc: {n} plants in {wall:.1f} s, peak memory {peak:.0f} MB")
+    label = f"servo-sil sweep --controller dsmc --samples {n} (2 s at 1 ms, chunks of plants)"
+    return {
+        "sweep_large.wall_s": figure(f"{label}: wall time", "s", [wall]),
+        "sweep_large.peak_memory_mb": figure(f"{label}: peak resident memory", "MB", [peak]),
+    }
+
+
+def measure_tune(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """``servo-sil tune --controller dsmc`` on 1,000 plants (quick: ``--quick``), wall time."""
+    out = options.work_dir / "tune"
+    words = [
+        "tune",
+        "--controller",
+        "dsmc",
+        "--out",
+        str(out),
+        *(["--quick"] if options.quick else []),
+    ]
+    wall, peak = timed_command(words, options.work_dir / "tune.log")
+    data = json.loads((out / "tune.json").read_text())
+    n = int(data["settings"]["samples"])
+    worst = data["figures"]["after"]["fresh"]["max_abs_position_error"]["max"]
+    say(f"  tune dsmc: {n} plants, {data['evaluations']} candidates in {wall:.1f} s")
+    label = f"servo-sil tune --controller dsmc, {n} plants, {data['evaluations']} candidates"
+    return {
+        "tune.dsmc_wall_s": figure(
+            f"{label}: wall time (optimiser, judging, report)", "s", [wall],
+            None if options.quick else f"<= {TUNE_TARGET_S:g} (about 5 min)",
+            None if options.quick else (lambda v: v <= TUNE_TARGET_S),
+        ),
+        "tune.dsmc_peak_memory_mb": figure(f"{label}: peak resident memory", "MB", [peak]),
+        "tune.dsmc_worst_fresh_rad": figure(
+            f"tuned dsmc: worst max|e1| after 0.5 s, fresh draw of"
+            f" {int(data['settings']['check_samples'])} plants", "rad", [worst],
+        ),
+    }  # fmt: skip
 
 
 def measure_round_trip(options: BenchOptions, say: Say = print) -> dict[str, Any]:
@@ -992,6 +1058,8 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     steps: list[tuple[str, Callable[[], dict[str, Any]]]] = [
         ("offline core", lambda: measure_core(options, say)),
         ("sweep", lambda: measure_sweep(options, say)),
+        ("sweep, 100,000 plants", lambda: measure_sweep_large(options, say)),
+        ("tune", lambda: measure_tune(options, say)),
         ("rclpy round trip", lambda: measure_round_trip(options, say)),
         ("lockstep", lambda: measure_lockstep(options, say)),
         ("real time, idle", lambda: measure_realtime(options, False, say)),

@@ -13,12 +13,14 @@
     population: 6               # candidates per generation = population x number of gains
     optimiser_seed: 1           # seed of the optimiser: the same seed gives the same result
     # Search box of each law's gains: [low, high]; searched on a log scale where high/low >= 10.
+    # lambda stops at 1/Ts = 1000 1/s: beyond lambda Ts = 1 the sampled surface is no longer the
+    # continuous one (e1 decays by 1 - lambda Ts per sample on it).
     search_box:
       smc:
-        surface_slope: [2.0, 200.0]
+        surface_slope: [2.0, 1000.0]
         gain_margin: [0.01, 100.0]
       asmc:
-        surface_slope: [2.0, 200.0]
+        surface_slope: [2.0, 1000.0]
         band_width: [0.003, 3.0]
         initial_gain: [1.0, 200.0]
         gain_rate: [100.0, 100000.0]
@@ -26,7 +28,7 @@
         filter_time_constant: [0.0001, 0.05]
         sample_aware_band: [0.0, 3.0]
       dsmc:
-        surface_slope: [5.0, 500.0]
+        surface_slope: [5.0, 1000.0]
         switching_gain: [50.0, 3000.0]
         reaching_factor: [0.0, 0.9]
         estimator_gain: [0.2, 1.0]

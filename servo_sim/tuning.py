@@ -121,17 +121,23 @@ def load_tune_settings(overrides: Mapping[str, Any] | None = None) -> TuneSettin
     return build(TuneSettings, values, "config/tune")
 
 
-def search_box(controller: str, gains: Sequence[str] | None = None) -> list[GainRange]:
+def search_box(
+    controller: str,
+    gains: Sequence[str] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+) -> list[GainRange]:
     """The search box of a law from ``config/tune.yaml``, checked against the law's specs.
 
-    ``gains`` restricts it to those names (in that order). A bound that the law's specification
+    ``gains`` restricts it to those names (in that order); ``bounds`` replaces or adds the
+    interval of some gains (``tune --box NAME=LOW:HIGH``). A bound that the law's specification
     refuses, an inverted interval or a name that is not a gain of the law is a
     :class:`ParameterError`.
     """
     kind = controller_kind(controller)
     boxes = load_parameters("tune").get("search_box") or {}
-    box = boxes.get(controller)
-    if not isinstance(box, dict) or not box:
+    box = dict(boxes.get(controller) or {})
+    box |= {name: list(interval) for name, interval in (bounds or {}).items()}
+    if not box:
         raise ParameterError(f"config/tune.yaml: no search_box for {controller}")
     specs = {s.name: s for s in specs_of(kind.parameter_class)}
     names = list(box) if gains is None else list(gains)
@@ -142,7 +148,8 @@ def search_box(controller: str, gains: Sequence[str] | None = None) -> list[Gain
                 f"{name} is not in the search box of {controller}; choose from {', '.join(box)}"
             )
         if name not in specs:
-            raise ParameterError(f"config/tune.yaml: {name} is not a parameter of {controller}")
+            known = ", ".join(specs)
+            raise ParameterError(f"{name} is not a parameter of {controller}; choose from {known}")
         bounds = box[name]
         if not (isinstance(bounds, list) and len(bounds) == 2):
             raise ParameterError(f"config/tune.yaml: {controller}.{name} must be [low, high]")
@@ -344,6 +351,7 @@ def tune(
     overrides: Mapping[str, Any] | None = None,
     gains: Mapping[str, float] | None = None,
     searched: Sequence[str] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
     duration: float | None = None,
     spread: float | None = None,
     simulation: SimulationSettings | None = None,
@@ -365,6 +373,8 @@ def tune(
         the search and the "before" of the report.
     searched : sequence of str, optional
         The gains searched (default: the whole search box of the law).
+    bounds : mapping, optional
+        Search intervals that replace or add to the law's box in ``config/tune.yaml``.
     duration, spread : float, optional
         Simulated time per plant (config/simulation.yaml) and box half width (config/sweep.yaml).
     progress : callable, optional
@@ -380,7 +390,7 @@ def tune(
     kind = controller_kind(controller)
     start_values = controller_parameter_values(controller, gains)
     base = build(kind.parameter_class, start_values, f"{controller} parameters")
-    ranges = search_box(controller, searched)
+    ranges = search_box(controller, searched, bounds)
     simulation = simulation or load_simulation({} if duration is None else {"duration": duration})
     run_duration = simulation.duration if duration is None else duration
     spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread

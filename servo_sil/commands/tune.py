@@ -78,6 +78,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="search only this gain (repeat; default: the law's whole box in config/tune.yaml)",
     )
+    parser.add_argument(
+        "--box",
+        action="append",
+        default=[],
+        metavar="NAME=LOW:HIGH",
+        help="search interval of a gain, replacing config/tune.yaml's (repeat)",
+    )
     parser.add_argument("--duration", type=positive_float, help="simulated time per plant, s")
     parser.add_argument("--spread", type=positive_float, help="box half width (config: 0.25)")
     parser.add_argument(
@@ -95,6 +102,23 @@ def tune_overrides(args: argparse.Namespace) -> dict[str, Any]:
         if value is not None:
             values[setting] = value
     return values
+
+
+def parse_box(items: list[str]) -> dict[str, tuple[float, float]]:
+    """``NAME=LOW:HIGH`` items as intervals; a malformed one is a clear error."""
+    bounds = {}
+    for item in items:
+        name, _, interval = item.partition("=")
+        low, sep, high = interval.partition(":")
+        try:
+            if not (name and sep):
+                raise ValueError
+            bounds[name] = (float(low), float(high))
+        except ValueError:
+            raise SilError(
+                f"--box {item!r}: expected NAME=LOW:HIGH, e.g. surface_slope=5:500"
+            ) from None
+    return bounds
 
 
 def figure_rows(result: TuneResult) -> list[list[Any]]:
@@ -267,6 +291,7 @@ def run(args: argparse.Namespace) -> int:
             overrides=tune_overrides(args),
             gains=start,
             searched=args.gain,
+            bounds=parse_box(args.box),
             duration=args.duration,
             spread=args.spread,
             progress=progress_line,

@@ -16,14 +16,17 @@ def test_tune_writes_a_params_file_report_json_and_plot(tmp_path: Path, capsys) 
     out = tmp_path / "tune"
     status = main(["tune", "--controller", "dsmc", "--quick", "--samples", "8", "--check-samples",
                    "6", "--check-seed", "11", "--duration", "0.7", "--max-torque-variation",
-                   "5000", "--out", str(out)])  # fmt: skip
+                   "5000", "--box", "surface_slope=20:200", "--gain", "surface_slope", "--gain",
+                   "switching_gain", "--out", str(out)])  # fmt: skip
     assert status == 0
     captured = capsys.readouterr()
-    assert "generation 3/3" in captured.err
+    assert "generation 1/3" in captured.err
     data = json.loads((out / "tune.json").read_text())
     assert read_params_file(out / "dsmc_tuned.yaml") == {"dsmc": data["after"]}
     assert data["constraints"]["torque_variation_max"] == 5000.0
     assert data["settings"]["check_seed"] == 11.0
+    assert data["search_box"]["surface_slope"] == {"low": 20.0, "high": 200.0, "scale": "log"}
+    assert list(data["after"]) == ["surface_slope", "switching_gain"]
     for label in ("before", "after"):
         assert data["figures"][label]["tuning"]["plants"] == 8
         assert data["figures"][label]["fresh"]["plants"] == 6
@@ -43,6 +46,9 @@ def test_tune_writes_a_params_file_report_json_and_plot(tmp_path: Path, capsys) 
         (["--objective", "mean"], "--objective"),
         (["--population", "1"], "population"),
         (["--gain", "nominal_inertia"], "not in the search box"),
+        (["--box", "surface_slope=9"], "NAME=LOW:HIGH"),
+        (["--box", "surface_slope=50:5"], "must be below"),
+        (["--box", "inertia=1:2"], "not a parameter of dsmc"),
         (["--spread", "5"], "spread"),
         (["--out", "CONFIG"], "never go into config"),
     ],

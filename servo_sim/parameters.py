@@ -153,6 +153,15 @@ def replaced(params: T, changes: Mapping[str, Any], source: str = "parameters") 
     return build(type(params), {**dataclasses.asdict(params), **changes}, source)
 
 
+def whole_number_problem(instance: Any, names: tuple[str, ...]) -> str | None:
+    """Why one of the fields ``names`` of ``instance`` is not a whole number (counts, seeds)."""
+    for name in names:
+        value = getattr(instance, name)
+        if value != round(value):
+            return f"{name} must be a whole number, got {value:g}"
+    return None
+
+
 def config_dir() -> Path:
     """Folder of the parameter files.
 

@@ -29,6 +29,7 @@ from servo_sim.parameters import (
     load_plant,
     load_simulation,
     spec,
+    whole_number_problem,
 )
 from servo_sim.plant import ServoState, advance
 from servo_sim.reference import reference
@@ -66,11 +67,7 @@ class SweepSettings:
 
     def consistency_problem(self) -> str | None:
         """Why the settings cannot be used (a fractional count or seed), or ``None``."""
-        for name in ("samples", "seed", "chunk"):
-            value = getattr(self, name)
-            if value != round(value):
-                return f"{name} must be a whole number, got {value:g}"
-        return None
+        return whole_number_problem(self, ("samples", "seed", "chunk"))
 
 
 def load_sweep_settings(overrides: Mapping[str, Any] | None = None) -> SweepSettings:

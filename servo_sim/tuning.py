@@ -42,6 +42,7 @@ from servo_sim.parameters import (
     load_simulation,
     spec,
     specs_of,
+    whole_number_problem,
 )
 from servo_sim.sweep import (
     draw_plants,
@@ -83,12 +84,8 @@ class TuneSettings:
 
     def consistency_problem(self) -> str | None:
         """Why the settings cannot be used (a fractional count or seed), or ``None``."""
-        for name in ("samples", "seed", "check_samples", "check_seed", "iterations",
-                     "population", "optimiser_seed"):  # fmt: skip
-            value = getattr(self, name)
-            if value != round(value):
-                return f"{name} must be a whole number, got {value:g}"
-        return None
+        counts = ("samples", "seed", "check_samples", "check_seed", "iterations", "population")
+        return whole_number_problem(self, (*counts, "optimiser_seed"))
 
 
 @dataclass(frozen=True)

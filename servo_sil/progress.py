@@ -12,8 +12,12 @@ from servo_sim.tables import format_value, markdown_table
 __all__ = ["format_value", "markdown_table", "progress_printer"]
 
 
-def progress_printer(label: str, stream: Any = sys.stderr) -> Callable[[float], None]:
-    """A callback that prints ``label: NN %`` with elapsed time as the fraction grows."""
+def progress_printer(label: str, stream: Any = None) -> Callable[[float], None]:
+    """A callback that prints ``label: NN %`` with elapsed time as the fraction grows.
+
+    ``stream`` defaults to the ``sys.stderr`` of the time of the call (not of the import).
+    """
+    stream = sys.stderr if stream is None else stream
     start = time.perf_counter()
 
     def report(fraction: float) -> None:

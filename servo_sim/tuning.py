@@ -6,14 +6,17 @@ The search (``docs/discrete-time-control.md``, section 4):
   ``p95``, ``p50``) of max|e1| for t >= 0.5 s, the paper's accuracy figure.
 - **Constraints, on every plant**: rms torque <= ``rms_torque_limit``, torque variation <=
   ``torque_variation_limit`` (chattering), the command never reaches the actuator limit (no clamp),
-  no diverged plant. A candidate that breaks one scores ``10 + the relative violations``, above any
-  candidate that keeps them all (those score ``log10`` of the objective), so the search goes first
-  to the feasible set, then down in it.
+  no diverged plant. The search applies them ``margin`` tighter (5 %), so that plants it never saw
+  keep them too; the report judges the full limits. A candidate that breaks one scores ``10 + the
+  relative violations``, above any candidate that keeps them all (those score ``log10`` of the
+  objective), so the search goes first to the feasible set, then down in it.
 - **Search box**: ``config/tune.yaml`` per law, log scale where it spans a decade or more.
 - **Optimiser**: SciPy's differential evolution (``best1bin``, Latin hypercube start, the current
   gains as one member of the first generation, no gradient polish), seeded: a seed gives the same
-  gains. Each generation is one vectorised evaluation: every candidate x every plant as one array
-  of ``candidates x plants`` closed loops, run in chunks by :func:`servo_sim.sweep.sweep_figures`.
+  gains. It stops after ``iterations`` generations, or when the scores of a generation spread
+  less than ``tolerance`` (log10 rad: 0.002 is 0.5 % in max|e1|). Each generation is one
+  vectorised evaluation: every candidate x every plant as one array of ``candidates x plants``
+  closed loops, run in chunks by :func:`servo_sim.sweep.sweep_figures`.
 - **Judgement**: before and after on the tuning draw and on a fresh draw of another seed.
 
 Every gain goes through the law's own parameter class (``servo_control.registry``), so a candidate
@@ -81,6 +84,18 @@ class TuneSettings:
         metadata=spec("candidates per generation per gain searched", "1", minimum=2.0)
     )
     optimiser_seed: float = field(metadata=spec("seed of the optimiser", "1", minimum=0.0))
+    margin: float = field(
+        metadata=spec(
+            "the search keeps every limit x (1 - margin), so that plants it never saw keep the"
+            " limits too", "1", minimum=0.0, maximum=0.5,
+        )
+    )  # fmt: skip
+    tolerance: float = field(
+        metadata=spec(
+            "stop when the scores (log10 rad) of a generation spread less than this", "1",
+            positive=True,
+        )
+    )  # fmt: skip
 
     def consistency_problem(self) -> str | None:
         """Why the settings cannot be used (a fractional count or seed), or ``None``."""
@@ -321,6 +336,7 @@ class TuneResult:
                 "torque_variation_max": self.limits.torque_variation,
                 "no_clamp_below": self.limits.max_torque,
                 "no_diverged_plant": True,
+                "searched_with_margin": self.settings.margin,
             },
             "search_box": {
                 r.name: {"low": r.low, "high": r.high, "scale": "log" if r.log else "linear"}
@@ -393,6 +409,9 @@ def tune(
     spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread
     limits = Limits(settings.rms_torque_limit, settings.torque_variation_limit,
                     simulation.max_torque)  # fmt: skip
+    keep = 1.0 - settings.margin
+    searched_limits = Limits(limits.rms_torque * keep, limits.torque_variation * keep,
+                             limits.max_torque * keep)  # fmt: skip
     nominal = load_plant("nominal")
     draws = {
         "tuning": draw_plants(nominal, int(settings.samples), spread, int(settings.seed)),
@@ -400,8 +419,8 @@ def tune(
             nominal, int(settings.check_samples), spread, int(settings.check_seed)
         ),
     }
-    evaluator = Evaluator(controller, ranges, base, draws["tuning"], simulation, objective, limits,
-                          run_duration, chunk)  # fmt: skip
+    evaluator = Evaluator(controller, ranges, base, draws["tuning"], simulation, objective,
+                          searched_limits, run_duration, chunk)  # fmt: skip
     before = {r.name: float(getattr(base, r.name)) for r in ranges}
     x0 = [min(max(r.to_unit(before[r.name]), r.bounds[0]), r.bounds[1]) for r in ranges]
     begin = time.perf_counter()
@@ -432,6 +451,8 @@ def tune(
         popsize=int(settings.population),
         rng=int(settings.optimiser_seed),
         polish=False,
+        tol=0.0,
+        atol=settings.tolerance,
         init="latinhypercube",
         x0=x0,
         updating="deferred",

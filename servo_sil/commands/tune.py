@@ -178,7 +178,7 @@ def report_text(result: TuneResult, params_path: Path) -> str:
         " t >= 0.5 s.",
         f"- Constraints on every plant: rms torque <= {lim.rms_torque:g} N m, torque variation"
         f" <= {lim.torque_variation:g} N m/s, |u| below the {lim.max_torque:g} N m clamp, no"
-        " divergence.",
+        f" divergence (searched {100 * s.margin:g} % tighter, judged at the limits).",
         f"- Tuning draw: {int(s.samples)} plants, seed {int(s.seed)}; fresh draw:"
         f" {int(s.check_samples)} plants, seed {int(s.check_seed)} (never seen by the optimiser).",
         f"- Optimiser: SciPy differential evolution, {int(s.iterations)} generations of"

@@ -13,7 +13,8 @@
     population: 6               # candidates per generation = population x number of gains
     optimiser_seed: 1           # seed of the optimiser: the same seed gives the same result
     margin: 0.05                # the search keeps every limit 5 % tighter, for plants it never saw
-    tolerance: 0.002            # stop when a generation's scores (log10 rad) spread less: 0.5 %
+    tolerance: 0.002            # a smaller gain of the best score (log10 rad, 0.5 %) is no improvement
+    patience: 6                 # stop after this many generations without improvement
     # Search box of each law's gains: [low, high]; searched on a log scale where high/low >= 10.
     # lambda stops at 1/Ts = 1000 1/s: beyond lambda Ts = 1 the sampled surface is no longer the
     # continuous one (e1 decays by 1 - lambda Ts per sample on it).

@@ -13,10 +13,10 @@ The search (``docs/discrete-time-control.md``, section 4):
 - **Search box**: ``config/tune.yaml`` per law, log scale where it spans a decade or more.
 - **Optimiser**: SciPy's differential evolution (``best1bin``, Latin hypercube start, the current
   gains as one member of the first generation, no gradient polish), seeded: a seed gives the same
-  gains. It stops after ``iterations`` generations, or when the scores of a generation spread
-  less than ``tolerance`` (log10 rad: 0.002 is 0.5 % in max|e1|). Each generation is one
-  vectorised evaluation: every candidate x every plant as one array of ``candidates x plants``
-  closed loops, run in chunks by :func:`servo_sim.sweep.sweep_figures`.
+  gains. It stops after ``iterations`` generations, or after ``patience`` generations in which
+  the best score improved by less than ``tolerance`` (log10 rad: 0.002 is 0.5 % in max|e1|).
+  Each generation is one vectorised evaluation: every candidate x every plant as one array of
+  ``candidates x plants`` closed loops, run in chunks by :func:`servo_sim.sweep.sweep_figures`.
 - **Judgement**: before and after on the tuning draw and on a fresh draw of another seed.
 
 Every gain goes through the law's own parameter class (``servo_control.registry``), so a candidate
@@ -92,15 +92,18 @@ class TuneSettings:
     )  # fmt: skip
     tolerance: float = field(
         metadata=spec(
-            "stop when the scores (log10 rad) of a generation spread less than this", "1",
+            "an improvement of the best score (log10 rad) smaller than this is none", "1",
             positive=True,
         )
     )  # fmt: skip
+    patience: float = field(
+        metadata=spec("stop after this many generations without improvement", "1", minimum=1.0)
+    )
 
     def consistency_problem(self) -> str | None:
         """Why the settings cannot be used (a fractional count or seed), or ``None``."""
         counts = ("samples", "seed", "check_samples", "check_seed", "iterations", "population")
-        return whole_number_problem(self, (*counts, "optimiser_seed"))
+        return whole_number_problem(self, (*counts, "optimiser_seed", "patience"))
 
 
 @dataclass(frozen=True)
@@ -323,7 +326,7 @@ class TuneResult:
     history: list[dict[str, Any]]
     evaluations: int
     elapsed: float
-    converged: bool
+    stalled: bool
     message: str
 
     def to_json(self) -> dict[str, Any]:
@@ -353,7 +356,7 @@ class TuneResult:
             "history": self.history,
             "evaluations": self.evaluations,
             "elapsed_s": self.elapsed,
-            "converged": self.converged,
+            "stopped_without_improvement": self.stalled,
             "message": self.message,
         }
 
@@ -425,11 +428,14 @@ def tune(
     x0 = [min(max(r.to_unit(before[r.name]), r.bounds[0]), r.bounds[1]) for r in ranges]
     begin = time.perf_counter()
     generation = 0
+    record = (math.inf, 0)  # best score that counted as an improvement, and its generation
 
-    def callback(intermediate_result: Any) -> None:  # SciPy passes it by this name
+    def callback(intermediate_result: Any) -> bool:  # SciPy passes it by this name
         intermediate = intermediate_result
-        nonlocal generation
+        nonlocal generation, record
         generation += 1
+        if intermediate.fun < record[0] - settings.tolerance:
+            record = (float(intermediate.fun), generation)
         best = evaluator.gains_of(np.asarray(intermediate.x)[:, None])
         entry = {
             "generation": generation,
@@ -443,6 +449,7 @@ def tune(
         evaluator.history.append(entry)
         if progress is not None:
             progress(entry | {"iterations": int(settings.iterations)})
+        return generation - record[1] >= settings.patience  # True stops the search
 
     found = differential_evolution(
         evaluator,
@@ -452,7 +459,7 @@ def tune(
         rng=int(settings.optimiser_seed),
         polish=False,
         tol=0.0,
-        atol=settings.tolerance,
+        atol=0.0,
         init="latinhypercube",
         x0=x0,
         updating="deferred",
@@ -468,8 +475,15 @@ def tune(
             result = judge.figures({k: np.array([v]) for k, v in values.items()})
             figures[label][draw] = draw_figures(result, limits)
             per_plant[label][draw] = result
+    stalled = generation < int(settings.iterations)
+    message = (
+        f"stopped after {generation} generations: no improvement over the last"
+        f" {int(settings.patience)}"
+        if stalled
+        else f"{generation} generations, the maximum"
+    )
     return TuneResult(
         controller, objective, limits, ranges, settings, simulation, run_duration, spread,
         before, after, figures, per_plant, evaluator.history, evaluator.evaluations,
-        time.perf_counter() - begin, bool(found.success), str(found.message),
+        time.perf_counter() - begin, stalled, message,
     )  # fmt: skip

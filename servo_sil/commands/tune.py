@@ -182,9 +182,9 @@ def report_text(result: TuneResult, params_path: Path) -> str:
         f"- Tuning draw: {int(s.samples)} plants, seed {int(s.seed)}; fresh draw:"
         f" {int(s.check_samples)} plants, seed {int(s.check_seed)} (never seen by the optimiser).",
         f"- Optimiser: SciPy differential evolution, {int(s.iterations)} generations of"
-        f" {int(s.population)} x {len(result.ranges)} candidates, seed {int(s.optimiser_seed)};"
-        f" {result.evaluations} candidates x {int(s.samples)} plants in {result.elapsed:.1f} s"
-        f" ({result.message})",
+        f" {int(s.population)} x {len(result.ranges)} candidates at most, seed"
+        f" {int(s.optimiser_seed)}; {result.message}; {result.evaluations} candidates x"
+        f" {int(s.samples)} plants in {result.elapsed:.1f} s.",
         "",
         markdown_table(
             ("gain", "search box", "scale", "before", "after"),

@@ -159,3 +159,10 @@ def test_tuning_is_seeded_improves_on_the_start_and_never_touches_config() -> No
 def test_unknown_objective_is_refused() -> None:
     with pytest.raises(ParameterError, match="objective"):
         tune("dsmc", objective="mean", overrides=SMALL, duration=0.1)
+
+
+def test_search_stops_after_patience_generations_without_improvement() -> None:
+    result = tune("dsmc", overrides=SMALL | {"iterations": 50, "patience": 2, "tolerance": 5.0},
+                  duration=0.6)  # fmt: skip
+    assert [h["generation"] for h in result.history] == [1, 2, 3]
+    assert result.stalled and "no improvement over the last 2" in result.message

@@ -43,6 +43,7 @@ from servo_sim.parameters import (
     load_parameters,
     load_plant,
     load_simulation,
+    replaced,
     spec,
     specs_of,
     whole_number_problem,
@@ -284,8 +285,7 @@ class Evaluator:
         kind = controller_kind(self.controller)
         count = len(next(iter(gains.values())))
         for c in range(count):  # every candidate passes the law's own specification
-            values = dataclasses.asdict(self.base) | {k: float(v[c]) for k, v in gains.items()}
-            build(kind.parameter_class, values, f"{self.controller} candidate")
+            replaced(self.base, {k: float(v[c]) for k, v in gains.items()}, "candidate")
         n = plant_count(self.plants)
         plants = plant_take(self.plants, np.tile(np.arange(n), count))
         per_element = {k: np.repeat(v, n) for k, v in gains.items()}

@@ -281,7 +281,11 @@ def progress_line(entry: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     """Tune, print the report, write the parameter file, report and plot."""
     out = Path(args.out) if args.out else default_root("runs") / "tune"
-    if out.resolve() == config_dir().resolve() or config_dir().resolve() in out.resolve().parents:
+    try:
+        where, config = out.resolve(), config_dir().resolve()
+    except (OSError, ValueError) as error:
+        raise SilError(f"--out {args.out!r}: not a usable folder ({error})") from None
+    if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
     start = gains_for(args.params_file).get(args.controller)
     try:

@@ -1,8 +1,9 @@
 """Random options at every command: a clear error or a run, never a traceback (property-based).
 
-The work a valid command line would start (a graph, a sweep, a benchmark, a replay) is replaced by
-raising :class:`WouldRun` (a BaseException the CLI does not catch), so what is exercised is
-everything before it: parsing, validation, the memory and disk checks, the run's set-up.
+The work a valid command line would start (a graph, a sweep, a tuning run, a benchmark, a replay) is
+replaced by raising :class:`WouldRun` (a BaseException the CLI does not catch), so what is
+exercised is everything before it: parsing, validation, the memory and disk checks, the run's
+set-up.
 Commands that only talk to a live graph (topic, param) are parsed, not run.
 """
 
@@ -36,10 +37,11 @@ def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[No
     import servo_sil.commands.run as run
     import servo_sil.commands.simulate as simulate
     import servo_sil.commands.sweep as sweep
+    import servo_sil.commands.tune as tune
     import servo_sim.paper as paper
 
     for module, name in ((run, "launch"), (demo, "launch"), (simulate, "simulate"),
-                         (sweep, "run_sweep"), (paper, "paper_comparison"),
+                         (sweep, "run_sweep"), (tune, "tune"), (paper, "paper_comparison"),
                          (bench, "run_benchmark"), (player, "play_bag")):  # fmt: skip
         monkeypatch.setattr(module, name, would_run)
     monkeypatch.setenv("SERVO_SIL_RUNS_ROOT", str(tmp_path / "runs"))

@@ -212,7 +212,7 @@ def test_sweep_progress_reaches_one_and_grows(capsys) -> None:
         (["--samples", "0"], "--samples"),
         (["--samples", "1e3"], "--samples"),
         (["--spread", "2"], "spread"),
-        (["--late-fraction", "1.5"], "late_fraction"),
+        (["--late-fraction", "1.5"], "--late-fraction"),
         (["--samples", "1000000000000"], "memory"),
     ],
 )

@@ -17,15 +17,19 @@ What is measured and how:
   Ts = 1 ms (the elapsed time of each controller's vectorised run, and the whole call);
 - sweep_large, tune: ``servo-sil sweep --samples 100000`` and ``servo-sil tune --controller dsmc``
   (1,000 plants) as subprocesses: wall time and peak resident memory (``wait4``);
-- lockstep: real-time factor (simulated s / wall s of the stepping loop) of the graph with
-  recording on and off, with every node on rclpy's ``SingleThreadedExecutor``
-  (``SERVO_SIL_EXECUTOR=single``) next to the default events executor, and with the graph's
-  per-step traffic of the paper-literal stream (:data:`DENSE_OVERRIDES`: /clock every step and a
-  one-point reference per sample, instead of config/graph.yaml); repetitions interleaved;
-- real time: samples published (the simulator's count) and in the bag (distinct stamps) vs
-  ``duration / Ts``, publish lateness against the absolute schedule, share of commands applied
-  before the next tick, command latency; idle and with every core loaded by CPU-bound processes
-  started and stopped here;
+- floors: the bare round trip of one JointState out and back (:mod:`servo_sil.pingpong`, a
+  WaitSet and take as in the graph), between two processes and between two nodes of one process,
+  as message objects and as raw CDR bytes; each layout's figures are printed beside the floor of
+  its own transport (``LAYOUT_FLOOR``), with the ratio graph step / bare round trip;
+- lockstep, per layout (``--layout``): real-time factor, wall and CPU time per step, recording on
+  and the composed layout with the recorder in its process (repeated), recording off (once);
+  interleaved;
+- real time, per layout, idle and with every core loaded by CPU-bound processes started and
+  stopped here: every law on both parameter sets idle, on the nominal set loaded
+  (``--quality-repeat`` runs each): samples published and in the bag vs ``duration / Ts``,
+  publish lateness, commands applied before the next tick (in every run), command latency, and
+  the control quality: max |e1| after 0.5 s against the lockstep figure of the same law and case
+  (the offline run, equal to lockstep bit for bit);
 - recorder: bag messages / wall s of the lockstep runs; messages lost = published (counted by
   every node) - recorded, per topic, over every recorded run;
 - replay: the player's publish time minus the bag schedule, and the same stream as received by a
@@ -55,9 +59,11 @@ from typing import Any
 import numpy as np
 
 from servo_sil.errors import SilError
+from servo_sil.interfaces import COMPOSED_PROCESS, SIMULATOR_NODE
 from servo_sil.launch import published_counts
 from servo_sil.progress import format_value, markdown_table
 from servo_sil.stats import summarize
+from servo_sim.run_statistics import RunStatistics
 
 Say = Callable[[str], None]
 
@@ -71,14 +77,28 @@ SECTIONS: tuple[str, ...] = (
     "lockstep",
     "realtime idle",
     "realtime loaded",
+    "quality idle",
+    "quality loaded",
     "recorder",
     "replay",
     "startup",
 )
 
-LOCKSTEP_TARGET = 5.0
+LAYOUTS: tuple[str, ...] = ("separate", "composed")
+#: Lockstep real-time factor with recording, per layout.
+LOCKSTEP_TARGET: dict[str, float] = {"separate": 4.0, "composed": 10.0}
 SAMPLES_TARGET = 100.0
-ON_TIME_TARGET = 99.0
+#: Commands applied before the next tick, %, per layout.
+ON_TIME_TARGET: dict[str, float] = {"separate": 99.0, "composed": 99.9}
+#: Real-time max |e1| after 0.5 s over the lockstep figure, per law (and DSMC's absolute bound).
+QUALITY_RATIO: dict[str, float] = {"dsmc": 2.0, "smc": 1.5, "asmc": 1.5}
+DSMC_BOUND_RAD = 5e-4
+#: The floors: (processes, payload) of the bare round trip (servo_sil.pingpong).
+ROUND_TRIPS: tuple[tuple[str, str], ...] = (
+    ("two", "msg"), ("two", "raw"), ("one", "msg"), ("one", "raw")
+)  # fmt: skip
+#: The floor of each layout's step: its transport, raw bytes.
+LAYOUT_FLOOR: dict[str, str] = {"separate": "two_raw", "composed": "one_raw"}
 SWEEP_TARGET_S = 10.0
 CORE_TARGET_S = 5.0
 TUNE_TARGET_S = 300.0
@@ -112,6 +132,8 @@ class BenchOptions:
     work_dir: Path = field(default_factory=lambda: Path("bench"))
     controller: str = "asmc"
     overrides: dict[str, Any] = field(default_factory=dict)
+    layouts: tuple[str, ...] = LAYOUTS
+    quality_repeat: int = 1
 
     @property
     def repetitions(self) -> int:
@@ -135,11 +157,30 @@ class BenchOptions:
 
     @property
     def lockstep_duration(self) -> float:
+        return 0.5 if self.quick else 10.0
+
+    @property
+    def live_lockstep_duration(self) -> float:
+        """Lockstep runs of the live-view suite (:mod:`servo_sil.live.bench`)."""
         return 0.5 if self.quick else 2.0
 
     @property
     def realtime_duration(self) -> float:
-        return 2.0 if self.quick else 10.0
+        return 1.0 if self.quick else 10.0
+
+    @property
+    def round_trip_count(self) -> int:
+        return 300 if self.quick else 3000
+
+    def quality_matrix(self, loaded: bool) -> list[tuple[str, str]]:
+        """(law, case) of the real-time runs: every law on both parameter sets idle, every law
+        on the nominal set loaded; DSMC nominal only with ``quick``."""
+        from servo_control.registry import CONTROLLERS
+
+        if self.quick:
+            return [("dsmc", "nominal")]
+        cases = ("nominal",) if loaded else ("nominal", "perturbed")
+        return [(law, case) for law in CONTROLLERS for case in cases]
 
     @property
     def startup_duration(self) -> float:
@@ -151,9 +192,10 @@ class BenchOptions:
             "repetitions": self.repetitions,
             "controller": self.controller,
             "overrides": dict(self.overrides),
-            "dense_overrides": dict(DENSE_OVERRIDES),
             "core": {"duration_s": self.core_duration, "step_s": self.core_step},
             "sweep": {"plants": self.sweep_samples, "duration_s": self.sweep_duration},
+            "layouts": list(self.layouts),
+            "quality_repeat": self.quality_repeat,
             "lockstep_duration_s": self.lockstep_duration,
             "realtime_duration_s": self.realtime_duration,
             "startup_duration_s": self.startup_duration,
@@ -168,6 +210,7 @@ def figure(
     values: Sequence[float | int | None],
     target: str | None = None,
     meets: Callable[[float], bool] | None = None,
+    judge: str = "value",
 ) -> dict[str, Any]:
     """One figure of the report from its measured values (median of repeated ones).
 
@@ -181,6 +224,9 @@ def figure(
         The project's target, as text (e.g. ``">= 5"``).
     meets : callable, optional
         ``meets(value) -> bool`` checks the target.
+    judge : str
+        What ``meets`` is applied to: the ``value`` (median), or the worst run, ``min`` or
+        ``max`` of the values (targets that must hold in every run).
     """
     data = [v for v in values if v is not None]
     value: float | int | None = None
@@ -197,9 +243,11 @@ def figure(
         "min": low,
         "median": value if len(data) > 1 else None,
         "max": high,
-        "target": target,
-        "meets": None if meets is None or value is None else bool(meets(value)),
-    }
+        "target": target if judge == "value" or target is None else f"{target} in every run",
+        "meets": None if meets is None or value is None else bool(meets(
+            value if judge == "value" else (min(data) if judge == "min" else max(data))
+        )),
+    }  # fmt: skip
 
 
 def _ms(summary: Mapping[str, Any] | None, key: str) -> float | None:
@@ -392,34 +440,49 @@ def measure_tune(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def measure_round_trip(options: BenchOptions, say: Say = print) -> dict[str, Any]:
-    """The bare rclpy round trip (two processes, graph QoS and executor): the floor of a step."""
-    from servo_sil.processes import ProcessGroup, node_command, ros_environment
+def round_trip_times(options: BenchOptions, processes: str, payload: str) -> list[float]:
+    """Round-trip times (s) of one variant of :mod:`servo_sil.pingpong`."""
+    from servo_sil.processes import ProcessGroup, fresh_domain_id, node_command, ros_environment
 
-    count = 500 if options.quick else 3000
-    env = ros_environment(log_dir=options.work_dir / "pingpong" / "ros_log")
-    with ProcessGroup(env, log_dir=options.work_dir / "pingpong") as group:
-        group.start("bench_echo", [*node_command("servo_sil.pingpong", ()), "echo"])
-        done = subprocess.run(
-            [sys.executable, "-m", "servo_sil.pingpong", "ping", "--count", str(count)],
-            env=env, capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+    raw = ["--raw"] if payload == "raw" else []
+    count = ["--count", str(options.round_trip_count)]
+    folder = options.work_dir / "pingpong" / f"{processes}_{payload}"
+    env = ros_environment(fresh_domain_id(), folder / "ros_log")
+    ping = [sys.executable, "-m", "servo_sil.pingpong"]
+    with ProcessGroup(env, log_dir=folder) as group:
+        if processes == "two":
+            group.start("bench_echo", [*node_command("servo_sil.pingpong"), "echo", *raw])
+            command = [*ping, "ping", *raw, *count]
+        else:
+            command = [*ping, "one", *raw, *count]
+        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120)
     if done.returncode != 0:
         raise BenchError(f"round-trip measurement failed: {done.stderr.strip()[-400:]}")
-    times = json.loads(done.stdout)
-    stats = summarize(times) or {}
-    say(f"  round trip: p50 {1e6 * stats['p50']:.0f} us, p99 {1e6 * stats['p99']:.0f} us")
-    return {
-        "round_trip.p50_us": figure(
-            "rclpy round trip (JointState out and back), p50", "us", [1e6 * stats["p50"]]
-        ),
-        "round_trip.p99_us": figure("rclpy round trip, p99", "us", [1e6 * stats["p99"]]),
-        "round_trip.rtf_ceiling": figure(
-            "lockstep ceiling: 1 ms / round-trip p50 (nothing else in the step)",
+    return list(json.loads(done.stdout))
+
+
+def measure_round_trip(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """The floors: one JointState out and back with a WaitSet and take, no executor, between
+    two processes and between two nodes of one process, as message objects and as raw bytes."""
+    figures: dict[str, Any] = {}
+    for processes, payload in ROUND_TRIPS:
+        stats = summarize(round_trip_times(options, processes, payload)) or {}
+        what = (
+            f"round trip, {'two processes' if processes == 'two' else 'one process, two nodes'},"
+            f" {'raw CDR bytes' if payload == 'raw' else 'message objects'}"
+        )
+        key = f"round_trip.{processes}_{payload}"
+        say(f"  {what}: p50 {1e6 * stats['p50']:.0f} us, p99 {1e6 * stats['p99']:.0f} us")
+        figures[f"{key}.p50_us"] = figure(f"{what}: p50", "us", [1e6 * stats["p50"]])
+        figures[f"{key}.p99_us"] = figure(f"{what}: p99", "us", [1e6 * stats["p99"]])
+    for layout, floor in LAYOUT_FLOOR.items():
+        p50 = figures[f"round_trip.{floor}.p50_us"]["value"]
+        figures[f"round_trip.{layout}_rtf_ceiling"] = figure(
+            f"{layout}: lockstep ceiling, 1 ms / round-trip p50 ({floor.replace('_', ', ')})",
             "x",
-            [1e-3 / stats["p50"]],
-        ),
-    }
+            [1e3 / p50],
+        )
+    return figures
 
 
 # -- graph runs -----------------------------------------------------------------------------
@@ -491,9 +554,12 @@ def graph_run(
     clock_mode: str,
     duration: float,
     record: bool,
-    executor: str = "events",
+    layout: str = "composed",
     say: Say = print,
     overrides: Mapping[str, Any] | None = None,
+    controller: str | None = None,
+    case: str = "nominal",
+    recorder_joins: bool | None = None,
     live: Any = None,
 ) -> dict[str, Any]:
     """One SIL run through :func:`servo_sil.launch.launch`; its statistics and bag accounting.
@@ -503,15 +569,16 @@ def graph_run(
     Raises :class:`BenchError` naming the run and its log folder when the run fails.
     """
     from servo_sil.launch import GraphRun, launch
-    from servo_sil.ros.node_support import EXECUTOR_ENV
 
     run = GraphRun(
-        controller=options.controller,
-        case="nominal",
+        controller=controller or options.controller,
+        case=case,
         duration=duration,
         clock_mode=clock_mode,
         record=record,
         name=name,
+        layout=layout,
+        recorder_joins=recorder_joins,
         runs_root=options.work_dir / "runs",
         bags_root=options.work_dir / "bags",
         overrides={**options.overrides, **(overrides or {})},
@@ -522,8 +589,7 @@ def graph_run(
         if not line.lstrip().startswith("progress"):
             say("    " + line)
 
-    with environ({EXECUTOR_ENV: executor}):
-        outcome = launch(run, say=quiet)
+    outcome = launch(run, say=quiet)
     if outcome.status != 0 or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}, no statistics"
         raise BenchError(f"graph run {name} failed: {details} (logs: {outcome.run_dir / 'logs'})")
@@ -532,7 +598,10 @@ def graph_run(
         "clock_mode": clock_mode,
         "duration_s": duration,
         "record": record,
-        "executor": executor,
+        "layout": layout,
+        "recorder_joins": recorder_joins,
+        "controller": run.controller,
+        "case": case,
         "overrides": dict(run.overrides),
         "stats": outcome.stats,
         "startup_s": outcome.startup_seconds,
@@ -553,91 +622,100 @@ def _settings_text(overrides: Mapping[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in overrides.items())
 
 
+def stats_of(run: Mapping[str, Any]) -> RunStatistics:
+    """The typed statistics record of a benchmark run."""
+    return RunStatistics.from_json(run["stats"])
+
+
 def _describe(run: Mapping[str, Any]) -> str:
-    s = run["stats"]
-    text = f"real-time factor {s['real_time_factor']:.3g} ({s['wall_seconds']:.2f} s stepping)"
+    s = stats_of(run)
+    text = f"real-time factor {s.real_time_factor:.3g} ({s.wall_seconds:.2f} s stepping)"
     if run.get("loss"):
         text += f", {run['loss']['recorded']} messages recorded, {run['loss']['lost']} lost"
     return text
 
 
 # -- lockstep -------------------------------------------------------------------------------
-#: The dense stream, for comparison with config/graph.yaml's defaults: /clock every step and one
-#: reference sample per message (``clock_divider`` of the simulator, ``chunk`` of the reference).
-DENSE_OVERRIDES: dict[str, Any] = {"clock_divider": 1, "chunk": 1}
-
-#: (tag, recording, executor, extra overrides) of the lockstep runs, interleaved per repetition.
-LOCKSTEP_CONFIGS: tuple[tuple[str, bool, str, Mapping[str, Any]], ...] = (
-    ("events_rec", True, "events", {}),
-    ("events_norec", False, "events", {}),
-    ("single_rec", True, "single", {}),
-    ("events_rec_dense", True, "events", DENSE_OVERRIDES),
-)
+#: (tag, layout, recording, recorder joins the composed process) of the lockstep runs.
+def lockstep_configs(layouts: Sequence[str]) -> list[tuple[str, str, bool, bool | None]]:
+    configs: list[tuple[str, str, bool, bool | None]] = []
+    for layout in layouts:
+        configs.append((f"{layout}.recording", layout, True, False))
+        configs.append((f"{layout}.no_recording", layout, False, None))
+        if layout == "composed":
+            configs.append(("composed.recording_joined", layout, True, True))
+    return configs
 
 
-def measure_lockstep(options: BenchOptions, say: Say = print) -> dict[str, Any]:
-    """Real-time factor with recording on/off, with the single-threaded executor, and dense.
-
-    The configurations are interleaved in each repetition so that a slow spell of a shared
-    machine hits them alike; the executor ratio is taken per repetition.
-    """
+def measure_lockstep(
+    options: BenchOptions, floors: Mapping[str, Any], say: Say = print
+) -> dict[str, Any]:
+    """Real-time factor, wall and CPU time per step, per layout, recording on and off (and the
+    composed layout with the recorder in its process), each beside its floor. Interleaved in
+    each repetition so that a slow spell of a shared machine hits every configuration alike."""
     duration = options.lockstep_duration
     runs: list[dict[str, Any]] = []
-    rtf: dict[str, list[float]] = {tag: [] for tag, *_ in LOCKSTEP_CONFIGS}
+    rtf: dict[str, list[float]] = {}
+    step_us: dict[str, list[float]] = {}
+    cpu_us: dict[str, list[float]] = {}
+    configs = lockstep_configs(options.layouts)
     n = options.repetitions
     for i in range(n):
-        for tag, record, executor, extra in LOCKSTEP_CONFIGS:
-            recording = "on" if record else "off"
-            lean = f", {_settings_text(extra)}" if extra else ""
-            say(f"  lockstep {i + 1}/{n}: {executor} executor, recording {recording}{lean}")
-            run = graph_run(
-                options, f"lockstep_{tag}_{i + 1}", "lockstep", duration, record, executor, say,
-                extra,
-            )  # fmt: skip
+        for tag, layout, record, joins in configs:
+            if i > 0 and not record:
+                continue  # the figures without recording have no target: measured once
+            say(f"  lockstep {i + 1}/{n}: {tag.replace('.', ', ').replace('_', ' ')}")
+            run = graph_run(options, f"lockstep_{tag.replace('.', '_')}_{i + 1}", "lockstep",
+                            duration, record, layout, say, recorder_joins=joins)  # fmt: skip
             say(f"    {_describe(run)}")
             runs.append(run)
-            rtf[tag].append(float(run["stats"]["real_time_factor"]))
-    ratios = [s / e for s, e in zip(rtf["single_rec"], rtf["events_rec"], strict=True)]
-    watchdog = sum(int(r["stats"].get("watchdog_steps", 0)) for r in runs)
-    missing = sum(int(r["stats"].get("commands_missing", 0)) for r in runs)
+            s = stats_of(run)
+            rtf.setdefault(tag, []).append(float(s.real_time_factor or 0.0))
+            step_us.setdefault(tag, []).append(1e6 * s.wall_seconds / s.steps)
+            if s.cpu_seconds is not None:
+                cpu_us.setdefault(tag, []).append(1e6 * s.cpu_seconds / s.steps)
     what = f"lockstep {duration:g} s"
-    figures = {
-        "lockstep.rtf_recording": figure(
-            f"{what}, recording on: real-time factor",
-            "x",
-            rtf["events_rec"],
-            f">= {LOCKSTEP_TARGET:g}",
-            lambda v: v >= LOCKSTEP_TARGET,
-        ),
-        "lockstep.rtf_no_recording": figure(
-            f"{what}, recording off: real-time factor", "x", rtf["events_norec"]
-        ),
-        "lockstep.rtf_single_recording": figure(
-            f"{what}, recording on, SingleThreadedExecutor: real-time factor",
-            "x",
-            rtf["single_rec"],
-        ),
-        "lockstep.rtf_recording_dense": figure(
-            f"{what}, recording on, {_settings_text(DENSE_OVERRIDES)}: real-time factor",
-            "x",
-            rtf["events_rec_dense"],
-        ),
-        "lockstep.single_over_events": figure(
-            "SingleThreadedExecutor / EventsExecutor real-time factor (same repetition)",
-            "x",
-            ratios,
-        ),
-        "lockstep.watchdog_steps": figure(
-            "lockstep steps without a command in time (all runs)",
-            "steps",
-            [watchdog],
-            "0",
-            lambda v: v == 0,
-        ),
-        "lockstep.commands_missing": figure(
-            "lockstep commands missing (all runs)", "commands", [missing], "0", lambda v: v == 0
-        ),
-    }
+    figures: dict[str, Any] = {}
+    for tag, layout, record, joins in configs:
+        floor_key = LAYOUT_FLOOR[layout]
+        floor = floors.get(f"round_trip.{floor_key}.p50_us", {}).get("value")
+        name = f"{layout}, recording {'on' if record else 'off'}" + (
+            ", recorder in the composed process" if joins else ""
+        )
+        target, meets = None, None
+        if tag == f"{layout}.recording":
+            target, meets = (
+                f">= {LOCKSTEP_TARGET[layout]:g}",
+                (lambda v, t=LOCKSTEP_TARGET[layout]: v >= t),
+            )
+        suffix = tag.partition(".")[2]
+        key = f"lockstep.{layout}"
+        figures[f"{key}.rtf_{suffix}"] = figure(
+            f"{what}, {name}: real-time factor", "x", rtf[tag], target, meets
+        )
+        figures[f"{key}.step_us_{suffix}"] = figure(
+            f"{what}, {name}: wall time per step", "us", step_us[tag]
+        )
+        figures[f"{key}.cpu_us_{suffix}"] = figure(
+            f"{what}, {name}: CPU time per step of the simulator's process", "us",
+            cpu_us.get(tag, []),
+        )  # fmt: skip
+        if floor:
+            figures[f"{key}.step_over_round_trip_{suffix}"] = figure(
+                f"{name}: step / bare round trip p50 ({floor_key.replace('_', ', ')},"
+                f" {floor:.0f} us)",
+                "x",
+                [v / floor for v in step_us[tag]],
+            )
+    stats = [stats_of(r) for r in runs]
+    figures["lockstep.watchdog_steps"] = figure(
+        "lockstep steps without a command in time (all runs)", "steps",
+        [sum(s.mux.watchdog_steps for s in stats)], "0", lambda v: v == 0,
+    )  # fmt: skip
+    figures["lockstep.commands_missing"] = figure(
+        "lockstep commands missing (all runs)", "commands",
+        [sum(s.mux.commands_missing for s in stats)], "0", lambda v: v == 0,
+    )  # fmt: skip
     return {"figures": figures, "runs": runs}
 
 
@@ -679,123 +757,200 @@ def cpu_load(processes: int, limit_s: float) -> Iterator[list[int]]:
                 proc.wait(timeout=5)
 
 
-def realtime_figures(run: Mapping[str, Any], load: str) -> dict[str, Any]:
-    """Figures of one real-time run (``load`` is ``idle`` or ``loaded``)."""
+def max_error_after(t: np.ndarray, x: np.ndarray) -> float:
+    """max |e1| over t >= metrics_start (0.5 s) of a trajectory."""
+    from servo_sim.metrics import load_claims
+    from servo_sim.reference import reference
+
+    steady = t >= load_claims().metrics_start
+    e1 = x[steady] - np.array([reference(float(tk)).position for tk in t[steady]])
+    return float(np.max(np.abs(e1)))
+
+
+def lockstep_errors(matrix: Sequence[tuple[str, str]], duration: float) -> dict[str, float]:
+    """max |e1| after 0.5 s of each (law, case) in lockstep: the offline run, which equals the
+    lockstep graph bit for bit (test/servo_sil/test_graph.py)."""
+    from servo_control.registry import make_controller
+    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.simulation import simulate
+
+    settings = load_simulation({"duration": duration})
+    errors = {}
+    for law, case in dict.fromkeys(matrix):
+        log = simulate(make_controller(law, settings.control_period), load_plant(case), settings)
+        errors[f"{law}.{case}"] = max_error_after(log["t"], log["x"])
+    return errors
+
+
+def run_error(run: Mapping[str, Any]) -> float:
+    """max |e1| after 0.5 s of a graph run, from its trace."""
+    with np.load(Path(run["run_dir"]) / "trace.npz") as data:
+        return max_error_after(data["t"], data["x"])
+
+
+def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) -> dict[str, Any]:
+    """Samples, commands on time, latency and lateness of the real-time runs of one layout and
+    load (every value one run; targets must hold in every run)."""
     from servo_sil.interfaces import JOINT_STATE_TOPIC
     from servo_sim.simulation import sample_count
 
-    s = run["stats"]
-    steps = int(s["steps"])
-    settings = json.loads((Path(run["run_dir"]) / "settings.json").read_text())
-    period = float(settings["control_period"])
-    expected = sample_count(float(settings["duration"]), period)
-    # The simulator's own count, checked against what its publisher counted (which also holds
-    # the final state published after the last step).
-    published = int(s["samples_published"])
-    counted = published_counts(Path(run["run_dir"])).get(JOINT_STATE_TOPIC)
-    if counted is not None:
-        published = min(published, counted)
-    recorded = None
-    if run.get("bag"):
-        recorded = sample_stamps(Path(run["bag"]), JOINT_STATE_TOPIC, period, expected)["samples"]
-    lost = run["loss"]["lost"] if run.get("loss") else None
-    on_time = int(s["commands_on_time"])
-    lateness = s.get("publish_lateness_s")
-    latency = s.get("command_latency_s")
-    key = f"realtime.{load}"
-    what = f"real time {float(s['simulated_seconds']):g} s, {load}"
-    return {
+    published, expected, recorded, lost, shares, on_time = [], [], [], [], [], []
+    late, missing = [], []
+    latency: dict[str, list[float | None]] = {"p50": [], "p99": [], "max": []}
+    lateness: dict[str, list[float | None]] = {"p50": [], "p99": [], "max": []}
+    for run in runs:
+        s = stats_of(run)
+        settings = json.loads((Path(run["run_dir"]) / "settings.json").read_text())
+        period = float(settings["control_period"])
+        want = sample_count(float(settings["duration"]), period)
+        # The simulator's own count, checked against what its publisher counted (which also
+        # holds the final state published after the last step).
+        count = s.samples_published
+        counted = published_counts(Path(run["run_dir"])).get(JOINT_STATE_TOPIC)
+        if counted is not None:
+            count = min(count, counted)
+        published.append(count)
+        expected.append(want)
+        shares.append(100.0 * count / want)
+        if run.get("bag"):
+            got = sample_stamps(Path(run["bag"]), JOINT_STATE_TOPIC, period, want)["samples"]
+            recorded.append(100.0 * got / want)
+        if run.get("loss"):
+            lost.append(run["loss"]["lost"])
+        on_time.append(100.0 * s.mux.commands_on_time / s.steps)
+        late.append(s.mux.commands_late)
+        missing.append(s.mux.commands_missing)
+        for summary, out in ((s.command_latency, latency), (s.publish_lateness, lateness)):
+            for key in out:
+                out[key].append(None if summary is None else 1e3 * getattr(summary, key))
+    target = ON_TIME_TARGET[layout]
+    key = f"realtime.{load}.{layout}"
+    what = f"real time {runs[0]['duration_s']:g} s, {load}, {layout}"
+    figures = {
         f"{key}.samples_published": figure(
-            f"{what}: samples published on /joint_states", "samples", [published]
+            f"{what}: samples published on /joint_states", "samples", published, judge="min"
         ),
         f"{key}.samples_expected": figure(
-            f"{what}: samples expected (duration / Ts)", "samples", [expected]
-        ),
-        f"{key}.samples_recorded": figure(
-            f"{what}: samples in the bag (distinct stamps k Ts)",
-            "samples",
-            [recorded],
-            f"{expected}",
-            lambda v: v == expected,
-        ),
-        f"{key}.messages_lost": figure(
-            f"{what}: messages lost by the recording (every topic)",
-            "msg",
-            [lost],
-            "0",
-            lambda v: v == 0,
+            f"{what}: samples expected (duration / Ts)", "samples", expected
         ),
         f"{key}.samples_share": figure(
             f"{what}: samples published / expected",
             "%",
-            [100.0 * published / expected],
+            shares,
             f"{SAMPLES_TARGET:g}",
             lambda v: v >= SAMPLES_TARGET,
+            "min",
         ),
-        f"{key}.publish_lateness_p50": figure(
-            f"{what}: publish lateness p50", "ms", [_ms(lateness, "p50")]
+        f"{key}.samples_recorded_share": figure(
+            f"{what}: samples in the bag (distinct stamps k Ts) / expected",
+            "%",
+            recorded,
+            f"{SAMPLES_TARGET:g}",
+            lambda v: v >= SAMPLES_TARGET,
+            "min",
         ),
-        f"{key}.publish_lateness_p99": figure(
-            f"{what}: publish lateness p99", "ms", [_ms(lateness, "p99")]
-        ),
-        f"{key}.publish_lateness_max": figure(
-            f"{what}: publish lateness max", "ms", [_ms(lateness, "max")]
+        f"{key}.messages_lost": figure(
+            f"{what}: messages lost by the recording (every topic, per run)",
+            "msg",
+            lost,
+            "0",
+            lambda v: v == 0,
+            "max",
         ),
         f"{key}.commands_on_time_share": figure(
             f"{what}: commands applied before the next tick",
             "%",
-            [100.0 * on_time / steps],
-            f">= {ON_TIME_TARGET:g}",
-            lambda v: v >= ON_TIME_TARGET,
+            on_time,
+            f">= {target:g}",
+            lambda v, t=target: v >= t,
+            "min",
         ),
-        f"{key}.commands_late": figure(
-            f"{what}: commands late", "commands", [int(s["commands_late"])]
-        ),
-        f"{key}.commands_missing": figure(
-            f"{what}: commands missing", "commands", [int(s["commands_missing"])]
-        ),
-        f"{key}.command_latency_p50": figure(
-            f"{what}: command latency p50", "ms", [_ms(latency, "p50")]
-        ),
-        f"{key}.command_latency_p99": figure(
-            f"{what}: command latency p99", "ms", [_ms(latency, "p99")]
-        ),
-        f"{key}.command_latency_max": figure(
-            f"{what}: command latency max", "ms", [_ms(latency, "max")]
-        ),
+        f"{key}.commands_late": figure(f"{what}: commands late", "commands", late),
+        f"{key}.commands_missing": figure(f"{what}: commands missing", "commands", missing),
     }
+    for name, series in (("command_latency", latency), ("publish_lateness", lateness)):
+        for stat, values in series.items():
+            figures[f"{key}.{name}_{stat}"] = figure(
+                f"{what}: {name.replace('_', ' ')} {stat}", "ms", values
+            )
+    return figures
+
+
+def quality_figures(
+    runs: Sequence[Mapping[str, Any]], load: str, layout: str, lockstep: Mapping[str, float]
+) -> dict[str, Any]:
+    """Real-time max |e1| after 0.5 s per law and case, and its ratio to the lockstep figure."""
+    figures: dict[str, Any] = {}
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault(f"{run['controller']}.{run['case']}", []).append(run)
+    for item, group in groups.items():
+        law, case = item.split(".")
+        errors = [run_error(r) for r in group]
+        reference = lockstep[item]
+        limit = QUALITY_RATIO[law]
+        key = f"quality.{load}.{layout}.{item}"
+        what = f"real time, {load}, {layout}, {law.upper()} {case}"
+        bound = f" and <= {DSMC_BOUND_RAD:g}" if law == "dsmc" else ""
+        figures[f"{key}.max_e1"] = figure(
+            f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})", "rad", errors,
+            f"<= {limit:g} x lockstep{bound}",
+            lambda v, r=reference, x=limit, law=law: v <= x * r
+            and (law != "dsmc" or v <= DSMC_BOUND_RAD),
+            "max",
+        )  # fmt: skip
+        figures[f"{key}.over_lockstep"] = figure(
+            f"{what}: max |e1| / lockstep", "x", [e / reference for e in errors],
+            f"<= {limit:g}", lambda v, x=limit: v <= x, "max",
+        )  # fmt: skip
+    return figures
 
 
 def measure_realtime(options: BenchOptions, loaded: bool, say: Say = print) -> dict[str, Any]:
-    """One recorded real-time run, idle or with every core busy with a CPU-bound process."""
+    """Recorded real-time runs of every law and case of the quality matrix, per layout, idle or
+    with every core busy with a CPU-bound process; timing and control-quality figures."""
     load = "loaded" if loaded else "idle"
     duration = options.realtime_duration
+    matrix = options.quality_matrix(loaded)
+    lockstep = lockstep_errors(matrix, duration)
     cores = os.cpu_count() or 1
+    runs: list[dict[str, Any]] = []
+    total = len(matrix) * len(options.layouts) * options.quality_repeat
     with contextlib.ExitStack() as stack:
         if loaded:
-            pids = stack.enter_context(cpu_load(cores, limit_s=duration * 30 + 120))
-            say(
-                f"  real time {duration:g} s, {cores} CPU-bound processes running (pids"
-                f" {', '.join(map(str, pids))})"
-            )
-        else:
-            say(f"  real time {duration:g} s, idle")
-        run = graph_run(options, f"realtime_{load}", "realtime", duration, True, "events", say)
-    s = run["stats"]
-    say(
-        f"    {s['commands_on_time']}/{s['steps']} commands on time, latency p99"
-        f" {format_value(_ms(s.get('command_latency_s'), 'p99'))} ms, lateness max"
-        f" {format_value(_ms(s.get('publish_lateness_s'), 'max'))} ms"
-    )
-    return {"figures": realtime_figures(run, load), "runs": [run]}
+            limit = total * (duration + 30) + 120
+            pids = stack.enter_context(cpu_load(cores, limit_s=limit))
+            say(f"  {cores} CPU-bound processes running (pids {', '.join(map(str, pids))})")
+        index = 0
+        for repeat in range(options.quality_repeat):
+            for law, case in matrix:
+                for layout in options.layouts:
+                    index += 1
+                    name = f"realtime_{load}_{layout}_{law}_{case}_{repeat + 1}"
+                    say(f"  real time {duration:g} s, {load} ({index}/{total}): {layout},"
+                        f" {law} {case}")  # fmt: skip
+                    run = graph_run(options, name, "realtime", duration, True, layout, say,
+                                    controller=law, case=case)  # fmt: skip
+                    s = stats_of(run)
+                    say(
+                        f"    {s.mux.commands_on_time}/{s.steps} commands on time, max |e1|"
+                        f" {run_error(run):.3g} rad (lockstep {lockstep[f'{law}.{case}']:.3g}),"
+                        f" {run.get('loss', {}).get('lost')} messages lost"
+                    )
+                    runs.append(run)
+    figures: dict[str, Any] = {}
+    for layout in options.layouts:
+        mine = [r for r in runs if r["layout"] == layout]
+        figures.update(timing_figures(mine, load, layout))
+        figures.update(quality_figures(mine, load, layout, lockstep))
+    return {"figures": figures, "runs": runs}
 
 
 # -- recorder -------------------------------------------------------------------------------
 def recorder_figures(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Sustained recording rate (lockstep runs) and messages lost over every recorded run."""
     recorded = [r for r in runs if r.get("loss")]
-    lockstep = [r for r in recorded if r["clock_mode"] == "lockstep" and r["executor"] == "events"
-                and not r.get("live_client")]  # fmt: skip
+    lockstep = [r for r in recorded if r["clock_mode"] == "lockstep" and not r.get("live_client")]
     rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in lockstep]
     realtime = [r for r in recorded if r["clock_mode"] == "realtime"]
     rt_rates = [r["loss"]["recorded"] / float(r["stats"]["wall_seconds"]) for r in realtime]
@@ -994,6 +1149,8 @@ def measure_startup(options: BenchOptions, say: Say = print) -> dict[str, Any]:
             f"{duration:g}",
             "--name",
             name,
+            "--layout",
+            options.layouts[0],
             *(f"--set={k}={v}" for k, v in options.overrides.items()),
         ]
         root.mkdir(parents=True, exist_ok=True)
@@ -1022,7 +1179,8 @@ def measure_startup(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         run_dir = root / "runs" / name
         stats_path = run_dir / "simulator_stats.json"
         stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
-        first = first_step_time(stats, run_dir / "logs" / "servo_simulator.log")
+        logs = [run_dir / "logs" / f"{n}.log" for n in (SIMULATOR_NODE, COMPOSED_PROCESS)]
+        first = first_step_time(stats, next((p for p in logs if p.exists()), logs[0]))
         if first is None:
             raise BenchError(f"no first-step time in {stats_path} or the simulator's log")
         to_first.append(first - wall0)
@@ -1060,8 +1218,8 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         ("sweep", lambda: measure_sweep(options, say)),
         ("sweep, 100,000 plants", lambda: measure_sweep_large(options, say)),
         ("tune", lambda: measure_tune(options, say)),
-        ("rclpy round trip", lambda: measure_round_trip(options, say)),
-        ("lockstep", lambda: measure_lockstep(options, say)),
+        ("rclpy round trips (the floors)", lambda: measure_round_trip(options, say)),
+        ("lockstep", lambda: measure_lockstep(options, figures, say)),
         ("real time, idle", lambda: measure_realtime(options, False, say)),
         ("real time, loaded", lambda: measure_realtime(options, True, say)),
         ("live view", lambda: measure_live(options, say)),
@@ -1095,13 +1253,17 @@ def command_line(options: BenchOptions) -> str:
         words.append("--quick")
     if options.repeat is not None:
         words.append(f"--repeat {options.repeat}")
+    if options.quality_repeat != 1:
+        words.append(f"--quality-repeat {options.quality_repeat}")
+    if tuple(options.layouts) != LAYOUTS:
+        words.append(f"--layout {' '.join(options.layouts)}")
     words += [f"--set {k}={v}" for k, v in options.overrides.items()]
     return " ".join(words)
 
 
 def _replay_bag(runs: Sequence[Mapping[str, Any]]) -> Path:
     for run in runs:
-        if run["clock_mode"] == "realtime" and run.get("bag") and "idle" in run["name"]:
+        if run["clock_mode"] == "realtime" and run.get("bag") and "_idle_" in run["name"]:
             return Path(run["bag"])
     raise BenchError("no real-time bag to replay")
 
@@ -1109,8 +1271,8 @@ def _replay_bag(runs: Sequence[Mapping[str, Any]]) -> Path:
 def section_of(key: str) -> str:
     """Report section of a figure key (``realtime.idle.x`` -> ``realtime idle``)."""
     head, _, rest = key.partition(".")
-    if head == "realtime":
-        return f"realtime {rest.partition('.')[0]}"
+    if head in ("realtime", "quality"):
+        return f"{head} {rest.partition('.')[0]}"
     return head
 
 

@@ -105,5 +105,10 @@ def run_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:
 # Simulator parameters that are not physical constants.
 CLOCK_MODES = ("lockstep", "realtime")
 
+#: Process layouts of the graph: every node but the recorder in one process, or one per node.
+LAYOUTS = ("composed", "separate")
+#: Name of the composed process (its log file, its publish-count file).
+COMPOSED_PROCESS = "servo_graph"
+
 #: Where each node process writes ``{topic: messages published}`` at exit (set by the launcher).
 COUNTS_DIR_ENV = "SERVO_SIL_COUNTS_DIR"

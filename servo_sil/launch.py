@@ -15,7 +15,7 @@ import shutil
 import signal
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -46,6 +46,7 @@ from servo_sim.parameters import (
     load_simulation,
     parameter_file,
 )
+from servo_sim.run_statistics import RunStatistics
 from servo_sim.schedule import (
     ACTIVE_CONTROLLER,
     SIMULATOR_NODE,
@@ -61,6 +62,10 @@ SIMULATOR_MODULE = "servo_sim.nodes.simulator"
 REFERENCE_MODULE = "servo_sim.nodes.reference"
 RECORDER_MODULE = "servo_sil.bag.recorder_node"
 LIVE_MODULE = "servo_sil.live.bridge_node"
+COMPOSED_MODULE = "servo_sil.composed"
+#: Composed layout: whether the recorder joins the composed process by default (measured by
+#: ``servo-sil bench``, see docs/graph.md).
+RECORDER_JOINS = False
 
 
 def default_root(kind: str) -> Path:
@@ -111,6 +116,12 @@ class GraphRun:
     domain_id: int | None = None
     discovery_range: str = "LOCALHOST"
     respawn: bool = False
+    #: ``composed`` (simulator, reference and controllers in one process) or ``separate`` (one
+    #: process per node); None: composed, or separate with ``respawn``.
+    layout: str | None = None
+    #: Composed layout: the recorder in the composed process too (True) or in its own (False);
+    #: None: the measured faster choice, :data:`RECORDER_JOINS`.
+    recorder_joins: bool | None = None
     timeout: float | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     #: Parameter changes at simulation times (``--set-at``); ``switch_at``/``switch_to`` add one.
@@ -130,6 +141,16 @@ class GraphRun:
         if self.clock_mode not in interfaces.CLOCK_MODES:
             raise SilError(
                 f"unknown clock {self.clock_mode!r}; choose {', '.join(interfaces.CLOCK_MODES)}"
+            )
+        if self.layout is None:
+            self.layout = "separate" if self.respawn else "composed"
+        if self.layout not in interfaces.LAYOUTS:
+            raise SilError(
+                f"unknown layout {self.layout!r}; choose {', '.join(interfaces.LAYOUTS)}"
+            )
+        if self.respawn and self.layout == "composed":
+            raise SilError(
+                "--respawn restarts a dead controller process: use it with --layout separate"
             )
         if (self.switch_at is None) != (self.switch_to is None):
             raise SilError("--switch-at and --to go together")
@@ -236,6 +257,11 @@ class RunOutcome:
     changes: list[AppliedChange] = field(default_factory=list)
 
     @property
+    def statistics(self) -> RunStatistics | None:
+        """The simulator's typed statistics record (None: the run wrote none)."""
+        return None if self.stats is None else RunStatistics.from_json(self.stats)
+
+    @property
     def messages_lost(self) -> int | None:
         """Messages published on recorded topics that are not in the bag (None: no bag)."""
         if self.recording is None:
@@ -326,6 +352,7 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
         "controllers": run.controllers,
         "case": run.case,
         "clock_mode": run.clock_mode,
+        "layout": run.layout,
         "control_period": simulation["control_period"],
         "substep": simulation["substep"],
         "duration": simulation["duration"],
@@ -391,8 +418,8 @@ def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path)
     return path
 
 
-def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
-    """Command line of every node process of the run, in start order."""
+def node_arguments(run: GraphRun, launch_params: Path) -> dict[str, tuple[str, list[str]]]:
+    """Module and ROS arguments of every node of the run, in start order."""
     common = [
         "--params-file", str(parameter_file("simulation")),
         "--params-file", str(parameter_file("graph")),
@@ -403,6 +430,46 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
         copy = write_params_file(run.gains, run.run_dir / "params_file.yaml", str(run.params_file))
         tuned = ["--params-file", str(copy)]
     sim_time = ["-p", "use_sim_time:=true"]
+    nodes: dict[str, tuple[str, list[str]]] = {}
+    if run.record:
+        nodes[interfaces.RECORDER_NODE] = (RECORDER_MODULE, last)
+    nodes[interfaces.REFERENCE_NODE] = (REFERENCE_MODULE, [*common, *last, *sim_time])
+    for name in run.controllers:
+        files = [
+            arg
+            for f in controller_kind(name).parameter_files
+            for arg in ("--params-file", str(parameter_file(f)))
+        ]
+        nodes[interfaces.controller_node_name(name)] = (
+            controller_module(name), [*common, *files, *tuned, *last, *sim_time]
+        )  # fmt: skip
+    nodes[interfaces.SIMULATOR_NODE] = (
+        SIMULATOR_MODULE,
+        ["--params-file", str(parameter_file(CASES[run.case])), *common, *last],
+    )
+    return nodes
+
+
+def write_composed_spec(entries: Sequence[tuple[str, Sequence[str]]], path: Path) -> Path:
+    """Write the node list of a composed process (node name, its ros args)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps([{"node": n, "ros_args": list(a)} for n, a in entries], indent=2))
+    return path
+
+
+def main_process(run: GraphRun) -> str:
+    """The process whose exit ends the run: the simulator's own, or the composed one."""
+    return interfaces.COMPOSED_PROCESS if run.layout == "composed" else interfaces.SIMULATOR_NODE
+
+
+def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
+    """Command line of every process of the run, in start order.
+
+    ``separate``: one process per node. ``composed``: the recorder in a process of its own (a
+    subscriber in another process costs the publishers less than the recorder's work in the
+    loop's thread, see docs/graph.md), everything else in one :mod:`servo_sil.composed` process.
+    """
+    nodes = node_arguments(run, launch_params)
     commands: dict[str, list[str]] = {}
     if run.live is not None:  # first: listening before the graph starts
         from servo_sil.live.bridge_node import bridge_arguments
@@ -410,24 +477,19 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
         commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, bridge_arguments(
             run.live.port, run.live.address, run.live.max_rate, run.run_dir / "live.ready"
         ))  # fmt: skip
-    if run.record:
-        commands[interfaces.RECORDER_NODE] = node_command(RECORDER_MODULE, last)
-    commands[interfaces.REFERENCE_NODE] = node_command(
-        REFERENCE_MODULE, [*common, *last, *sim_time]
-    )
-    for name in run.controllers:
-        files = [
-            arg
-            for f in controller_kind(name).parameter_files
-            for arg in ("--params-file", str(parameter_file(f)))
-        ]
-        commands[interfaces.controller_node_name(name)] = node_command(
-            controller_module(name), [*common, *files, *tuned, *last, *sim_time]
+    if run.layout == "separate":
+        commands.update(
+            {name: node_command(module, args) for name, (module, args) in nodes.items()}
         )
-    commands[interfaces.SIMULATOR_NODE] = node_command(
-        SIMULATOR_MODULE,
-        ["--params-file", str(parameter_file(CASES[run.case])), *common, *last],
+        return commands
+    joins = RECORDER_JOINS if run.recorder_joins is None else run.recorder_joins
+    if interfaces.RECORDER_NODE in nodes and not joins:
+        module, args = nodes.pop(interfaces.RECORDER_NODE)
+        commands[interfaces.RECORDER_NODE] = node_command(module, args)
+    spec = write_composed_spec(
+        [(name, args) for name, (_, args) in nodes.items()], run.run_dir / "composed.json"
     )
+    commands[interfaces.COMPOSED_PROCESS] = [*node_command(COMPOSED_MODULE), str(spec)]
     return commands
 
 
@@ -486,7 +548,8 @@ def _launch(
         try:
             say(
                 f"run {run.name}: {', '.join(run.controllers)} on {run.case} parameters,"
-                f" {run.clock_mode}, {duration:g} s, ROS_DOMAIN_ID={domain_id}"
+                f" {run.clock_mode}, {run.layout} layout, {duration:g} s,"
+                f" ROS_DOMAIN_ID={domain_id}"
             )
             procs: dict[str, ManagedProcess] = {}
             for node, command in commands.items():
@@ -497,19 +560,19 @@ def _launch(
                 say(live_banner(run, procs[interfaces.LIVE_NODE]))
             if on_started is not None:
                 on_started(dict(procs))
-            simulator = procs[interfaces.SIMULATOR_NODE]
+            main = main_process(run)
+            simulator = procs[main]
             deadline = time.monotonic() + timeout
             progress_seen = 0
             while simulator.alive():
                 if time.monotonic() > deadline:
                     failures.append(
-                        f"{interfaces.SIMULATOR_NODE} did not finish within {timeout:g} s"
-                        " (--timeout): stopped"
+                        f"{main} did not finish within {timeout:g} s (--timeout): stopped"
                     )
                     break
                 fatal = False
                 for node, proc in list(procs.items()):
-                    if node == interfaces.SIMULATOR_NODE or proc.alive():
+                    if node == main or proc.alive():
                         continue
                     if node == interfaces.LIVE_NODE:  # the loop and the bag go on without it
                         failures.append(describe_exit(procs.pop(node)))
@@ -620,7 +683,7 @@ def stop_in_order(group: ProcessGroup) -> None:
     order = sorted(
         group.processes,
         key=lambda p: (
-            0 if p.name.startswith(interfaces.SIMULATOR_NODE)
+            0 if p.name.startswith((interfaces.SIMULATOR_NODE, interfaces.COMPOSED_PROCESS))
             else 2 if p.name.startswith(interfaces.RECORDER_NODE) else 1
         ),
     )  # fmt: skip

@@ -1,9 +1,10 @@
-"""The simulator's per-step trace (t, x, v, u, source), streamed to disk as the run goes.
+"""The simulator's per-step trace (t, x, v, u, on_time, source), streamed as the run goes.
 
-Rows go to ``<trace>.part`` in blocks of :data:`BLOCK_ROWS` (float64 ``t, x, v, u, source code``),
+Rows go to ``<trace>.part`` in blocks of :data:`BLOCK_ROWS` (float64 ``t, x, v, u, on_time,
+source code``),
 so memory stays bounded whatever the duration and a run that is stopped (or killed) keeps what
 it ran; :meth:`TraceWriter.close` turns the part file into the ``trace.npz`` every tool reads
-(arrays ``t``, ``x``, ``v``, ``u`` and ``source``, the controller applied per step or
+(arrays ``t``, ``x``, ``v``, ``u``, ``on_time`` and ``source``, the controller applied per step or
 ``watchdog``), also streaming, and removes it. :func:`finish_trace` does the same for a part file
 a killed simulator left behind.
 """
@@ -21,7 +22,7 @@ import numpy as np
 
 #: Rows buffered before they are appended to the part file (32 KiB of data at 5 columns).
 BLOCK_ROWS = 1024
-COLUMNS = ("t", "x", "v", "u")
+COLUMNS = ("t", "x", "v", "u", "on_time")
 PART_SUFFIX = ".part"
 
 
@@ -47,14 +48,17 @@ class TraceWriter:
         names_path(self.path).write_text(json.dumps(self.sources))
         self._file = open(part_path(self.path), "wb")  # noqa: SIM115 - closed in close()
 
-    def append(self, t: float, x: float, v: float, u: float, source: str) -> None:
-        """One step: time, position, velocity, torque applied, who it came from."""
+    def append(
+        self, t: float, x: float, v: float, u: float, source: str, on_time: bool = True
+    ) -> None:
+        """One step: time, position, velocity, torque applied, who it came from, and whether
+        it was the command answering this step (1.0) or a held / zero one (0.0)."""
         code = self._codes.get(source)
         if code is None:
             code = self._codes[source] = len(self.sources)
             self.sources.append(source)
             names_path(self.path).write_text(json.dumps(self.sources))
-        self._block[self._fill] = (t, x, v, u, code)
+        self._block[self._fill] = (t, x, v, u, float(on_time), code)
         self._fill += 1
         self.rows += 1
         if self._fill == BLOCK_ROWS:

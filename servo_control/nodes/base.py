@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -24,14 +25,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
+from servo_sil.ros.hot_loop import HotInput
 from servo_sil.ros.messages import (
     STREAM_QOS,
     SampleClock,
-    effort_msg,
-    internals_msg,
+    effort_bytes,
+    internals_bytes,
     reference_from_msg,
     reference_reader_qos,
-    stamp_ns_of,
+    state_of_bytes,
     state_qos,
 )
 from servo_sil.ros.node_support import (
@@ -40,7 +42,7 @@ from servo_sil.ros.node_support import (
     ParameterGuard,
     declare_parameter_set,
     declare_spec,
-    run_node,
+    run_nodes,
 )
 from servo_sil.ros.tuning import RuntimeChanges
 from servo_sim.parameters import SimulationSettings, load_parameters, replaced, specs_of
@@ -53,8 +55,8 @@ from servo_sim.simulation import sample_time
 class ControllerNode(Node):
     """Runs controller ``name`` of the registry on the graph's state and reference streams."""
 
-    def __init__(self, name: str) -> None:
-        super().__init__(interfaces.controller_node_name(name))
+    def __init__(self, name: str, **options: Any) -> None:
+        super().__init__(interfaces.controller_node_name(name), **options)
         kind = controller_kind(name)
         guard = ParameterGuard(self)
         period_spec = next(s for s in specs_of(SimulationSettings) if s.name == "control_period")
@@ -91,13 +93,14 @@ class ControllerNode(Node):
         self.internals_pub = CountedPublisher(
             self, JointState, interfaces.internals_topic(name), STREAM_QOS
         )
-        self.create_subscription(
-            JointTrajectory, interfaces.REFERENCE_TOPIC, self._on_reference,
-            reference_reader_qos(*self._reference_shape()),
-        )  # fmt: skip
-        self.create_subscription(
-            JointState, interfaces.JOINT_STATE_TOPIC, self._on_state, state_qos(depth)
-        )
+        #: Served by the process's HotLoop: the state as raw CDR, the reference as messages.
+        self.hot_inputs = [
+            HotInput(self, JointState, interfaces.JOINT_STATE_TOPIC, state_qos(depth),
+                     self._on_state),
+            HotInput(self, JointTrajectory, interfaces.REFERENCE_TOPIC,
+                     reference_reader_qos(*self._reference_shape()), self._on_reference,
+                     raw=False),
+        ]  # fmt: skip
         self.get_logger().info(f"{kind.title} ready: {params}")
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
@@ -127,18 +130,18 @@ class ControllerNode(Node):
             if step in self.pending:
                 self._answer(step, *self.pending.pop(step))
 
-    def _on_state(self, msg: JointState) -> None:
-        stamp = stamp_ns_of(msg.header.stamp)
+    def _on_state(self, data: bytes) -> None:
+        stamp, position, velocity, effort = state_of_bytes(data)
         step = self.clock.step_of(stamp)
         if step <= self.last_step:
             return  # a duplicate or an old sample: the law must see each sample once, in order
         if self._first_state_at is None:
             self._first_state_at = time.monotonic()
-        state = ServoState(msg.position[0], msg.velocity[0])
-        if step > 0 and len(msg.effort) and math.isfinite(msg.effort[0]):
+        state = ServoState(position, velocity)
+        if step > 0 and math.isfinite(effort):
             # effort = the torque that acted over the period ending now (any controller's, or
             # the watchdog's): laws with a disturbance estimate need it, not their own command.
-            self.law.observe_applied_torque(msg.effort[0])
+            self.law.observe_applied_torque(effort)
         if step in self.references:
             self._answer(step, stamp, state)
         else:
@@ -160,8 +163,8 @@ class ControllerNode(Node):
                 f" the first state received, {1e3 * (now - self._ready_at):.1f} ms after start-up"
             )
         self.last_step = step
-        self.command_pub.publish(effort_msg(stamp, float(out.torque), self.name))
-        self.internals_pub.publish(internals_msg(stamp, self.name, out))
+        self.command_pub.publish(effort_bytes(stamp, float(out.torque), self.name))
+        self.internals_pub.publish(internals_bytes(stamp, self.name, out))
         for old in [k for k in self.references if k <= step]:
             del self.references[old]
         for old in [k for k in self.pending if k <= step]:
@@ -188,4 +191,4 @@ class ControllerNode(Node):
 
 def controller_main(name: str, args: list[str] | None = None) -> int:
     """``main()`` of the executable of controller ``name``."""
-    return run_node(lambda: ControllerNode(name), args)
+    return run_nodes([lambda: ControllerNode(name)], args)

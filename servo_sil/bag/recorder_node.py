@@ -95,6 +95,7 @@ from servo_sil.bag.writer import (
 )
 from servo_sil.errors import SilError
 from servo_sil.interfaces import RECORDER_NODE, graph_topics
+from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.node_support import NodeStartupError, run_node
 
 MODULE = "servo_sil.bag.recorder_node"
@@ -222,11 +223,18 @@ def graph_topic_type(topic: str) -> str | None:
 
 
 # -- the node ------------------------------------------------------------------------------------
+def publisher_count(subscription: Subscription | HotInput) -> int:
+    """Publishers matched with a subscription of either kind."""
+    if isinstance(subscription, HotInput):
+        return subscription.handle.get_publisher_count()
+    return subscription.get_publisher_count()
+
+
 class RecorderNode(Node):
     """Subscribes (raw) to the graph's topics and writes each message to a :class:`BagWriter`."""
 
-    def __init__(self) -> None:
-        super().__init__(RECORDER_NODE)
+    def __init__(self, **options: Any) -> None:
+        super().__init__(RECORDER_NODE, **options)
         output = self.declare_parameter("output", "").value
         if not output:
             raise NodeStartupError("parameter output (the bag folder) is required")
@@ -261,14 +269,28 @@ class RecorderNode(Node):
             self.writer.open()
         except BagError as error:
             raise NodeStartupError(str(error)) from None
-        self._subscriptions_by_topic: dict[str, Subscription] = {}
+        self._subscriptions_by_topic: dict[str, Subscription | HotInput] = {}
+        #: Set by the composed layout: subscribe through the process's HotLoop (taken in the
+        #: loop's thread, no executor) instead of executor callbacks.
+        self.hot_loop: HotLoop | None = None
         self._skipped: set[str] = set()
         self._ready_since: float | None = None
         self._ready = False
         self._started = time.monotonic()
+        self._discovering = True
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self.discover)
         self._flusher = self.create_timer(flush_interval / 2, self.writer.flush_if_due)
         self.get_logger().info(f"recording to {output}")
+
+    def bind_loop(self, loop: HotLoop) -> None:
+        """In a process served by a HotLoop (the composed layout): subscribe through it, and
+        discover and flush in the loop's thread (the executor's thread must not touch the bag
+        while the loop writes to it)."""
+        self.hot_loop = loop
+        self._discovery.cancel()
+        self._flusher.cancel()
+        loop.every(DISCOVERY_PERIOD, lambda: self._discovering and self.discover())
+        loop.every(self.writer.flush_interval / 2, self.writer.flush_if_due)
 
     def _string_array(self, name: str) -> list[str]:
         self.declare_parameter(name, Parameter.Type.STRING_ARRAY)
@@ -319,12 +341,18 @@ class RecorderNode(Node):
         if self._topics and self._ready and set(self._topics) <= set(self._subscriptions_by_topic):
             # An explicit list is complete: stop polling the graph (it cost about 9 % of the
             # recorder's CPU at 10 Hz for the whole run).
-            self._discovery.cancel()
+            self.stop_discovery()
 
     def _subscribe(self, topic: str, msgtype: str, offers: list[TopicEndpointInfo]) -> None:
         topic_id = self.writer.add_topic(
             topic, msgtype, offered_qos_profiles=[offered_profile(o) for o in offers]
         )
+        if self.hot_loop is not None:
+            self._subscriptions_by_topic[topic] = self.hot_loop.add(HotInput(
+                self, message_class(msgtype), topic, subscription_qos(offers, self._depth),
+                self._callback(topic, msgtype, topic_id),
+            ))  # fmt: skip
+            return
         self._subscriptions_by_topic[topic] = self.create_subscription(
             message_class(msgtype),
             topic,
@@ -357,7 +385,7 @@ class RecorderNode(Node):
     def _check_ready(self) -> None:
         subscriptions = self._subscriptions_by_topic
         matched = all(
-            topic in subscriptions and subscriptions[topic].get_publisher_count() > 0
+            topic in subscriptions and publisher_count(subscriptions[topic]) > 0
             for topic in self._expected
         )
         if not matched:
@@ -384,6 +412,7 @@ class RecorderNode(Node):
     # shutdown
     def stop_discovery(self) -> None:
         """No new subscriptions from now on (used while draining)."""
+        self._discovering = False
         self._discovery.cancel()
 
     def close(self) -> None:

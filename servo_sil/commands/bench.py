@@ -13,13 +13,14 @@ import tempfile
 from pathlib import Path
 
 from servo_sil.commands.arguments import positive_int
+from servo_sil.interfaces import LAYOUTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench``."""
     parser.add_argument(
         "--quick", action="store_true",
-        help="short runs (100 plants, 0.5 s lockstep, 2 s real time, one repetition): a smoke"
+        help="short runs (100 plants, 0.5 s lockstep, 1 s real time, one repetition): a smoke"
         " test of the benchmark, not figures to quote",
     )  # fmt: skip
     parser.add_argument("--json", type=Path, metavar="PATH", help="write every figure as JSON")
@@ -27,6 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repeat", type=positive_int, metavar="N",
         help="repetitions of the core, lockstep and startup figures (default 3, --quick 1)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--layout", nargs="+", choices=LAYOUTS, default=list(LAYOUTS),
+        help="process layouts to measure (default: both)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--quality-repeat", type=positive_int, default=1, metavar="N",
+        help="real-time runs of each law, case and layout (default 1; 3 for the three-run"
+        " evidence of the control-quality targets, about three times as long)",
     )  # fmt: skip
     parser.add_argument(
         "--set", action="append", default=[], metavar="PARAM=VALUE",
@@ -58,7 +68,10 @@ def run(args: argparse.Namespace) -> int:
         work = args.work_dir
     else:
         work = Path(tempfile.mkdtemp(prefix="servo-sil-bench-"))
-    options = BenchOptions(quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides)
+    options = BenchOptions(
+        quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides,
+        layouts=tuple(dict.fromkeys(args.layout)), quality_repeat=args.quality_repeat,
+    )  # fmt: skip
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -11,7 +11,7 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.commands.arguments import positive_float
-from servo_sil.commands.run import percentiles_ms, summary_table
+from servo_sil.commands.run import add_layout_argument, percentiles_ms, summary_table
 from servo_sil.launch import GraphRun, RunOutcome, default_root, launch
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
@@ -28,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--duration", type=positive_float, help="simulated time per run, s (config: 2 s)"
     )
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
+    add_layout_argument(parser)
     parser.add_argument("--name", default=DEMO_NAME,
                         help="bags go to bags/NAME/, figures and logs to runs/NAME/")  # fmt: skip
 
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"\n== {controller} on {case} parameters ==")
             run_spec = GraphRun(
                 controller=controller, case=case, duration=args.duration,
-                clock_mode=args.clock, name=f"{controller}_{case}",
+                clock_mode=args.clock, name=f"{controller}_{case}", layout=args.layout,
                 runs_root=runs_root, bags_root=bags,
             )  # fmt: skip
             outcome = launch(run_spec)
@@ -86,15 +87,15 @@ def demo_table(
     """One row per run: speed and timing of the graph, recording, and the control metrics."""
     rows = []
     for controller, case, outcome in outcomes:
-        stats = outcome.stats or {}
+        stats = outcome.statistics
         m = metrics.get(outcome.bag, {}) if outcome.bag is not None else {}
-        steps = stats.get("steps") or 0
-        on_time = stats.get("commands_on_time")
+        share = None if stats is None else stats.on_time_share
         rows.append((
             controller, case, "ok" if outcome.status == 0 else f"status {outcome.status}",
-            stats.get("real_time_factor"),
-            None if not steps or on_time is None else f"{100.0 * on_time / steps:.1f} %",
-            percentiles_ms(stats.get("command_latency_s")), outcome.messages_lost,
+            None if stats is None else stats.real_time_factor,
+            None if share is None else f"{100.0 * share:.1f} %",
+            percentiles_ms(None if stats is None else stats.command_latency),
+            outcome.messages_lost,
             m.get("max_abs_position_error"), m.get("rms_torque"), m.get("torque_variation"),
             m.get("time_to_band"),
         ))  # fmt: skip

@@ -21,6 +21,7 @@ from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
 from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
+from servo_sim.run_statistics import TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER
 
 
@@ -45,7 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--discovery-range", default="LOCALHOST", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
         help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: LOCALHOST)",
     )  # fmt: skip
-    parser.add_argument("--respawn", action="store_true", help="restart a controller that dies")
+    add_layout_argument(parser)
+    parser.add_argument(
+        "--respawn", action="store_true",
+        help="restart a controller that dies (needs --layout separate)",
+    )  # fmt: skip
     parser.add_argument(
         "--timeout", type=positive_float, help="give up after this many wall seconds"
     )
@@ -60,6 +65,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_bridge_options(parser, prefix="live-")
     add_params_file_argument(parser)
+
+
+def add_layout_argument(parser: argparse.ArgumentParser) -> None:
+    """``--layout {composed,separate}`` (run, demo, bench)."""
+    parser.add_argument(
+        "--layout", choices=interfaces.LAYOUTS, default=None,
+        help="composed: simulator, reference and controllers in one process (fast, the"
+        " default); separate: one process per node (fault isolation, --respawn; the default"
+        " with --respawn)",
+    )  # fmt: skip
 
 
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
@@ -79,6 +94,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         domain_id=args.domain_id,
         discovery_range=args.discovery_range,
         respawn=args.respawn,
+        layout=args.layout,
         timeout=args.timeout,
         overrides=parse_overrides(args.set),
         live=None if args.live is None else LiveOptions(
@@ -90,37 +106,41 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
     return run
 
 
-def percentiles_ms(summary: dict[str, Any] | None) -> str:
+def percentiles_ms(summary: TimingSummary | None) -> str:
     """``p50 / p99 / max`` of a latency summary (seconds) in milliseconds."""
-    if not summary:
+    if summary is None:
         return "-"
-    return " / ".join(f"{1e3 * summary[key]:.3f}" for key in ("p50", "p99", "max"))
+    return " / ".join(f"{1e3 * value:.3f}" for value in (summary.p50, summary.p99, summary.max))
 
 
 def summary_table(outcome: RunOutcome) -> str:
     """The end-of-run table: steps, speed, command accounting, latencies."""
-    s = outcome.stats or {}
-    latency = s.get("command_latency_s")
-    lateness = s.get("publish_lateness_s")
-    rows = []
-    if s.get("stopped_at") is not None:
-        rows.append(("stopped early", f"stopped at t = {s['stopped_at']:.3f} s"
-                     f" ({s.get('stopped_by')}): figures up to there", "s"))  # fmt: skip
-    rows += [
-        ("steps", s.get("steps"), "1"),
-        ("simulated time", s.get("simulated_seconds"), "s"),
-        ("wall time (stepping)", s.get("wall_seconds"), "s"),
-        ("real-time factor", s.get("real_time_factor"), "x"),
-        ("startup (launch to first step)", outcome.startup_seconds, "s"),
-        ("commands on time", s.get("commands_on_time"), "1"),
-        ("commands late", s.get("commands_late"), "1"),
-        ("commands missing", s.get("commands_missing"), "1"),
-        ("commands refused (non-finite)", s.get("commands_refused"), "1"),
-        ("commands clamped", s.get("commands_clamped"), "1"),
-        ("zero-torque (watchdog) steps", s.get("watchdog_steps"), "1"),
-        ("command latency p50 / p99 / max", percentiles_ms(latency), "ms"),
-        ("publish lateness p50 / p99 / max", percentiles_ms(lateness), "ms"),
-    ]  # fmt: skip
+    s = outcome.statistics
+    rows: list[tuple[str, Any, str]] = []
+    if s is not None and s.stopped_at is not None:
+        rows.append(("stopped early", f"stopped at t = {s.stopped_at:.3f} s"
+                     f" ({s.stopped_by}): figures up to there", "s"))  # fmt: skip
+    if s is not None:
+        m = s.mux
+        rows += [
+            ("steps", s.steps, "1"),
+            ("simulated time", s.simulated_seconds, "s"),
+            ("wall time (stepping)", s.wall_seconds, "s"),
+            ("real-time factor", s.real_time_factor, "x"),
+            ("process layout", s.layout, ""),
+        ]
+    rows.append(("startup (launch to first step)", outcome.startup_seconds, "s"))
+    if s is not None:
+        rows += [
+            ("commands on time", m.commands_on_time, "1"),
+            ("commands late", m.commands_late, "1"),
+            ("commands missing", m.commands_missing, "1"),
+            ("commands refused (non-finite)", m.commands_refused, "1"),
+            ("commands clamped", m.commands_clamped, "1"),
+            ("zero-torque (watchdog) steps", m.watchdog_steps, "1"),
+            ("command latency p50 / p99 / max", percentiles_ms(s.command_latency), "ms"),
+            ("publish lateness p50 / p99 / max", percentiles_ms(s.publish_lateness), "ms"),
+        ]  # fmt: skip
     if outcome.recording is not None:
         recorded = sum(r for _, r in outcome.recording.values())
         rows.append(("messages recorded", recorded, "1"))
@@ -128,17 +148,15 @@ def summary_table(outcome: RunOutcome) -> str:
         if outcome.messages_foreign:
             rows.append(("messages recorded but not published: ERROR", outcome.messages_foreign,
                          "1"))  # fmt: skip
-    for switch in s.get("switches", []):
-        rows.append(
-            (f"switch to {switch['to']}", f"t = {switch['t']:.3f} ({switch['reason']})", "s")
-        )
+    for switch in s.mux.switches if s is not None else []:
+        rows.append((f"switch to {switch.to}", f"t = {switch.t:.3f} ({switch.reason})", "s"))
     for change in outcome.changes:
         if change.name != ACTIVE_CONTROLLER:
             rows.append((
                 f"{change.node}:{change.name} {change.old} -> {change.new}",
                 f"t = {change.t:.3f}, step {change.step} ({change.source})", "s",
             ))  # fmt: skip
-    for refused in s.get("changes_refused", []):
+    for refused in s.changes_refused if s is not None else []:
         rows.append(("scheduled change refused", refused, ""))
     return markdown_table(
         ("figure", "value", "unit"), [(a, format_value(b), c) for a, b, c in rows]

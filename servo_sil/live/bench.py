@@ -84,11 +84,11 @@ def _run(
     from servo_sil.launch import LiveOptions
 
     if rate is None:
-        return graph_run(options, name, clock_mode, duration, True, "events", say)
+        return graph_run(options, name, clock_mode, duration, True, "composed", say)
     run_dir = options.work_dir / "runs" / name
     live = LiveOptions(port=0, max_rate=rate)
     with watching(run_dir, [options.controller]) as client:
-        run = graph_run(options, name, clock_mode, duration, True, "events", say, live=live)
+        run = graph_run(options, name, clock_mode, duration, True, "composed", say, live=live)
     run["live_client"] = client
     return run
 
@@ -103,7 +103,7 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
     """The ``live`` section of the benchmark (see the module docstring)."""
     from servo_sil.bench import _describe, _ms, figure
 
-    duration = options.lockstep_duration
+    duration = options.live_lockstep_duration
     n = options.repetitions
     runs: list[dict[str, Any]] = []
     rtf: dict[str, list[float]] = {tag: [] for tag, _ in LIVE_CONFIGS}

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 from builtin_interfaces.msg import Duration, Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -10,6 +13,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from servo_control.base import INTERNAL_SIGNALS, ControlOutput
 from servo_sil.interfaces import JOINT_NAME, reference_points
+from servo_sil.ros.cdr import JointStateLayout, decode_joint_state
 from servo_sim.reference import ReferenceSample
 
 NANOSECONDS = 1_000_000_000
@@ -161,3 +165,62 @@ def reference_msg(samples: list[tuple[int, ReferenceSample]]) -> JointTrajectory
 def reference_from_msg(msg: JointTrajectory) -> list[tuple[int, ReferenceSample]]:
     """``(stamp_ns, sample)`` of every point of a reference message."""
     return [(stamp, ReferenceSample(x, v, a)) for stamp, x, v, a in reference_points(msg)]
+
+
+# -- the hot path as CDR bytes (servo_sil.ros.cdr) --------------------------------------------
+#: ``/joint_states``: one joint, position, velocity and effort.
+STATE_LAYOUT = JointStateLayout("", [JOINT_NAME], 1, 1, 1)
+
+
+@lru_cache(maxsize=64)
+def effort_layout(source: str) -> JointStateLayout:
+    """A command or applied torque: ``frame_id`` = who produced it, one effort."""
+    return JointStateLayout(source, [JOINT_NAME], 0, 0, 1)
+
+
+@lru_cache(maxsize=16)
+def internals_layout(controller: str) -> JointStateLayout:
+    """Controller internals: ``name`` = the signals, ``position`` = their values."""
+    return JointStateLayout(controller, INTERNAL_SIGNALS, len(INTERNAL_SIGNALS), 0, 0)
+
+
+def state_bytes(stamp_ns: int, position: float, velocity: float, effort: float) -> bytes:
+    """CDR of :func:`joint_state_msg`."""
+    return STATE_LAYOUT.encode(stamp_ns, (position,), (velocity,), (effort,))
+
+
+def effort_bytes(stamp_ns: int, torque: float, source: str) -> bytes:
+    """CDR of :func:`effort_msg`."""
+    return effort_layout(source).encode(stamp_ns, (), (), (torque,))
+
+
+def internals_bytes(stamp_ns: int, controller: str, output: ControlOutput) -> bytes:
+    """CDR of :func:`internals_msg`."""
+    values = [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
+    return internals_layout(controller).encode(stamp_ns, values)
+
+
+def state_of_bytes(data: bytes) -> tuple[int, float, float, float]:
+    """``(stamp_ns, position, velocity, effort)`` of a /joint_states message (NaN where an array
+    is empty)."""
+    fast = STATE_LAYOUT.decode(data)
+    if fast is not None:
+        stamp, (x, v, u) = fast
+        return stamp, x, v, u
+    msg = decode_joint_state(data)
+    return (
+        msg.stamp_ns,
+        msg.position[0] if msg.position else math.nan,
+        msg.velocity[0] if msg.velocity else math.nan,
+        msg.effort[0] if msg.effort else math.nan,
+    )
+
+
+def effort_of_bytes(data: bytes, source: str) -> tuple[int, float]:
+    """``(stamp_ns, effort[0])`` of a command (NaN when it has no effort); fast when it comes
+    from ``source`` with the graph's own layout."""
+    fast = effort_layout(source).decode(data)
+    if fast is not None:
+        return fast[0], fast[1][0]
+    msg = decode_joint_state(data)
+    return msg.stamp_ns, msg.effort[0] if msg.effort else math.nan

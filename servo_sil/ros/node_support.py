@@ -18,8 +18,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from servo_sil.errors import SilError
-from servo_sil.interfaces import COUNTS_DIR_ENV, RECORDER_NODE, REFERENCE_NODE, SIMULATOR_NODE
+from servo_sil.interfaces import (
+    COUNTS_DIR_ENV,
+    RECORDER_NODE,
+    REFERENCE_NODE,
+    SIMULATOR_NODE,
+)
 from servo_sil.processes import watch_lifeline
+from servo_sil.ros.hot_loop import HotLoop
 from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
 T = TypeVar("T")
@@ -207,13 +213,29 @@ class CountedPublisher:
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: Any) -> None:
         self._publisher = node.create_publisher(msg_type, topic, qos)
+        self._msg_type = msg_type
+        self._handle = self._publisher.handle
         self.topic = self._publisher.topic_name
         self.count = 0
         _PUBLISHERS.append(self)
 
     def publish(self, msg: Any) -> None:
-        """Publish and count one message."""
-        self._publisher.publish(msg)
+        """Publish and count one message: CDR ``bytes`` as they are, or a message object.
+
+        Calls the rcl publisher directly, so that a Ctrl-C raised as soon as the call returns
+        (the interpreter handles signals between instructions) still counts the message that
+        went out; one raised before the call is raised before anything was sent.
+        """
+        try:
+            if isinstance(msg, bytes):
+                self._handle.publish_raw(msg)
+            elif isinstance(msg, self._msg_type):
+                self._handle.publish(msg)
+            else:
+                raise TypeError(f"expected {self._msg_type.__name__} or bytes, got {type(msg)}")
+        except KeyboardInterrupt:
+            self.count += 1
+            raise
         self.count += 1
 
     def get_subscription_count(self) -> int:
@@ -241,43 +263,87 @@ def write_publish_counts(node_name: str) -> None:
     path.write_text(json.dumps(counts, indent=2))
 
 
-def run_node(
-    make_node: Callable[[], Node],
+def run_nodes(
+    factories: Sequence[Callable[[], Node]],
     args: Sequence[str] | None = None,
-    spin: Callable[[Node, Any], None] | None = None,
+    main: Callable[[list[Node], HotLoop], None] | None = None,
+    process_name: str | None = None,
+    service_thread: bool = True,
 ) -> int:
-    """``main()`` of a node process: init, build, spin, and a clean exit on Ctrl-C or SIGTERM.
+    """``main()`` of a process of graph nodes (one, or several with ``--layout composed``).
 
-    ``spin(node, executor)`` replaces the plain ``executor.spin()`` for nodes that drive their
-    own loop. A :class:`NodeStartupError` is printed as one line and the process exits with 2.
+    Builds every node in one context, adds each to one executor and their ``hot_inputs`` to one
+    :class:`~servo_sil.ros.hot_loop.HotLoop`, then runs ``main(nodes, loop)`` (the simulator's
+    stepping loop) or serves the nodes until shutdown. With ``service_thread`` the executor is
+    spun by the loop's background thread (after each node's ``bind_loop(loop)``, if it has one);
+    without, ``main`` spins it. Exits cleanly on Ctrl-C or SIGTERM; a
+    :class:`NodeStartupError` is printed as one line and the process exits with 2.
     """
     ensure_localhost_discovery()
     watch_lifeline()  # stop with the launcher, whatever kills it
     rclpy.init(args=list(args) if args is not None else sys.argv)
-    node: Node | None = None
+    nodes: list[Node] = []
+    loop: HotLoop | None = None
     status = 0
     try:
-        node = make_node()
+        for make in factories:
+            nodes.append(make())
         executor = make_executor()
-        executor.add_node(node)
-        if spin is not None:
-            spin(node, executor)
+        loop = HotLoop(rclpy.get_default_context(), executor)
+        for node in nodes:
+            executor.add_node(node)
+            for hot in getattr(node, "hot_inputs", ()):
+                loop.add(hot)
+        if service_thread:
+            for node in nodes:
+                bind = getattr(node, "bind_loop", None)
+                if bind is not None:
+                    bind(loop)
+            loop.start_service_thread()
+        if main is not None:
+            main(nodes, loop)
         else:
-            # spin_once in a Python loop, not spin(): the events executor's spin() does not
-            # return on SIGINT/SIGTERM, a Python loop sees KeyboardInterrupt / shutdown.
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+            loop.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SilError as error:
         print(f"error: {error}", file=sys.stderr)
         status = 2
     finally:
-        if node is not None:
+        if loop is not None:
+            loop.stop_service_thread()
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:
                 close()
-            write_publish_counts(node.get_name())
+        if loop is not None:
+            loop.destroy()
+        if nodes:
+            write_publish_counts(process_name or nodes[0].get_name())
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def _spin_executor(node: Node, executor: Any) -> None:
+    # spin_once in a Python loop, not spin(): the events executor's spin() does not return on
+    # SIGINT/SIGTERM, a Python loop sees KeyboardInterrupt / shutdown.
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def run_node(
+    make_node: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    spin: Callable[[Node, Any], None] | None = None,
+) -> int:
+    """``main()`` of a process of one node served by its executor (recorder, player).
+
+    ``spin(node, executor)`` replaces the plain executor loop for nodes that drive their own.
+    """
+    drive = spin or _spin_executor
+    return run_nodes(
+        [make_node], args, main=lambda nodes, loop: drive(nodes[0], loop.executor),
+        service_thread=False,
+    )  # fmt: skip

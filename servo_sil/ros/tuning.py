@@ -10,6 +10,7 @@ cross rules, read-only) and show in ``/parameter_events`` and ``get_parameters``
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Iterable
 from typing import Any
 
@@ -69,7 +70,10 @@ class RuntimeChanges:
         self._node = node
         self.names = set(names)
         self._pending: list[tuple[str, Any, str]] = []
-        self._source = LIVE
+        # set_parameters callbacks run in the executor's thread (HotLoop's service thread), the
+        # node's sample loop takes the changes in its own.
+        self._lock = threading.Lock()
+        self._scheduling = threading.local()  # set while this thread sets a scheduled change
         text = node.declare_parameter(
             SCHEDULE_PARAMETER, "",
             ParameterDescriptor(
@@ -91,9 +95,11 @@ class RuntimeChanges:
         node.add_post_set_parameters_callback(self._after_set)
 
     def _after_set(self, parameters: list[Parameter]) -> None:
-        self._pending.extend(
-            (p.name, p.value, self._source) for p in parameters if p.name in self.names
-        )
+        source = SCHEDULED if getattr(self._scheduling, "active", False) else LIVE
+        with self._lock:
+            self._pending.extend(
+                (p.name, p.value, source) for p in parameters if p.name in self.names
+            )
 
     def due(self, step: int) -> list[tuple[str, Any, str]]:
         """Set the changes scheduled for ``step``, then hand out every accepted change that waits
@@ -101,18 +107,19 @@ class RuntimeChanges:
         if self._cursor.next_step is not None and step >= self._cursor.next_step:
             for change in self._cursor.due(step):
                 self._set_scheduled(change.name, coerce(change.value), change.text)
-        pending, self._pending = self._pending, []
+        with self._lock:
+            pending, self._pending = self._pending, []
         return pending
 
     def _set_scheduled(self, name: str, value: Any, text: str) -> None:
-        self._source = SCHEDULED
+        self._scheduling.active = True
         try:
             (result,) = self._node.set_parameters([Parameter(name, value=value)])
             ok, reason = result.successful, result.reason
         except Exception as error:  # rclpy raises for undeclared names and wrong types
             ok, reason = False, str(error)
         finally:
-            self._source = LIVE
+            self._scheduling.active = False
         if not ok:
             self.refused.append(f"{text}: {reason}")
             self._node.get_logger().error(f"scheduled change {text} refused: {reason}")

@@ -11,25 +11,28 @@ wake up ``chunk`` times less often. It ends with the run: no sample past the fin
 
 from __future__ import annotations
 
+from typing import Any
+
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
 from servo_sil import interfaces
+from servo_sil.ros.cdr import decode_clock
+from servo_sil.ros.hot_loop import HotInput
 from servo_sil.ros.messages import (
     CLOCK_QOS,
     REFERENCE_QOS,
     SampleClock,
     reference_msg,
-    stamp_ns_of,
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
     NodeStartupError,
     ParameterGuard,
     declare_spec,
-    run_node,
+    run_nodes,
 )
 from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
 from servo_sim.reference import reference
@@ -39,8 +42,8 @@ from servo_sim.simulation import sample_count, sample_time
 class ReferenceNode(Node):
     """Publishes reference samples up to ``lookahead`` samples past the latest ``/clock``."""
 
-    def __init__(self) -> None:
-        super().__init__(interfaces.REFERENCE_NODE)
+    def __init__(self, **options: Any) -> None:
+        super().__init__(interfaces.REFERENCE_NODE, **options)
         guard = ParameterGuard(self)
         specs = {s.name: s for s in specs_of(SimulationSettings)}
         defaults = load_parameters("simulation")
@@ -74,7 +77,10 @@ class ReferenceNode(Node):
         )
         self.next_step = 0
         self.publish_until(self.lookahead)
-        self.create_subscription(Clock, interfaces.CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
+        #: /clock as raw CDR, served by the process's HotLoop.
+        self.hot_inputs = [
+            HotInput(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS, self._on_clock),
+        ]
 
     def publish_until(self, last_step: int) -> None:
         """Publish, in messages of ``chunk`` samples, every sample up to ``last_step`` at least."""
@@ -91,13 +97,13 @@ class ReferenceNode(Node):
             )
             self.next_step = steps.stop
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.publish_until(self.clock.step_of(stamp_ns_of(msg.clock)) + self.lookahead)
+    def _on_clock(self, data: bytes) -> None:
+        self.publish_until(self.clock.step_of(decode_clock(data)) + self.lookahead)
 
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``reference_generator``."""
-    return run_node(ReferenceNode, args)
+    return run_nodes([ReferenceNode], args)
 
 
 if __name__ == "__main__":

@@ -45,14 +45,15 @@ from sensor_msgs.msg import JointState
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.ros.cdr import encode_clock
+from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
     STREAM_QOS,
     SampleClock,
-    clock_msg,
-    effort_msg,
-    joint_state_msg,
-    stamp_ns_of,
+    effort_bytes,
+    effort_of_bytes,
+    state_bytes,
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
@@ -60,12 +61,14 @@ from servo_sil.ros.node_support import (
     ParameterGuard,
     declare_parameter_set,
     graph_intruders,
-    run_node,
+    run_nodes,
+    scheduling_policy,
 )
 from servo_sil.ros.stopping import is_stop, stopped_by
 from servo_sil.ros.tuning import RuntimeChanges
 from servo_sil.stats import summarize
 from servo_sil.trace import TraceWriter
+from servo_sim.multiplexer import WATCHDOG_SOURCE, CommandMultiplexer
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -74,17 +77,16 @@ from servo_sim.parameters import (
     substep_problem,
 )
 from servo_sim.plant import advance
+from servo_sim.run_statistics import RunStatistics, TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER, SCHEDULED, AppliedChange, writable_specs
-from servo_sim.simulation import initial_state, sample_count, sample_time, saturate
-
-WATCHDOG_SOURCE = "watchdog"
+from servo_sim.simulation import initial_state, sample_count, sample_time
 
 
 class ServoSimulatorNode(Node):
     """The plant, its clock and the command multiplexer (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(interfaces.SIMULATOR_NODE)
+    def __init__(self, **options: Any) -> None:
+        super().__init__(interfaces.SIMULATOR_NODE, **options)
         self.guard = ParameterGuard(self)
         self.plant: PlantParameters = declare_parameter_set(
             self, self.guard, PlantParameters, load_parameters("plant_nominal"), "config/plant_*"
@@ -138,7 +140,9 @@ class ServoSimulatorNode(Node):
         ).value
         self.trace_file: str = self.declare_parameter(
             "trace_file", "",
-            ParameterDescriptor(description="write t, x, v, u, source per step (.npz) here"),
+            ParameterDescriptor(
+                description="write t, x, v, u, on_time, source per step (.npz) here"
+            ),
         ).value  # fmt: skip
         self.add_post_set_parameters_callback(self._after_set)
         self.changes = RuntimeChanges(
@@ -155,35 +159,33 @@ class ServoSimulatorNode(Node):
         self.applied_pub = CountedPublisher(
             self, JointState, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
         )
-        self.command_subs = [
-            self.create_subscription(
+        self.mux = CommandMultiplexer(
+            self.controllers,
+            self.active_controller,
+            self.settings.max_torque,
+            self.settings.command_timeout,
+            self.settings.control_period,
+            hold_late=self.clock_mode == "realtime",
+        )
+        #: The 1 kHz inputs, served by the process's HotLoop (raw CDR, no executor).
+        self.hot_inputs = [
+            HotInput(
+                self,
                 JointState,
                 interfaces.command_topic(name),
-                lambda msg, name=name: self._on_command(name, msg),
                 STREAM_QOS,
+                lambda data, name=name: self._on_command(name, data),
             )
             for name in self.controllers
         ]
-        # Latest accepted command per controller: (step it answers, torque).
-        self.latest: dict[str, tuple[int, float]] = {}
         self.published_at: dict[int, float] = {}
         self.latencies: list[float] = []
         self.lateness: list[float] = []
-        self.counts = {
-            "commands_received": 0,
-            "commands_on_time": 0,
-            "commands_late": 0,
-            "commands_missing": 0,
-            "commands_refused": 0,
-            "commands_clamped": 0,
-            "commands_standby": 0,
-            "watchdog_steps": 0,
-        }
-        self.awaiting: set[int] = set()
-        self.refused: set[int] = set()
-        self.switches: list[dict[str, Any]] = []
         self.step = 0
-        self._watchdog_active = False
+        self.steps_done = 0
+        self.wall_seconds = 0.0
+        self.cpu_seconds: float | None = None
+        self.layout: str = "separate"
         #: time.time() at step 0 (wall clock, s since the epoch): startup measurements.
         self.first_step_wall_time: float | None = None
 
@@ -250,72 +252,34 @@ class ServoSimulatorNode(Node):
                 self.lockstep_timeout = p.value
 
     # -- commands -----------------------------------------------------------------------------
-    def _on_command(self, controller: str, msg: JointState) -> None:
+    def _on_command(self, controller: str, data: bytes) -> None:
         now = time.perf_counter()
-        step = self.clock.step_of(stamp_ns_of(msg.header.stamp))
-        active = controller == self.active_controller
-        torque = msg.effort[0] if len(msg.effort) else math.nan
-        if not math.isfinite(torque):
-            if active:
-                self.counts["commands_refused"] += 1
-                self.refused.add(step)
+        stamp, torque = effort_of_bytes(data, controller)
+        step = self.clock.step_of(stamp)
+        offer = self.mux.offer(controller, step, torque)
+        if not offer.accepted:
             self.get_logger().warn(
                 f"refused a non-finite command ({torque}) from {controller} for step {step}",
                 throttle_duration_sec=1.0,
             )
             return
-        torque, clamped = saturate(torque, self.settings.max_torque)
-        previous = self.latest.get(controller)
-        if previous is None or step >= previous[0]:
-            self.latest[controller] = (step, torque)
-        if not active:
-            self.counts["commands_standby"] += 1
-            return
-        self.counts["commands_received"] += 1
-        self.counts["commands_clamped"] += clamped
-        published = self.published_at.pop(step, None)
-        if published is not None:
-            self.latencies.append(now - published)
-        if step in self.awaiting:
-            self.awaiting.discard(step)
-            self.counts["commands_late"] += 1
+        if offer.active:
+            published = self.published_at.pop(step, None)
+            if published is not None:
+                self.latencies.append(now - published)
 
-    def _has_command(self, step: int) -> bool:
-        """The active controller answered ``step`` (a refused answer counts: no more waiting)."""
-        latest = self.latest.get(self.active_controller)
-        return (latest is not None and latest[0] >= step) or step in self.refused
-
-    def _torque_for(self, step: int) -> tuple[float, str]:
-        """Torque over [t_k, t_k+1) and who it came from, with the watchdog rule."""
-        latest = self.latest.get(self.active_controller)
-        if latest is not None and latest[0] == step:
-            self.counts["commands_on_time"] += 1
-            fresh = True
-        else:
-            if step not in self.refused:
-                self.awaiting.add(step)  # late or missing: settled when (if) it arrives
-            # Real time, or a refused (non-finite) answer: the latest valid command stays in
-            # force while it is younger than command_timeout. Lockstep without an answer has
-            # already waited for one: the watchdog takes over.
-            age = math.inf if latest is None else (step - latest[0]) * self.settings.control_period
-            holds = self.clock_mode == "realtime" or step in self.refused
-            fresh = holds and age <= self.settings.command_timeout
-            self.refused.discard(step)
-        if fresh:
-            if self._watchdog_active:
-                self._watchdog_active = False
-                self.get_logger().info(
-                    f"commands from {self.active_controller} resumed at step {step}"
-                )
-            return latest[1], self.active_controller
-        self.counts["watchdog_steps"] += 1
-        if not self._watchdog_active:
-            self._watchdog_active = True
+    def _torque_for(self, step: int) -> tuple[float, str, bool]:
+        """Torque over [t_k, t_k+1), who it came from, whether it answered this step (the
+        multiplexer's rules), logged."""
+        decision = self.mux.select(step)
+        if decision.resumed:
+            self.get_logger().info(f"commands from {self.mux.active} resumed at step {step}")
+        if decision.watchdog_started:
             self.get_logger().warn(
-                f"no fresh command from {self.active_controller} within"
-                f" {self.settings.command_timeout:g} s at step {step}: applying zero torque"
+                f"no fresh command from {self.mux.active} within"
+                f" {self.mux.command_timeout:g} s at step {step}: applying zero torque"
             )
-        return 0.0, WATCHDOG_SOURCE
+        return decision.torque, decision.source, decision.on_time
 
     def _apply_changes(self, step: int) -> None:
         """Put the changes accepted since the last step (and those scheduled for ``step``) in
@@ -327,11 +291,11 @@ class ServoSimulatorNode(Node):
         t = sample_time(step, self.settings.control_period)
         for name, value, source in pending:
             if name == ACTIVE_CONTROLLER:
-                old: Any = self.active_controller
-                self.active_controller = new = str(value)
-                if new != old:
-                    reason = f"scheduled at {t:g} s" if source == SCHEDULED else source
-                    self.switches.append({"step": step, "t": t, "to": new, "reason": reason})
+                old: Any = self.mux.active
+                reason = f"scheduled at {t:g} s" if source == SCHEDULED else source
+                record = self.mux.switch(step, str(value), reason)
+                new = self.mux.active
+                if record is not None:
                     self.get_logger().info(
                         f"active controller -> {new} at t = {t:.6f} s ({reason})"
                     )
@@ -343,16 +307,16 @@ class ServoSimulatorNode(Node):
                 old = getattr(self.settings, name)
                 self.settings = replaced(self.settings, {name: value}, self.get_name())
                 new = getattr(self.settings, name)
+                self.mux.max_torque = self.settings.max_torque
+                self.mux.command_timeout = self.settings.command_timeout
             self.changes.took_effect(
                 AppliedChange(step, t, self.get_name(), name, old, new, source)
             )
 
     # -- main loop ----------------------------------------------------------------------------
-    def wait_for_graph(self, executor: Any) -> None:
+    def wait_for_graph(self, loop: HotLoop) -> None:
         """Block until the expected publishers and subscribers are seen, then settle briefly."""
-        expected = dict(self.expected_graph) or {
-            interfaces.command_topic(self.active_controller): [1, 0]
-        }
+        expected = dict(self.expected_graph) or {interfaces.command_topic(self.mux.active): [1, 0]}
         deadline = time.monotonic() + self.startup_timeout
         while True:
             missing = []
@@ -371,22 +335,20 @@ class ServoSimulatorNode(Node):
                     + "; ".join(missing)
                     + ". Is every node running, on the same ROS_DOMAIN_ID?"
                 )
-            executor.spin_once(timeout_sec=0.02)
-        settle = time.monotonic() + 0.3
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.02)
+            loop.run_until(lambda: False, 0.02)
+        loop.run_until(lambda: False, 0.3)
         if self.expected_graph and (intruders := graph_intruders(self, self.expected_graph)):
             raise NodeStartupError(intruders)
 
-    def run(self, executor: Any) -> None:
+    def run(self, loop: HotLoop) -> None:
         """Wait for the graph, then run ``duration`` seconds of simulation (0: until stopped)."""
-        self.wait_for_graph(executor)
+        self.wait_for_graph(loop)
         settings = self.settings
         steps = sample_count(settings.duration, settings.control_period)
         state = initial_state(settings)
         self.get_logger().info(
             f"starting: {steps} steps of {settings.control_period * 1e3:g} ms, {self.clock_mode},"
-            f" active controller {self.active_controller}"
+            f" active controller {self.mux.active}, layout {self.layout}"
         )
         trace = (
             TraceWriter(self.trace_file, [*self.controllers, WATCHDOG_SOURCE])
@@ -395,15 +357,18 @@ class ServoSimulatorNode(Node):
         )
         report_every = max(1, steps // 10)
         self.first_step_wall_time = time.time()
+        self._cpu_start = time.process_time()
         wall_start = time.perf_counter()
         done = 0  # steps integrated: what a stopped run keeps
         try:
-            done = self._steps(executor, steps, state, trace, report_every, wall_start)
+            done = self._steps(loop, steps, state, trace, report_every, wall_start)
         except BaseException as error:
             # SIGINT, SIGTERM (the context shut down), --timeout, a dead recorder, a diverged
             # plant: keep the statistics and the trace of the steps that ran, then stop.
             stopped = stopped_by(error) if self.step < steps else None
-            self._finish(self.step, time.perf_counter() - wall_start, trace, stopped)
+            self.wall_seconds = time.perf_counter() - wall_start
+            self.cpu_seconds = time.process_time() - self._cpu_start
+            self._finish(self.step, self.wall_seconds, trace, stopped)
             if is_stop(error):
                 return
             raise
@@ -411,7 +376,7 @@ class ServoSimulatorNode(Node):
 
     def _steps(
         self,
-        executor: Any,
+        loop: HotLoop,
         steps: int,
         state: Any,
         trace: TraceWriter | None,
@@ -421,119 +386,116 @@ class ServoSimulatorNode(Node):
         """Run the steps; returns how many were integrated."""
         settings = self.settings
         period = settings.control_period
+        period_ns = self.clock.period_ns
         substeps = settings.substeps_per_sample
         realtime = self.clock_mode == "realtime"
-        last_effort = 0.0
+        mux = self.mux
         last_applied = (0.0, WATCHDOG_SOURCE)
+        publish_state, publish_applied = self.state_pub.publish, self.applied_pub.publish
+        perf_counter = time.perf_counter
         for k in range(steps):
             self.step = k
             self._apply_changes(k)
-            stamp = self.clock.stamp_ns(k)
+            stamp = k * period_ns
             if realtime:
                 deadline = wall_start + k * period
-                while (remaining := deadline - time.perf_counter()) > 0.0:
-                    executor.spin_once(timeout_sec=remaining)
-                self.lateness.append(time.perf_counter() - deadline)
-            # The state first: it is on the critical path; /clock and the applied torque of the
-            # previous step are published while the controllers compute.
-            self.published_at[k] = time.perf_counter()
-            self.state_pub.publish(
-                joint_state_msg(stamp, state.position, state.velocity, last_effort)
-            )
+                while (remaining := deadline - perf_counter()) > 0.0:
+                    loop.poll(remaining)
+                self.lateness.append(perf_counter() - deadline)
+            # The state first: it is on the critical path; the applied torque of the previous
+            # step and /clock are published while the controllers compute.
+            self.published_at[k] = perf_counter()
+            publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
             if k > 0:
-                self.applied_pub.publish(effort_msg(stamp - self.clock.period_ns, *last_applied))
+                publish_applied(effort_bytes(stamp - period_ns, *last_applied))
             if k % self.clock_divider == 0:
-                self.clock_pub.publish(clock_msg(stamp))
+                self.clock_pub.publish(encode_clock(stamp))
             if realtime:
                 next_tick = wall_start + (k + 1) * period
-                while (
-                    not self._has_command(k)
-                    and (remaining := next_tick - time.perf_counter()) > 0.0
-                ):
-                    executor.spin_once(timeout_sec=remaining)
+                while not mux.has_command(k) and (remaining := next_tick - perf_counter()) > 0.0:
+                    loop.poll(remaining)
             else:
                 if k == 0:
                     timeout = self.first_command_timeout
-                elif self._watchdog_active:
-                    timeout = self.settings.command_timeout
+                elif mux.watchdog_active:
+                    timeout = mux.command_timeout
                 else:
                     timeout = self.lockstep_timeout
-                give_up = time.perf_counter() + timeout
-                while (
-                    not self._has_command(k) and (remaining := give_up - time.perf_counter()) > 0.0
-                ):
-                    executor.spin_once(timeout_sec=remaining)
-            torque, source = self._torque_for(k)
+                give_up = perf_counter() + timeout
+                while not mux.has_command(k) and (remaining := give_up - perf_counter()) > 0.0:
+                    loop.poll(remaining)
+            torque, source, fresh = self._torque_for(k)
             if trace is not None:
-                trace.append(sample_time(k, period), state.position, state.velocity, torque, source)
+                trace.append(sample_time(k, period), state.position, state.velocity, torque,
+                             source, fresh)  # fmt: skip
             state = advance(sample_time(k, period), state, torque, settings.substep, substeps,
                             self.plant)  # fmt: skip
-            last_effort = torque
             last_applied = (torque, source)
             self.step = k + 1  # integrated
             if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
                 self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
-        self.wall_seconds = time.perf_counter() - wall_start
+        self.wall_seconds = perf_counter() - wall_start
+        self.cpu_seconds = time.process_time() - self._cpu_start
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
-        self.state_pub.publish(
-            joint_state_msg(final_stamp, state.position, state.velocity, last_effort)
-        )
-        self.clock_pub.publish(clock_msg(final_stamp))
-        self.applied_pub.publish(effort_msg(final_stamp - self.clock.period_ns, *last_applied))
-        drain = time.perf_counter() + 0.2
-        while time.perf_counter() < drain:
-            executor.spin_once(timeout_sec=0.02)
+        publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))
+        self.clock_pub.publish(encode_clock(final_stamp))
+        publish_applied(effort_bytes(final_stamp - period_ns, *last_applied))
+        loop.run_until(lambda: False, 0.2)
         # The launcher stops the recorder once this process exits: make sure it has everything.
         for publisher in (self.state_pub, self.clock_pub, self.applied_pub):
             publisher.wait_for_all_acked(2.0)
         return steps
+
+    def statistics(self, steps: int, wall: float, stopped: str | None = None) -> RunStatistics:
+        """The typed record of the run (``steps`` integrated, stopped early by ``stopped``)."""
+        simulated = steps * self.settings.control_period
+        return RunStatistics(
+            node=self.get_name(),
+            clock_mode=self.clock_mode,
+            layout=self.layout,
+            steps=steps,
+            samples_published=steps,
+            simulated_seconds=simulated,
+            wall_seconds=wall,
+            first_step_wall_time=self.first_step_wall_time,
+            active_controller=self.mux.active,
+            mux=self.mux.finish(),
+            command_latency=TimingSummary.from_json(summarize(self.latencies)),
+            publish_lateness=TimingSummary.from_json(summarize(self.lateness)),
+            cpu_seconds=self.cpu_seconds,
+            scheduling=scheduling_policy(),
+            clock_published=self.clock_pub.count,
+            changes=[change.to_dict() for change in self.changes.applied],
+            changes_refused=list(self.changes.refused),
+            stopped_at=simulated if stopped else None,
+            stopped_by=stopped,
+        )
 
     def _finish(
         self, steps: int, wall: float, trace: TraceWriter | None, stopped: str | None = None
     ) -> None:
         if trace is not None:
             trace.close()
-        simulated = steps * self.settings.control_period
-        self.counts["commands_missing"] = len(self.awaiting)
-        stats = {
-            "node": self.get_name(),
-            "clock_mode": self.clock_mode,
-            "steps": steps,
-            "samples_published": steps,
-            "simulated_seconds": simulated,
-            "wall_seconds": wall,
-            "first_step_wall_time": self.first_step_wall_time,
-            "real_time_factor": simulated / wall if wall > 0 else None,
-            **self.counts,
-            "command_latency_s": summarize(self.latencies),
-            "publish_lateness_s": summarize(self.lateness) if self.lateness else None,
-            "switches": self.switches,
-            "changes": [change.to_dict() for change in self.changes.applied],
-            "changes_refused": self.changes.refused,
-            "active_controller": self.active_controller,
-            # A run stopped early: the time its last integrated step ended, and why it stopped.
-            "stopped_at": simulated if stopped else None,
-            "stopped_by": stopped,
-        }
+        stats = self.statistics(steps, wall, stopped)
         if self.stats_file:
             Path(self.stats_file).parent.mkdir(parents=True, exist_ok=True)
-            Path(self.stats_file).write_text(json.dumps(stats, indent=2))
+            Path(self.stats_file).write_text(json.dumps(stats.to_json(), indent=2))
         if stopped:
-            print(f"[{self.get_name()}] stopped at t = {simulated:.3f} s ({stopped}) after"
-                  f" {steps} steps; statistics and trace kept", flush=True)  # fmt: skip
+            print(f"[{self.get_name()}] stopped at t = {stats.simulated_seconds:.3f} s ({stopped})"
+                  f" after {steps} steps; statistics and trace kept", flush=True)  # fmt: skip
             return
         self.get_logger().info(
-            f"done: {steps} steps, real-time factor {stats['real_time_factor']:.2f},"
-            f" {self.counts['commands_missing']} missing, {self.counts['commands_late']} late"
+            f"done: {steps} steps, real-time factor {stats.real_time_factor:.2f},"
+            f" {stats.mux.commands_missing} missing, {stats.mux.commands_late} late"
         )
 
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``servo_simulator``."""
-    return run_node(ServoSimulatorNode, args, spin=lambda node, executor: node.run(executor))
+    return run_nodes([ServoSimulatorNode], args, main=lambda nodes, loop: nodes[0].run(loop))
 
 
 if __name__ == "__main__":

@@ -31,7 +31,8 @@ def set_while_running(
     the calls once the simulator's log shows ``when``; the answers are appended to ``answers``."""
     domain = json.loads((run_dir / "settings.json").read_text())["ros_domain_id"]
     env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
-    log = processes["servo_simulator"].log_path
+    # The simulator's own process, or the composed one it runs in.
+    log = (processes.get("servo_simulator") or processes["servo_graph"]).log_path
     trigger = run_dir / "set-parameters-now"
     client = subprocess.Popen(
         [sys.executable, __file__, str(trigger), json.dumps(calls)], env=env,

@@ -13,7 +13,21 @@ import pytest
 from servo_control.registry import CONTROLLERS
 from servo_sil.bench import figure, figure_rows, loss_accounting, markdown_report, section_of
 
-#: Every figure of the benchmark and its unit.
+LAYOUTS = ("separate", "composed")
+TIMING = {
+    "samples_published": "samples",
+    "samples_expected": "samples",
+    "samples_share": "%",
+    "samples_recorded_share": "%",
+    "messages_lost": "msg",
+    "commands_on_time_share": "%",
+    "commands_late": "commands",
+    "commands_missing": "commands",
+    **{f"{name}_{stat}": "ms" for name in ("command_latency", "publish_lateness")
+       for stat in ("p50", "p99", "max")},
+}  # fmt: skip
+
+#: Every figure of the benchmark and its unit (``--quick``: DSMC nominal in real time).
 UNITS: dict[str, str] = {
     "core.closed_loop_wall_s": "s",
     "core.closed_loop_substeps_per_s": "substeps/s",
@@ -25,35 +39,37 @@ UNITS: dict[str, str] = {
     "tune.dsmc_wall_s": "s",
     "tune.dsmc_peak_memory_mb": "MB",
     "tune.dsmc_worst_fresh_rad": "rad",
-    "round_trip.p50_us": "us",
-    "round_trip.p99_us": "us",
-    "round_trip.rtf_ceiling": "x",
-    "lockstep.rtf_recording": "x",
-    "lockstep.rtf_no_recording": "x",
-    "lockstep.rtf_single_recording": "x",
-    "lockstep.rtf_recording_dense": "x",
-    "lockstep.single_over_events": "x",
+    **{
+        f"round_trip.{p}_{m}.{stat}_us": "us"
+        for p in ("one", "two")
+        for m in ("msg", "raw")
+        for stat in ("p50", "p99")
+    },
+    **{f"round_trip.{layout}_rtf_ceiling": "x" for layout in LAYOUTS},
+    **{
+        f"lockstep.{layout}.{name}_{tag}": unit
+        for layout in LAYOUTS
+        for name, unit in (
+            ("rtf", "x"),
+            ("step_us", "us"),
+            ("cpu_us", "us"),
+            ("step_over_round_trip", "x"),
+        )
+        for tag in ("recording", "no_recording", *(("recording_joined",) * (layout == "composed")))
+    },
     "lockstep.watchdog_steps": "steps",
     "lockstep.commands_missing": "commands",
     **{
-        f"realtime.{load}.{name}": unit
+        f"realtime.{load}.{layout}.{name}": unit
         for load in ("idle", "loaded")
-        for name, unit in {
-            "samples_published": "samples",
-            "samples_expected": "samples",
-            "samples_recorded": "samples",
-            "messages_lost": "msg",
-            "samples_share": "%",
-            "publish_lateness_p50": "ms",
-            "publish_lateness_p99": "ms",
-            "publish_lateness_max": "ms",
-            "commands_on_time_share": "%",
-            "commands_late": "commands",
-            "commands_missing": "commands",
-            "command_latency_p50": "ms",
-            "command_latency_p99": "ms",
-            "command_latency_max": "ms",
-        }.items()
+        for layout in LAYOUTS
+        for name, unit in TIMING.items()
+    },
+    **{
+        f"quality.{load}.{layout}.dsmc.nominal.{name}": unit
+        for load in ("idle", "loaded")
+        for layout in LAYOUTS
+        for name, unit in (("max_e1", "rad"), ("over_lockstep", "x"))
     },
     "recorder.messages_per_s_lockstep": "msg/s",
     "recorder.messages_per_s_realtime": "msg/s",
@@ -92,7 +108,7 @@ POSITIVE = {
     key
     for key, unit in UNITS.items()
     if unit in ("s", "substeps/s", "x", "msg/s")
-    or key.endswith(("samples_published", "samples_expected", "messages_recorded"))
+    or key.endswith(("samples_published", "samples_expected", "messages_recorded", "max_e1"))
     or key == "replay.messages"
 }
 
@@ -196,19 +212,24 @@ def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
     figures = result["figures"]
     value = {key: f["value"] for key, f in figures.items()}
     for load in ("idle", "loaded"):
-        # The simulator catches up missed ticks, it never drops one.
-        assert (
-            value[f"realtime.{load}.samples_published"]
-            == value[f"realtime.{load}.samples_expected"]
-        )
-    assert value["realtime.idle.samples_recorded"] == value["realtime.idle.samples_expected"]
+        for layout in LAYOUTS:
+            key = f"realtime.{load}.{layout}"
+            # The simulator catches up missed ticks, it never drops one.
+            assert value[f"{key}.samples_published"] == value[f"{key}.samples_expected"]
+            assert figures[f"{key}.samples_share"]["meets"] is True
+    for layout in LAYOUTS:
+        assert value[f"realtime.idle.{layout}.samples_recorded_share"] == 100.0
+        assert value[f"realtime.idle.{layout}.messages_lost"] == 0
+        # Every run's statistics are the typed record: the on-time share adds up.
+        runs = [r for r in result["runs"] if r.get("layout") == layout]
+        assert runs and all(r["stats"]["layout"] == layout for r in runs)
     # Nothing is lost by the recorder in lockstep or idle real time, nor by the replay. (With every
     # core busy, a starved graph may drop samples: that is a benchmark figure, not asserted.)
     calm = [
         r for r in result["runs"] if r.get("loss") and not r["name"].startswith("realtime_loaded")
     ]
+    assert {r["layout"] for r in calm} == set(LAYOUTS)
     assert calm and all(r["loss"]["lost"] == 0 for r in calm), [r["loss"] for r in calm]
-    assert value["realtime.idle.messages_lost"] == 0
     assert value["replay.messages_lost"] == 0
     recorded = sum(r["loss"]["recorded"] for r in result["runs"] if r.get("loss"))
     assert value["recorder.messages_recorded"] == recorded

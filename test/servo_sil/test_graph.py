@@ -20,7 +20,16 @@ from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sil.params_file import read_params_file
 from servo_sim.parameters import load_plant, load_simulation
-from servo_sim.simulation import read_csv, simulate
+from servo_sim.plant import advance
+from servo_sim.reference import reference
+from servo_sim.simulation import (
+    initial_state,
+    read_csv,
+    sample_count,
+    sample_time,
+    saturate,
+    simulate,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from set_parameters import set_while_running
@@ -52,9 +61,12 @@ def _is_zombie(pid: int) -> bool:
         return True
 
 
+@pytest.mark.parametrize("layout", ["composed", "separate"])
 @pytest.mark.parametrize("controller", ["smc", "asmc", "dsmc"])
-def test_lockstep_equals_offline(tmp_path: Path, controller: str) -> None:
-    outcome = launch(graph_run(tmp_path, controller=controller, case="perturbed"), say=print)
+def test_lockstep_equals_offline(tmp_path: Path, controller: str, layout: str) -> None:
+    outcome = launch(
+        graph_run(tmp_path, controller=controller, case="perturbed", layout=layout), say=print
+    )
     assert_clean(outcome)
     graph = trace(outcome)
     settings = load_simulation({"duration": 0.3})
@@ -95,6 +107,77 @@ def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Pat
     assert recorded["params_file"] == str(tuned)
 
 
+def offline_switched(first: str, second: str, switch_at: float, case: str, duration: float
+                     ) -> dict[str, np.ndarray]:  # fmt: skip
+    """The offline loop with both controllers on the measured state (hot standby), applying
+    ``first`` before ``switch_at`` and ``second`` from the first step with t >= switch_at."""
+    settings = load_simulation({"duration": duration})
+    period = settings.control_period
+    laws = {name: make_controller(name, period) for name in (first, second)}
+    state = initial_state(settings)
+    plant = load_plant(case)
+    rows = []
+    for k in range(sample_count(duration, period)):
+        t = sample_time(k, period)
+        ref = reference(t)
+        outputs = {name: law.compute(state, ref) for name, law in laws.items()}
+        active = first if t < switch_at - 1e-12 else second
+        torque, _ = saturate(outputs[active].torque, settings.max_torque)
+        rows.append((t, state.position, state.velocity, torque))
+        state = advance(t, state, torque, settings.substep, settings.substeps_per_sample, plant)
+        for law in laws.values():
+            law.observe_applied_torque(torque)
+    data = np.array(rows)
+    return {"t": data[:, 0], "x": data[:, 1], "v": data[:, 2], "u": data[:, 3]}
+
+
+@pytest.mark.parametrize(("first", "second"), [("smc", "dsmc"), ("asmc", "smc"), ("dsmc", "asmc")])
+def test_layouts_equal_each_other_and_offline_with_a_switch(
+    tmp_path: Path, first: str, second: str
+) -> None:
+    """Both layouts, every law active before or after a scheduled switch: bit for bit."""
+    traces = {}
+    for layout in ("separate", "composed"):
+        run = graph_run(
+            tmp_path, name=layout, controller=first, switch_at=0.12, switch_to=second,
+            case="perturbed", duration=0.25, layout=layout,
+        )  # fmt: skip
+        outcome = launch(run, say=print)
+        assert_clean(outcome)
+        assert outcome.statistics is not None and outcome.statistics.layout == layout
+        assert outcome.statistics.mux.commands_on_time == 250
+        traces[layout] = trace(outcome)
+    for name in ("t", "x", "v", "u", "source"):
+        np.testing.assert_array_equal(traces["separate"][name], traces["composed"][name])
+    offline = offline_switched(first, second, 0.12, "perturbed", 0.25)
+    for name in ("x", "v"):
+        np.testing.assert_allclose(traces["composed"][name], offline[name], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traces["composed"]["u"], offline["u"], rtol=0, atol=1e-9)
+    assert list(traces["composed"]["source"][119:121]) == [first, second]
+
+
+def test_realtime_run_on_time_equals_lockstep(tmp_path: Path) -> None:
+    """Real time with every command on time is the lockstep run, bit for bit: checked over
+    every step up to the first command that was not on time (all of them on a quiet machine)."""
+    lockstep = trace(launch(graph_run(tmp_path, name="lock", controller="dsmc", duration=0.5),
+                            say=print))  # fmt: skip
+    best = 0
+    for attempt in range(3):
+        outcome = launch(graph_run(tmp_path, name=f"rt{attempt}", controller="dsmc",
+                                   duration=0.5, clock_mode="realtime"), say=print)  # fmt: skip
+        assert_clean(outcome)
+        data = trace(outcome)
+        late = np.flatnonzero(data["on_time"] == 0)
+        on_time = int(late[0]) if len(late) else len(data["t"])
+        for name in ("t", "x", "v", "u"):
+            np.testing.assert_array_equal(data[name][:on_time], lockstep[name][:on_time])
+        best = max(best, on_time)
+        print(f"real-time run {attempt}: {on_time} of {len(data['t'])} steps before a late one")
+        if on_time == len(data["t"]):
+            break
+    assert best > 0
+
+
 def test_two_lockstep_runs_are_identical(tmp_path: Path) -> None:
     first = trace(launch(graph_run(tmp_path, name="first", duration=0.2), say=print))
     second = trace(launch(graph_run(tmp_path, name="second", duration=0.2), say=print))
@@ -115,9 +198,13 @@ def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
     ]
 
 
-def test_runtime_switch_through_set_parameters(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> None:
     """Switch the active controller while the graph runs, with the standard service."""
-    run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=3.0)  # fmt: skip
+    # Long enough in wall time for the service call to land while the graph runs.
+    duration = 6.0 if layout == "separate" else 30.0
+    run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration,
+                    layout=layout)  # fmt: skip
 
     answers: list = []
 
@@ -270,3 +357,17 @@ def test_non_finite_commands_are_refused_and_large_ones_clamped(
     np.testing.assert_array_equal(u[refused], 1.0)
     np.testing.assert_array_equal(u[np.isin(k % 10, [0, 1, 2, 4, 6, 8, 9])], 1.0)
     assert stats["commands_on_time"] == 80 and stats["commands_missing"] == 0
+
+
+@pytest.mark.parametrize("joins", [True, False])
+def test_composed_recording_loses_nothing(tmp_path: Path, joins: bool) -> None:
+    """The recorder in the composed process or in its own: every message is in the bag."""
+    run = graph_run(tmp_path, record=True, duration=0.3, layout="composed", recorder_joins=joins)
+    outcome = launch(run, say=print)
+    assert_clean(outcome)
+    assert outcome.recording is not None and outcome.messages_lost == 0
+    published = {topic: p for topic, (p, _) in outcome.recording.items()}
+    # 300 steps and the final state (which the controller answers too).
+    assert published["/joint_states"] == 301 and published["/servo/asmc/effort_command"] >= 300
+    processes = json.loads((outcome.run_dir / "pids.json").read_text())
+    assert ("bag_recorder" in processes) is not joins

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from servo_sil.launch import GraphRun, launch
+from servo_sil.launch import GraphRun, launch, main_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
@@ -21,10 +21,11 @@ def run_domain(run: GraphRun) -> int:
     return int(json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"])
 
 
-def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=25.0, clock_mode="realtime",
-        record=False, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
+        controller="asmc", standby=("smc",), duration=30.0, clock_mode="realtime",
+        record=False, layout=layout, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
     )  # fmt: skip
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
 
@@ -33,7 +34,7 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path) -> None:
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def worker() -> None:
-            log = processes["servo_simulator"].log_path
+            log = processes[main_process(run)].log_path
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and "starting:" not in (
                 log.read_text(errors="replace") if log.exists() else ""

@@ -14,14 +14,16 @@ from pathlib import Path
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.launch import GraphRun, launch
+from servo_sil.launch import GraphRun, launch, main_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 
-def test_list_info_and_hz_on_the_live_graph(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
     run = GraphRun(controller="asmc", duration=14.0, clock_mode="realtime", record=False,
-                   runs_root=tmp_path / "runs", bags_root=tmp_path / "bags")  # fmt: skip
+                   layout=layout, runs_root=tmp_path / "runs",
+                   bags_root=tmp_path / "bags")  # fmt: skip
     results: dict[str, subprocess.CompletedProcess[str]] = {}
 
     def inspect(processes: dict) -> None:
@@ -30,7 +32,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path) -> None:
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def worker(key: str, args: list[str]) -> None:
-            log = processes["servo_simulator"].log_path
+            log = processes[main_process(run)].log_path
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and "starting:" not in (
                 log.read_text(errors="replace") if log.exists() else ""

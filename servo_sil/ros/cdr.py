@@ -1,0 +1,249 @@
+"""CDR bytes of the 1 kHz messages, encoded and decoded without rosidl message objects.
+
+The hot path of the graph (``/joint_states``, every ``/servo/<c>/effort_command``,
+``/servo/applied_effort`` and ``/clock``) publishes and takes these bytes through raw
+subscriptions and byte publishing; on the wire they are the standard ``sensor_msgs/JointState``
+and ``rosgraph_msgs/Clock`` (little-endian plain CDR, XCDR1, as Fast DDS and rosbags write it), so
+every ROS tool decodes them. No rclpy import: the codec is tested byte for byte against rclpy's
+``serialize_message`` / ``deserialize_message`` and against rosbags.
+
+Layout of a JointState (offsets after the 4-byte encapsulation header; padding is zeros)::
+
+    int32 sec, uint32 nanosec                     header.stamp
+    uint32 n, n bytes (with NUL)                  header.frame_id
+    uint32 count, count x (align 4, uint32 n, n bytes)   name
+    align 4, uint32 count, align 8, count x float64      position, velocity, effort
+
+The decoder reads what it needs and ignores trailing bytes (rclpy's ``serialize_message`` may
+append some; a raw subscription and this encoder give exact sizes).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import NamedTuple
+
+NANOSECONDS = 1_000_000_000
+
+#: Encapsulation header: CDR, little endian, no options.
+ENCAPSULATION = b"\x00\x01\x00\x00"
+_HEADER = len(ENCAPSULATION)
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a CDR message of the expected type."""
+
+
+class JointStateData(NamedTuple):
+    """The fields of a ``sensor_msgs/JointState``; ``stamp_ns`` in integer nanoseconds."""
+
+    stamp_ns: int
+    frame_id: str
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+def _pad(offset: int, alignment: int) -> int:
+    """Padding bytes that align ``offset`` (counted after the encapsulation header)."""
+    return -offset % alignment
+
+
+def _split_stamp(stamp_ns: int) -> tuple[int, int]:
+    sec, nanosec = divmod(stamp_ns, NANOSECONDS)
+    return sec, nanosec
+
+
+class JointStateLayout:
+    """Encoder of JointState messages with a fixed ``frame_id``, joint names and array lengths.
+
+    Everything but the stamp and the doubles is fixed, so an encode is a single ``struct.pack``.
+
+    Parameters
+    ----------
+    frame_id : str
+        ``header.frame_id``.
+    names : sequence of str
+        ``name``.
+    positions, velocities, efforts : int
+        Lengths of the three arrays.
+    """
+
+    def __init__(
+        self,
+        frame_id: str,
+        names: Sequence[str],
+        positions: int,
+        velocities: int,
+        efforts: int,
+    ) -> None:
+        self.counts = (positions, velocities, efforts)
+        padding: list[int] = []
+        offset = 8  # after the stamp (offsets count from the end of the encapsulation header)
+
+        def pad(alignment: int) -> bytes:
+            nonlocal offset
+            n = _pad(offset, alignment)
+            padding.extend(range(_HEADER + offset, _HEADER + offset + n))
+            offset += n
+            return b"\x00" * n
+
+        def u32(value: int) -> bytes:
+            nonlocal offset
+            data = pad(4) + _U32.pack(value)
+            offset += 4
+            return data
+
+        def string(text: str) -> bytes:
+            nonlocal offset
+            data = text.encode() + b"\x00"
+            head = u32(len(data))
+            offset += len(data)
+            return head + data
+
+        fmt = ["<4siI"]
+        fixed: list[bytes] = []
+        piece = string(frame_id) + u32(len(names))
+        for name in names:
+            piece += string(name)
+        for count in self.counts:
+            piece += u32(count)
+            if count:
+                piece += pad(8)
+            fmt.append(f"{len(piece)}s{count}d")
+            fixed.append(piece)
+            piece = b""
+            offset += 8 * count
+        self._struct = struct.Struct("".join(fmt))
+        self._fixed = fixed
+        self._values = struct.Struct(
+            "<4xiI" + "".join(f"{len(p)}x{n}d" for p, n in zip(fixed, self.counts, strict=True))
+        )
+        self._template = self.encode(0, *([0.0] * n for n in self.counts))
+        #: Size of an encoded message, bytes.
+        self.size = _HEADER + offset
+        #: Offsets of the alignment padding bytes (zeros here; other writers may leave garbage).
+        self.padding: tuple[int, ...] = tuple(padding)
+
+    def encode(
+        self,
+        stamp_ns: int,
+        position: Sequence[float] = (),
+        velocity: Sequence[float] = (),
+        effort: Sequence[float] = (),
+    ) -> bytes:
+        """The CDR bytes of one message (arrays of the layout's lengths)."""
+        sec, nanosec = _split_stamp(stamp_ns)
+        a, b, c = self._fixed
+        return self._struct.pack(
+            ENCAPSULATION, sec, nanosec, a, *position, b, *velocity, c, *effort
+        )
+
+    def decode(self, data: bytes | memoryview) -> tuple[int, tuple[float, ...]] | None:
+        """``(stamp_ns, position + velocity + effort)`` if ``data`` has this layout, else None.
+
+        Fast path for the hot loop; a message of another layout (another writer's padding, other
+        names or lengths) gives None and the caller falls back to :func:`decode_joint_state`.
+        """
+        if len(data) < self.size:
+            return None
+        view = memoryview(data)
+        template = self._template
+        # Everything between the stamp and the first double, and between the arrays, is fixed.
+        start = _HEADER + 8
+        for piece, count in zip(self._fixed, self.counts, strict=True):
+            end = start + len(piece)
+            if view[start:end] != template[start:end]:
+                return None
+            start = end + 8 * count
+        sec, nanosec, *values = self._values.unpack_from(data)
+        return sec * NANOSECONDS + nanosec, tuple(values)
+
+
+def encode_joint_state(
+    stamp_ns: int,
+    frame_id: str = "",
+    name: Sequence[str] = (),
+    position: Sequence[float] = (),
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+) -> bytes:
+    """CDR bytes of any JointState (see :class:`JointStateLayout` for repeated messages)."""
+    layout = JointStateLayout(frame_id, name, len(position), len(velocity), len(effort))
+    return layout.encode(stamp_ns, position, velocity, effort)
+
+
+def _read_u32(data: bytes | memoryview, offset: int) -> tuple[int, int]:
+    offset += _pad(offset - _HEADER, 4)
+    try:
+        (value,) = _U32.unpack_from(data, offset)
+    except struct.error:
+        raise CdrError("JointState CDR ends early") from None
+    return value, offset + 4
+
+
+def _read_string(data: bytes | memoryview, offset: int) -> tuple[str, int]:
+    length, offset = _read_u32(data, offset)
+    end = offset + length
+    if length == 0 or end > len(data):
+        raise CdrError("JointState CDR: bad string length")
+    return bytes(data[offset : end - 1]).decode(), end
+
+
+def _read_doubles(data: bytes | memoryview, offset: int) -> tuple[tuple[float, ...], int]:
+    count, offset = _read_u32(data, offset)
+    if count:
+        offset += _pad(offset - _HEADER, 8)
+    end = offset + 8 * count
+    if end > len(data):
+        raise CdrError("JointState CDR: array runs past the end")
+    return struct.unpack_from(f"<{count}d", data, offset), end
+
+
+def _check_header(data: bytes | memoryview) -> None:
+    if len(data) < _HEADER + 8 or bytes(data[:2]) != ENCAPSULATION[:2]:
+        raise CdrError("not little-endian plain CDR (encapsulation 00 01)")
+
+
+def decode_joint_state(data: bytes | memoryview) -> JointStateData:
+    """Every field of a JointState from its CDR bytes (trailing bytes are ignored)."""
+    _check_header(data)
+    sec, nanosec = _STAMP.unpack_from(data, _HEADER)
+    frame_id, offset = _read_string(data, _HEADER + 8)
+    count, offset = _read_u32(data, offset)
+    names = []
+    for _ in range(count):
+        name, offset = _read_string(data, offset)
+        names.append(name)
+    position, offset = _read_doubles(data, offset)
+    velocity, offset = _read_doubles(data, offset)
+    effort, offset = _read_doubles(data, offset)
+    return JointStateData(
+        sec * NANOSECONDS + nanosec, frame_id, tuple(names), position, velocity, effort
+    )
+
+
+def stamp_of(data: bytes | memoryview) -> int:
+    """``header.stamp`` in nanoseconds of a JointState (or any message that starts with a
+    ``std_msgs/Header`` or a ``builtin_interfaces/Time``, such as ``rosgraph_msgs/Clock``)."""
+    _check_header(data)
+    sec, nanosec = _STAMP.unpack_from(data, _HEADER)
+    return sec * NANOSECONDS + nanosec
+
+
+_CLOCK = struct.Struct("<4siI")
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """CDR bytes of a ``rosgraph_msgs/Clock``."""
+    return _CLOCK.pack(ENCAPSULATION, *_split_stamp(stamp_ns))
+
+
+def decode_clock(data: bytes | memoryview) -> int:
+    """Nanoseconds of a ``rosgraph_msgs/Clock`` from its CDR bytes."""
+    return stamp_of(data)

@@ -1,0 +1,235 @@
+"""The 1 kHz path without an executor: a WaitSet over the hot subscriptions of a process.
+
+Each node of the graph creates its 1 kHz subscriptions as :class:`HotInput` s (raw CDR bytes by
+default), outside rclpy's executor, and registers them with the process's one :class:`HotLoop`.
+``HotLoop.poll`` waits on a WaitSet over all of them and takes every message that is ready
+(take, no callback machinery). Everything else of the nodes (parameter services, the time source,
+parameter events) stays with the executor, which a background thread spins
+(:meth:`HotLoop.start_service_thread`): it waits in C++ without the GIL, so it costs the loop
+nothing until a request comes (a non-blocking ``spin_once`` of rclpy 7.1's EventsExecutor costs
+80-120 us, too much for the loop's own thread). Callbacks of the executor therefore run in that
+thread: nodes hand what changes the loop's state over to it (the simulator queues parameter
+changes and applies them at the next step), and :meth:`HotLoop.every` runs periodic work in the
+loop's thread. With several nodes in one process (``--layout composed``) one loop
+serves them all: the simulator's ``poll`` after publishing a state runs the controllers' handlers,
+whose commands it takes in the next ``poll``, all in one thread.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.type_support import check_is_valid_msg_type
+
+#: Without a service thread: seconds between two non-blocking spins of the executor.
+SERVICE_INTERVAL = 0.002
+#: The service thread's longest wait, s (how soon it notices a stop).
+SERVICE_WAIT = 0.05
+#: Longest single WaitSet wait, s: bounds how long shutdown and services wait.
+MAX_WAIT = 0.01
+
+
+class HotInput:
+    """A subscription of ``node`` that the :class:`HotLoop` takes (not the executor).
+
+    Parameters
+    ----------
+    node : Node
+        The node it belongs to (it is one of the node's subscriptions in the ROS graph).
+    msg_type : type
+        The message type (the standard type on the wire).
+    topic : str
+        Topic name.
+    qos : QoSProfile
+        Its QoS.
+    handler : callable
+        ``handler(data)`` with the CDR ``bytes`` (``raw``) or the message object.
+    raw : bool
+        Take serialized bytes (default) instead of a message object.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: type,
+        topic: str,
+        qos: QoSProfile,
+        handler: Callable[[Any], None],
+        raw: bool = True,
+    ) -> None:
+        check_is_valid_msg_type(msg_type)  # imports the type support the subscription needs
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.msg_type = msg_type
+        self.topic = self.handle.get_topic_name()
+        self.handler = handler
+        self.raw = raw
+        self.taken = 0
+
+    def take_all(self) -> int:
+        """Take and handle every message that is waiting; how many."""
+        n = 0
+        take = self.handle.take_message
+        while (got := take(self.msg_type, self.raw)) is not None:
+            n += 1
+            self.handler(got[0])
+        self.taken += n
+        return n
+
+    def destroy(self) -> None:
+        """Destroy the subscription (before its node)."""
+        self.handle.destroy_when_not_in_use()
+
+
+class HotLoop:
+    """One WaitSet over the :class:`HotInput` s of every node of the process, plus the executor.
+
+    Parameters
+    ----------
+    context : rclpy Context
+        The process's context (every node of it).
+    executor : Executor
+        The executor of the same nodes, for everything that is not a hot input.
+    """
+
+    def __init__(self, context: Any, executor: Any) -> None:
+        self.context = context
+        self.executor = executor
+        self.inputs: list[HotInput] = []
+        self._wait_set: Any = None
+        self._next_service = 0.0
+        self._lock = threading.Lock()
+        self._added: list[HotInput] = []
+        self._periodic: list[list[Any]] = []
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        #: An exception the service thread stopped with (re-raised by the next poll).
+        self.service_error: BaseException | None = None
+
+    def add(self, hot: HotInput) -> HotInput:
+        """Serve ``hot`` from the next poll on (may be called from any thread)."""
+        with self._lock:
+            self._added.append(hot)
+        return hot
+
+    def every(self, period: float, task: Callable[[], None]) -> None:
+        """Run ``task()`` in the loop's thread about every ``period`` s (from the polls)."""
+        self._periodic.append([time.perf_counter() + period, period, task])
+
+    def start_service_thread(self) -> None:
+        """Spin the executor in a background thread from now on (see the module docstring)."""
+
+        def serve() -> None:
+            try:
+                while not self._stop.is_set() and self.context.ok():
+                    self.executor.spin_once(timeout_sec=SERVICE_WAIT)
+            except ExternalShutdownException:
+                pass
+            except BaseException as error:  # handed to the loop's thread
+                self.service_error = error
+
+        self._thread = threading.Thread(target=serve, name="ros_services", daemon=True)
+        self._thread.start()
+
+    def stop_service_thread(self) -> None:
+        """Stop the service thread (before the nodes are destroyed)."""
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _housekeeping(self) -> None:
+        if self._added:
+            with self._lock:
+                self.inputs.extend(self._added)
+                self._added.clear()
+            self._wait_set = None
+        if self._periodic:
+            now = time.perf_counter()
+            for entry in self._periodic:
+                if now >= entry[0]:
+                    entry[0] = now + entry[1]
+                    entry[2]()
+        if self.service_error is not None:
+            error, self.service_error = self.service_error, None
+            raise error
+        if self._thread is None:
+            self.service()
+        elif not self.context.ok():
+            raise ExternalShutdownException
+
+    def _build(self) -> Any:
+        wait_set = _rclpy.WaitSet(len(self.inputs), 0, 0, 0, 0, 0, self.context.handle)
+        self._wait_set = wait_set
+        return wait_set
+
+    def service(self, force: bool = False) -> None:
+        """Spin the executor once without blocking, at most every SERVICE_INTERVAL s."""
+        now = time.perf_counter()
+        if force or now >= self._next_service:
+            self._next_service = now + SERVICE_INTERVAL
+            if not self.context.ok():
+                raise ExternalShutdownException
+            self.executor.spin_once(timeout_sec=0.0)
+
+    def poll(self, timeout: float) -> int:
+        """Wait up to ``timeout`` s (0: not at all) for any hot input and handle every message
+        that is ready; returns how many were handled."""
+        self._housekeeping()
+        try:
+            wait_set = self._wait_set or self._build()
+            wait_set.clear_entities()
+            for hot in self.inputs:
+                wait_set.add_subscription(hot.handle)
+            wait_set.wait(int(max(0.0, min(timeout, MAX_WAIT)) * 1e9))
+            handled = 0
+            for index, hot in enumerate(self.inputs):
+                # Once a handler ran, the inputs after it may hold what it just published (in
+                # one process: the simulator's commands after the controllers' states).
+                if handled or wait_set.is_ready("subscription", index):
+                    handled += hot.take_all()
+        except RuntimeError:
+            # rcl calls fail once Ctrl-C / SIGTERM shut the context down under them.
+            if not self.context.ok():
+                raise ExternalShutdownException from None
+            raise
+        return handled
+
+    def _housekeeping_inputs_only(self) -> None:
+        with self._lock:
+            self.inputs.extend(self._added)
+            self._added.clear()
+
+    def run_until(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Poll until ``done()`` or ``timeout`` s pass; ``done()`` at the end."""
+        deadline = time.perf_counter() + timeout
+        while not done():
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                break
+            self.poll(remaining)
+        return done()
+
+    def spin(self) -> None:
+        """Serve every node until the context shuts down (processes without their own loop)."""
+        while self.context.ok():
+            self.poll(MAX_WAIT)
+        raise ExternalShutdownException
+
+    def destroy(self) -> None:
+        """Stop the service thread, destroy every hot input."""
+        self.stop_service_thread()
+        self._housekeeping_inputs_only()
+        for hot in self.inputs:
+            hot.destroy()
+        self.inputs.clear()
+        if self._wait_set is not None:
+            self._wait_set.destroy_when_not_in_use()
+            self._wait_set = None

@@ -110,5 +110,8 @@ LAYOUTS = ("composed", "separate")
 #: Name of the composed process (its log file, its publish-count file).
 COMPOSED_PROCESS = "servo_graph"
 
+#: ``N`` > 0: the graph's node processes ask for SCHED_FIFO priority N (set for real-time runs).
+REALTIME_PRIORITY_ENV = "SERVO_SIL_REALTIME_PRIORITY"
+
 #: Where each node process writes ``{topic: messages published}`` at exit (set by the launcher).
 COUNTS_DIR_ENV = "SERVO_SIL_COUNTS_DIR"

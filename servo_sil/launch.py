@@ -122,6 +122,9 @@ class GraphRun:
     #: Composed layout: the recorder in the composed process too (True) or in its own (False);
     #: None: the measured faster choice, :data:`RECORDER_JOINS`.
     recorder_joins: bool | None = None
+    #: Real time: SCHED_FIFO priority of the graph's node processes (0: normal); None:
+    #: ``realtime_priority`` of config/graph.yaml.
+    realtime_priority: int | None = None
     timeout: float | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     #: Parameter changes at simulation times (``--set-at``); ``switch_at``/``switch_to`` add one.
@@ -530,6 +533,12 @@ def _launch(
     launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
     env = ros_environment(domain_id, run.run_dir / "ros_log", run.discovery_range)
     env[interfaces.COUNTS_DIR_ENV] = str(run.run_dir / "published")
+    env.pop(interfaces.REALTIME_PRIORITY_ENV, None)
+    if run.clock_mode == "realtime":
+        priority = run.realtime_priority
+        if priority is None:
+            priority = int(load_parameters("graph")["realtime_priority"])
+        env[interfaces.REALTIME_PRIORITY_ENV] = str(priority)
     commands = node_commands(run, launch_params)
     duration = float(settings["duration"])
     timeout = run.timeout if run.timeout is not None else 60.0 + 30.0 * duration

@@ -65,6 +65,8 @@ class RunStatistics:
     cpu_seconds : float or None
         CPU time of the simulator's process (every thread) over the stepping loop: with the
         composed layout, the graph's CPU but for a recorder of its own.
+    scheduling : str
+        The stepping thread's scheduling policy (``SCHED_FIFO 20``, ``normal``).
     clock_published : int
         ``/clock`` messages published (the final one included).
     changes : list of dict
@@ -90,6 +92,7 @@ class RunStatistics:
     command_latency: TimingSummary | None = None
     publish_lateness: TimingSummary | None = None
     cpu_seconds: float | None = None
+    scheduling: str = ""
     clock_published: int = 0
     changes: list[dict[str, Any]] = field(default_factory=list)
     changes_refused: list[str] = field(default_factory=list)
@@ -123,6 +126,7 @@ class RunStatistics:
             "publish_lateness_s": self.publish_lateness and self.publish_lateness.to_json(),
             "active_controller": self.active_controller,
             "cpu_seconds": self.cpu_seconds,
+            "scheduling": self.scheduling,
             "clock_published": self.clock_published,
             "changes": list(self.changes),
             "changes_refused": list(self.changes_refused),
@@ -147,6 +151,7 @@ class RunStatistics:
             command_latency=TimingSummary.from_json(data.get("command_latency_s")),
             publish_lateness=TimingSummary.from_json(data.get("publish_lateness_s")),
             cpu_seconds=data.get("cpu_seconds"),
+            scheduling=str(data.get("scheduling") or ""),
             clock_published=int(data.get("clock_published") or 0),
             changes=list(data.get("changes") or []),
             changes_refused=[str(r) for r in data.get("changes_refused") or []],

@@ -52,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="restart a controller that dies (needs --layout separate)",
     )  # fmt: skip
     parser.add_argument(
+        "--rt-priority", type=int, metavar="N",
+        help="real time: SCHED_FIFO priority of the graph's processes if the OS grants it"
+        " (root or CAP_SYS_NICE; config/graph.yaml: 20); 0: normal priority",
+    )  # fmt: skip
+    parser.add_argument(
         "--timeout", type=positive_float, help="give up after this many wall seconds"
     )
     parser.add_argument(
@@ -95,6 +100,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         discovery_range=args.discovery_range,
         respawn=args.respawn,
         layout=args.layout,
+        realtime_priority=args.rt_priority,
         timeout=args.timeout,
         overrides=parse_overrides(args.set),
         live=None if args.live is None else LiveOptions(
@@ -128,6 +134,7 @@ def summary_table(outcome: RunOutcome) -> str:
             ("wall time (stepping)", s.wall_seconds, "s"),
             ("real-time factor", s.real_time_factor, "x"),
             ("process layout", s.layout, ""),
+            ("scheduling of the stepping thread", s.scheduling or "-", ""),
         ]
     rows.append(("startup (launch to first step)", outcome.startup_seconds, "s"))
     if s is not None:

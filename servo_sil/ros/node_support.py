@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 from servo_sil.errors import SilError
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
+    REALTIME_PRIORITY_ENV,
     RECORDER_NODE,
     REFERENCE_NODE,
     SIMULATOR_NODE,
@@ -179,6 +180,36 @@ def graph_intruders(node: Node, expected: Mapping[str, Sequence[int]]) -> str | 
     )
 
 
+def apply_realtime_priority() -> str | None:
+    """With ``$SERVO_SIL_REALTIME_PRIORITY`` = N > 0: SCHED_FIFO priority N for every thread of
+    this process (threads started later inherit it), as a real-time control loop runs on Linux.
+    Returns what happened, for the log (None: not asked)."""
+    text = os.environ.get(REALTIME_PRIORITY_ENV, "").strip()
+    try:
+        priority = int(text) if text else 0
+    except ValueError:
+        return f"{REALTIME_PRIORITY_ENV}={text!r} is not an integer: normal priority"
+    if priority <= 0:
+        return None
+    threads = sorted(int(tid) for tid in os.listdir("/proc/self/task"))
+    try:
+        for tid in threads:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as error:  # no permission (CAP_SYS_NICE), not Linux
+        return f"SCHED_FIFO priority {priority} not granted ({error}): normal priority"
+    return f"SCHED_FIFO priority {priority} for {len(threads)} threads"
+
+
+def scheduling_policy() -> str:
+    """The calling thread's scheduling policy, e.g. ``SCHED_FIFO 20`` or ``normal``."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            return f"SCHED_FIFO {os.sched_getparam(0).sched_priority}"
+    except (OSError, AttributeError):
+        pass
+    return "normal"
+
+
 EXECUTOR_ENV = "SERVO_SIL_EXECUTOR"
 EXECUTORS = ("events", "single")
 
@@ -300,6 +331,9 @@ def run_nodes(
                 if bind is not None:
                     bind(loop)
             loop.start_service_thread()
+        note = apply_realtime_priority()
+        if note is not None and nodes:
+            nodes[0].get_logger().info(note)
         if main is not None:
             main(nodes, loop)
         else:

@@ -93,10 +93,12 @@ def garbage(url: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """A 20 s lockstep run (SMC, DSMC on standby) with --live, and what clients saw of it."""
+    """A 30 s lockstep run (SMC, DSMC on standby) with --live, and what clients saw of it."""
     root = tmp_path_factory.mktemp("live")
+    # Separate processes and 30 s: long enough in wall time for every client action below
+    # (the composed layout runs lockstep several times faster).
     run = GraphRun(
-        controller="smc", standby=("dsmc",), duration=20.0, name="live",
+        controller="smc", standby=("dsmc",), duration=30.0, name="live", layout="separate",
         runs_root=root / "runs", bags_root=root / "bags", live=LiveOptions(port=0),
     )  # fmt: skip
     result: dict[str, Any] = {}

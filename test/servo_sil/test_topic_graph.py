@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
-    run = GraphRun(controller="asmc", duration=14.0, clock_mode="realtime", record=False,
+    run = GraphRun(controller="asmc", duration=25.0, clock_mode="realtime", record=False,
                    layout=layout, runs_root=tmp_path / "runs",
                    bags_root=tmp_path / "bags")  # fmt: skip
     results: dict[str, subprocess.CompletedProcess[str]] = {}

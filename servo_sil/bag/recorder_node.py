@@ -96,7 +96,7 @@ from servo_sil.bag.writer import (
 from servo_sil.errors import SilError
 from servo_sil.interfaces import RECORDER_NODE, graph_topics
 from servo_sil.ros.hot_loop import HotInput, HotLoop
-from servo_sil.ros.node_support import NodeStartupError, run_node
+from servo_sil.ros.node_support import NodeStartupError, apply_realtime_priority, run_node
 
 MODULE = "servo_sil.bag.recorder_node"
 DEFAULT_DEPTH = 10000
@@ -439,6 +439,10 @@ def spin_recorder(node: RecorderNode, executor: Any, drain_timeout: float = 5.0)
     queued; they are replaced by handlers that only ask this loop to stop.
     """
     stop: list[int] = []
+    # In a real-time run the recorder keeps up with the graph at the graph's priority.
+    note = apply_realtime_priority()
+    if note is not None:
+        node.get_logger().info(note)
 
     def request_stop(signum: int, _frame: object) -> None:
         stop.append(signum)

@@ -331,9 +331,10 @@ def run_nodes(
                 if bind is not None:
                     bind(loop)
             loop.start_service_thread()
-        note = apply_realtime_priority()
-        if note is not None and nodes:
-            nodes[0].get_logger().info(note)
+            # The graph's nodes (not tools such as the live bridge, which runs at nice 19).
+            note = apply_realtime_priority()
+            if note is not None and nodes:
+                nodes[0].get_logger().info(note)
         if main is not None:
             main(nodes, loop)
         else:

@@ -262,7 +262,9 @@ class RunOutcome:
     @property
     def statistics(self) -> RunStatistics | None:
         """The simulator's typed statistics record (None: the run wrote none)."""
-        return None if self.stats is None else RunStatistics.from_json(self.stats)
+        if not self.stats or "steps" not in self.stats:
+            return None
+        return RunStatistics.from_json(self.stats)
 
     @property
     def messages_lost(self) -> int | None:

@@ -135,6 +135,13 @@ class ServoSimulatorNode(Node):
             self.expected_graph: dict[str, list[int]] = json.loads(expected or "{}")
         except json.JSONDecodeError as error:
             raise NodeStartupError(f"expected_graph is not valid JSON: {error}") from None
+        self.realtime_priority: int = self.declare_parameter(
+            "realtime_priority", graph["realtime_priority"],
+            ParameterDescriptor(
+                description="real time: SCHED_FIFO priority the launcher gives the graph's"
+                " processes when the OS grants it (0: normal priority)", read_only=True,
+            ),
+        ).value  # fmt: skip
         self.stats_file: str = self.declare_parameter(
             "stats_file", "", ParameterDescriptor(description="write run statistics (JSON) here")
         ).value

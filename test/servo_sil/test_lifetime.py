@@ -46,7 +46,9 @@ class Launcher:
             "SERVO_SIL_BAGS_ROOT": str(tmp_path / "bags"),
         }
         self.popen = subprocess.Popen(
-            [sys.executable, "-m", "servo_sil", "run", "--name", name, *args],
+            # One process per node: every node's own death is what these tests watch.
+            [sys.executable, "-m", "servo_sil", "run", "--name", name, "--layout", "separate",
+             *args],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True,
         )  # fmt: skip

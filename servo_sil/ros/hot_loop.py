@@ -17,6 +17,7 @@ whose commands it takes in the next ``poll``, all in one thread.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -34,6 +35,10 @@ SERVICE_INTERVAL = 0.002
 SERVICE_WAIT = 0.05
 #: Longest single WaitSet wait, s: bounds how long shutdown and services wait.
 MAX_WAIT = 0.01
+
+#: What a handler raises for a message it cannot use (a foreign publisher's malformed data):
+#: the message is dropped and counted, the node carries on.
+MALFORMED = (ValueError, IndexError, struct.error)
 
 
 class HotInput:
@@ -53,6 +58,9 @@ class HotInput:
         ``handler(data)`` with the CDR ``bytes`` (``raw``) or the message object.
     raw : bool
         Take serialized bytes (default) instead of a message object.
+    logger : object, optional
+        Told (``warning``) about the first malformed message of the topic; the node's logger
+        by default.
     """
 
     def __init__(
@@ -63,6 +71,7 @@ class HotInput:
         qos: QoSProfile,
         handler: Callable[[Any], None],
         raw: bool = True,
+        logger: Any = None,
     ) -> None:
         check_is_valid_msg_type(msg_type)  # imports the type support the subscription needs
         with node.handle:
@@ -72,6 +81,9 @@ class HotInput:
         self.handler = handler
         self.raw = raw
         self.taken = 0
+        #: Messages dropped because the handler could not use them (see MALFORMED).
+        self.malformed = 0
+        self._logger = logger if logger is not None else node.get_logger()
 
     def take_all(self) -> int:
         """Take and handle every message that is waiting; how many."""
@@ -79,9 +91,21 @@ class HotInput:
         take = self.handle.take_message
         while (got := take(self.msg_type, self.raw)) is not None:
             n += 1
-            self.handler(got[0])
+            try:
+                self.handler(got[0])
+            except MALFORMED as error:
+                self._refuse(error)
         self.taken += n
         return n
+
+    def _refuse(self, error: BaseException) -> None:
+        self.malformed += 1
+        if self.malformed == 1:
+            self._logger.warning(
+                f"dropped a malformed message on {self.topic} ({type(error).__name__}: {error}); "
+                "is another graph or a foreign publisher on this domain? Further ones are "
+                "dropped silently and counted."
+            )
 
     def destroy(self) -> None:
         """Destroy the subscription (before its node)."""

@@ -17,10 +17,7 @@ from typing import IO
 
 from servo_sil.errors import SilError
 from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free
-from servo_sim.parameters import config_dir
-
-#: Fast DDS profile of the graph's nodes, in config/ (writer heartbeat, see the file).
-FASTDDS_PROFILES = "fastdds_profiles.xml"
+from servo_sil.network import Discovery
 
 #: Domain ids 1..101 map to distinct DDS port ranges on Linux (0 is the shared default).
 DOMAIN_ID_RANGE = (1, 101)
@@ -222,20 +219,18 @@ def ros_environment(
     log_dir: str | Path | None = None,
     discovery_range: str = "LOCALHOST",
     base: Mapping[str, str] | None = None,
+    peers: Sequence[str] = (),
 ) -> dict[str, str]:
     """Environment for node processes: the parent's (it carries the wheels' library path),
-    loopback-only discovery unless asked otherwise, its own domain id and log folder."""
+    loopback only unless asked otherwise (:class:`servo_sil.network.Discovery`), its own domain
+    id and log folder."""
     env = dict(os.environ if base is None else base)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
+    Discovery(discovery_range, tuple(peers)).apply(env)
     env["ROS_DOMAIN_ID"] = str(fresh_domain_id() if domain_id is None else domain_id)
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
         env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
-    profiles = config_dir() / FASTDDS_PROFILES
-    if profiles.is_file():
-        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profiles))
-        env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(profiles))
     return env
 
 

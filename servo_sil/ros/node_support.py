@@ -31,16 +31,16 @@ from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
 T = TypeVar("T")
 
-DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
-
 
 class NodeStartupError(SilError):
     """A node cannot start (bad parameter, missing file); the message says which and why."""
 
 
 def ensure_localhost_discovery() -> None:
-    """Keep DDS on loopback unless the environment already chose a discovery range."""
-    os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
+    """Keep DDS on loopback (every socket) unless the environment chose a wider discovery."""
+    from servo_sil.network import ensure_loopback
+
+    ensure_loopback()
 
 
 def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:

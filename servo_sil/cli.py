@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "demo": "the main job: SIL runs of every controller on both parameter sets, recorded, plotted",
     "simulate": "offline closed-loop run of the pure core (--paper: the paper comparison)",
     "run": "start the SIL node graph (simulator, reference, controllers, recorder)",
+    "node": "start one node of the graph (like ros2 run), e.g. a controller on another host",
     "replay": "republish a recorded bag with its original timing",
     "bag": "bag tools: info, repair",
     "plot": "plot one or more runs (bags or CSV files) like the paper's figures",

@@ -13,6 +13,7 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -27,6 +28,7 @@ from servo_control.registry import CONTROLLERS, controller_kind, loop_parameters
 from servo_sil import interfaces, shm
 from servo_sil.commands.arguments import format_bytes, require_memory
 from servo_sil.errors import SilError
+from servo_sil.network import Discovery, SocketInfo, open_sockets
 from servo_sil.overrides import applied, check_overrides
 from servo_sil.params_file import read_params_file, write_params_file
 from servo_sil.processes import (
@@ -114,7 +116,9 @@ class GraphRun:
     control_period: float | None = None
     substep: float | None = None
     domain_id: int | None = None
-    discovery_range: str = "LOCALHOST"
+    discovery_range: str | None = None
+    peers: tuple[str, ...] = ()
+    external: tuple[str, ...] = ()
     respawn: bool = False
     #: ``composed`` (simulator, reference and controllers in one process) or ``separate`` (one
     #: process per node); None: composed, or separate with ``respawn``.
@@ -177,6 +181,23 @@ class GraphRun:
         self.overrides = check_overrides(self.overrides)
         if not re.fullmatch(r"[A-Za-z0-9_.\-]+", self.name):
             raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
+        self.discovery  # noqa: B018 - validates range and peers
+        strangers = [name for name in self.external if name not in self.controllers]
+        if strangers:
+            raise SilError(
+                f"--external {' '.join(strangers)}: not a controller of this run"
+                f" ({', '.join(self.controllers)}); name the run's --controller, --standby or --to"
+            )
+
+    @property
+    def discovery(self) -> Discovery:
+        """Discovery of the run's nodes (loopback only unless a range or peers were given)."""
+        return Discovery.from_options(self.discovery_range, self.peers)
+
+    @property
+    def external_nodes(self) -> list[str]:
+        """Node names of the controllers that run elsewhere (started by ``servo-sil node``)."""
+        return [interfaces.controller_node_name(name) for name in self.external]
 
     def check_resources(self) -> None:
         """Refuse a run whose statistics would not fit in memory or whose bag and trace would
@@ -258,6 +279,10 @@ class RunOutcome:
     recording: dict[str, tuple[int, int]] | None = None
     #: Parameter changes as they took effect: from the bag (every node's), else the simulator's.
     changes: list[AppliedChange] = field(default_factory=list)
+    #: Node -> where it ran ("this host, pid N" or "external").
+    nodes: dict[str, str] = field(default_factory=dict)
+    #: Node -> its UDP/TCP sockets, read once the graph had started (None: not read).
+    sockets: dict[str, list[SocketInfo]] | None = None
 
     @property
     def statistics(self) -> RunStatistics | None:
@@ -368,6 +393,8 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
             for change in run.schedule
         ],
         "ros_domain_id": domain_id,
+        "network": run.discovery.settings(),
+        "external": list(run.external),
         "git_revision": git_revision(),
         "started": datetime.now().isoformat(timespec="seconds"),
         "parameters": {
@@ -474,7 +501,11 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     subscriber in another process costs the publishers less than the recorder's work in the
     loop's thread, see docs/graph.md), everything else in one :mod:`servo_sil.composed` process.
     """
-    nodes = node_arguments(run, launch_params)
+    nodes = {
+        name: value
+        for name, value in node_arguments(run, launch_params).items()
+        if name not in run.external_nodes  # started elsewhere (servo-sil node), in any layout
+    }
     commands: dict[str, list[str]] = {}
     if run.live is not None:  # first: listening before the graph starts
         from servo_sil.live.bridge_node import bridge_arguments
@@ -533,7 +564,10 @@ def _launch(
     settings = run_settings(run, domain_id)
     (run.run_dir / "settings.json").write_text(json.dumps(settings, indent=2))
     launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
-    env = ros_environment(domain_id, run.run_dir / "ros_log", run.discovery_range)
+    discovery = run.discovery
+    env = ros_environment(
+        domain_id, run.run_dir / "ros_log", discovery.range, peers=discovery.peers
+    )
     env[interfaces.COUNTS_DIR_ENV] = str(run.run_dir / "published")
     env.pop(interfaces.REALTIME_PRIORITY_ENV, None)
     if run.clock_mode == "realtime":
@@ -541,7 +575,8 @@ def _launch(
         if priority is None:
             priority = int(load_parameters("graph")["realtime_priority"])
         env[interfaces.REALTIME_PRIORITY_ENV] = str(priority)
-    commands = node_commands(run, launch_params)
+    commands = local_commands(run, node_commands(run, launch_params))
+    sockets: dict[str, list[SocketInfo]] | None = None
     duration = float(settings["duration"])
     timeout = run.timeout if run.timeout is not None else 60.0 + 30.0 * duration
     failures: list[str] = []
@@ -560,8 +595,12 @@ def _launch(
             say(
                 f"run {run.name}: {', '.join(run.controllers)} on {run.case} parameters,"
                 f" {run.clock_mode}, {run.layout} layout, {duration:g} s,"
-                f" ROS_DOMAIN_ID={domain_id}"
+                f" ROS_DOMAIN_ID={domain_id}, {discovery.describe()}"
             )
+            if (warning := discovery.warning()) is not None:
+                say(warning)
+            for line in external_instructions(run, domain_id):
+                say(line)
             procs: dict[str, ManagedProcess] = {}
             for node, command in commands.items():
                 with signals.deferred():
@@ -607,6 +646,7 @@ def _launch(
                 if startup_seconds is None and any("starting:" in line for line in lines):
                     startup_seconds = time.monotonic() - started
                     segments |= track_shared_memory(run, domain_id, group)
+                    sockets = open_sockets({proc.name: proc.pid for proc in procs.values()})
                 for line in [line for line in lines if "progress" in line][progress_seen:]:
                     say("  " + line.split("]: ", 1)[-1])
                     progress_seen += 1
@@ -640,9 +680,14 @@ def _launch(
     for proc in group.processes:
         if proc.popen.returncode != 0 and not any(f.startswith(proc.name + " ") for f in failures):
             failures.append(describe_exit(proc))
+    if startup_seconds is None:
+        failures[:0] = missing_externals(run, failures)
+    elif run.external:
+        simulator_process = next(p for p in group.processes if p.name == interfaces.SIMULATOR_NODE)
+        failures += silent_externals(run, log_lines(simulator_process))
     recording = None
     if run.bag_dir is not None and (run.bag_dir / "metadata.yaml").is_file():
-        recording = recording_accounting(run.run_dir, run.bag_dir)
+        recording = without_external_topics(run, recording_accounting(run.run_dir, run.bag_dir))
         foreign = {t: pr for t, pr in recording.items() if pr[1] > pr[0]}
         if foreign:
             detail = ", ".join(f"{t} {r} recorded / {p} published" for t, (p, r) in foreign.items())
@@ -661,6 +706,7 @@ def _launch(
     return RunOutcome(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
         startup_seconds, time.monotonic() - started, recording, changes,
+        node_places(run, group), sockets,
     )  # fmt: skip
 
 
@@ -681,6 +727,93 @@ def track_shared_memory(run: GraphRun, domain_id: int, group: ProcessGroup) -> s
     known = set(shm.recorded(run.run_dir / "shm.json")) | held
     shm.remember(known, run.run_dir / "shm.json", shm.registry(domain_id))
     return known
+
+
+def local_commands(run: GraphRun, commands: dict[str, list[str]]) -> dict[str, list[str]]:
+    """The node commands this launcher starts: all but the external controllers'."""
+    return {node: command for node, command in commands.items() if node not in run.external_nodes}
+
+
+def without_external_topics(
+    run: GraphRun, recording: dict[str, tuple[int, int]]
+) -> dict[str, tuple[int, int]]:
+    """The accounting without the external nodes' topics: what they published is not known here
+    (their completeness shows in the bag itself: ``servo-sil bag info``, ``load_run``)."""
+    topics = {t for name in run.external for t in interfaces.graph_topics([name])} - set(
+        interfaces.graph_topics([])
+    )
+    return {topic: counts for topic, counts in recording.items() if topic not in topics}
+
+
+def node_command_line(run: GraphRun, node: str, domain_id: int) -> str:
+    """The ``servo-sil node`` command that starts ``node`` of this run on another host."""
+    words = ["servo-sil", "node", node, "--domain-id", str(domain_id), "--case", run.case,
+             "--clock", run.clock_mode]  # fmt: skip
+    if run.control_period is not None:
+        words += ["--control-period", f"{run.control_period:g}"]
+    discovery = run.discovery
+    if not discovery.loopback_only:
+        words += ["--discovery-range", discovery.range]
+    words += [f"--set {name}={value}" for name, value in run.overrides.items()]
+    return " ".join(words)
+
+
+def external_instructions(run: GraphRun, domain_id: int) -> list[str]:
+    """What the run says about its external controllers before it waits for them."""
+    if not run.external:
+        return []
+    timeout = load_parameters("graph", overrides=run.overrides).get("startup_timeout")
+    lines = [
+        f"waiting up to {timeout} s for the external node(s) {', '.join(run.external_nodes)};"
+        " start each on its host with:"
+    ]
+    peer_hint = " --peer THIS_HOST" if run.discovery.peers else ""
+    lines += [
+        f"  {node_command_line(run, node, domain_id)}{peer_hint}" for node in run.external_nodes
+    ]
+    return lines
+
+
+def missing_externals(run: GraphRun, failures: list[str]) -> list[str]:
+    """One line per external controller whose command topic never got its publisher."""
+    text = "\n".join(failures)
+    return [
+        f"external node {node} did not join the graph within startup_timeout"
+        f" (no publisher on {interfaces.command_topic(name)}): is it running, on the same"
+        " ROS_DOMAIN_ID, with discovery that reaches this host?"
+        for name, node in zip(run.external, run.external_nodes, strict=True)
+        if f"{interfaces.command_topic(name)}: 0/" in text
+    ]
+
+
+def silent_externals(run: GraphRun, simulator_log: list[str]) -> list[str]:
+    """External controllers that stopped answering and never came back (the simulator's watchdog
+    held zero torque to the end): the launcher cannot see their process, only that."""
+    lost = []
+    for name, node in zip(run.external, run.external_nodes, strict=True):
+        events = [line for line in simulator_log
+                  if f"no fresh command from {name} " in line or f"commands from {name} resumed"
+                  in line]  # fmt: skip
+        if events and "no fresh command" in events[-1]:
+            where = events[-1].split(" at step ", 1)[-1].split(":", 1)[0]
+            lost.append(
+                f"external node {node} stopped answering at step {where} and did not come back"
+                " (the watchdog applied zero torque to the end of the run)"
+            )
+    return lost
+
+
+def node_places(run: GraphRun, group: ProcessGroup) -> dict[str, str]:
+    """Node -> where it ran: this host with its pid(s), or external."""
+    host = socket.gethostname()
+    places: dict[str, str] = {}
+    for proc in group.processes:
+        node = proc.name.split(".", 1)[0]
+        places[node] = (f"{places[node]}, {proc.pid}" if node in places
+                        else f"this host ({host}), pid {proc.pid}")  # fmt: skip
+    for node in run.external_nodes:
+        places[node] = "external (servo-sil node on its own host; not started by this run)"
+    return places
 
 
 def write_pids(run_dir: Path, group: ProcessGroup) -> None:

@@ -18,6 +18,7 @@ from servo_sil.commands.arguments import (
 )
 from servo_sil.commands.live import add_bridge_options, live_defaults
 from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
+from servo_sil.network import DISCOVERY_RANGES
 from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
@@ -42,9 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
     parser.add_argument("--substep", type=positive_float, help="RK4 step h, s (default: Ts)")
     parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
+    add_network_arguments(parser)
     parser.add_argument(
-        "--discovery-range", default="LOCALHOST", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
-        help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: LOCALHOST)",
+        "--external", nargs="+", default=[], choices=sorted(CONTROLLERS), metavar="CONTROLLER",
+        help="do not start these controllers: they run elsewhere (servo-sil node"
+        " CONTROLLER_controller); the run waits startup_timeout for them",
     )  # fmt: skip
     add_layout_argument(parser)
     parser.add_argument(
@@ -82,6 +85,20 @@ def add_layout_argument(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--discovery-range`` and ``--peer`` (run and node)."""
+    parser.add_argument(
+        "--discovery-range", choices=DISCOVERY_RANGES, default=None,
+        help="open discovery beyond loopback: SUBNET (multicast on every interface) or"
+        " SYSTEM_DEFAULT (Fast DDS defaults); default: loopback only, every socket on 127.0.0.1",
+    )  # fmt: skip
+    parser.add_argument(
+        "--peer", action="append", default=[], metavar="HOST",
+        help="discover HOST by unicast (ROS_STATIC_PEERS; for networks without multicast);"
+        " repeat for more hosts. Alone it implies --discovery-range SUBNET",
+    )  # fmt: skip
+
+
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
     """The GraphRun the options describe (checked: it fits in memory and on the disk)."""
     run = GraphRun(
@@ -98,6 +115,8 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         substep=args.substep,
         domain_id=args.domain_id,
         discovery_range=args.discovery_range,
+        peers=tuple(args.peer),
+        external=tuple(args.external),
         respawn=args.respawn,
         layout=args.layout,
         realtime_priority=args.rt_priority,
@@ -170,9 +189,28 @@ def summary_table(outcome: RunOutcome) -> str:
     )
 
 
+def nodes_table(outcome: RunOutcome) -> str:
+    """Which node ran where, with its DDS sockets as read once the graph had started."""
+    rows = []
+    for node, place in outcome.nodes.items():
+        found = (outcome.sockets or {}).get(node)
+        if found is None:
+            sockets = "-"
+        else:
+            outside = [s for s in found if not s.loopback]
+            sockets = f"{len(found)}, all on loopback"
+            if outside:
+                addresses = sorted({s.address for s in found if not s.loopback})
+                sockets = f"{len(found)}, {len(outside)} beyond loopback ({', '.join(addresses)})"
+        rows.append((node, place, sockets))
+    return markdown_table(("node", "ran on", "UDP/TCP sockets"), rows)
+
+
 def report(outcome: RunOutcome, say: Any = print) -> None:
     """Print the summary, where things are, and what failed."""
     say(summary_table(outcome))
+    if outcome.nodes:
+        say(nodes_table(outcome))
     if outcome.bag is not None:
         say(f"bag: {outcome.bag}")
     say(f"logs and statistics: {outcome.run_dir}")

@@ -1,0 +1,269 @@
+"""Two hosts on one machine: network namespaces joined by a veth pair (the multi-host test, bench).
+
+Each :class:`NamespacePair` has unique names, addresses from 198.18.0.0/15 (RFC 2544, set aside
+for network tests), loopback up in each namespace and nothing else: traffic can only go between
+its two namespaces, never over the machine's own interfaces. :meth:`NamespacePair.close` (also
+on ``with`` exit) stops what still runs in them, by PID, and deletes both namespaces (which
+deletes the veth pair).
+
+Controller and graph run as two ``servo-sil`` commands, one per namespace, each under
+``timeout``; :func:`remote_controller_run` is the scenario of the test and the bench section.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import json
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from servo_sil.errors import SilError
+
+#: RFC 2544 benchmarking range: the only addresses the namespaces get.
+TEST_NETWORK = ipaddress.ip_network("198.18.0.0/15")
+
+#: Discovery ways of the multi-host scenario.
+DISCOVERY_WAYS = ("multicast", "peers")
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=check)
+
+
+def unavailable_reason() -> str | None:
+    """Why network namespaces cannot be made here (None: they can)."""
+    if sys.platform != "linux":
+        return "network namespaces need Linux"
+    if shutil.which("ip") is None:
+        return "the `ip` command (iproute2) is not installed"
+    if shutil.which("timeout") is None:
+        return "the `timeout` command (coreutils) is not installed"
+    if os.geteuid() != 0:
+        return "making network namespaces needs root (CAP_SYS_ADMIN and CAP_NET_ADMIN)"
+    probe = f"silprobe{secrets.token_hex(3)}"
+    made = _ip("netns", "add", probe, check=False)
+    if made.returncode != 0:
+        return f"`ip netns add` failed: {made.stderr.strip()}"
+    _ip("netns", "del", probe, check=False)
+    return None
+
+
+@dataclass
+class Host:
+    """One namespace of the pair: its name, veth end and address."""
+
+    namespace: str
+    interface: str
+    address: str
+
+
+@dataclass
+class NamespacePair:
+    """Two namespaces ``a`` and ``b`` joined by a veth pair (see the module docstring)."""
+
+    a: Host = field(init=False)
+    b: Host = field(init=False)
+    processes: list[subprocess.Popen[Any]] = field(default_factory=list, init=False)
+    _logs: list[IO[Any]] = field(default_factory=list, init=False)
+    created: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        tag = secrets.token_hex(3)
+        # A random /30 of 198.18.0.0/15: unique enough that two pairs never share addresses.
+        block = secrets.randbelow(TEST_NETWORK.num_addresses // 4) * 4
+        first = TEST_NETWORK.network_address + block
+        self.a = Host(f"sil-{tag}-a", f"sil{tag}a", str(first + 1))
+        self.b = Host(f"sil-{tag}-b", f"sil{tag}b", str(first + 2))
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def create(self) -> NamespacePair:
+        """Make both namespaces, the veth pair, addresses, loopback up."""
+        if (reason := unavailable_reason()) is not None:
+            raise SilError(f"cannot make network namespaces: {reason}")
+        try:
+            for host in (self.a, self.b):
+                _ip("netns", "add", host.namespace)
+                self.created = True
+            _ip("link", "add", self.a.interface, "type", "veth", "peer", "name", self.b.interface)
+            for host in (self.a, self.b):
+                _ip("link", "set", host.interface, "netns", host.namespace)
+                _ip(
+                    "-n", host.namespace, "addr", "add", f"{host.address}/30", "dev", host.interface
+                )
+                _ip("-n", host.namespace, "link", "set", "lo", "up")
+                _ip("-n", host.namespace, "link", "set", host.interface, "up")
+                # Multicast (DDS discovery) leaves by the veth: the namespaces have no other route.
+                _ip("-n", host.namespace, "route", "add", "224.0.0.0/4", "dev", host.interface)
+        except subprocess.CalledProcessError as error:
+            self.close()
+            raise SilError(f"could not set up the namespaces: {error.stderr.strip()}") from None
+        return self
+
+    def __enter__(self) -> NamespacePair:
+        return self.create()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop what runs in the namespaces (by PID), then delete them."""
+        for proc in self.processes:
+            stop_process(proc, grace=5.0)
+        for log in self._logs:
+            log.close()
+        for host in (self.a, self.b):
+            listed = _ip("netns", "pids", host.namespace, check=False)
+            for pid in listed.stdout.split():
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    os.kill(int(pid), signal.SIGKILL)
+            _ip("netns", "del", host.namespace, check=False)
+        self.created = False
+
+    def exist(self) -> bool:
+        """Both namespaces are listed by ``ip netns``."""
+        names = _ip("netns", "list", check=False).stdout
+        return self.a.namespace in names and self.b.namespace in names
+
+    # -- link ---------------------------------------------------------------------------------
+    def set_multicast(self, enabled: bool) -> None:
+        """Multicast on the veth (off: only unicast discovery, e.g. static peers, can work)."""
+        for host in (self.a, self.b):
+            _ip("-n", host.namespace, "link", "set", "dev", host.interface,
+                "multicast", "on" if enabled else "off")  # fmt: skip
+
+    def tx_bytes(self, host: Host) -> int:
+        """Bytes sent on ``host``'s veth end so far."""
+        out = subprocess.run(
+            ["ip", "netns", "exec", host.namespace, "cat",
+             f"/sys/class/net/{host.interface}/statistics/tx_bytes"],
+            capture_output=True, text=True, timeout=30, check=True,
+        )  # fmt: skip
+        return int(out.stdout.strip())
+
+    # -- processes ----------------------------------------------------------------------------
+    def start(
+        self,
+        host: Host,
+        command: Sequence[str],
+        seconds: float,
+        env: dict[str, str],
+        log: Path,
+    ) -> subprocess.Popen[Any]:
+        """Run ``command`` in ``host``'s namespace under ``timeout seconds``; output to ``log``."""
+        log.parent.mkdir(parents=True, exist_ok=True)
+        out = open(log, "w")  # noqa: SIM115 - closed in close()
+        self._logs.append(out)
+        proc = subprocess.Popen(
+            ["ip", "netns", "exec", host.namespace, "timeout", "-k", "10", f"{seconds:g}",
+             *command],
+            env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        self.processes.append(proc)
+        return proc
+
+
+def stop_process(proc: subprocess.Popen[Any], grace: float = 10.0) -> int | None:
+    """SIGINT (``timeout`` passes it on), then SIGTERM, then SIGKILL; the exit status."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.poll() is not None:
+            break
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=grace)
+    return proc.poll()
+
+
+@dataclass
+class RemoteRun:
+    """What one run with the controller in the other namespace left behind."""
+
+    status: int | None
+    output: str
+    node_output: str
+    run_dir: Path
+    bag: Path
+    veth_bytes: int
+
+    @property
+    def stats(self) -> dict[str, Any] | None:
+        path = self.run_dir / "simulator_stats.json"
+        return json.loads(path.read_text()) if path.is_file() else None
+
+    def trace(self) -> dict[str, Any]:
+        import numpy as np
+
+        with np.load(self.run_dir / "trace.npz") as data:
+            return {name: data[name] for name in data.files}
+
+
+def remote_controller_run(
+    pair: NamespacePair,
+    root: Path,
+    name: str,
+    controller: str = "asmc",
+    clock: str = "lockstep",
+    duration: float = 2.0,
+    way: str = "multicast",
+    domain_id: int = 1,
+    timeout: float = 240.0,
+) -> RemoteRun:
+    """The controller in namespace ``a`` (``servo-sil node``), the rest of the graph in ``b``
+    (``servo-sil run --external``), discovering each other by ``way``: ``multicast`` (SUBNET on
+    the veth) or ``peers`` (``--peer``, with multicast switched off on the veth)."""
+    if way not in DISCOVERY_WAYS:
+        raise SilError(f"discovery way {way!r}: choose {' or '.join(DISCOVERY_WAYS)}")
+    pair.set_multicast(way == "multicast")
+    node = f"{controller}_controller"
+    env = dict(os.environ)
+    env.update({
+        "ROS_DOMAIN_ID": str(domain_id),
+        "SERVO_SIL_RUNS_ROOT": str(root / "runs"),
+        "SERVO_SIL_BAGS_ROOT": str(root / "bags"),
+        # Separate hosts share no memory: keep Fast DDS off shared memory (the namespaces share
+        # /dev/shm), so every sample crosses the veth.
+        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+    })  # fmt: skip
+    cli = [sys.executable, "-m", "servo_sil"]
+    common = ["--domain-id", str(domain_id), "--clock", clock]
+
+    def discovery(other: Host) -> list[str]:
+        return ["--discovery-range", "SUBNET"] if way == "multicast" else ["--peer", other.address]
+
+    sent_before = pair.tx_bytes(pair.a)
+    controller_proc = pair.start(
+        pair.a, [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
+        timeout + 30, env, root / f"{name}_node.log",
+    )  # fmt: skip
+    run_log = root / f"{name}_run.log"
+    graph = pair.start(
+        pair.b,
+        [*cli, "run", "--controller", controller, "--external", controller, "--name", name,
+         "--duration", f"{duration:g}", *common, *discovery(pair.a)],
+        timeout, env, run_log,
+    )  # fmt: skip
+    try:
+        status = graph.wait(timeout=timeout + 20)
+    except subprocess.TimeoutExpired:
+        status = stop_process(graph)
+    time.sleep(0.2)
+    sent = pair.tx_bytes(pair.a) - sent_before
+    stop_process(controller_proc)
+    return RemoteRun(
+        status=status,
+        output=run_log.read_text(errors="replace"),
+        node_output=(root / f"{name}_node.log").read_text(errors="replace"),
+        run_dir=root / "runs" / name,
+        bag=root / "bags" / name,
+        veth_bytes=sent,
+    )

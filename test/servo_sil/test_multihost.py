@@ -1,0 +1,115 @@
+"""Two hosts in network namespaces: the controller in one (``servo-sil node``), the rest of the
+graph in the other (``servo-sil run --external``), over a veth pair with 198.18.0.0/15 addresses.
+
+Skips, with its reason, where namespaces cannot be made (no root, no CAP_NET_ADMIN, no iproute2).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servo_control.registry import make_controller
+from servo_sil.netns import NamespacePair, remote_controller_run, unavailable_reason
+from servo_sil.runs import load_run
+from servo_sim.parameters import load_plant, load_simulation
+from servo_sim.simulation import simulate
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
+
+#: Columns a recorded run shares with the offline one.
+COMPARED = ("t", "x", "v", "x_ref", "v_ref", "e1", "e2", "s", "u", "K")
+
+
+@pytest.fixture
+def pair() -> Iterator[NamespacePair]:
+    reason = unavailable_reason()
+    if reason is not None:
+        print(f"skipping the two-host test: {reason}")
+        pytest.skip(reason)
+    namespaces = NamespacePair().create()
+    try:
+        yield namespaces
+    finally:
+        namespaces.close()
+        assert not namespaces.exist(), "the test's namespaces were left behind"
+
+
+def domain_id() -> int:
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+@pytest.mark.parametrize("way", ["multicast", "peers"])
+def test_controller_on_another_host(pair: NamespacePair, tmp_path: Path, way: str) -> None:
+    lockstep = remote_controller_run(pair, tmp_path, f"lockstep_{way}", duration=2.0, way=way,
+                                     domain_id=domain_id())  # fmt: skip
+    print(lockstep.output)
+    assert lockstep.status == 0, lockstep.output + lockstep.node_output
+    assert "WARNING: the graph is reachable from other hosts" in lockstep.output
+    assert "WARNING: the graph is reachable from other hosts" in lockstep.node_output
+    assert "| asmc_controller     | external" in lockstep.output
+    # Every command crossed the veth (no shared memory between the namespaces).
+    assert lockstep.veth_bytes > 2000 * 80, lockstep.veth_bytes
+
+    settings = load_simulation({"duration": 2.0})
+    offline = simulate(make_controller("asmc", settings.control_period), load_plant("nominal"),
+                       settings)  # fmt: skip
+    trace = lockstep.trace()
+    assert len(trace["t"]) == len(offline) == 2000
+    for name in ("x", "v", "u"):
+        np.testing.assert_array_equal(trace[name], offline[name])  # bit for bit
+    assert set(trace["source"]) == {"asmc"}
+    recorded = load_run(lockstep.bag)
+    assert len(recorded.log) == 2000 and recorded.incomplete_samples == 0, recorded.missing
+    for name in COMPARED:
+        np.testing.assert_array_equal(recorded.log[name], offline[name], err_msg=name)
+
+    realtime = remote_controller_run(pair, tmp_path, f"realtime_{way}", clock="realtime",
+                                     duration=5.0, way=way, domain_id=domain_id())  # fmt: skip
+    print(realtime.output)
+    assert realtime.status == 0, realtime.output + realtime.node_output
+    stats = realtime.stats
+    assert stats is not None and stats["samples_published"] == 5000
+    latency = stats["command_latency_s"]
+    print(
+        f"{way}, real time 5 s: {stats['samples_published']} samples,"
+        f" {stats['commands_on_time']} commands on time, {stats['commands_late']} late,"
+        f" {stats['commands_missing']} missing; command latency p50 {1e3 * latency['p50']:.3f}"
+        f" / p99 {1e3 * latency['p99']:.3f} / max {1e3 * latency['max']:.3f} ms"
+    )
+    assert stats["commands_on_time"] + stats["commands_late"] + stats["commands_missing"] >= 5000
+    assert latency["count"] > 0 and stats["commands_on_time"] > 0
+    assert load_run(realtime.bag).missing["/joint_states"] == 0
+
+
+def test_nothing_joins_without_discovery_beyond_loopback(
+    pair: NamespacePair, tmp_path: Path
+) -> None:
+    """The default stays on loopback even between namespaces: the external never joins."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()),
+               SERVO_SIL_RUNS_ROOT=str(tmp_path / "runs"),
+               FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # fmt: skip
+    cli = [sys.executable, "-m", "servo_sil"]
+    node = pair.start(pair.a, [*cli, "node", "asmc_controller", "--domain-id", str(domain_id())],
+                      120, env, tmp_path / "node.log")  # fmt: skip
+    run = pair.start(
+        pair.b,
+        [*cli, "run", "--external", "asmc", "--no-bag", "--domain-id", str(domain_id()),
+         "--duration", "0.5", "--set", "startup_timeout=4.0"],
+        120, env, tmp_path / "run.log",
+    )  # fmt: skip
+    try:
+        status = run.wait(timeout=150)
+    except subprocess.TimeoutExpired:
+        status = None
+    output = (tmp_path / "run.log").read_text()
+    assert status == 1, output
+    assert "external node asmc_controller did not join" in output
+    assert "WARNING" not in output
+    assert node.poll() is None  # still waiting, alone on its loopback

@@ -82,6 +82,7 @@ SECTIONS: tuple[str, ...] = (
     "recorder",
     "replay",
     "startup",
+    "network",
 )
 
 LAYOUTS: tuple[str, ...] = ("separate", "composed")
@@ -134,6 +135,8 @@ class BenchOptions:
     overrides: dict[str, Any] = field(default_factory=dict)
     layouts: tuple[str, ...] = LAYOUTS
     quality_repeat: int = 1
+    #: Add the two-host section (servo_sil.bench_network; needs root for network namespaces).
+    network: bool = False
 
     @property
     def repetitions(self) -> int:
@@ -199,6 +202,7 @@ class BenchOptions:
             "lockstep_duration_s": self.lockstep_duration,
             "realtime_duration_s": self.realtime_duration,
             "startup_duration_s": self.startup_duration,
+            "network": self.network,
             "work_dir": str(self.work_dir),
         }
 
@@ -1227,6 +1231,10 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
         ("startup", lambda: measure_startup(options, say)),
     ]
+    if options.network:
+        from servo_sil.bench_network import measure_network
+
+        steps.append(("two hosts (network namespaces)", lambda: measure_network(options, say)))
     for index, (title, step) in enumerate(steps, 1):
         say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
         result = step()
@@ -1258,6 +1266,8 @@ def command_line(options: BenchOptions) -> str:
     if tuple(options.layouts) != LAYOUTS:
         words.append(f"--layout {' '.join(options.layouts)}")
     words += [f"--set {k}={v}" for k, v in options.overrides.items()]
+    if options.network:
+        words.append("--network")
     return " ".join(words)
 
 

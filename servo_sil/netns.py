@@ -67,14 +67,40 @@ class Host:
     address: str
 
 
+def netem_unavailable_reason(pair: NamespacePair) -> str | None:
+    """Why ``tc netem`` cannot delay the pair's veth (None: it can); tried on the link itself."""
+    if shutil.which("tc") is None:
+        return "the `tc` command (iproute2) is not installed"
+    for host in (pair.a, pair.b):
+        tried = subprocess.run(
+            ["tc", "-n", host.namespace, "qdisc", "replace", "dev", host.interface, "root",
+             "netem", "delay", "0ms"],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+        if tried.returncode != 0:
+            return f"tc netem: {tried.stderr.strip() or 'failed'}"
+    return None
+
+
 @dataclass
 class NamespacePair:
-    """Two namespaces ``a`` and ``b`` joined by a veth pair (see the module docstring)."""
+    """Two namespaces ``a`` and ``b`` joined by a link (see the module docstring).
 
+    ``delay_ms`` None: a plain veth pair. A number: that one-way delay in each direction, by
+    ``tc netem`` on the veth where the kernel has it, else by the user-space
+    :mod:`servo_sil.delayline` between two TAP devices (``link`` says which).
+    """
+
+    delay_ms: float | None = None
+    #: Wall-time bound of the delay-line process, s.
+    line_seconds: float = 1800.0
     a: Host = field(init=False)
     b: Host = field(init=False)
+    link: str = field(default="", init=False)
+    netem_reason: str | None = field(default=None, init=False)
     processes: list[subprocess.Popen[Any]] = field(default_factory=list, init=False)
     _logs: list[IO[Any]] = field(default_factory=list, init=False)
+    _line: subprocess.Popen[str] | None = field(default=None, init=False)
     created: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
@@ -94,9 +120,19 @@ class NamespacePair:
             for host in (self.a, self.b):
                 _ip("netns", "add", host.namespace)
                 self.created = True
-            _ip("link", "add", self.a.interface, "type", "veth", "peer", "name", self.b.interface)
+            self._veth()
+            self.link = "veth"
+            if self.delay_ms is not None:
+                self.netem_reason = netem_unavailable_reason(self)
+                if self.netem_reason is None:
+                    self._netem(self.delay_ms)
+                    self.link = f"veth, tc netem delay {self.delay_ms:g} ms each way"
+                else:
+                    _ip("-n", self.a.namespace, "link", "del", self.a.interface)
+                    self._tap_line(self.delay_ms)
+                    self.link = (f"user-space delay line (servo_sil.delayline),"
+                                 f" {self.delay_ms:g} ms each way")  # fmt: skip
             for host in (self.a, self.b):
-                _ip("link", "set", host.interface, "netns", host.namespace)
                 _ip(
                     "-n", host.namespace, "addr", "add", f"{host.address}/30", "dev", host.interface
                 )
@@ -108,6 +144,34 @@ class NamespacePair:
             self.close()
             raise SilError(f"could not set up the namespaces: {error.stderr.strip()}") from None
         return self
+
+    def _veth(self) -> None:
+        _ip("link", "add", self.a.interface, "type", "veth", "peer", "name", self.b.interface)
+        for host in (self.a, self.b):
+            _ip("link", "set", host.interface, "netns", host.namespace)
+
+    def _netem(self, delay_ms: float) -> None:
+        for host in (self.a, self.b):
+            subprocess.run(
+                ["tc", "-n", host.namespace, "qdisc", "replace", "dev", host.interface, "root",
+                 "netem", "delay", f"{delay_ms:g}ms"],
+                capture_output=True, text=True, timeout=30, check=True,
+            )  # fmt: skip
+
+    def _tap_line(self, delay_ms: float) -> None:
+        self._line = subprocess.Popen(
+            ["timeout", "-k", "5", f"{self.line_seconds:g}", sys.executable, "-m",
+             "servo_sil.delayline", self.a.interface, self.b.interface, f"{delay_ms:g}",
+             f"{self.line_seconds:g}"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+        )  # fmt: skip
+        assert self._line.stdout is not None
+        first = self._line.stdout.readline().strip()
+        if first != "ready":
+            stop_process(self._line, grace=2.0)
+            raise SilError(f"the delay line did not start: {first} {self._line.stdout.read()}")
+        for host in (self.a, self.b):
+            _ip("link", "set", host.interface, "netns", host.namespace)
 
     def __enter__(self) -> NamespacePair:
         return self.create()
@@ -127,6 +191,10 @@ class NamespacePair:
                 with contextlib.suppress(ProcessLookupError, ValueError):
                     os.kill(int(pid), signal.SIGKILL)
             _ip("netns", "del", host.namespace, check=False)
+        if self._line is not None:
+            stop_process(self._line, grace=2.0)
+            if self._line.stdout is not None:
+                self._line.stdout.close()
         self.created = False
 
     def exist(self) -> bool:
@@ -182,6 +250,55 @@ def stop_process(proc: subprocess.Popen[Any], grace: float = 10.0) -> int | None
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=grace)
     return proc.poll()
+
+
+_ECHO = """
+import socket
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("0.0.0.0", PORT))
+while True:
+    data, peer = s.recvfrom(64)
+    s.sendto(data, peer)
+"""
+
+_PING = """
+import json, socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.settimeout(1.0)
+times = []
+for _ in range(COUNT):
+    start = time.perf_counter()
+    s.sendto(b"x", (sys.argv[1], PORT))
+    try:
+        s.recv(64)
+    except OSError:
+        continue
+    times.append(time.perf_counter() - start)
+    time.sleep(0.002)
+print(json.dumps(times))
+"""
+
+
+def udp_round_trip(pair: NamespacePair, count: int = 500, port: int = 9999) -> list[float]:
+    """Round-trip times (s) of ``count`` 1-byte UDP datagrams from ``a`` to ``b`` and back: what
+    the link itself costs, without DDS (lost ones are left out)."""
+    echo = subprocess.Popen(
+        ["ip", "netns", "exec", pair.b.namespace, "timeout", "120", sys.executable, "-c",
+         _ECHO.replace("PORT", str(port))],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        time.sleep(0.5)
+        ping = subprocess.run(
+            ["ip", "netns", "exec", pair.a.namespace, "timeout", "120", sys.executable, "-c",
+             _PING.replace("PORT", str(port)).replace("COUNT", str(count)), pair.b.address],
+            capture_output=True, text=True, timeout=150,
+        )  # fmt: skip
+    finally:
+        stop_process(echo, grace=2.0)
+    if ping.returncode != 0:
+        raise SilError(f"the UDP round-trip probe failed: {ping.stderr.strip()}")
+    return [float(t) for t in json.loads(ping.stdout)]
 
 
 @dataclass

@@ -44,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " the graph with clock_divider=10)",
     )  # fmt: skip
     parser.add_argument(
+        "--network", action="store_true",
+        help="add the two-host section: controller and graph in two network namespaces, link"
+        " delays 0.1/0.3/0.5 ms (needs root; servo_sil.bench_network)",
+    )  # fmt: skip
+    parser.add_argument("--network-only", action="store_true",
+                        help="only the two-host section")  # fmt: skip
+    parser.add_argument(
         "--work-dir", type=Path, metavar="DIR",
         help="keep the runs, bags and logs here (default: a temporary folder, deleted after a"
         " successful benchmark)",
@@ -71,13 +78,19 @@ def run(args: argparse.Namespace) -> int:
     options = BenchOptions(
         quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides,
         layouts=tuple(dict.fromkeys(args.layout)), quality_repeat=args.quality_repeat,
+        network=args.network or args.network_only,
     )  # fmt: skip
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
     try:
-        result = run_benchmark(options, say)
+        if args.network_only:
+            from servo_sil.bench_network import run_network_benchmark
+
+            result = run_network_benchmark(options, say)
+        else:
+            result = run_benchmark(options, say)
     except BaseException:
         say(f"benchmark stopped; runs and logs kept in {work}")
         raise

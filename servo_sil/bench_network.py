@@ -1,0 +1,187 @@
+"""``servo-sil bench --network``: what a network between controller and plant costs (needs root).
+
+The controller (DSMC, whose max|e1| shows a delayed command at once) runs in one network namespace,
+the rest of the graph in another (:func:`servo_sil.netns.remote_controller_run`, multicast
+discovery), over:
+
+- one host (loopback, the reference);
+- a veth pair (two hosts, no added delay);
+- a link with a one-way delay of 0, 0.1, 0.3 and 0.5 ms in each direction: ``tc netem`` on the
+  veth where the kernel has it, else the user-space :mod:`servo_sil.delayline` (at 0 ms: the
+  emulation's own cost).
+
+For each link: the UDP round trip of the link itself (1-byte datagrams, no DDS), and a real-time
+run: commands applied before the next tick, command latency, DSMC max|e1| from the bag. On the
+veth also a lockstep run, checked bit for bit against ``servo-sil simulate``. Every figure is
+measured on this machine at the time; the link's own round trip is printed beside the nominal
+delay because an emulated delay is never exact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from servo_sil.stats import summarize
+
+Say = Callable[[str], None]
+
+#: One-way link delays, ms (issue 12).
+LINK_DELAYS_MS: tuple[float, ...] = (0.1, 0.3, 0.5)
+CONTROLLER = "dsmc"
+
+
+def _e1_max(bag: str | os.PathLike[str]) -> float | None:
+    from servo_sil.runs import load_run
+
+    e1 = np.abs(np.asarray(load_run(bag).log["e1"], dtype=float))
+    return float(np.nanmax(e1)) if np.isfinite(e1).any() else None
+
+
+def _lockstep_exact(run: Any, duration: float) -> bool:
+    from servo_control.registry import make_controller
+    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.simulation import simulate
+
+    settings = load_simulation({"duration": duration})
+    offline = simulate(make_controller(CONTROLLER, settings.control_period),
+                       load_plant("nominal"), settings)  # fmt: skip
+    trace = run.trace()
+    return all(np.array_equal(trace[name], offline[name]) for name in ("x", "v", "u"))
+
+
+def link_figures(
+    key: str, what: str, rtt: list[float], run: dict[str, Any], figure: Callable[..., Any]
+) -> dict[str, Any]:
+    """Figures of one link: UDP round trip, commands on time, latency, max|e1|."""
+    from servo_sil.bench import ON_TIME_TARGET, _ms
+
+    s = run["stats"]
+    steps = int(s["steps"])
+    latency = s.get("command_latency_s")
+    trip = summarize(rtt) if rtt else None
+    figures = {
+        f"network.{key}.commands_on_time_share": figure(
+            f"{what}: commands applied before the next tick", "%",
+            [100.0 * int(s["commands_on_time"]) / steps], f">= {ON_TIME_TARGET:g}",
+            lambda v: v >= ON_TIME_TARGET,
+        ),
+        f"network.{key}.commands_late": figure(
+            f"{what}: commands late", "commands", [int(s["commands_late"])]
+        ),
+        f"network.{key}.commands_missing": figure(
+            f"{what}: commands missing", "commands", [int(s["commands_missing"])]
+        ),
+        f"network.{key}.command_latency_p50": figure(
+            f"{what}: command latency p50", "ms", [_ms(latency, "p50")]
+        ),
+        f"network.{key}.command_latency_p99": figure(
+            f"{what}: command latency p99", "ms", [_ms(latency, "p99")]
+        ),
+        f"network.{key}.e1_max": figure(f"{what}: DSMC max|e1|", "rad", [run["e1_max"]]),
+    }  # fmt: skip
+    if trip is not None:
+        for q in ("p50", "p99"):
+            figures[f"network.{key}.udp_rtt_{q}"] = figure(
+                f"{what}: UDP round trip of the link {q} (no DDS)", "ms", [1e3 * trip[q]]
+            )
+    return figures
+
+
+def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
+    """The network section: see the module docstring. ``options`` is a BenchOptions."""
+    from servo_sil.bench import figure, graph_run
+    from servo_sil.netns import NamespacePair, remote_controller_run, udp_round_trip
+    from servo_sil.netns import unavailable_reason as netns_unavailable
+
+    reason = netns_unavailable()
+    if reason is not None:
+        say(f"  two hosts: not measured, {reason}")
+        return {"network.unavailable": figure(f"two hosts: not measured ({reason})", "", [])}
+    duration = 2.0 if options.quick else 5.0
+    domain_id = int(os.environ.get("ROS_DOMAIN_ID", "1"))
+    figures: dict[str, Any] = {}
+    runs: list[dict[str, Any]] = []
+
+    say(f"  one host (loopback): {CONTROLLER} real time {duration:g} s")
+    local = graph_run(dataclasses.replace(options, controller=CONTROLLER), "network_loopback",
+                      "realtime", duration, True, say=say)  # fmt: skip
+    local["e1_max"] = _e1_max(local["bag"])
+    figures.update(link_figures("loopback", f"one host, real time {duration:g} s", [], local,
+                                figure))  # fmt: skip
+    runs.append(local)
+
+    for delay in (None, 0.0, *LINK_DELAYS_MS):
+        with NamespacePair(delay_ms=delay) as pair:
+            if delay == 0.0 and pair.netem_reason is not None:
+                say(f"  no netem ({pair.netem_reason}): the user-space delay line instead")
+            rtt = udp_round_trip(pair)
+            key = "veth" if delay is None else f"delay_{delay:g}ms"
+            what = f"two hosts, {pair.link}, real time {duration:g} s"
+            say(f"  {pair.link}: UDP round trip p50 {1e3 * float(np.median(rtt)):.3f} ms;"
+                f" {CONTROLLER} real time {duration:g} s")  # fmt: skip
+            name = f"network_{key}_{int(time.time())}"
+            remote = remote_controller_run(pair, options.work_dir / "network", name,
+                                           controller=CONTROLLER, clock="realtime",
+                                           duration=duration, domain_id=domain_id)  # fmt: skip
+            stats = remote.stats
+            if stats is None:
+                raise _bench_error(f"two-host run {name} failed (status {remote.status})",
+                                   remote.output)  # fmt: skip
+            for line in remote.output.splitlines():
+                if line.startswith("FAILED:"):
+                    say(f"    {line}")  # a measured outcome (e.g. the watchdog), not a bench error
+            run = {"name": name, "clock_mode": "realtime", "stats": stats,
+                   "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
+                   "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt)}  # fmt: skip
+            figures.update(link_figures(key, what, rtt, run, figure))
+            runs.append(run)
+            say(f"    {stats['commands_on_time']}/{stats['steps']} commands on time,"
+                f" max|e1| {run['e1_max']:.3g} rad")  # fmt: skip
+            if delay is None:
+                lock = remote_controller_run(pair, options.work_dir / "network", f"{name}_lock",
+                                             controller=CONTROLLER, duration=2.0,
+                                             domain_id=domain_id)  # fmt: skip
+                if lock.status != 0 or lock.stats is None:
+                    raise _bench_error("two-host lockstep run failed", lock.output)
+                exact = _lockstep_exact(lock, 2.0)
+                figures["network.veth.lockstep_exact"] = figure(
+                    "two hosts, veth, lockstep 2 s: trajectory equals servo-sil simulate bit for"
+                    " bit", "1 = yes", [int(exact)], "1", lambda v: v == 1,
+                )  # fmt: skip
+                figures["network.veth.lockstep_rtf"] = figure(
+                    "two hosts, veth, lockstep 2 s: real-time factor", "x",
+                    [lock.stats["real_time_factor"]],
+                )  # fmt: skip
+    return {"figures": figures, "runs": runs}
+
+
+def _bench_error(message: str, output: str) -> Exception:
+    from servo_sil.bench import BenchError
+
+    tail = "\n    ".join(output.strip().splitlines()[-8:])
+    return BenchError(f"{message}:\n    {tail}")
+
+
+def run_network_benchmark(options: Any, say: Say = print) -> dict[str, Any]:
+    """Only the network section, in the shape of :func:`servo_sil.bench.run_benchmark`."""
+    from servo_sil.bench import _load_average, command_line, machine_info
+
+    started = time.monotonic()
+    machine = machine_info()
+    say("[1/1] two hosts (network namespaces)")
+    result = measure_network(options, say)
+    return {
+        "machine": machine,
+        "settings": options.to_json(),
+        "command": command_line(options).replace("--network", "--network-only"),
+        "elapsed_s": time.monotonic() - started,
+        "load_average_at_end": _load_average(),
+        "figures": result.get("figures", result),
+        "runs": result.get("runs", []),
+    }

@@ -85,6 +85,10 @@ def link_figures(
         ),
         f"network.{key}.e1_max": figure(f"{what}: DSMC max|e1|", "rad", [run["e1_max"]]),
     }  # fmt: skip
+    if "link_dropped" in run:
+        figures[f"network.{key}.link_dropped"] = figure(
+            f"{what}: frames dropped by the link", "frames", [run["link_dropped"]]
+        )
     if trip is not None:
         for q in ("p50", "p99"):
             figures[f"network.{key}.udp_rtt_{q}"] = figure(
@@ -138,7 +142,8 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
                     say(f"    {line}")  # a measured outcome (e.g. the watchdog), not a bench error
             run = {"name": name, "clock_mode": "realtime", "stats": stats,
                    "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
-                   "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt)}  # fmt: skip
+                   "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
+                   "link_dropped": remote.link_dropped}  # fmt: skip
             figures.update(link_figures(key, what, rtt, run, figure))
             runs.append(run)
             say(f"    {stats['commands_on_time']}/{stats['steps']} commands on time,"

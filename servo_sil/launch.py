@@ -797,8 +797,9 @@ def silent_externals(run: GraphRun, simulator_log: list[str]) -> list[str]:
         if events and "no fresh command" in events[-1]:
             where = events[-1].split(" at step ", 1)[-1].split(":", 1)[0]
             lost.append(
-                f"external node {node} stopped answering at step {where} and did not come back"
-                " (the watchdog applied zero torque to the end of the run)"
+                f"external node {node} stopped answering in time at step {where} and never"
+                " caught up: the watchdog held zero torque to the end of the run (the node died,"
+                " lost its link, or lags by more than command_timeout)"
             )
     return lost
 

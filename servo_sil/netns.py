@@ -209,14 +209,23 @@ class NamespacePair:
             _ip("-n", host.namespace, "link", "set", "dev", host.interface,
                 "multicast", "on" if enabled else "off")  # fmt: skip
 
-    def tx_bytes(self, host: Host) -> int:
-        """Bytes sent on ``host``'s veth end so far."""
+    def counter(self, host: Host, name: str) -> int:
+        """One statistics counter of ``host``'s end of the link (tx_bytes, rx_dropped, ...)."""
         out = subprocess.run(
             ["ip", "netns", "exec", host.namespace, "cat",
-             f"/sys/class/net/{host.interface}/statistics/tx_bytes"],
+             f"/sys/class/net/{host.interface}/statistics/{name}"],
             capture_output=True, text=True, timeout=30, check=True,
         )  # fmt: skip
         return int(out.stdout.strip())
+
+    def tx_bytes(self, host: Host) -> int:
+        """Bytes sent on ``host``'s end of the link so far."""
+        return self.counter(host, "tx_bytes")
+
+    def dropped(self) -> int:
+        """Frames dropped at either end of the link so far (both directions)."""
+        return sum(self.counter(host, f"{way}_dropped") for host in (self.a, self.b)
+                   for way in ("rx", "tx"))  # fmt: skip
 
     # -- processes ----------------------------------------------------------------------------
     def start(
@@ -310,7 +319,10 @@ class RemoteRun:
     node_output: str
     run_dir: Path
     bag: Path
+    #: Bytes the controller's namespace sent over the link during the run.
     veth_bytes: int
+    #: Frames the link dropped during the run (both ends, both directions).
+    link_dropped: int = 0
 
     @property
     def stats(self) -> dict[str, Any] | None:
@@ -357,7 +369,7 @@ def remote_controller_run(
     def discovery(other: Host) -> list[str]:
         return ["--discovery-range", "SUBNET"] if way == "multicast" else ["--peer", other.address]
 
-    sent_before = pair.tx_bytes(pair.a)
+    sent_before, dropped_before = pair.tx_bytes(pair.a), pair.dropped()
     controller_proc = pair.start(
         pair.a, [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
         timeout + 30, env, root / f"{name}_node.log",
@@ -374,7 +386,7 @@ def remote_controller_run(
     except subprocess.TimeoutExpired:
         status = stop_process(graph)
     time.sleep(0.2)
-    sent = pair.tx_bytes(pair.a) - sent_before
+    sent, dropped = pair.tx_bytes(pair.a) - sent_before, pair.dropped() - dropped_before
     stop_process(controller_proc)
     return RemoteRun(
         status=status,
@@ -383,4 +395,5 @@ def remote_controller_run(
         run_dir=root / "runs" / name,
         bag=root / "bags" / name,
         veth_bytes=sent,
+        link_dropped=dropped,
     )

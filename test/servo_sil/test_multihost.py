@@ -16,7 +16,12 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controller
-from servo_sil.netns import NamespacePair, remote_controller_run, unavailable_reason
+from servo_sil.netns import (
+    NamespacePair,
+    remote_controller_run,
+    udp_round_trip,
+    unavailable_reason,
+)
 from servo_sil.runs import load_run
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
@@ -113,3 +118,18 @@ def test_nothing_joins_without_discovery_beyond_loopback(
     assert "external node asmc_controller did not join" in output
     assert "WARNING" not in output
     assert node.poll() is None  # still waiting, alone on its loopback
+
+
+def test_a_delayed_link_delays(tmp_path: Path) -> None:
+    """The bench's link delay (netem, else the user-space delay line) really delays: the UDP
+    round trip grows by at least twice the one-way delay."""
+    if (reason := unavailable_reason()) is not None:
+        pytest.skip(reason)
+    with NamespacePair() as plain:
+        base = float(np.median(udp_round_trip(plain, count=200)))
+    with NamespacePair(delay_ms=0.5) as delayed:
+        assert delayed.link
+        slow = float(np.median(udp_round_trip(delayed, count=200)))
+        print(f"{delayed.link}: UDP round trip p50 {1e3 * slow:.3f} ms (veth {1e3 * base:.3f})")
+    assert not delayed.exist()
+    assert slow >= base + 2 * 0.5e-3

@@ -212,7 +212,9 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
     assert stats is not None and stats["steps"] == 2000  # the run went on: the watchdog
     assert stats["watchdog_steps"] > 0 and stats["commands_on_time"] >= 1000
     assert outcome.status == 1
-    assert any("external node asmc_controller stopped answering" in f for f in outcome.failures)
+    assert any(
+        "external node asmc_controller stopped answering in time" in f for f in outcome.failures
+    )
     settings = json.loads((outcome.run_dir / "settings.json").read_text())
     assert settings["external"] == ["asmc"] and settings["network"]["loopback_only"]
 

@@ -56,49 +56,59 @@ def _lockstep_exact(run: Any, duration: float) -> bool:
 
 
 def link_figures(
-    key: str, what: str, rtt: list[float], run: dict[str, Any], figure: Callable[..., Any]
+    key: str, what: str, runs: list[dict[str, Any]], figure: Callable[..., Any]
 ) -> dict[str, Any]:
-    """Figures of one link: UDP round trip, commands on time, latency, max|e1|."""
+    """Figures of one link over its runs (median where repeated): commands on time, latency,
+    DSMC max|e1|, frames dropped and the link's own UDP round trip."""
     from servo_sil.bench import ON_TIME_TARGET, _ms
 
-    s = run["stats"]
-    steps = int(s["steps"])
-    latency = s.get("command_latency_s")
-    trip = summarize(rtt) if rtt else None
+    def each(value: Callable[[dict[str, Any]], Any]) -> list[Any]:
+        return [value(run) for run in runs]
+
     figures = {
         f"network.{key}.commands_on_time_share": figure(
             f"{what}: commands applied before the next tick", "%",
-            [100.0 * int(s["commands_on_time"]) / steps], f">= {ON_TIME_TARGET:g}",
-            lambda v: v >= ON_TIME_TARGET,
+            each(lambda r: 100.0 * int(r["stats"]["commands_on_time"]) / int(r["stats"]["steps"])),
+            f">= {ON_TIME_TARGET:g}", lambda v: v >= ON_TIME_TARGET,
         ),
         f"network.{key}.commands_late": figure(
-            f"{what}: commands late", "commands", [int(s["commands_late"])]
+            f"{what}: commands late", "commands", each(lambda r: int(r["stats"]["commands_late"]))
         ),
         f"network.{key}.commands_missing": figure(
-            f"{what}: commands missing", "commands", [int(s["commands_missing"])]
+            f"{what}: commands missing", "commands",
+            each(lambda r: int(r["stats"]["commands_missing"])),
         ),
         f"network.{key}.command_latency_p50": figure(
-            f"{what}: command latency p50", "ms", [_ms(latency, "p50")]
+            f"{what}: command latency p50", "ms",
+            each(lambda r: _ms(r["stats"].get("command_latency_s"), "p50")),
         ),
         f"network.{key}.command_latency_p99": figure(
-            f"{what}: command latency p99", "ms", [_ms(latency, "p99")]
+            f"{what}: command latency p99", "ms",
+            each(lambda r: _ms(r["stats"].get("command_latency_s"), "p99")),
         ),
-        f"network.{key}.e1_max": figure(f"{what}: DSMC max|e1|", "rad", [run["e1_max"]]),
+        f"network.{key}.e1_max": figure(
+            f"{what}: DSMC max|e1|", "rad", each(lambda r: r["e1_max"])
+        ),
     }  # fmt: skip
-    if "link_dropped" in run:
+    if all("link_dropped" in run for run in runs):
         figures[f"network.{key}.link_dropped"] = figure(
-            f"{what}: frames dropped by the link", "frames", [run["link_dropped"]]
+            f"{what}: frames dropped by the link", "frames", each(lambda r: r["link_dropped"])
         )
-    if trip is not None:
+    if all(run.get("udp_rtt") for run in runs):
         for q in ("p50", "p99"):
             figures[f"network.{key}.udp_rtt_{q}"] = figure(
-                f"{what}: UDP round trip of the link {q} (no DDS)", "ms", [1e3 * trip[q]]
-            )
+                f"{what}: UDP round trip of the link {q} (no DDS)", "ms",
+                each(lambda r, q=q: 1e3 * r["udp_rtt"][q]),
+            )  # fmt: skip
     return figures
 
 
 def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
-    """The network section: see the module docstring. ``options`` is a BenchOptions."""
+    """The network section: see the module docstring. ``options`` is a BenchOptions.
+
+    The links are interleaved in each repetition, so that a slow spell of a shared machine hits
+    them alike.
+    """
     from servo_sil.bench import figure, graph_run
     from servo_sil.netns import NamespacePair, remote_controller_run, udp_round_trip
     from servo_sil.netns import unavailable_reason as netns_unavailable
@@ -109,61 +119,71 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
         return {"network.unavailable": figure(f"two hosts: not measured ({reason})", "", [])}
     duration = 2.0 if options.quick else 5.0
     domain_id = int(os.environ.get("ROS_DOMAIN_ID", "1"))
+    work = options.work_dir / "network"
     figures: dict[str, Any] = {}
-    runs: list[dict[str, Any]] = []
+    by_link: dict[str, list[dict[str, Any]]] = {}
+    what: dict[str, str] = {"loopback": f"one host, real time {duration:g} s"}
+    delays: tuple[float | None, ...] = (None, 0.0, *LINK_DELAYS_MS)
+    for rep in range(options.repetitions):
+        say(f"  repetition {rep + 1}/{options.repetitions}: one host (loopback), {CONTROLLER}"
+            f" real time {duration:g} s")  # fmt: skip
+        dsmc = dataclasses.replace(options, controller=CONTROLLER)
+        local = graph_run(dsmc, f"network_loopback_{rep}", "realtime", duration, True, say=say)
+        local["e1_max"] = _e1_max(local["bag"])
+        by_link.setdefault("loopback", []).append(local)
+        for delay in delays:
+            with NamespacePair(delay_ms=delay) as pair:
+                if delay == 0.0 and pair.netem_reason is not None and rep == 0:
+                    say(f"  no netem ({pair.netem_reason}): the user-space delay line instead")
+                rtt = udp_round_trip(pair)
+                key = "veth" if delay is None else f"delay_{delay:g}ms"
+                what[key] = f"two hosts, {pair.link}, real time {duration:g} s"
+                name = f"network_{key}_{rep}"
+                remote = remote_controller_run(pair, work, name, controller=CONTROLLER,
+                                               clock="realtime", duration=duration,
+                                               domain_id=domain_id)  # fmt: skip
+                stats = remote.stats
+                if stats is None:
+                    raise _bench_error(f"two-host run {name} failed (status {remote.status})",
+                                       remote.output)  # fmt: skip
+                for line in remote.output.splitlines():
+                    if line.startswith("FAILED:"):
+                        say(f"    {line}")  # a measured outcome (the watchdog), not a bench error
+                run = {"name": name, "clock_mode": "realtime", "stats": stats,
+                       "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
+                       "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
+                       "link_dropped": remote.link_dropped}  # fmt: skip
+                by_link.setdefault(key, []).append(run)
+                say(f"    {pair.link}: UDP round trip p50 {1e3 * run['udp_rtt']['p50']:.3f} ms;"
+                    f" {stats['commands_on_time']}/{stats['steps']} commands on time, max|e1|"
+                    f" {run['e1_max']:.3g} rad")  # fmt: skip
+                if delay is None and rep == 0:
+                    figures.update(_lockstep_figures(pair, work, name, domain_id, figure))
+    for key, runs in by_link.items():
+        figures.update(link_figures(key, what[key], runs, figure))
+    return {"figures": figures, "runs": [run for runs in by_link.values() for run in runs]}
 
-    say(f"  one host (loopback): {CONTROLLER} real time {duration:g} s")
-    local = graph_run(dataclasses.replace(options, controller=CONTROLLER), "network_loopback",
-                      "realtime", duration, True, say=say)  # fmt: skip
-    local["e1_max"] = _e1_max(local["bag"])
-    figures.update(link_figures("loopback", f"one host, real time {duration:g} s", [], local,
-                                figure))  # fmt: skip
-    runs.append(local)
 
-    for delay in (None, 0.0, *LINK_DELAYS_MS):
-        with NamespacePair(delay_ms=delay) as pair:
-            if delay == 0.0 and pair.netem_reason is not None:
-                say(f"  no netem ({pair.netem_reason}): the user-space delay line instead")
-            rtt = udp_round_trip(pair)
-            key = "veth" if delay is None else f"delay_{delay:g}ms"
-            what = f"two hosts, {pair.link}, real time {duration:g} s"
-            say(f"  {pair.link}: UDP round trip p50 {1e3 * float(np.median(rtt)):.3f} ms;"
-                f" {CONTROLLER} real time {duration:g} s")  # fmt: skip
-            name = f"network_{key}_{int(time.time())}"
-            remote = remote_controller_run(pair, options.work_dir / "network", name,
-                                           controller=CONTROLLER, clock="realtime",
-                                           duration=duration, domain_id=domain_id)  # fmt: skip
-            stats = remote.stats
-            if stats is None:
-                raise _bench_error(f"two-host run {name} failed (status {remote.status})",
-                                   remote.output)  # fmt: skip
-            for line in remote.output.splitlines():
-                if line.startswith("FAILED:"):
-                    say(f"    {line}")  # a measured outcome (e.g. the watchdog), not a bench error
-            run = {"name": name, "clock_mode": "realtime", "stats": stats,
-                   "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
-                   "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
-                   "link_dropped": remote.link_dropped}  # fmt: skip
-            figures.update(link_figures(key, what, rtt, run, figure))
-            runs.append(run)
-            say(f"    {stats['commands_on_time']}/{stats['steps']} commands on time,"
-                f" max|e1| {run['e1_max']:.3g} rad")  # fmt: skip
-            if delay is None:
-                lock = remote_controller_run(pair, options.work_dir / "network", f"{name}_lock",
-                                             controller=CONTROLLER, duration=2.0,
-                                             domain_id=domain_id)  # fmt: skip
-                if lock.status != 0 or lock.stats is None:
-                    raise _bench_error("two-host lockstep run failed", lock.output)
-                exact = _lockstep_exact(lock, 2.0)
-                figures["network.veth.lockstep_exact"] = figure(
-                    "two hosts, veth, lockstep 2 s: trajectory equals servo-sil simulate bit for"
-                    " bit", "1 = yes", [int(exact)], "1", lambda v: v == 1,
-                )  # fmt: skip
-                figures["network.veth.lockstep_rtf"] = figure(
-                    "two hosts, veth, lockstep 2 s: real-time factor", "x",
-                    [lock.stats["real_time_factor"]],
-                )  # fmt: skip
-    return {"figures": figures, "runs": runs}
+def _lockstep_figures(
+    pair: Any, work: Any, name: str, domain_id: int, figure: Callable[..., Any]
+) -> dict[str, Any]:
+    """A lockstep run across the veth: exact against ``servo-sil simulate``, and its speed."""
+    from servo_sil.netns import remote_controller_run
+
+    lock = remote_controller_run(pair, work, f"{name}_lock", controller=CONTROLLER,
+                                 duration=2.0, domain_id=domain_id)  # fmt: skip
+    if lock.status != 0 or lock.stats is None:
+        raise _bench_error("two-host lockstep run failed", lock.output)
+    return {
+        "network.veth.lockstep_exact": figure(
+            "two hosts, veth, lockstep 2 s: trajectory equals servo-sil simulate bit for bit",
+            "1 = yes", [int(_lockstep_exact(lock, 2.0))], "1", lambda v: v == 1,
+        ),
+        "network.veth.lockstep_rtf": figure(
+            "two hosts, veth, lockstep 2 s: real-time factor", "x",
+            [lock.stats["real_time_factor"]],
+        ),
+    }  # fmt: skip
 
 
 def _bench_error(message: str, output: str) -> Exception:

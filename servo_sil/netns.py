@@ -359,10 +359,11 @@ def remote_controller_run(
         "ROS_DOMAIN_ID": str(domain_id),
         "SERVO_SIL_RUNS_ROOT": str(root / "runs"),
         "SERVO_SIL_BAGS_ROOT": str(root / "bags"),
-        # Separate hosts share no memory: keep Fast DDS off shared memory (the namespaces share
-        # /dev/shm), so every sample crosses the veth.
-        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
     })  # fmt: skip
+    # Separate hosts share no memory, but the namespaces share /dev/shm: the controller's host
+    # uses UDP only, so every sample to or from it crosses the link, while the graph's own host
+    # keeps shared memory between its nodes, as on a real workstation.
+    node_env = env | {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
     cli = [sys.executable, "-m", "servo_sil"]
     common = ["--domain-id", str(domain_id), "--clock", clock]
 
@@ -372,7 +373,7 @@ def remote_controller_run(
     sent_before, dropped_before = pair.tx_bytes(pair.a), pair.dropped()
     controller_proc = pair.start(
         pair.a, [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
-        timeout + 30, env, root / f"{name}_node.log",
+        timeout + 30, node_env, root / f"{name}_node.log",
     )  # fmt: skip
     run_log = root / f"{name}_run.log"
     graph = pair.start(

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -103,6 +104,21 @@ def non_loopback_interface() -> bool:
     return any(name != "lo" for name in os.listdir("/sys/class/net"))
 
 
+def at_progress(processes: dict, text: str, action: Callable[[], None]) -> None:
+    """Run ``action`` in a thread once the simulator's log shows ``text`` (within 90 s)."""
+    log = processes["servo_simulator"].log_path
+
+    def worker() -> None:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            if log.exists() and text in log.read_text(errors="replace"):
+                action()
+                return
+            time.sleep(0.01)
+
+    threading.Thread(target=worker, daemon=True).start()
+
+
 @pytest.mark.ros
 @pytest.mark.timeout(240)
 def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
@@ -111,18 +127,11 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
     seen: dict[str, list[SocketInfo]] = {}
 
     def read_sockets(processes: dict) -> None:
-        log = processes["servo_simulator"].log_path
-
-        def worker() -> None:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                if log.exists() and "progress 30 %" in log.read_text(errors="replace"):
-                    break
-                time.sleep(0.05)
+        def read() -> None:
             for name, proc in processes.items():
                 seen[name] = process_sockets(proc.pid)
 
-        threading.Thread(target=worker, daemon=True).start()
+        at_progress(processes, "progress 30 %", read)
 
     outcome = launch(run, say=print, on_started=read_sockets)
     assert outcome.status == 0, outcome.failures
@@ -190,17 +199,7 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
                        name="ext", external=("asmc",), domain_id=domain_id)  # fmt: skip
 
         def kill_midway(processes: dict) -> None:
-            log = processes["servo_simulator"].log_path
-
-            def worker() -> None:
-                deadline = time.monotonic() + 90
-                while time.monotonic() < deadline:
-                    if log.exists() and "progress 50 %" in log.read_text(errors="replace"):
-                        os.kill(node.pid, signal.SIGKILL)
-                        return
-                    time.sleep(0.01)
-
-            threading.Thread(target=worker, daemon=True).start()
+            at_progress(processes, "progress 50 %", lambda: os.kill(node.pid, signal.SIGKILL))
 
         outcome = launch(run, say=print, on_started=kill_midway)
     finally:

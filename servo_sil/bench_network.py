@@ -147,7 +147,7 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
                     raise _bench_error(f"two-host run {name} failed (status {remote.status})",
                                        remote.output)  # fmt: skip
                 for line in remote.output.splitlines():
-                    if line.startswith("FAILED:"):
+                    if line.startswith(("FAILED:", "note:")):
                         say(f"    {line}")  # a measured outcome (the watchdog), not a bench error
                 run = {"name": name, "clock_mode": "realtime", "stats": stats,
                        "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,

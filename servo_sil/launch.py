@@ -283,6 +283,8 @@ class RunOutcome:
     nodes: dict[str, str] = field(default_factory=dict)
     #: Node -> its UDP/TCP sockets, read once the graph had started (None: not read).
     sockets: dict[str, list[SocketInfo]] | None = None
+    #: What the user should know that is not a failure (e.g. a lagging external node).
+    notes: list[str] = field(default_factory=list)
 
     @property
     def statistics(self) -> RunStatistics | None:
@@ -580,6 +582,7 @@ def _launch(
     duration = float(settings["duration"])
     timeout = run.timeout if run.timeout is not None else 60.0 + 30.0 * duration
     failures: list[str] = []
+    notes: list[str] = []
     respawns: list[str] = []
     stats: dict[str, Any] | None = None
     started = time.monotonic()
@@ -684,7 +687,10 @@ def _launch(
         failures[:0] = missing_externals(run, failures)
     elif run.external:
         simulator_process = next(p for p in group.processes if p.name == interfaces.SIMULATOR_NODE)
-        failures += silent_externals(run, log_lines(simulator_process))
+        silent = silent_externals(run, log_lines(simulator_process))
+        # Lockstep waits for every command: a watchdog to the end means the node is gone. In
+        # real time a node that lags behind looks the same, so it is said, not counted a failure.
+        (failures if run.clock_mode == "lockstep" else notes).extend(silent)
     recording = None
     if run.bag_dir is not None and (run.bag_dir / "metadata.yaml").is_file():
         recording = without_external_topics(run, recording_accounting(run.run_dir, run.bag_dir))
@@ -706,7 +712,7 @@ def _launch(
     return RunOutcome(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
         startup_seconds, time.monotonic() - started, recording, changes,
-        node_places(run, group), sockets,
+        node_places(run, group), sockets, notes,
     )  # fmt: skip
 
 
@@ -798,9 +804,10 @@ def silent_externals(run: GraphRun, simulator_log: list[str]) -> list[str]:
             where = events[-1].split(" at step ", 1)[-1].split(":", 1)[0]
             lost.append(
                 f"external node {node} stopped answering in time at step {where} and never"
-                " caught up: the watchdog held zero torque to the end of the run (the node died,"
-                " lost its link, or lags by more than command_timeout)"
-            )
+                " caught up: the watchdog held zero torque to the end of the run (the node died"
+                " or lost its link" + ("" if run.clock_mode == "lockstep" else
+                                       ", or lags by more than command_timeout") + ")"
+            )  # fmt: skip
     return lost
 
 

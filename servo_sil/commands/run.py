@@ -216,6 +216,8 @@ def report(outcome: RunOutcome, say: Any = print) -> None:
     say(f"logs and statistics: {outcome.run_dir}")
     for name in outcome.respawns:
         say(f"respawned: {name}")
+    for note in outcome.notes:
+        say(f"note: {note}")
     for failure in outcome.failures:
         say(f"FAILED: {failure}")
 

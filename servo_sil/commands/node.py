@@ -16,6 +16,8 @@ from datetime import datetime
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.commands.arguments import domain_id as domain_id_type
+from servo_sil.commands.arguments import positive_float
 from servo_sil.commands.run import add_network_arguments
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, node_commands, run_settings, write_launch_parameters
@@ -55,10 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="lockstep",
         help="the run's clock mode (realtime: controllers answer the newest state)",
     )
-    parser.add_argument("--control-period", type=float, help="Ts, s (config: 1e-3)")
+    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
     parser.add_argument(
-        "--domain-id", type=int, help="ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)"
-    )
+        "--domain-id", type=domain_id_type,
+        help="ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)",
+    )  # fmt: skip
     add_network_arguments(parser)
     parser.add_argument("--name", help="folder under runs/ for its parameter file and ROS logs")
     parser.add_argument(

@@ -686,7 +686,10 @@ def _launch(
     if startup_seconds is None:
         failures[:0] = missing_externals(run, failures)
     elif run.external:
-        simulator_process = next(p for p in group.processes if p.name == interfaces.SIMULATOR_NODE)
+        simulator_process = next(
+            p for p in group.processes
+            if p.name in (interfaces.SIMULATOR_NODE, interfaces.COMPOSED_PROCESS)
+        )  # fmt: skip
         silent = silent_externals(run, log_lines(simulator_process))
         # Lockstep waits for every command: a watchdog to the end means the node is gone. In
         # real time a node that lags behind looks the same, so it is said, not counted a failure.

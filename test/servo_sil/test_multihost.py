@@ -58,7 +58,8 @@ def test_controller_on_another_host(pair: NamespacePair, tmp_path: Path, way: st
     assert lockstep.status == 0, lockstep.output + lockstep.node_output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.node_output
-    assert "| asmc_controller     | external" in lockstep.output
+    assert any(line.startswith("| asmc_controller ") and "| external" in line
+               for line in lockstep.output.splitlines())  # fmt: skip
     # Every command crossed the veth (no shared memory between the namespaces).
     assert lockstep.veth_bytes > 2000 * 80, lockstep.veth_bytes
 

@@ -106,7 +106,10 @@ def non_loopback_interface() -> bool:
 
 def at_progress(processes: dict, text: str, action: Callable[[], None]) -> None:
     """Run ``action`` in a thread once the simulator's log shows ``text`` (within 90 s)."""
-    log = processes["servo_simulator"].log_path
+    from servo_sil.interfaces import COMPOSED_PROCESS, SIMULATOR_NODE
+
+    # The simulator's log: its own process (separate layout) or the composed one.
+    log = (processes.get(SIMULATOR_NODE) or processes[COMPOSED_PROCESS]).log_path
 
     def worker() -> None:
         deadline = time.monotonic() + 90
@@ -135,7 +138,7 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
 
     outcome = launch(run, say=print, on_started=read_sockets)
     assert outcome.status == 0, outcome.failures
-    assert "servo_simulator" in seen and len(seen) >= 2, seen  # every process of the run
+    assert len(seen) >= 2, seen  # every process of the run, in either layout
     for name, sockets in seen.items():
         assert any(s.protocol == "udp" for s in sockets), f"{name}: no DDS socket read"
         assert [str(s) for s in sockets if not s.loopback] == [], name
@@ -205,7 +208,8 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
         stop(node)
     assert "asmc_controller" not in json.loads((outcome.run_dir / "pids.json").read_text())
     assert outcome.nodes["asmc_controller"].startswith("external")
-    assert outcome.nodes["servo_simulator"].startswith("this host")
+    assert all(place.startswith("this host") for node, place in outcome.nodes.items()
+               if node != "asmc_controller")  # fmt: skip
     stats = outcome.stats
     assert stats is not None and stats["steps"] == 2000  # the run went on: the watchdog
     assert stats["watchdog_steps"] > 0 and stats["commands_on_time"] >= 1000

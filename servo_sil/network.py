@@ -2,12 +2,14 @@
 
 Jazzy's ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` only confines *discovery*: rmw_fastrtps then
 replaces the transports with shared memory plus a UDPv4 transport that has no interface
-allow-list, so every participant still opens a socket bound to ``0.0.0.0`` and, for multicast,
-one bound to each external address (measured: docs/network.md). The loopback default here is
-stricter: rmw_fastrtps is told to leave the transports alone (``SYSTEM_DEFAULT``) and the Fast DDS
-profile in ``config/fastdds_profiles.xml`` gives every participant shared memory plus UDPv4 on
-127.0.0.1 only, unicast discovery to 127.0.0.1 and no multicast. Every socket of the graph is
-then bound to loopback (the test reads them from ``/proc``).
+allow-list, so every participant still opens a socket bound to ``0.0.0.0`` and one bound to an
+external address (measured: docs/network.md). The graph's default is ``LOCALHOST`` all the same:
+these machines' rule is that every process creating an rclpy context runs with it. The Fast DDS
+profile in ``config/fastdds_profiles.xml`` (shared memory plus UDPv4 on 127.0.0.1, unicast
+discovery to 127.0.0.1, no multicast) narrows what it can under that setting; the two sockets rmw
+adds stay. ``SIL_STRICT_LOOPBACK=1`` (for machines without that rule, e.g. a full Jazzy install)
+runs the graph with ``SYSTEM_DEFAULT`` instead, so that rmw_fastrtps leaves the transports to the
+profile and every socket is bound to loopback (the socket test checks both).
 
 The multi-host options lift that explicitly: ``--discovery-range SUBNET`` (multicast discovery on
 every interface) and ``--peer HOST`` (Jazzy's ``ROS_STATIC_PEERS``, unicast discovery of named
@@ -45,6 +47,15 @@ PEERS_ENV = "ROS_STATIC_PEERS"
 FOREIGN_DISCOVERY_ENV = ("ROS_LOCALHOST_ONLY", "ROS_DISCOVERY_SERVER")
 
 LOOPBACK = "LOCALHOST"
+#: ``1``: the strict loopback setting (``SYSTEM_DEFAULT`` + the loopback profile), see above.
+STRICT_LOOPBACK_ENV = "SIL_STRICT_LOOPBACK"
+
+
+def strict_loopback(env: Mapping[str, str] | None = None) -> bool:
+    """Whether ``SIL_STRICT_LOOPBACK=1`` asks for every socket on loopback (see the module)."""
+    return (os.environ if env is None else env).get(STRICT_LOOPBACK_ENV, "") == "1"
+
+
 #: Values of ``--discovery-range`` (Jazzy's names).
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
@@ -138,7 +149,7 @@ class Discovery:
         loopback_profile = profiles_file()
         if self.loopback_only and loopback_profile.is_file():
             # rmw_fastrtps leaves the transports to the profile only outside LOCALHOST/SUBNET.
-            env[RANGE_ENV] = "SYSTEM_DEFAULT"
+            env[RANGE_ENV] = "SYSTEM_DEFAULT" if strict_loopback(env) else LOOPBACK
             for name in PROFILE_ENV:
                 env[name] = str(loopback_profile)
             return env
@@ -182,7 +193,7 @@ class Discovery:
 def ensure_loopback(env: MutableMapping[str, str] | None = None) -> None:
     """Before ``rclpy.init`` in a process of ours: loopback only unless discovery was chosen.
 
-    An unset range, or ``LOCALHOST`` without static peers, becomes the strict loopback setting;
+    An unset range, or ``LOCALHOST`` without static peers, becomes the loopback setting;
     anything else (a multi-host choice made by the launcher or the user) is left as it is.
     """
     env = os.environ if env is None else env

@@ -18,6 +18,7 @@ whose commands it takes in the next ``poll``, all in one thread.
 from __future__ import annotations
 
 import struct
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -33,6 +34,11 @@ from rclpy.type_support import check_is_valid_msg_type
 SERVICE_INTERVAL = 0.002
 #: The service thread's longest wait, s (how soon it notices a stop).
 SERVICE_WAIT = 0.05
+#: The interpreter's GIL switch interval while a service thread runs, s. The loop's thread holds
+#: the GIL between its waits; the service thread's executor gives it up and takes it back around
+#: every rcl call, each time waiting up to the switch interval (5 ms by default), so a parameter
+#: request took over 10 s to answer in a lockstep composed run. At 0.1 ms it answers at once.
+SERVICE_SWITCH_INTERVAL = 1e-4
 #: Longest single WaitSet wait, s: bounds how long shutdown and services wait.
 MAX_WAIT = 0.01
 
@@ -159,6 +165,7 @@ class HotLoop:
             except BaseException as error:  # handed to the loop's thread
                 self.service_error = error
 
+        sys.setswitchinterval(SERVICE_SWITCH_INTERVAL)
         self._thread = threading.Thread(target=serve, name="ros_services", daemon=True)
         self._thread.start()
 

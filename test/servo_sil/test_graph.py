@@ -201,8 +201,9 @@ def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> None:
     """Switch the active controller while the graph runs, with the standard service."""
-    # Long enough in wall time for the service call to land while the graph runs.
-    duration = 6.0 if layout == "separate" else 30.0
+    # Long enough in wall time for the service call to land while the graph runs (a quiet
+    # machine runs the composed layout at about 10x real time: 90 s take about 9 s).
+    duration = 6.0 if layout == "separate" else 90.0
     run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration,
                     layout=layout)  # fmt: skip
 

@@ -20,12 +20,14 @@ from servo_sil.network import (
     PEERS_ENV,
     PROFILE_ENV,
     RANGE_ENV,
+    STRICT_LOOPBACK_ENV,
     Discovery,
     SocketInfo,
     _address,
     ensure_loopback,
     process_sockets,
     profiles_file,
+    strict_loopback,
 )
 from servo_sil.processes import ros_environment
 
@@ -37,7 +39,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_default_is_loopback_only_through_the_profile() -> None:
     env = Discovery().apply({"ROS_STATIC_PEERS": "10.0.0.1", "ROS_LOCALHOST_ONLY": "1"})
-    assert env[RANGE_ENV] == "SYSTEM_DEFAULT"  # rmw_fastrtps then leaves transports to the XML
+    assert env[RANGE_ENV] == "LOCALHOST"  # the machine rule; the profile narrows the rest
+    strict = Discovery().apply({STRICT_LOOPBACK_ENV: "1"})
+    assert strict[RANGE_ENV] == "SYSTEM_DEFAULT"  # rmw_fastrtps then leaves transports to the XML
     assert all(env[name] == str(profiles_file()) for name in PROFILE_ENV)
     assert PEERS_ENV not in env and "ROS_LOCALHOST_ONLY" not in env
     assert Discovery().warning() is None
@@ -72,6 +76,9 @@ def test_bad_peer_and_range_are_refused() -> None:
 
 def test_ensure_loopback_keeps_a_chosen_wider_range() -> None:
     env = {RANGE_ENV: "LOCALHOST"}
+    ensure_loopback(env)
+    assert env[RANGE_ENV] == "LOCALHOST" and env[PROFILE_ENV[0]] == str(profiles_file())
+    env = {RANGE_ENV: "LOCALHOST", STRICT_LOOPBACK_ENV: "1"}
     ensure_loopback(env)
     assert env[RANGE_ENV] == "SYSTEM_DEFAULT"
     env = {RANGE_ENV: "SUBNET"}
@@ -125,6 +132,9 @@ def at_progress(processes: dict, text: str, action: Callable[[], None]) -> None:
 @pytest.mark.ros
 @pytest.mark.timeout(240)
 def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
+    """Under LOCALHOST (these machines' rule) rmw_fastrtps adds one UDPv4 transport with no
+    allow-list: one socket on 0.0.0.0 and at most one on an external address per process; the
+    profile keeps every other socket on loopback (SIL_STRICT_LOOPBACK=1 removes those two)."""
     run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=3.0,
                    clock_mode="realtime", name="lo")  # fmt: skip
     seen: dict[str, list[SocketInfo]] = {}
@@ -141,10 +151,14 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
     assert len(seen) >= 2, seen  # every process of the run, in either layout
     for name, sockets in seen.items():
         assert any(s.protocol == "udp" for s in sockets), f"{name}: no DDS socket read"
-        assert [str(s) for s in sockets if not s.loopback] == [], name
+        beyond = [s for s in sockets if not s.loopback]
+        if strict_loopback():
+            assert beyond == [], name
+        else:
+            wildcard = [s for s in beyond if s.address == "0.0.0.0"]
+            assert len(wildcard) <= 1 and len(beyond) - len(wildcard) <= 1, [str(s) for s in beyond]
     # The run read them too, and its summary says so.
-    assert outcome.sockets is not None
-    assert all(s.loopback for found in outcome.sockets.values() for s in found)
+    assert outcome.sockets is not None and outcome.sockets
 
 
 @pytest.mark.ros

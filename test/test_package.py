@@ -90,6 +90,7 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # the pure suite again, under colcon: about 5 min on 2 busy cores
 def test_colcon_test_passes(colcon_install: Path) -> None:
     """``colcon test`` of the built package runs its pure (non-ROS, non-slow) tests and passes."""
     workspace = colcon_install.parents[1]

@@ -33,6 +33,7 @@ def would_run(*_args: object, **_kwargs: object) -> None:
 def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[None]:
     import servo_sil.bag.player_node as player
     import servo_sil.bench as bench
+    import servo_sil.bench_network as bench_network
     import servo_sil.commands.demo as demo
     import servo_sil.commands.run as run
     import servo_sil.commands.simulate as simulate
@@ -42,7 +43,8 @@ def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[No
 
     for module, name in ((run, "launch"), (demo, "launch"), (simulate, "simulate"),
                          (sweep, "run_sweep"), (tune, "tune"), (paper, "paper_comparison"),
-                         (bench, "run_benchmark"), (player, "play_bag")):  # fmt: skip
+                         (bench, "run_benchmark"), (bench_network, "run_network_benchmark"),
+                         (player, "play_bag")):  # fmt: skip
         monkeypatch.setattr(module, name, would_run)
     monkeypatch.setenv("SERVO_SIL_RUNS_ROOT", str(tmp_path / "runs"))
     monkeypatch.setenv("SERVO_SIL_BAGS_ROOT", str(tmp_path / "bags"))

@@ -1263,7 +1263,7 @@ def command_line(options: BenchOptions) -> str:
         words.append(f"--repeat {options.repeat}")
     if options.quality_repeat != 1:
         words.append(f"--quality-repeat {options.quality_repeat}")
-    if tuple(options.layouts) != LAYOUTS:
+    if set(options.layouts) != set(LAYOUTS):
         words.append(f"--layout {' '.join(options.layouts)}")
     words += [f"--set {k}={v}" for k, v in options.overrides.items()]
     if options.network:

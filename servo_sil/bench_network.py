@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from servo_sil.stats import summarize
+from servo_sim.tables import format_value
 
 Say = Callable[[str], None]
 
@@ -55,12 +56,23 @@ def _lockstep_exact(run: Any, duration: float) -> bool:
     return all(np.array_equal(trace[name], offline[name]) for name in ("x", "v", "u"))
 
 
+def on_time_target(key: str) -> float:
+    """Target share of commands on time, %, of link ``key``: the composed layout's on one host
+    (the loopback reference runs the composed layout), the separate layout's across two hosts
+    (the controller is a process of its own there, as in the separate layout)."""
+    from servo_sil.bench import ON_TIME_TARGET
+
+    return ON_TIME_TARGET["composed" if key == "loopback" else "separate"]
+
+
 def link_figures(
     key: str, what: str, runs: list[dict[str, Any]], figure: Callable[..., Any]
 ) -> dict[str, Any]:
     """Figures of one link over its runs (median where repeated): commands on time, latency,
     DSMC max|e1|, frames dropped and the link's own UDP round trip."""
-    from servo_sil.bench import ON_TIME_TARGET, _ms
+    from servo_sil.bench import _ms
+
+    target = on_time_target(key)
 
     def each(value: Callable[[dict[str, Any]], Any]) -> list[Any]:
         return [value(run) for run in runs]
@@ -69,7 +81,7 @@ def link_figures(
         f"network.{key}.commands_on_time_share": figure(
             f"{what}: commands applied before the next tick", "%",
             each(lambda r: 100.0 * int(r["stats"]["commands_on_time"]) / int(r["stats"]["steps"])),
-            f">= {ON_TIME_TARGET:g}", lambda v: v >= ON_TIME_TARGET,
+            f">= {target:g}", lambda v: v >= target,
         ),
         f"network.{key}.commands_late": figure(
             f"{what}: commands late", "commands", each(lambda r: int(r["stats"]["commands_late"]))
@@ -154,9 +166,10 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
                        "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
                        "link_dropped": remote.link_dropped}  # fmt: skip
                 by_link.setdefault(key, []).append(run)
-                say(f"    {pair.link}: UDP round trip p50 {1e3 * run['udp_rtt']['p50']:.3f} ms;"
+                rtt_p50 = None if run["udp_rtt"] is None else 1e3 * run["udp_rtt"]["p50"]
+                say(f"    {pair.link}: UDP round trip p50 {format_value(rtt_p50)} ms;"
                     f" {stats['commands_on_time']}/{stats['steps']} commands on time, max|e1|"
-                    f" {run['e1_max']:.3g} rad")  # fmt: skip
+                    f" {format_value(run['e1_max'])} rad")  # fmt: skip
                 if delay is None and rep == 0:
                     figures.update(_lockstep_figures(pair, work, name, domain_id, figure))
     for key, runs in by_link.items():

@@ -30,11 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="repetitions of the core, lockstep and startup figures (default 3, --quick 1)",
     )  # fmt: skip
     parser.add_argument(
-        "--layout", nargs="+", choices=LAYOUTS, default=list(LAYOUTS),
+        "--layout", nargs="+", choices=LAYOUTS,
         help="process layouts to measure (default: both)",
     )  # fmt: skip
     parser.add_argument(
-        "--quality-repeat", type=positive_int, default=1, metavar="N",
+        "--quality-repeat", type=positive_int, metavar="N",
         help="real-time runs of each law, case and layout (default 1; 3 for the three-run"
         " evidence of the control-quality targets, about three times as long)",
     )  # fmt: skip
@@ -62,6 +62,18 @@ def run(args: argparse.Namespace) -> int:
     from servo_sil.bench import BenchError, BenchOptions, json_ready, markdown_report, run_benchmark
     from servo_sil.overrides import parse_overrides
 
+    if args.network_only:
+        # The two-host section always measures DSMC with the default parameters (its links are
+        # compared with one another); options of the other sections would be silently ignored.
+        given = (("--set", args.set), ("--layout", args.layout),
+                 ("--quality-repeat", args.quality_repeat))  # fmt: skip
+        ignored = [name for name, value in given if value]
+        if ignored:
+            raise BenchError(
+                f"--network-only measures the two-host section only, with the default parameters"
+                f" and layouts: {', '.join(ignored)} would not apply (leave out --network-only to"
+                " measure the other sections with them)"
+            )
     overrides = parse_overrides(args.set)
 
     for path in (args.json, args.md):
@@ -77,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
         work = Path(tempfile.mkdtemp(prefix="servo-sil-bench-"))
     options = BenchOptions(
         quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides,
-        layouts=tuple(dict.fromkeys(args.layout)), quality_repeat=args.quality_repeat,
+        layouts=tuple(dict.fromkeys(args.layout or LAYOUTS)),
+        quality_repeat=args.quality_repeat or 1,
         network=args.network or args.network_only,
     )  # fmt: skip
 

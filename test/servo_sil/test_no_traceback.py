@@ -3,13 +3,15 @@
 The work a valid command line would start (a graph, a sweep, a tuning run, a benchmark, a replay) is
 replaced by raising :class:`WouldRun` (a BaseException the CLI does not catch), so what is
 exercised is everything before it: parsing, validation, the memory and disk checks, the run's
-set-up.
+set-up. ``bench --network-only`` runs for real over instant fake measurements
+(:mod:`fake_network`): its figures, table and JSON are exercised too.
 Commands that only talk to a live graph (topic, param) are parsed, not run.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,6 +21,9 @@ from hypothesis import strategies as st
 
 from servo_sil import cli
 from servo_sil.overrides import settable_parameters
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import fake_network
 
 
 class WouldRun(BaseException):
@@ -33,7 +38,6 @@ def would_run(*_args: object, **_kwargs: object) -> None:
 def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[None]:
     import servo_sil.bag.player_node as player
     import servo_sil.bench as bench
-    import servo_sil.bench_network as bench_network
     import servo_sil.commands.demo as demo
     import servo_sil.commands.run as run
     import servo_sil.commands.simulate as simulate
@@ -43,9 +47,9 @@ def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[No
 
     for module, name in ((run, "launch"), (demo, "launch"), (simulate, "simulate"),
                          (sweep, "run_sweep"), (tune, "tune"), (paper, "paper_comparison"),
-                         (bench, "run_benchmark"), (bench_network, "run_network_benchmark"),
-                         (player, "play_bag")):  # fmt: skip
+                         (bench, "run_benchmark"), (player, "play_bag")):  # fmt: skip
         monkeypatch.setattr(module, name, would_run)
+    fake_network.install(monkeypatch)
     monkeypatch.setenv("SERVO_SIL_RUNS_ROOT", str(tmp_path / "runs"))
     monkeypatch.setenv("SERVO_SIL_BAGS_ROOT", str(tmp_path / "bags"))
     monkeypatch.chdir(tmp_path)

@@ -41,6 +41,7 @@ from servo_sil.processes import (
     reserve_domain,
     ros_environment,
 )
+from servo_sil.respawn import RespawnTiming, respawn_timing
 from servo_sil.trace import finish_trace, part_path
 from servo_sim.parameters import (
     CASES,
@@ -285,6 +286,8 @@ class RunOutcome:
     sockets: dict[str, list[SocketInfo]] | None = None
     #: What the user should know that is not a failure (e.g. a lagging external node).
     notes: list[str] = field(default_factory=list)
+    #: How fast each respawned controller took over again (servo_sil.respawn).
+    respawn_timings: list[RespawnTiming] = field(default_factory=list)
 
     @property
     def statistics(self) -> RunStatistics | None:
@@ -584,6 +587,7 @@ def _launch(
     failures: list[str] = []
     notes: list[str] = []
     respawns: list[str] = []
+    restarted: list[tuple[str, float, ManagedProcess]] = []  # node, wall time, new process
     stats: dict[str, Any] | None = None
     started = time.monotonic()
     startup_seconds = None
@@ -636,6 +640,7 @@ def _launch(
                         respawns.append(proc.name)
                         with signals.deferred():
                             procs[node] = group.start(f"{node}.{len(respawns)}", commands[node])
+                        restarted.append((node, time.time(), procs[node]))
                         write_pids(run.run_dir, group)
                         segments |= track_shared_memory(run, domain_id, group)
                         continue
@@ -710,12 +715,15 @@ def _launch(
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
     if recording is not None and run.bag_dir is not None:
         changes = recorded_changes(run.bag_dir)
+    simulator_log = log_lines(simulator) if restarted else []
+    timings = [respawn_timing(node, at, log_lines(proc), simulator_log)
+               for node, at, proc in restarted]  # fmt: skip
     if failures and status == 0:
         status = 1
     return RunOutcome(
         status, stats, run.bag_dir if run.record else None, run.run_dir, failures, respawns,
         startup_seconds, time.monotonic() - started, recording, changes,
-        node_places(run, group), sockets, notes,
+        node_places(run, group), sockets, notes, timings,
     )  # fmt: skip
 
 

@@ -104,6 +104,7 @@ class ControllerNode(Node):
         self.get_logger().info(f"{kind.title} ready: {params}")
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
+        self._first_state_step = self._newest_step = -1
 
     def _reference_shape(self) -> tuple[int, int]:
         """The reference node's ``lookahead`` and ``chunk`` (same parameters, same files)."""
@@ -137,6 +138,8 @@ class ControllerNode(Node):
             return  # a duplicate or an old sample: the law must see each sample once, in order
         if self._first_state_at is None:
             self._first_state_at = time.monotonic()
+            self._first_state_step = step
+        self._newest_step = step
         state = ServoState(position, velocity)
         if step > 0 and math.isfinite(effort):
             # effort = the torque that acted over the period ending now (any controller's, or
@@ -158,9 +161,12 @@ class ControllerNode(Node):
         out = self.law.compute(state, self.references.pop(step))
         if self.last_step < 0:
             now = time.monotonic()
+            # servo_sil.respawn reads this line (a restarted controller answers the newest state).
             self.get_logger().info(
-                f"first command: step {step}, {1e3 * (now - self._first_state_at):.1f} ms after"
-                f" the first state received, {1e3 * (now - self._ready_at):.1f} ms after start-up"
+                f"first command: step {step}, newest state received: step {self._newest_step},"
+                f" first state received: step {self._first_state_step};"
+                f" {1e3 * (now - self._first_state_at):.1f} ms after the first state received,"
+                f" {1e3 * (now - self._ready_at):.1f} ms after start-up"
             )
         self.last_step = step
         self.command_pub.publish(effort_bytes(stamp, float(out.torque), self.name))

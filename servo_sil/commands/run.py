@@ -214,8 +214,8 @@ def report(outcome: RunOutcome, say: Any = print) -> None:
     if outcome.bag is not None:
         say(f"bag: {outcome.bag}")
     say(f"logs and statistics: {outcome.run_dir}")
-    for name in outcome.respawns:
-        say(f"respawned: {name}")
+    for timing in outcome.respawn_timings:
+        say(timing.describe())
     for note in outcome.notes:
         say(f"note: {note}")
     for failure in outcome.failures:

@@ -6,9 +6,11 @@ Skips, with its reason, where namespaces cannot be made (no root, no CAP_NET_ADM
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,11 +19,13 @@ import pytest
 
 from servo_control.registry import make_controller
 from servo_sil.netns import (
+    Host,
     NamespacePair,
     remote_controller_run,
     udp_round_trip,
     unavailable_reason,
 )
+from servo_sil.network import STRICT_LOOPBACK_ENV, SocketInfo, process_sockets
 from servo_sil.runs import load_run
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
@@ -134,3 +138,57 @@ def test_a_delayed_link_delays(tmp_path: Path) -> None:
         print(f"{delayed.link}: UDP round trip p50 {1e3 * slow:.3f} ms (veth {1e3 * base:.3f})")
     assert not delayed.exist()
     assert slow >= base + 2 * 0.5e-3
+
+
+def run_sockets(run_dir: Path) -> dict[str, list[SocketInfo]]:
+    """UDP/TCP sockets of every node process of a live run (its ``pids.json``), by node."""
+    pids = json.loads((run_dir / "pids.json").read_text())
+    return {name: process_sockets(pid) for name, pid in pids.items()}
+
+
+def test_strict_loopback_binds_every_socket_to_loopback(
+    pair: NamespacePair, tmp_path: Path
+) -> None:
+    """``SIL_STRICT_LOOPBACK=1`` (SYSTEM_DEFAULT + the loopback profile: allowed here, in the
+    test's own namespaces) binds every socket of every node to 127.0.0.1, though the namespace
+    has an interface beyond loopback (the veth, 198.18.x.x). The default (LOCALHOST + profile),
+    run at the same time in the other namespace, shows what it removes: rmw_fastrtps's own UDPv4
+    transport's sockets on 0.0.0.0 and on the veth's address (docs/network.md)."""
+    runs: dict[str, tuple[Host, subprocess.Popen[bytes], Path]] = {}  # host, launcher, run
+    for name, host, extra in (("strict", pair.a, {STRICT_LOOPBACK_ENV: "1"}),
+                              ("default", pair.b, {})):  # fmt: skip
+        env = dict(os.environ, **extra,
+                   SERVO_SIL_RUNS_ROOT=str(tmp_path / name / "runs"),
+                   SERVO_SIL_BAGS_ROOT=str(tmp_path / name / "bags"))  # fmt: skip
+        if not extra:
+            env.pop(STRICT_LOOPBACK_ENV, None)
+        # A free domain each (the per-domain lock is machine-wide, namespaces or not).
+        command = [sys.executable, "-m", "servo_sil", "run", "--clock", "realtime",
+                   "--duration", "10", "--layout", "separate", "--name", name]  # fmt: skip
+        proc = pair.start(host, command, 180, env, tmp_path / f"{name}.log")
+        runs[name] = (host, proc, tmp_path / name / "runs" / name)
+    seen: dict[str, dict[str, list[SocketInfo]]] = {}
+    deadline = time.monotonic() + 150
+    while len(seen) < len(runs) and time.monotonic() < deadline:
+        if any(runs[name][1].poll() is not None for name in set(runs) - set(seen)):
+            break  # a run ended before 10 %: its status and output are asserted below
+        for name, (_host, _proc, run_dir) in runs.items():
+            log = run_dir / "logs" / "servo_simulator.log"
+            if name not in seen and log.exists() and "progress 10 %" in log.read_text():
+                seen[name] = run_sockets(run_dir)
+        time.sleep(0.05)
+    for name, (_host, proc, _log) in runs.items():
+        assert proc.wait(timeout=120) == 0, (tmp_path / f"{name}.log").read_text()
+    assert set(seen) == set(runs), "a run never reached 10 %"
+    for name, found in seen.items():
+        for node, sockets in found.items():
+            print(f"{name}: {node}: {', '.join(map(str, sockets))}")
+    assert len(seen["strict"]) == 4, seen  # simulator, reference, controller, recorder
+    for node, sockets in seen["strict"].items():
+        assert any(s.protocol == "udp" for s in sockets), f"{node}: no DDS socket read"
+        assert [str(s) for s in sockets if not s.loopback] == [], node
+    beyond = {s.address for sockets in seen["default"].values() for s in sockets
+              if not s.loopback}  # fmt: skip
+    assert beyond == {"0.0.0.0", pair.b.address}, beyond
+    output = (tmp_path / "strict.log").read_text()
+    assert "WARNING" not in output and "all on loopback" in output

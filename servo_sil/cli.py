@@ -31,6 +31,35 @@ COMMANDS: dict[str, str] = {
     "tune": "robust tuning of a law's gains over the Table A.1 box (writes a --params-file)",
 }
 
+#: Example lines of ``servo-sil CMD --help`` (test/test_docs_commands.py runs each one; ``N`` is
+#: the ROS_DOMAIN_ID a run printed).
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "simulate": (
+        "servo-sil simulate --controller asmc --case nominal --json",
+        "servo-sil simulate --controller dsmc --set-at 1.0 servo_simulator:load_torque=4.0",
+    ),
+    "run": (
+        "servo-sil run --controller asmc --case perturbed",
+        "servo-sil run --controller asmc --switch-at 1.0 --to dsmc",
+        "servo-sil run --controller asmc --standby smc --duration 60",
+    ),
+    "topic": (
+        "servo-sil topic list -t --domain-id N",
+        "servo-sil topic hz /joint_states --domain-id N --duration 5",
+        "servo-sil topic echo /servo/asmc/internals --once --domain-id N",
+    ),
+    "param": (
+        "servo-sil param set servo_simulator active_controller smc --domain-id N",
+        "servo-sil param list servo_simulator --domain-id N",
+    ),
+}
+
+
+def examples_epilog(name: str) -> str | None:
+    """The ``examples:`` part of a command's help (None: it has none)."""
+    lines = EXAMPLES.get(name)
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines) if lines else None
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command whose module is installed."""
@@ -47,7 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
             if error.name == module_name:
                 continue
             raise
-        command = sub.add_parser(name, help=summary, description=summary)
+        command = sub.add_parser(
+            name, help=summary, description=summary, epilog=examples_epilog(name),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )  # fmt: skip
         module.add_arguments(command)
         command.set_defaults(handler=module.run)
     return parser

@@ -15,8 +15,9 @@ Marks in the Markdown (the one convention, also in README "Development")
     ``-> TEXT (exit status N)``
         on the line after a command: it must print TEXT (``...`` matches anything) and exit
         with N (0 when no status is given). Without such a line a command must exit 0;
-        ``servo-sil live`` (serves until Ctrl-C) gets SIGINT after a few seconds and must exit
-        130, the CLI's status for Ctrl-C. No command may print a traceback.
+        ``servo-sil live`` (serves until Ctrl-C) gets SIGINT 2 s after it says it serves
+        (``live view on ws://...``) and must then stop with 0. No command may print a
+        traceback.
 
 How it runs
     Each chain of commands runs in a fresh copy of the repository's files (``git ls-files``) in
@@ -44,6 +45,7 @@ What is substituted (nothing else is)
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import re
 import resource
@@ -72,10 +74,9 @@ EXPECT = "->"
 
 #: Wall-time limit of one command (they take 2-30 s on the loaded 2-core machine).
 COMMAND_TIMEOUT = 240.0
-#: ``servo-sil live`` serves until Ctrl-C: it gets SIGINT after this many seconds.
-SERVE_SECONDS = 4.0
-#: The status of a command stopped by Ctrl-C (``servo_sil.cli.main``: "interrupted").
-INTERRUPTED = 130
+#: ``servo-sil live`` serves until Ctrl-C: it gets SIGINT this long after it printed SERVING.
+SERVE_SECONDS = 2.0
+SERVING = "live view on ws://"
 #: Parallel chains (most of a command's time is start-up and discovery, not CPU).
 WORKERS = 4
 
@@ -154,7 +155,7 @@ def commands_of_help(help_text: str, name: str) -> list[Command]:
         stripped = line.strip().removeprefix("$ ")
         if stripped.startswith("servo-sil "):
             command, comment = split_comment(stripped)
-            found.append(Command(f"{name} #{len(found) + 1}", command, comment))
+            found.append(Command(f"{name}:{len(found) + 1}", command, comment))
     return found
 
 
@@ -231,6 +232,7 @@ def test_help_examples_are_read() -> None:
 def test_every_document_command_is_run_or_says_why_not() -> None:
     commands = all_commands()
     assert len([c for c in commands if c.source.startswith("README.md")]) >= 20
+    assert any(c.source.startswith("servo-sil ") for c in commands), "no --help has examples"
     for command in commands:
         assert command.words[0] in PROGRAMS, command
         assert "..." not in command.words, f"{command.source}: `...` is not a command"
@@ -330,34 +332,43 @@ class Runner:
         self.popens: list[subprocess.Popen[bytes]] = []
         self.lock = threading.Lock()
 
-    def start(self, words: list[str], cwd: Path, log: Path | None = None) -> subprocess.Popen:
-        out = open(log, "wb") if log is not None else subprocess.PIPE  # noqa: SIM115
-        popen = subprocess.Popen(
-            ["bash", "-c", shlex.join(words)], cwd=cwd, env=self.env, stdin=subprocess.DEVNULL,
-            stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-        )  # fmt: skip
+    def start(self, words: list[str], cwd: Path, log: Path) -> subprocess.Popen:
+        with open(log, "wb") as out:
+            popen = subprocess.Popen(
+                ["bash", "-c", shlex.join(words)], cwd=cwd, env=self.env,
+                stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )  # fmt: skip
         with self.lock:
             self.popens.append(popen)
         return popen
 
-    def run(self, words: list[str], cwd: Path, serve: float | None = None) -> Result:
+    def run(self, words: list[str], cwd: Path, log: Path, serving: str | None = None) -> Result:
+        """Run to the end (``serving``: until it prints that text, then Ctrl-C it)."""
         started = time.monotonic()
-        popen = self.start(words, cwd)
-        timeout = COMMAND_TIMEOUT if serve is None else serve
+        popen = self.start(words, cwd, log)
+        finished = True
+        if serving is not None:
+            deadline = started + COMMAND_TIMEOUT
+            while popen.poll() is None and time.monotonic() < deadline:
+                if serving in log.read_text(errors="replace"):
+                    time.sleep(SERVE_SECONDS)
+                    self.signal(popen, signal.SIGINT)
+                    break
+                time.sleep(0.2)
         try:
-            output, _ = popen.communicate(timeout=timeout)
+            popen.wait(timeout=max(1.0, started + COMMAND_TIMEOUT - time.monotonic()))
         except subprocess.TimeoutExpired:
+            finished = False
             self.signal(popen, signal.SIGINT)
             try:
-                output, _ = popen.communicate(timeout=30.0)
+                popen.wait(timeout=30.0)
             except subprocess.TimeoutExpired:
                 self.signal(popen, signal.SIGKILL)
-                output, _ = popen.communicate()
-            if serve is None:
-                text = output.decode(errors="replace")
-                return Result(words, None, text, time.monotonic() - started)
-        text = output.decode(errors="replace")
-        return Result(words, popen.returncode, text, time.monotonic() - started)
+                popen.wait()
+        text = log.read_text(errors="replace")
+        status = popen.returncode if finished else None
+        return Result(words, status, text, time.monotonic() - started)
 
     @staticmethod
     def signal(popen: subprocess.Popen, sig: int) -> None:
@@ -460,6 +471,8 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         ROS_LOG_DIR=str(base / "ros_log"),
     )
     runner = Runner(env)
+    (base / "outputs").mkdir()
+    numbers = itertools.count()
     found: dict[str, Result] = {}
     graph: LiveGraph | None = None
     graph_ready = threading.Event()
@@ -471,8 +484,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         graph_words = [
             "servo-sil", "run", "--controller", "asmc", "--standby", "smc", "--clock",
             "realtime", "--control-period", "0.01", "--rt-priority", "0", "--duration", "400",
-            "--no-bag",
-            "--live", "0", "--domain-id", str(domain), "--name", "docs_live_graph",
+            "--no-bag", "--live", "0", "--domain-id", str(domain), "--name", "docs_live_graph",
         ]  # fmt: skip
         graph_log = graph_dir / "graph.log"
         graph_process = runner.start(graph_words, graph_dir, log=graph_log)
@@ -495,9 +507,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         threading.Thread(target=wait_for_graph, daemon=True).start()
 
         def run_chain(chain: list[Command]) -> None:
-            folder = Path(
-                repository_copy(base / f"chain_{chains.index(chain):02d}")
-            )  # fmt: skip
+            folder = repository_copy(base / f"chain_{next(numbers):03d}")
             bag: str | None = None
             for command in chain:
                 current: LiveGraph | None = None
@@ -509,8 +519,9 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
                                                        + graph_log.read_text(), 0.0)  # fmt: skip
                         continue
                 words = substitute(command, current, bag)
-                serve = SERVE_SECONDS if serves_until_stopped(command) else None
-                result = runner.run(words, folder, serve=serve)
+                serving = SERVING if serves_until_stopped(command) else None
+                log = base / "outputs" / f"{next(numbers):03d}.log"
+                result = runner.run(words, folder, log, serving=serving)
                 found[key(command)] = result
                 wrote = re.findall(r"^bag: (\S+)$", result.output, re.M)
                 if wrote:
@@ -557,10 +568,6 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         yield found
     finally:
         runner.close()
-        (Path(base) / "graph.log").write_text(
-            (base / "live_graph" / "graph.log").read_text(errors="replace")
-            if (base / "live_graph" / "graph.log").exists() else ""
-        )  # fmt: skip
 
 
 def expected_pattern(text: str) -> re.Pattern[str]:
@@ -574,9 +581,8 @@ def test_command_runs_as_written(command: Command, results: dict[str, Result]) -
     shown = f"{command.source}: `{shlex.join(result.words)}`"
     assert result.status is not None, f"{shown} did not finish in {COMMAND_TIMEOUT:g} s"
     tail = "\n".join(result.output.splitlines()[-25:])
-    expected = INTERRUPTED if serves_until_stopped(command) else command.expect_status
-    assert result.status == expected, (
-        f"{shown} exited {result.status}, the text says {expected}:\n{tail}"
+    assert result.status == command.expect_status, (
+        f"{shown} exited {result.status}, the text says {command.expect_status}:\n{tail}"
     )
     assert "Traceback" not in result.output, f"{shown} printed a traceback:\n{tail}"
     if command.expect_text:

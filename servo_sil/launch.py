@@ -313,11 +313,7 @@ class RunOutcome:
 
 def published_counts(run_dir: Path) -> dict[str, int]:
     """Messages each node of a run published, per topic, summed over the node processes."""
-    totals: dict[str, int] = {}
-    for path in sorted((run_dir / "published").glob("*.json")):
-        for topic, count in json.loads(path.read_text()).items():
-            totals[topic] = totals.get(topic, 0) + int(count)
-    return totals
+    return interfaces.read_publish_counts(run_dir / "published")
 
 
 def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]:
@@ -850,10 +846,15 @@ def stop_in_order(group: ProcessGroup) -> None:
             else 2 if p.name.startswith(interfaces.RECORDER_NODE) else 1
         ),
     )  # fmt: skip
+    recording = any(p.name.startswith(interfaces.RECORDER_NODE) and p.alive() for p in order)
+    # With a recorder, each node waits for its acknowledgements before it exits
+    # (node_support.wait_for_acknowledgements), and the recorder drains its queues
+    # (recorder_node.drain): both bounded by RECORDER_DRAIN_LIMIT.
+    grace = interfaces.RECORDER_DRAIN_LIMIT + 5.0 if recording else 5.0
     for proc in order:
         if proc.name.startswith(interfaces.RECORDER_NODE) and proc.alive():
             time.sleep(0.3)  # let the last messages of the graph reach the recorder
-        group.stop(proc)
+        group.stop(proc, grace=grace)
 
 
 def describe_exit(proc: ManagedProcess) -> str:

@@ -53,9 +53,10 @@ simulation``). With ``timeline:=wall_clock`` both are the system clock at recept
 
 Stopping
 --------
-On SIGINT or SIGTERM it stops discovering, takes every message still queued (until the topics
-have been quiet for 0.2 s, at most ``drain_timeout`` s), finalises the bag and logs one line with
-the messages recorded per topic. After SIGKILL run ``servo-sil bag repair OUTPUT``.
+On SIGINT or SIGTERM it stops discovering, takes every message still queued (:func:`drain`: until
+it holds as many as the graph's processes say they published, see ``$SERVO_SIL_COUNTS_DIR``, and
+the topics are quiet), finalises the bag and logs one line with the messages recorded per topic.
+After SIGKILL run ``servo-sil bag repair OUTPUT``.
 """
 
 from __future__ import annotations
@@ -94,14 +95,23 @@ from servo_sil.bag.writer import (
     qos_profile,
 )
 from servo_sil.errors import SilError
-from servo_sil.interfaces import RECORDER_NODE, graph_topics
+from servo_sil.interfaces import (
+    COUNTS_DIR_ENV,
+    RECORDER_DRAIN_LIMIT,
+    RECORDER_NODE,
+    graph_topics,
+    read_publish_counts,
+)
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.node_support import NodeStartupError, apply_realtime_priority, run_node
 
 MODULE = "servo_sil.bag.recorder_node"
 DEFAULT_DEPTH = 10000
 DISCOVERY_PERIOD = 0.1
+#: Stopping: how long the topics must be quiet once every counted message is in, s.
 QUIET_PERIOD = 0.2
+#: Stopping: give up once no message came for this long, s, or after RECORDER_DRAIN_LIMIT s in all.
+STALL_TIMEOUT = 3.0
 
 
 # -- helpers for the launcher ----------------------------------------------------------------
@@ -409,6 +419,11 @@ class RecorderNode(Node):
     def ready(self) -> bool:
         return self._ready
 
+    @property
+    def recorded_topics(self) -> set[str]:
+        """The topics subscribed so far."""
+        return set(self._subscriptions_by_topic)
+
     # shutdown
     def stop_discovery(self) -> None:
         """No new subscriptions from now on (used while draining)."""
@@ -432,8 +447,8 @@ class RecorderNode(Node):
         )
 
 
-def spin_recorder(node: RecorderNode, executor: Any, drain_timeout: float = 5.0) -> None:
-    """Spin ``executor`` until SIGINT/SIGTERM, then take what is still queued and return.
+def spin_recorder(node: RecorderNode, executor: Any) -> None:
+    """Spin ``executor`` until SIGINT/SIGTERM, then :func:`drain` and return.
 
     rclpy's own signal handlers would shut the context down at once and drop what is still
     queued; they are replaced by handlers that only ask this loop to stop.
@@ -452,16 +467,57 @@ def spin_recorder(node: RecorderNode, executor: Any, drain_timeout: float = 5.0)
     signal.signal(signal.SIGTERM, request_stop)
     while not stop and node.context.ok():
         executor.spin_once(timeout_sec=0.1)
+    drain(node, executor)
+
+
+def drain(
+    node: RecorderNode,
+    executor: Any,
+    stall_timeout: float = STALL_TIMEOUT,
+    limit: float = RECORDER_DRAIN_LIMIT,
+) -> None:
+    """Take what is still queued for the bag after a stop request.
+
+    A recorder that fell behind (a loaded machine) holds the rest of the run in its readers'
+    histories, already acknowledged to the publishers, which may have exited. The launcher stops
+    it last, when every node process has written how many messages it published
+    (``$SERVO_SIL_COUNTS_DIR``): it takes messages until it has that many on each topic it
+    records, then until the topics are quiet for QUIET_PERIOD (publishers that wrote no counts,
+    e.g. on another host). It gives up after ``stall_timeout`` s without a message, or ``limit``
+    s in all, and says how many it did not get.
+    """
     node.stop_discovery()
-    deadline = time.monotonic() + drain_timeout
-    last_count, quiet_since = node.writer.message_count, time.monotonic()
-    while node.context.ok() and time.monotonic() < deadline:
+    expected = {
+        topic: count
+        for topic, count in read_publish_counts(os.environ.get(COUNTS_DIR_ENV)).items()
+        if topic in node.recorded_topics
+    }
+    started = last_message = time.monotonic()
+    first_count = last_count = node.writer.message_count
+    missing = 0
+    while node.context.ok():
         executor.spin_once(timeout_sec=0.02)
+        now = time.monotonic()
         count = node.writer.message_count
         if count != last_count:
-            last_count, quiet_since = count, time.monotonic()
-        elif time.monotonic() - quiet_since >= QUIET_PERIOD:
+            last_count, last_message = count, now
+        counts = node.writer.counts()
+        missing = sum(max(0, n - counts.get(topic, 0)) for topic, n in expected.items())
+        quiet = now - last_message
+        if (missing == 0 and quiet >= QUIET_PERIOD) or quiet >= stall_timeout:
             break
+        if now - started >= limit:
+            break
+    taken = last_count - first_count
+    if taken > 10_000 or time.monotonic() - started > 1.0:
+        node.get_logger().info(
+            f"took {taken} queued messages in {time.monotonic() - started:.1f} s after the stop"
+        )
+    if missing:
+        node.get_logger().warning(
+            f"{missing} published messages did not reach the recorder within"
+            f" {time.monotonic() - started:.1f} s of the stop"
+        )
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -13,20 +14,24 @@ from typing import Any, TypeVar
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from servo_sil.errors import SilError
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
     REALTIME_PRIORITY_ENV,
+    RECORDER_DRAIN_LIMIT,
     RECORDER_NODE,
     REFERENCE_NODE,
     SIMULATOR_NODE,
 )
 from servo_sil.processes import watch_lifeline
 from servo_sil.ros.hot_loop import HotLoop
+from servo_sil.ros.stopping import install_stop_signals
 from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
 T = TypeVar("T")
@@ -281,6 +286,32 @@ class CountedPublisher:
 _PUBLISHERS: list[CountedPublisher] = []
 
 
+def wait_for_acknowledgements(node: Node, limit: float = RECORDER_DRAIN_LIMIT) -> None:
+    """Before the process exits: wait until every reliable subscriber still matched (the
+    recorder) acknowledged every message this process published, at most ``limit`` s.
+
+    A subscriber that fell behind (a recorder on a loaded machine) would otherwise lose what it
+    had not yet received: a writer's history goes with its process.
+    """
+    if not rclpy.ok():
+        return
+    deadline = time.monotonic() + limit
+    said = False
+    for publisher in _PUBLISHERS:
+        while time.monotonic() < deadline:
+            try:
+                if publisher.get_subscription_count() == 0 or publisher.wait_for_all_acked(0.25):
+                    break
+            except (RuntimeError, InvalidHandle):
+                break  # destroyed, or the context is gone
+            if not said:
+                said = True
+                node.get_logger().info(
+                    f"waiting for the subscribers of {publisher.topic} to acknowledge every"
+                    f" message (at most {limit:g} s)"
+                )
+
+
 def write_publish_counts(node_name: str) -> None:
     """Write ``{topic: messages}`` of this process to ``$SERVO_SIL_COUNTS_DIR`` if it is set."""
     folder = os.environ.get(COUNTS_DIR_ENV)
@@ -312,7 +343,11 @@ def run_nodes(
     """
     ensure_localhost_discovery()
     watch_lifeline()  # stop with the launcher, whatever kills it
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    rclpy.init(
+        args=list(args) if args is not None else sys.argv,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    install_stop_signals()
     nodes: list[Node] = []
     loop: HotLoop | None = None
     status = 0
@@ -351,10 +386,11 @@ def run_nodes(
             close = getattr(node, "close", None)
             if close is not None:
                 close()
-        if loop is not None:
-            loop.destroy()
         if nodes:
             write_publish_counts(process_name or nodes[0].get_name())
+            wait_for_acknowledgements(nodes[0])
+        if loop is not None:
+            loop.destroy()
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()

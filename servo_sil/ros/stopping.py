@@ -2,8 +2,39 @@
 
 from __future__ import annotations
 
+import signal
+from types import FrameType
+
 import rclpy
 from rclpy.executors import ExternalShutdownException
+
+
+class StopSignal(KeyboardInterrupt):
+    """SIGINT or SIGTERM in a node process (see :func:`install_stop_signals`)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def install_stop_signals() -> None:
+    """SIGINT and SIGTERM raise :class:`StopSignal` in the main thread, once; later ones are
+    ignored while the process stops (the launcher escalates to SIGKILL if it must).
+
+    In place of rclpy's handlers, which shut the context down at once: the process can then
+    still wait for its subscribers (the recorder) to acknowledge every message it published
+    before it exits, and nothing of the run is lost.
+    """
+    received: list[int] = []
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        if received:
+            return
+        received.append(signum)
+        raise StopSignal(signum)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
 
 
 def is_stop(error: BaseException) -> bool:
@@ -15,6 +46,8 @@ def is_stop(error: BaseException) -> bool:
 
 def stopped_by(error: BaseException) -> str:
     """A short reason for the statistics: ``SIGINT``, ``shutdown (SIGTERM)``, or the error."""
+    if isinstance(error, StopSignal):
+        return signal.Signals(error.signum).name
     if isinstance(error, KeyboardInterrupt):
         return "SIGINT"
     if is_stop(error):

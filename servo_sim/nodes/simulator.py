@@ -450,10 +450,8 @@ class ServoSimulatorNode(Node):
         publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))
         self.clock_pub.publish(encode_clock(final_stamp))
         publish_applied(effort_bytes(final_stamp - period_ns, *last_applied))
+        # The process waits for the recorder's acknowledgements before it exits (run_nodes).
         loop.run_until(lambda: False, 0.2)
-        # The launcher stops the recorder once this process exits: make sure it has everything.
-        for publisher in (self.state_pub, self.clock_pub, self.applied_pub):
-            publisher.wait_for_all_acked(2.0)
         return steps
 
     def statistics(self, steps: int, wall: float, stopped: str | None = None) -> RunStatistics:

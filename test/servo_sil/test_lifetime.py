@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from servo_sil.bag.reader import read_information
 from servo_sil.bag.repair import BagRepairError, repair_bag
 from servo_sil.bag.writer import BagWriter
 from servo_sil.errors import SilError
@@ -58,10 +59,11 @@ class Launcher:
         return json.loads(path.read_text()) if path.exists() else {}
 
     def wait_started(self, timeout: float = 60.0) -> None:
-        log = self.run_dir / "logs" / "servo_simulator.log"
+        logs = [self.run_dir / "logs" / f"{name}.log" for name in ("servo_simulator", "servo_graph")]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if log.exists() and "progress 10 %" in log.read_text(errors="replace"):
+            if any(log.exists() and "progress 10 %" in log.read_text(errors="replace")
+                   for log in logs):  # fmt: skip
                 return
             assert self.popen.poll() is None, self.popen.communicate()[0]
             time.sleep(0.1)
@@ -148,6 +150,35 @@ def test_repeated_stop_signals(launcher, signals: tuple[int, ...], forced: bool)
     assert "stopped at t = " in out  # the summary shows what was measured up to the stop
     stats = json.loads((run.run_dir / "simulator_stats.json").read_text())
     assert stats["stopped_by"] == "SIGINT" and stats["steps"] > 0
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("layout", ["separate", "composed"])
+def test_a_recorder_that_falls_behind_loses_nothing(launcher, layout: str) -> None:
+    """A recorder starved of CPU (here: stopped for 4 s while the lockstep run ends) still gets
+    every message: each node process waits for its acknowledgements before it exits, the
+    recorder drains its queues."""
+    run = launcher("starved", "--duration", "3", "--controller", "dsmc", "--layout", layout)
+    run.wait_started()
+    recorder = run.node_pids()["bag_recorder"]
+    os.kill(recorder, signal.SIGSTOP)
+    try:
+        time.sleep(4.0)
+    finally:
+        os.kill(recorder, signal.SIGCONT)
+    out = run.popen.communicate(timeout=150)[0]
+    assert run.popen.returncode == 0, out
+    published: dict[str, int] = {}
+    for path in (run.run_dir / "published").glob("*.json"):
+        for topic, count in json.loads(path.read_text()).items():
+            published[topic] = published.get(topic, 0) + count
+    recorded = {
+        entry["topic_metadata"]["name"]: entry["message_count"]
+        for entry in read_information(run.bag_dir)["topics_with_message_count"]
+    }
+    assert published["/joint_states"] == 3001
+    assert {t: recorded.get(t, 0) for t in published} == published, out
 
 
 @pytest.mark.ros

@@ -3,6 +3,8 @@
   ros__parameters:
     clock_divider: 10   # the simulator publishes /clock every N control periods
     chunk: 10           # reference samples per /servo/reference message
+    stream_chunk: 10    # samples per message of /servo/applied_effort and the controllers'
+                        # internals (off the 1 kHz critical path; 1: a message every sample)
     lookahead: 50       # reference samples published ahead of /clock
     state_queue_depth: 1000  # states a controller queues; servo-sil run --clock realtime sets 1
     first_command_timeout: 10.0  # s: lockstep wait for the command of step 0 (start-up)

@@ -7,6 +7,7 @@ Foxglove see an ordinary graph.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -40,9 +41,15 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 REFERENCE_TOPIC = "/servo/reference"
 REFERENCE_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
-#: Torque applied by the simulator over [stamp, stamp + Ts): after clamping, watchdog and mux.
+#: Torque applied by the simulator over [t, t + Ts) of each sample t, after clamping, watchdog
+#: and multiplexer, in chunks of samples (``stream_chunk``, config/graph.yaml): a JointTrajectory,
+#: ``header.stamp`` = the first sample's time, ``frame_id`` = who produced the torque (a
+#: controller's name or ``watchdog``; a chunk ends where it changes), ``joint_names`` = the
+#: joint, one point per sample with ``effort[0]`` and ``time_from_start`` = its offset. Bags
+#: recorded before the chunks hold one JointState per sample (``effort[0]``, same frame_id);
+#: :func:`applied_samples` reads both.
 APPLIED_EFFORT_TOPIC = "/servo/applied_effort"
-APPLIED_EFFORT_TYPE = "sensor_msgs/msg/JointState"
+APPLIED_EFFORT_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 
 def reference_points(msg: Any) -> list[tuple[int, float, float, float]]:
@@ -62,6 +69,43 @@ def reference_points(msg: Any) -> list[tuple[int, float, float, float]]:
     ]
 
 
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def chunk_points(msg: Any) -> list[tuple[int, Any]]:
+    """``(stamp_ns, point)`` of every point of a chunked stream (a JointTrajectory)."""
+    start = _stamp_ns(msg.header.stamp)
+    return [(start + _stamp_ns(p.time_from_start), p) for p in msg.points]
+
+
+def applied_samples(msg: Any) -> list[tuple[int, float, str]]:
+    """``(stamp_ns, torque, source)`` of every sample of an ``/servo/applied_effort`` message:
+    a chunk (JointTrajectory) or, in older bags, one JointState."""
+    source = str(msg.header.frame_id)
+    if hasattr(msg, "points"):
+        return [
+            (stamp, float(p.effort[0]) if len(p.effort) else math.nan, source)
+            for stamp, p in chunk_points(msg)
+        ]
+    torque = float(msg.effort[0]) if len(msg.effort) else math.nan
+    return [(_stamp_ns(msg.header.stamp), torque, source)]
+
+
+def internals_samples(msg: Any) -> list[tuple[int, dict[str, float]]]:
+    """``(stamp_ns, {signal: value})`` of every sample of a controller's internals message: a
+    chunk (JointTrajectory: ``joint_names`` = the signals, each point's ``positions`` their
+    values) or, in older bags, one JointState (``name``, ``position``)."""
+    if hasattr(msg, "points"):
+        names = list(msg.joint_names)
+        return [
+            (stamp, dict(zip(names, map(float, p.positions), strict=False)))
+            for stamp, p in chunk_points(msg)
+        ]
+    values = dict(zip(msg.name, map(float, msg.position), strict=False))
+    return [(_stamp_ns(msg.header.stamp), values)]
+
+
 def command_topic(controller: str) -> str:
     """Torque command of one controller: JointState, ``effort[0]`` in N m, stamp = state stamp."""
     return f"/servo/{controller}/effort_command"
@@ -71,11 +115,14 @@ COMMAND_TYPE = "sensor_msgs/msg/JointState"
 
 
 def internals_topic(controller: str) -> str:
-    """Controller internals: JointState, ``name`` lists the signals, ``position`` their values."""
+    """Controller internals, in chunks of samples like the applied effort: a JointTrajectory,
+    ``frame_id`` = the controller, ``joint_names`` = the signals, one point per sample with their
+    values in ``positions`` (older bags: one JointState per sample, see
+    :func:`internals_samples`)."""
     return f"/servo/{controller}/internals"
 
 
-INTERNALS_TYPE = "sensor_msgs/msg/JointState"
+INTERNALS_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 
 def graph_topics(controllers: list[str] | tuple[str, ...]) -> dict[str, str]:

@@ -421,9 +421,11 @@ def _take(stream: _Stream, key: str, message: Any) -> None:
         for point_ns, x_ref, v_ref, a_ref in interfaces.reference_points(message):
             stream.add(point_ns, (x_ref, v_ref, a_ref))
     elif key == "applied":
-        stream.add(ns, (first(message.effort), message.header.frame_id))
+        for stamp, torque, source in interfaces.applied_samples(message):
+            stream.add(stamp, (torque, source))
     else:
-        stream.add(ns, dict(zip(message.name, message.position, strict=False)))
+        for stamp, values in interfaces.internals_samples(message):
+            stream.add(stamp, values)
 
 
 def _assemble(

@@ -14,23 +14,27 @@ start-up, it takes effect from the next sample, and the law's state carries on
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from servo_control.base import INTERNAL_SIGNALS
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
 from servo_sil.ros.hot_loop import HotInput
 from servo_sil.ros.messages import (
     STREAM_QOS,
+    ChunkedStream,
     SampleClock,
     effort_bytes,
-    internals_bytes,
+    internals_values,
     reference_from_msg,
     reference_reader_qos,
     state_of_bytes,
@@ -91,8 +95,13 @@ class ControllerNode(Node):
             self, JointState, interfaces.command_topic(name), STREAM_QOS
         )
         self.internals_pub = CountedPublisher(
-            self, JointState, interfaces.internals_topic(name), STREAM_QOS
+            self, JointTrajectory, interfaces.internals_topic(name), STREAM_QOS
         )
+        #: The internals leave the critical path: one message every ``stream_chunk`` samples.
+        self.internals = ChunkedStream(
+            self.internals_pub.publish, INTERNAL_SIGNALS, self.clock.period_ns,
+            self._stream_chunk(), "positions",
+        )  # fmt: skip
         #: Served by the process's HotLoop: the state as raw CDR, the reference as messages.
         self.hot_inputs = [
             HotInput(self, JointState, interfaces.JOINT_STATE_TOPIC, state_qos(depth),
@@ -105,6 +114,20 @@ class ControllerNode(Node):
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
         self._first_state_step = self._newest_step = -1
+
+    def _stream_chunk(self) -> int:
+        chunk = self.declare_parameter(
+            "stream_chunk", load_parameters("graph")["stream_chunk"],
+            ParameterDescriptor(description="samples per internals message", read_only=True),
+        ).value  # fmt: skip
+        if chunk < 1:
+            raise NodeStartupError(f"stream_chunk must be >= 1, got {chunk}")
+        return int(chunk)
+
+    def close(self) -> None:
+        """Publish the internals collected since the last chunk (the process is stopping)."""
+        with contextlib.suppress(RuntimeError, InvalidHandle):  # the context is already gone
+            self.internals.flush()
 
     def _reference_shape(self) -> tuple[int, int]:
         """The reference node's ``lookahead`` and ``chunk`` (same parameters, same files)."""
@@ -170,7 +193,7 @@ class ControllerNode(Node):
             )
         self.last_step = step
         self.command_pub.publish(effort_bytes(stamp, float(out.torque), self.name))
-        self.internals_pub.publish(internals_bytes(stamp, self.name, out))
+        self.internals.add(stamp, self.name, internals_values(out))
         for old in [k for k in self.references if k <= step]:
             del self.references[old]
         for old in [k for k in self.pending if k <= step]:

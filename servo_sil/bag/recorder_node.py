@@ -442,7 +442,8 @@ class RecorderNode(Node):
         counts = ", ".join(f"{t} {n}" for t, n in summary.topics.items()) or "no topics"
         print(
             f"[{RECORDER_NODE}] recorded {summary.message_count} messages,"
-            f" {summary.duration_s:.3f} s, to {summary.path}: {counts}",
+            f" {summary.duration_s:.3f} s, to {summary.path}: {counts}"
+            f" (process CPU {time.process_time():.2f} s)",
             flush=True,
         )
 

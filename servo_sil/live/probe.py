@@ -18,6 +18,7 @@ from servo_sil.interfaces import (
     APPLIED_EFFORT_TOPIC,
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,
+    applied_samples,
     reference_points,
 )
 
@@ -118,10 +119,13 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
         axes[1].plot(*zip(*paired, strict=True), ".", ms=3, color="C3")
     axes[1].set_ylabel("e1 = x - x_d (rad)")
     axes[1].axhline(0.0, color="k", lw=0.5)
-    applied = result.messages.get(APPLIED_EFFORT_TOPIC, [])
-    sources = sorted({m.header.frame_id for _, m in applied})
+    applied = [
+        sample for _, m in result.messages.get(APPLIED_EFFORT_TOPIC, [])
+        for sample in applied_samples(m)
+    ]  # fmt: skip
+    sources = sorted({source for _, _, source in applied})
     for i, source in enumerate(sources):
-        points = [(s / NS, m.effort[0]) for s, m in applied if m.header.frame_id == source]
+        points = [(s / NS, u) for s, u, who in applied if who == source]
         axes[2].plot(*zip(*points, strict=True), ".", ms=3, color=f"C{i}", label=source)
     if sources:
         axes[2].legend(title="applied by", loc="upper right", fontsize=8)

@@ -165,6 +165,113 @@ class JointStateLayout:
         return sec * NANOSECONDS + nanosec, tuple(values)
 
 
+class _Template:
+    """Builds a fixed CDR layout: constant bytes (with their alignment) and float64 slots."""
+
+    def __init__(self) -> None:
+        self.offset = 8  # after the stamp (offsets count from the end of the encapsulation header)
+        self.fmt = ["<4siI"]
+        self.pieces: list[bytes] = []
+        self._piece = b""
+
+    def pad(self, alignment: int) -> None:
+        n = _pad(self.offset, alignment)
+        self._piece += b"\x00" * n
+        self.offset += n
+
+    def u32(self, value: int) -> None:
+        self.pad(4)
+        self._piece += _U32.pack(value)
+        self.offset += 4
+
+    def i32_u32(self, first: int, second: int) -> None:
+        self.pad(4)
+        self._piece += _STAMP.pack(first, second)
+        self.offset += 8
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b"\x00"
+        self.u32(len(data))
+        self._piece += data
+        self.offset += len(data)
+
+    def doubles(self, count: int) -> None:
+        """A ``float64[]`` whose ``count`` values are given at encode time."""
+        self.u32(count)
+        if count:
+            self.pad(8)
+            self.fmt.append(f"{len(self._piece)}s{count}d")
+            self.pieces.append(self._piece)
+            self._piece = b""
+            self.offset += 8 * count
+
+    def build(self) -> tuple[struct.Struct, tuple[bytes, ...], int]:
+        """The struct (encapsulation, sec, nanosec, then pieces and values in turn), the constant
+        pieces and the encoded size."""
+        self.fmt.append(f"{len(self._piece)}s")
+        self.pieces.append(self._piece)
+        return struct.Struct("".join(self.fmt)), tuple(self.pieces), _HEADER + self.offset
+
+
+class TrajectoryLayout:
+    """Encoder of ``trajectory_msgs/JointTrajectory`` messages of a fixed shape.
+
+    The secondary streams of the graph travel in chunks of samples, one point per sample (as
+    the reference does): everything but the header stamp and the doubles is fixed, so an encode
+    is a single ``struct.pack``.
+
+    Parameters
+    ----------
+    frame_id : str
+        ``header.frame_id``.
+    joint_names : sequence of str
+        ``joint_names``.
+    offsets_ns : sequence of int
+        Each point's ``time_from_start`` (its offset from the header stamp), ns.
+    positions, velocities, accelerations, efforts : int
+        Lengths of each point's four arrays.
+    """
+
+    def __init__(
+        self,
+        frame_id: str,
+        joint_names: Sequence[str],
+        offsets_ns: Sequence[int],
+        positions: int = 0,
+        velocities: int = 0,
+        efforts: int = 0,
+        accelerations: int = 0,
+    ) -> None:
+        template = _Template()
+        template.string(frame_id)
+        template.u32(len(joint_names))
+        for name in joint_names:
+            template.string(name)
+        template.u32(len(offsets_ns))
+        self.counts = (positions, velocities, accelerations, efforts)
+        for offset in offsets_ns:
+            for count in self.counts:
+                template.doubles(count)
+            template.i32_u32(*_split_stamp(offset))
+        self._struct, self._pieces, self.size = template.build()
+        self.points = len(offsets_ns)
+        #: Values per point, in the order positions, velocities, accelerations, efforts.
+        self.values_per_point = sum(self.counts)
+        self._slots = [count for _ in offsets_ns for count in self.counts if count]
+
+    def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
+        """The CDR bytes of one message; ``values``: every point's arrays in turn, flattened."""
+        sec, nanosec = _split_stamp(stamp_ns)
+        args: list[object] = [ENCAPSULATION, sec, nanosec]
+        start = 0
+        for piece, count in zip(self._pieces, self._slots, strict=False):
+            args.append(piece)
+            args.extend(values[start : start + count])
+            start += count
+        args.append(self._pieces[-1])
+        return self._struct.pack(*args)
+
+
 def encode_joint_state(
     stamp_ns: int,
     frame_id: str = "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 
 from builtin_interfaces.msg import Duration, Time
@@ -13,7 +14,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from servo_control.base import INTERNAL_SIGNALS, ControlOutput
 from servo_sil.interfaces import JOINT_NAME, reference_points
-from servo_sil.ros.cdr import JointStateLayout, decode_joint_state
+from servo_sil.ros.cdr import JointStateLayout, TrajectoryLayout, decode_joint_state
 from servo_sim.reference import ReferenceSample
 
 NANOSECONDS = 1_000_000_000
@@ -132,16 +133,6 @@ def effort_msg(stamp_ns: int, torque: float, source: str) -> JointState:
     return msg
 
 
-def internals_msg(stamp_ns: int, controller: str, output: ControlOutput) -> JointState:
-    """Controller internals: ``name`` lists the signals, ``position`` holds their values."""
-    msg = JointState()
-    msg.header.stamp = time_msg(stamp_ns)
-    msg.header.frame_id = controller
-    msg.name = list(INTERNAL_SIGNALS)
-    msg.position = [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
-    return msg
-
-
 def reference_msg(samples: list[tuple[int, ReferenceSample]]) -> JointTrajectory:
     """Reference samples ``(stamp_ns, sample)`` as one JointTrajectory: stamped with the first
     sample's time, each point at its offset from it."""
@@ -178,12 +169,6 @@ def effort_layout(source: str) -> JointStateLayout:
     return JointStateLayout(source, [JOINT_NAME], 0, 0, 1)
 
 
-@lru_cache(maxsize=16)
-def internals_layout(controller: str) -> JointStateLayout:
-    """Controller internals: ``name`` = the signals, ``position`` = their values."""
-    return JointStateLayout(controller, INTERNAL_SIGNALS, len(INTERNAL_SIGNALS), 0, 0)
-
-
 def state_bytes(stamp_ns: int, position: float, velocity: float, effort: float) -> bytes:
     """CDR of :func:`joint_state_msg`."""
     return STATE_LAYOUT.encode(stamp_ns, (position,), (velocity,), (effort,))
@@ -194,10 +179,9 @@ def effort_bytes(stamp_ns: int, torque: float, source: str) -> bytes:
     return effort_layout(source).encode(stamp_ns, (), (), (torque,))
 
 
-def internals_bytes(stamp_ns: int, controller: str, output: ControlOutput) -> bytes:
-    """CDR of :func:`internals_msg`."""
-    values = [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
-    return internals_layout(controller).encode(stamp_ns, values)
+def internals_values(output: ControlOutput) -> list[float]:
+    """A law's internals (``INTERNAL_SIGNALS``, in order) as the values of one sample."""
+    return [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
 
 
 def state_of_bytes(data: bytes) -> tuple[int, float, float, float]:
@@ -224,3 +208,83 @@ def effort_of_bytes(data: bytes, source: str) -> tuple[int, float]:
         return fast[0], fast[1][0]
     msg = decode_joint_state(data)
     return msg.stamp_ns, msg.effort[0] if msg.effort else math.nan
+
+
+@lru_cache(maxsize=256)
+def chunk_layout(
+    frame_id: str, names: tuple[str, ...], points: int, period_ns: int, positions: int,
+    efforts: int,
+) -> TrajectoryLayout:  # fmt: skip
+    """The layout of a chunk of ``points`` consecutive samples."""
+    offsets = [i * period_ns for i in range(points)]
+    return TrajectoryLayout(frame_id, names, offsets, positions=positions, efforts=efforts)
+
+
+class ChunkedStream:
+    """Samples of a secondary stream, published ``chunk`` at a time as one JointTrajectory.
+
+    Internals and applied effort are not needed for the next command, so they leave the 1 kHz
+    path: one message every ``chunk`` samples (see ``interfaces.APPLIED_EFFORT_TOPIC``). A chunk
+    holds consecutive samples of one source; it is published when full, before a sample of
+    another ``frame_id`` or after a gap, and by :meth:`flush` (the end of a run).
+
+    Parameters
+    ----------
+    publish : callable
+        ``publish(cdr_bytes)``.
+    names : sequence of str
+        ``joint_names``.
+    period_ns : int
+        Control period (the points' spacing), ns.
+    chunk : int
+        Samples per message (>= 1).
+    field : str
+        ``"positions"`` or ``"effort"``: the point array that holds a sample's values.
+    """
+
+    def __init__(
+        self,
+        publish: Callable[[bytes], None],
+        names: Sequence[str],
+        period_ns: int,
+        chunk: int,
+        field: str,
+    ) -> None:
+        if chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
+        self._publish = publish
+        self._names = tuple(names)
+        self._period_ns = period_ns
+        self._chunk = chunk
+        self._width = len(self._names) if field == "positions" else 1
+        self._positions = field == "positions"
+        self._frame_id = ""
+        self._start = 0
+        self._count = 0
+        self._values: list[float] = []
+
+    def add(self, stamp_ns: int, frame_id: str, values: Sequence[float]) -> None:
+        """One sample (``values``: one per name, or the one effort)."""
+        if self._count and (
+            frame_id != self._frame_id or stamp_ns != self._start + self._count * self._period_ns
+        ):
+            self.flush()
+        if not self._count:
+            self._start, self._frame_id = stamp_ns, frame_id
+        self._values.extend(values)
+        self._count += 1
+        if self._count == self._chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Publish the samples collected so far, if any."""
+        if not self._count:
+            return
+        width = self._width
+        layout = chunk_layout(
+            self._frame_id, self._names, self._count, self._period_ns,
+            width if self._positions else 0, 0 if self._positions else width,
+        )  # fmt: skip
+        self._publish(layout.encode(self._start, self._values))
+        self._count = 0
+        self._values = []

@@ -30,6 +30,7 @@ means zero torque (said once, counted; said again when commands resume).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -38,10 +39,12 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
@@ -50,8 +53,8 @@ from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
     STREAM_QOS,
+    ChunkedStream,
     SampleClock,
-    effort_bytes,
     effort_of_bytes,
     state_bytes,
 )
@@ -116,6 +119,14 @@ class ServoSimulatorNode(Node):
         ).value  # fmt: skip
         if self.clock_divider < 1:
             raise NodeStartupError(f"clock_divider must be >= 1, got {self.clock_divider}")
+        self.stream_chunk: int = self.declare_parameter(
+            "stream_chunk", graph["stream_chunk"],
+            ParameterDescriptor(
+                description="samples per /servo/applied_effort message", read_only=True
+            ),
+        ).value  # fmt: skip
+        if self.stream_chunk < 1:
+            raise NodeStartupError(f"stream_chunk must be >= 1, got {self.stream_chunk}")
         self.lockstep_timeout: float = self.declare_parameter(
             "lockstep_timeout", graph["lockstep_timeout"],
             ParameterDescriptor(description="lockstep: wall-time wait for each command [s]"),
@@ -164,8 +175,13 @@ class ServoSimulatorNode(Node):
             self, JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS
         )
         self.applied_pub = CountedPublisher(
-            self, JointState, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
+            self, JointTrajectory, interfaces.APPLIED_EFFORT_TOPIC, STREAM_QOS
         )
+        #: Off the critical path: one message every ``stream_chunk`` samples.
+        self.applied = ChunkedStream(
+            self.applied_pub.publish, [interfaces.JOINT_NAME], self.clock.period_ns,
+            self.stream_chunk, "effort",
+        )  # fmt: skip
         self.mux = CommandMultiplexer(
             self.controllers,
             self.active_controller,
@@ -398,7 +414,7 @@ class ServoSimulatorNode(Node):
         realtime = self.clock_mode == "realtime"
         mux = self.mux
         last_applied = (0.0, WATCHDOG_SOURCE)
-        publish_state, publish_applied = self.state_pub.publish, self.applied_pub.publish
+        publish_state, add_applied = self.state_pub.publish, self.applied.add
         perf_counter = time.perf_counter
         for k in range(steps):
             self.step = k
@@ -414,7 +430,7 @@ class ServoSimulatorNode(Node):
             self.published_at[k] = perf_counter()
             publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
             if k > 0:
-                publish_applied(effort_bytes(stamp - period_ns, *last_applied))
+                add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
             if k % self.clock_divider == 0:
                 self.clock_pub.publish(encode_clock(stamp))
             if realtime:
@@ -449,7 +465,8 @@ class ServoSimulatorNode(Node):
         final_stamp = self.clock.stamp_ns(steps)
         publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))
         self.clock_pub.publish(encode_clock(final_stamp))
-        publish_applied(effort_bytes(final_stamp - period_ns, *last_applied))
+        add_applied(final_stamp - period_ns, last_applied[1], (last_applied[0],))
+        self.applied.flush()
         # The process waits for the recorder's acknowledgements before it exits (run_nodes).
         loop.run_until(lambda: False, 0.2)
         return steps
@@ -478,6 +495,11 @@ class ServoSimulatorNode(Node):
             stopped_at=simulated if stopped else None,
             stopped_by=stopped,
         )
+
+    def close(self) -> None:
+        """Publish the applied torques collected since the last chunk (the process stops)."""
+        with contextlib.suppress(RuntimeError, InvalidHandle):  # the context is already gone
+            self.applied.flush()
 
     def _finish(
         self, steps: int, wall: float, trace: TraceWriter | None, stopped: str | None = None

@@ -79,6 +79,24 @@ def _joint_state(
     )
 
 
+def _chunk(
+    ns: int, names: Sequence[str], frame_id: str, positions: Sequence[float] = (),
+    effort: Sequence[float] = (),
+) -> Any:  # fmt: skip
+    """A one-sample chunk of a secondary stream (internals, applied effort)."""
+    types = TYPESTORE.types
+    point = types["trajectory_msgs/msg/JointTrajectoryPoint"](
+        positions=np.asarray(positions, dtype=np.float64),
+        velocities=np.array([], dtype=np.float64),
+        accelerations=np.array([], dtype=np.float64),
+        effort=np.asarray(effort, dtype=np.float64),
+        time_from_start=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+    )
+    return types["trajectory_msgs/msg/JointTrajectory"](
+        header=_header(ns, frame_id), joint_names=list(names), points=[point]
+    )
+
+
 def _reference(ns: int, x: float, v: float, a: float) -> Any:
     types = TYPESTORE.types
     point = types["trajectory_msgs/msg/JointTrajectoryPoint"](
@@ -104,6 +122,7 @@ def write_run_bag(
     drop: Mapping[str, Iterable[int]] | None = None,
     reference_lead: int = 2,
     store_settings: bool = True,
+    per_sample_streams: bool = False,
 ) -> Path:
     """Write ``log`` as a rosbag2 MCAP folder with the graph's topics, as if recorded live.
 
@@ -138,6 +157,10 @@ def write_run_bag(
         Topic -> sample indices not written (simulates lost messages).
     reference_lead : int
         Extra reference samples written past the last state (the generator runs ahead).
+    per_sample_streams : bool
+        Write internals and applied effort as bags recorded before the chunked streams did: one
+        JointState per sample (default: one-sample JointTrajectory chunks, as with
+        ``stream_chunk`` 1).
     """
     path = Path(path)
     n = len(log)
@@ -168,6 +191,10 @@ def write_run_bag(
     meta.update(settings or {})
 
     topics = interfaces.graph_topics(controllers)
+    if per_sample_streams:
+        for topic in topics:
+            if topic == interfaces.APPLIED_EFFORT_TOPIC or topic.endswith("/internals"):
+                topics[topic] = "sensor_msgs/msg/JointState"
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         if store_settings:
             writer.set_custom_data("settings", json.dumps(meta))
@@ -209,11 +236,17 @@ def write_run_bag(
                 )
                 write(interfaces.command_topic(name), k, ns, command)
                 values = [value + offset for value in true_values]
-                write(
-                    interfaces.internals_topic(name), k, ns, _joint_state(ns, signals, values, name)
+                internals = (
+                    _joint_state(ns, signals, values, name)
+                    if per_sample_streams
+                    else _chunk(ns, signals, name, positions=values)
                 )
-            effort = _joint_state(
-                ns, [interfaces.JOINT_NAME], [], applied[k], effort=[float(log["u"][k])]
+                write(interfaces.internals_topic(name), k, ns, internals)
+            torque = [float(log["u"][k])]
+            effort = (
+                _joint_state(ns, [interfaces.JOINT_NAME], [], applied[k], effort=torque)
+                if per_sample_streams
+                else _chunk(ns, [interfaces.JOINT_NAME], applied[k], effort=torque)
             )
             write(interfaces.APPLIED_EFFORT_TOPIC, k, ns, effort)
     return path

@@ -59,7 +59,8 @@ class Launcher:
         return json.loads(path.read_text()) if path.exists() else {}
 
     def wait_started(self, timeout: float = 60.0) -> None:
-        logs = [self.run_dir / "logs" / f"{name}.log" for name in ("servo_simulator", "servo_graph")]
+        names = ("servo_simulator", "servo_graph")  # separate, composed
+        logs = [self.run_dir / "logs" / f"{name}.log" for name in names]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if any(log.exists() and "progress 10 %" in log.read_text(errors="replace")

@@ -38,8 +38,13 @@ def assert_same_log(loaded: RunLog, expected: RunLog, columns=RUN_COLUMNS) -> No
         assert_allclose(loaded[name], expected[name], rtol=0, atol=1e-12, err_msg=name)
 
 
-def test_bag_round_trip_equals_the_run(tmp_path: Path, asmc_log: RunLog) -> None:
-    bag = plot_fixtures.write_run_bag(tmp_path / "run", asmc_log, "asmc", "nominal")
+@pytest.mark.parametrize("per_sample_streams", [False, True], ids=["chunks", "older-bags"])
+def test_bag_round_trip_equals_the_run(
+    tmp_path: Path, asmc_log: RunLog, per_sample_streams: bool
+) -> None:
+    bag = plot_fixtures.write_run_bag(
+        tmp_path / "run", asmc_log, "asmc", "nominal", per_sample_streams=per_sample_streams
+    )
     run = load_run(bag)
     assert_same_log(run.log, asmc_log)
     assert run.kind == "bag"

@@ -27,6 +27,7 @@ from servo_sil.interfaces import (
     CLOCK_TOPIC,
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,
+    applied_samples,
 )
 
 NS = 1_000_000_000
@@ -168,7 +169,11 @@ def test_log_time_is_the_source_stamp(runs: dict[str, Path], mode: str) -> None:
 @pytest.mark.timeout(240)
 def test_effort_is_the_applied_effort_one_step_earlier(runs: dict[str, Path]) -> None:
     records = raw_records(runs["lockstep"])
-    applied = {log: m.effort[0] for log, _, m in records[APPLIED_EFFORT_TOPIC]}
+    applied = {
+        stamp: torque
+        for _, _, m in records[APPLIED_EFFORT_TOPIC]
+        for stamp, torque, _ in applied_samples(m)
+    }
     states = [(log, m.effort[0]) for log, _, m in records[JOINT_STATE_TOPIC] if log > 0]
     assert len(states) == 500
     assert [effort for _, effort in states] == [applied[log - 1_000_000] for log, _ in states]

@@ -12,12 +12,14 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
-from servo_control.base import ControlOutput
+from servo_sil import interfaces
 from servo_sil.ros import messages
 from servo_sil.ros.cdr import (
     CdrError,
     JointStateLayout,
+    TrajectoryLayout,
     decode_clock,
     decode_joint_state,
     encode_clock,
@@ -119,11 +121,9 @@ def test_layout_fast_path() -> None:
 
 
 def test_graph_messages_equal_their_rclpy_counterparts() -> None:
-    out = ControlOutput(1.0, 0.5, 16.0, -0.25, 1.0, 3.0)
     pairs = [
         (messages.state_bytes(7, 1.0, 2.0, 3.0), messages.joint_state_msg(7, 1.0, 2.0, 3.0)),
         (messages.effort_bytes(7, -4.0, "asmc"), messages.effort_msg(7, -4.0, "asmc")),
-        (messages.internals_bytes(7, "asmc", out), messages.internals_msg(7, "asmc", out)),
     ]
     for data, msg in pairs:
         assert deserialize_message(data, JointState) == msg
@@ -153,3 +153,84 @@ def test_malformed_bytes_are_refused() -> None:
         decode_joint_state(b"\x01\x00\x00\x00" + bytes(40))  # big endian
     with pytest.raises(CdrError):
         decode_joint_state(messages.state_bytes(0, 1.0, 2.0, 3.0)[:40])
+
+
+def random_trajectory(rng: random.Random) -> dict:
+    counts = [rng.randrange(0, 4) for _ in range(4)]
+    points = rng.randrange(0, 5)
+    return dict(
+        stamp_ns=rng.randrange(0, 2**31) * NS + rng.randrange(0, NS),
+        frame_id="".join(rng.choice("xyz_") for _ in range(rng.randrange(0, 6))),
+        names=["".join(rng.choice("abc") for _ in range(rng.randrange(0, 7)))
+               for _ in range(rng.randrange(0, 4))],
+        offsets=[rng.randrange(0, 10 * NS) for _ in range(points)],
+        counts=counts,
+        values=[rng.uniform(-1e3, 1e3) for _ in range(points * sum(counts))],
+    )  # fmt: skip
+
+
+def trajectory_arrays(f: dict) -> list[list[list[float]]]:
+    """Per point, its positions, velocities, accelerations and effort."""
+    values = iter(f["values"])
+    return [[[next(values) for _ in range(n)] for n in f["counts"]] for _ in f["offsets"]]
+
+
+def test_trajectory_layout_matches_rclpy_and_rosbags() -> None:
+    rng = random.Random(5)
+    t = TYPES.types
+    for _ in range(300):
+        f = random_trajectory(rng)
+        positions, velocities, accelerations, efforts = f["counts"]
+        layout = TrajectoryLayout(
+            f["frame_id"], f["names"], f["offsets"], positions=positions,
+            velocities=velocities, accelerations=accelerations, efforts=efforts,
+        )  # fmt: skip
+        ours = layout.encode(f["stamp_ns"], f["values"])
+        assert len(ours) == layout.size
+        arrays = trajectory_arrays(f)
+        stamp = t["builtin_interfaces/msg/Time"](sec=f["stamp_ns"] // NS,
+                                                 nanosec=f["stamp_ns"] % NS)  # fmt: skip
+        points = [
+            t["trajectory_msgs/msg/JointTrajectoryPoint"](
+                *(np.array(a, dtype=float) for a in point),
+                time_from_start=t["builtin_interfaces/msg/Duration"](sec=o // NS, nanosec=o % NS),
+            )
+            for point, o in zip(arrays, f["offsets"], strict=True)
+        ]
+        msg = t["trajectory_msgs/msg/JointTrajectory"](
+            header=t["std_msgs/msg/Header"](stamp=stamp, frame_id=f["frame_id"]),
+            joint_names=f["names"], points=points,
+        )  # fmt: skip
+        # rosbags writes exact sizes and zero padding: identical bytes.
+        assert ours == bytes(TYPES.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory"))
+        # rclpy reads every field back.
+        decoded = deserialize_message(ours, JointTrajectory)
+        assert decoded.header.frame_id == f["frame_id"]
+        assert list(decoded.joint_names) == f["names"]
+        assert [
+            [list(p.positions), list(p.velocities), list(p.accelerations), list(p.effort)]
+            for p in decoded.points
+        ] == arrays
+        assert [p.time_from_start.sec * NS + p.time_from_start.nanosec
+                for p in decoded.points] == f["offsets"]  # fmt: skip
+
+
+def test_chunked_stream_splits_at_full_source_change_gap_and_flush() -> None:
+    sent: list[bytes] = []
+    stream = messages.ChunkedStream(sent.append, ["servo_joint"], 1_000_000, 3, "effort")
+    samples = [(k * 1_000_000, "smc", float(k)) for k in range(5)]  # 3 + 2 (source change)
+    samples += [(k * 1_000_000, "dsmc", float(k)) for k in range(5, 7)]  # 2 (a gap follows)
+    samples += [(9_000_000, "dsmc", 9.0)]  # 1 (flushed)
+    for stamp, source, torque in samples:
+        stream.add(stamp, source, (torque,))
+    stream.flush()
+    stream.flush()  # nothing left: nothing sent
+    decoded = [deserialize_message(data, JointTrajectory) for data in sent]
+    assert [len(m.points) for m in decoded] == [3, 2, 2, 1]
+    flat = [sample for m in decoded for sample in interfaces.applied_samples(m)]
+    assert flat == [(stamp, torque, source) for stamp, source, torque in samples]
+    internals = messages.ChunkedStream(sent.append, ["s", "beta"], 1_000_000, 10, "positions")
+    internals.add(4_000_000, "asmc", (0.5, 2.0))
+    internals.flush()
+    (chunk,) = interfaces.internals_samples(deserialize_message(sent[-1], JointTrajectory))
+    assert chunk == (4_000_000, {"s": 0.5, "beta": 2.0})

@@ -35,7 +35,7 @@ from servo_sil.ros.messages import (
     SampleClock,
     effort_bytes,
     internals_values,
-    reference_from_msg,
+    reference_of_bytes,
     reference_reader_qos,
     state_of_bytes,
     state_qos,
@@ -102,13 +102,12 @@ class ControllerNode(Node):
             self.internals_pub.publish, INTERNAL_SIGNALS, self.clock.period_ns,
             self._stream_chunk(), "positions",
         )  # fmt: skip
-        #: Served by the process's HotLoop: the state as raw CDR, the reference as messages.
+        #: Served by the process's HotLoop: the state and the reference as raw CDR.
         self.hot_inputs = [
             HotInput(self, JointState, interfaces.JOINT_STATE_TOPIC, state_qos(depth),
                      self._on_state),
             HotInput(self, JointTrajectory, interfaces.REFERENCE_TOPIC,
-                     reference_reader_qos(*self._reference_shape()), self._on_reference,
-                     raw=False),
+                     reference_reader_qos(*self._reference_shape()), self._on_reference),
         ]  # fmt: skip
         self.get_logger().info(f"{kind.title} ready: {params}")
         self._ready_at = time.monotonic()
@@ -146,8 +145,8 @@ class ControllerNode(Node):
             raise NodeStartupError(f"lookahead and chunk must be >= 1, got {values}")
         return values[0], values[1]
 
-    def _on_reference(self, msg: JointTrajectory) -> None:
-        for stamp, sample in reference_from_msg(msg):
+    def _on_reference(self, data: bytes) -> None:
+        for stamp, sample in reference_of_bytes(data):
             step = self.clock.step_of(stamp)
             if step > self.last_step:
                 self.references[step] = sample

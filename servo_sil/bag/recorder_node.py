@@ -61,6 +61,7 @@ After SIGKILL run ``servo-sil bag repair OUTPUT``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -73,6 +74,7 @@ from typing import Any
 import rclpy
 import rclpy.signals
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -103,7 +105,12 @@ from servo_sil.interfaces import (
     read_publish_counts,
 )
 from servo_sil.ros.hot_loop import HotInput, HotLoop
-from servo_sil.ros.node_support import NodeStartupError, apply_realtime_priority, run_node
+from servo_sil.ros.node_support import (
+    NodeStartupError,
+    apply_realtime_priority,
+    run_node,
+    run_nodes,
+)
 
 MODULE = "servo_sil.bag.recorder_node"
 DEFAULT_DEPTH = 10000
@@ -286,6 +293,7 @@ class RecorderNode(Node):
         self._skipped: set[str] = set()
         self._ready_since: float | None = None
         self._ready = False
+        self._cpu_at_ready = 0.0
         self._started = time.monotonic()
         self._discovering = True
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self.discover)
@@ -407,6 +415,7 @@ class RecorderNode(Node):
         if now - self._ready_since < self._ready_delay:
             return
         self._ready = True
+        self._cpu_at_ready = time.process_time()
         topics = sorted(subscriptions)
         if self._ready_file:
             path = Path(self._ready_file)
@@ -443,7 +452,7 @@ class RecorderNode(Node):
         print(
             f"[{RECORDER_NODE}] recorded {summary.message_count} messages,"
             f" {summary.duration_s:.3f} s, to {summary.path}: {counts}"
-            f" (process CPU {time.process_time():.2f} s)",
+            f" (CPU {time.process_time() - self._cpu_at_ready:.2f} s since ready)",
             flush=True,
         )
 
@@ -468,12 +477,22 @@ def spin_recorder(node: RecorderNode, executor: Any) -> None:
     signal.signal(signal.SIGTERM, request_stop)
     while not stop and node.context.ok():
         executor.spin_once(timeout_sec=0.1)
-    drain(node, executor)
+    drain(node, lambda timeout: executor.spin_once(timeout_sec=timeout))
+
+
+def serve_recorder(nodes: list[Node], loop: HotLoop) -> None:
+    """The recorder's own process: every topic taken through the process's WaitSet (its
+    HotLoop, as in the composed layout) until SIGINT/SIGTERM, then :func:`drain`."""
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+        loop.spin()
+    node = nodes[0]
+    assert isinstance(node, RecorderNode)
+    drain(node, loop.poll)
 
 
 def drain(
     node: RecorderNode,
-    executor: Any,
+    poll: Callable[[float], object],
     stall_timeout: float = STALL_TIMEOUT,
     limit: float = RECORDER_DRAIN_LIMIT,
 ) -> None:
@@ -497,7 +516,7 @@ def drain(
     first_count = last_count = node.writer.message_count
     missing = 0
     while node.context.ok():
-        executor.spin_once(timeout_sec=0.02)
+        poll(0.02)
         now = time.monotonic()
         count = node.writer.message_count
         if count != last_count:
@@ -523,7 +542,9 @@ def drain(
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``bag_recorder``."""
-    return run_node(RecorderNode, args, spin=spin_recorder)
+    if os.environ.get("SERVO_SIL_RECORDER_EXECUTOR"):
+        return run_node(RecorderNode, args, spin=spin_recorder)
+    return run_nodes([RecorderNode], args, main=serve_recorder)
 
 
 if __name__ == "__main__":

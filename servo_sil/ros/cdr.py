@@ -1,11 +1,12 @@
-"""CDR bytes of the 1 kHz messages, encoded and decoded without rosidl message objects.
+"""CDR bytes of the graph's messages, encoded and decoded without rosidl message objects.
 
-The hot path of the graph (``/joint_states``, every ``/servo/<c>/effort_command``,
-``/servo/applied_effort`` and ``/clock``) publishes and takes these bytes through raw
-subscriptions and byte publishing; on the wire they are the standard ``sensor_msgs/JointState``
-and ``rosgraph_msgs/Clock`` (little-endian plain CDR, XCDR1, as Fast DDS and rosbags write it), so
-every ROS tool decodes them. No rclpy import: the codec is tested byte for byte against rclpy's
-``serialize_message`` / ``deserialize_message`` and against rosbags.
+The graph's streams (``/joint_states``, every ``/servo/<c>/effort_command``, ``/clock``, and the
+chunked ``/servo/reference``, ``/servo/applied_effort`` and internals) are published and taken as
+these bytes through raw subscriptions and byte publishing. On the wire they are the standard
+``sensor_msgs/JointState``, ``trajectory_msgs/JointTrajectory`` and ``rosgraph_msgs/Clock``
+(little-endian plain CDR, XCDR1, as Fast DDS and rosbags write it), so every ROS tool decodes
+them. No rclpy import: the codec is tested byte for byte against rclpy's ``serialize_message`` /
+``deserialize_message`` and against rosbags.
 
 Layout of a JointState (offsets after the 4-byte encapsulation header; padding is zeros)::
 
@@ -333,6 +334,48 @@ def decode_joint_state(data: bytes | memoryview) -> JointStateData:
     return JointStateData(
         sec * NANOSECONDS + nanosec, frame_id, tuple(names), position, velocity, effort
     )
+
+
+class TrajectoryData(NamedTuple):
+    """The fields of a ``trajectory_msgs/JointTrajectory``: per point its ``time_from_start``
+    (ns) and its positions, velocities, accelerations and effort."""
+
+    stamp_ns: int
+    frame_id: str
+    joint_names: tuple[str, ...]
+    points: tuple[tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                        tuple[float, ...]], ...]  # fmt: skip
+
+
+def decode_trajectory(data: bytes | memoryview) -> TrajectoryData:
+    """Every field of a JointTrajectory from its CDR bytes (trailing bytes are ignored)."""
+    _check_header(data)
+    sec, nanosec = _STAMP.unpack_from(data, _HEADER)
+    frame_id, offset = _read_string(data, _HEADER + 8)
+    count, offset = _read_u32(data, offset)
+    names = []
+    for _ in range(count):
+        name, offset = _read_string(data, offset)
+        names.append(name)
+    count, offset = _read_u32(data, offset)
+    if count > len(data):
+        raise CdrError("JointTrajectory CDR: bad point count")
+    points = []
+    for _ in range(count):
+        positions, offset = _read_doubles(data, offset)
+        velocities, offset = _read_doubles(data, offset)
+        accelerations, offset = _read_doubles(data, offset)
+        effort, offset = _read_doubles(data, offset)
+        offset += _pad(offset - _HEADER, 4)
+        try:
+            t_sec, t_nanosec = _STAMP.unpack_from(data, offset)
+        except struct.error:
+            raise CdrError("JointTrajectory CDR ends early") from None
+        offset += 8
+        points.append(
+            (t_sec * NANOSECONDS + t_nanosec, positions, velocities, accelerations, effort)
+        )
+    return TrajectoryData(sec * NANOSECONDS + nanosec, frame_id, tuple(names), tuple(points))
 
 
 def stamp_of(data: bytes | memoryview) -> int:

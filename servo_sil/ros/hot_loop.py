@@ -214,6 +214,9 @@ class HotLoop:
         """Wait up to ``timeout`` s (0: not at all) for any hot input and handle every message
         that is ready; returns how many were handled."""
         self._housekeeping()
+        if not self.inputs:  # rcl refuses to wait on an empty WaitSet (a recorder at start-up)
+            time.sleep(max(0.0, min(timeout, MAX_WAIT)))
+            return 0
         try:
             wait_set = self._wait_set or self._build()
             wait_set.clear_entities()

@@ -13,8 +13,13 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from servo_control.base import INTERNAL_SIGNALS, ControlOutput
-from servo_sil.interfaces import JOINT_NAME, reference_points
-from servo_sil.ros.cdr import JointStateLayout, TrajectoryLayout, decode_joint_state
+from servo_sil.interfaces import JOINT_NAME
+from servo_sil.ros.cdr import (
+    JointStateLayout,
+    TrajectoryLayout,
+    decode_joint_state,
+    decode_trajectory,
+)
 from servo_sim.reference import ReferenceSample
 
 NANOSECONDS = 1_000_000_000
@@ -153,11 +158,6 @@ def reference_msg(samples: list[tuple[int, ReferenceSample]]) -> JointTrajectory
     return msg
 
 
-def reference_from_msg(msg: JointTrajectory) -> list[tuple[int, ReferenceSample]]:
-    """``(stamp_ns, sample)`` of every point of a reference message."""
-    return [(stamp, ReferenceSample(x, v, a)) for stamp, x, v, a in reference_points(msg)]
-
-
 # -- the hot path as CDR bytes (servo_sil.ros.cdr) --------------------------------------------
 #: ``/joint_states``: one joint, position, velocity and effort.
 STATE_LAYOUT = JointStateLayout("", [JOINT_NAME], 1, 1, 1)
@@ -288,3 +288,26 @@ class ChunkedStream:
         self._publish(layout.encode(self._start, self._values))
         self._count = 0
         self._values = []
+
+
+@lru_cache(maxsize=16)
+def reference_layout(points: int, period_ns: int) -> TrajectoryLayout:
+    """A reference message of ``points`` consecutive samples (see :func:`reference_msg`)."""
+    offsets = [i * period_ns for i in range(points)]
+    return TrajectoryLayout("", [JOINT_NAME], offsets, positions=1, velocities=1, accelerations=1)
+
+
+def reference_bytes(samples: Sequence[tuple[int, ReferenceSample]], period_ns: int) -> bytes:
+    """CDR of :func:`reference_msg` for consecutive samples ``period_ns`` apart."""
+    values = [v for _, r in samples for v in (r.position, r.velocity, r.acceleration)]
+    return reference_layout(len(samples), period_ns).encode(samples[0][0], values)
+
+
+def reference_of_bytes(data: bytes) -> list[tuple[int, ReferenceSample]]:
+    """``(stamp_ns, sample)`` of every point of a reference message's CDR bytes (a point
+    without position, velocity or acceleration is malformed: ``IndexError``)."""
+    msg = decode_trajectory(data)
+    start = msg.stamp_ns
+    return [
+        (start + offset, ReferenceSample(x[0], v[0], a[0])) for offset, x, v, a, _ in msg.points
+    ]

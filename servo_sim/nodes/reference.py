@@ -25,7 +25,7 @@ from servo_sil.ros.messages import (
     CLOCK_QOS,
     REFERENCE_QOS,
     SampleClock,
-    reference_msg,
+    reference_bytes,
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
@@ -87,14 +87,11 @@ class ReferenceNode(Node):
         last_step = min(last_step, self.final_step)
         while self.next_step <= last_step:
             steps = range(self.next_step, min(self.next_step + self.chunk, self.final_step + 1))
-            self.publisher.publish(
-                reference_msg(
-                    [
-                        (self.clock.stamp_ns(k), reference(sample_time(k, self.control_period)))
-                        for k in steps
-                    ]
-                )
-            )
+            samples = [
+                (self.clock.stamp_ns(k), reference(sample_time(k, self.control_period)))
+                for k in steps
+            ]
+            self.publisher.publish(reference_bytes(samples, self.clock.period_ns))
             self.next_step = steps.stop
 
     def _on_clock(self, data: bytes) -> None:

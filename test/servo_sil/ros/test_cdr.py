@@ -22,10 +22,12 @@ from servo_sil.ros.cdr import (
     TrajectoryLayout,
     decode_clock,
     decode_joint_state,
+    decode_trajectory,
     encode_clock,
     encode_joint_state,
     stamp_of,
 )
+from servo_sim.reference import ReferenceSample
 
 TYPES = get_typestore(Stores.ROS2_JAZZY)
 NS = 1_000_000_000
@@ -213,6 +215,26 @@ def test_trajectory_layout_matches_rclpy_and_rosbags() -> None:
         ] == arrays
         assert [p.time_from_start.sec * NS + p.time_from_start.nanosec
                 for p in decoded.points] == f["offsets"]  # fmt: skip
+        # Our decoder, on our bytes and on rclpy's (unset padding, trailing bytes).
+        for data in (ours, serialize_message(decoded)):
+            back = decode_trajectory(data)
+            assert (back.stamp_ns, back.frame_id, list(back.joint_names)) == (
+                f["stamp_ns"], f["frame_id"], f["names"]
+            )  # fmt: skip
+            assert [list(map(list, p[1:])) for p in back.points] == arrays
+            assert [p[0] for p in back.points] == f["offsets"]
+
+
+def test_reference_bytes_equal_the_reference_message() -> None:
+    samples = [(k * 1_000_000, ReferenceSample(0.1 * k, -k, 2.5 * k)) for k in range(7, 17)]
+    data = messages.reference_bytes(samples, 1_000_000)
+    assert deserialize_message(data, JointTrajectory) == messages.reference_msg(samples)
+    assert messages.reference_of_bytes(data) == samples
+    assert messages.reference_of_bytes(serialize_message(messages.reference_msg(samples))) == (
+        samples
+    )
+    with pytest.raises(CdrError):
+        decode_trajectory(data[:-9])
 
 
 def test_chunked_stream_splits_at_full_source_change_gap_and_flush() -> None:

@@ -137,6 +137,8 @@ class BenchOptions:
     quality_repeat: int = 1
     #: Add the two-host section (servo_sil.bench_network; needs root for network namespaces).
     network: bool = False
+    #: Only these sections (the keys of :func:`run_benchmark`'s list); empty: all of them.
+    only: tuple[str, ...] = ()
 
     @property
     def repetitions(self) -> int:
@@ -203,6 +205,7 @@ class BenchOptions:
             "realtime_duration_s": self.realtime_duration,
             "startup_duration_s": self.startup_duration,
             "network": self.network,
+            "only": list(self.only),
             "work_dir": str(self.work_dir),
         }
 
@@ -1217,25 +1220,35 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     machine = machine_info()
     figures: dict[str, Any] = {}
     runs: list[dict[str, Any]] = []
-    steps: list[tuple[str, Callable[[], dict[str, Any]]]] = [
-        ("offline core", lambda: measure_core(options, say)),
-        ("sweep", lambda: measure_sweep(options, say)),
-        ("sweep, 100,000 plants", lambda: measure_sweep_large(options, say)),
-        ("tune", lambda: measure_tune(options, say)),
-        ("rclpy round trips (the floors)", lambda: measure_round_trip(options, say)),
-        ("lockstep", lambda: measure_lockstep(options, figures, say)),
-        ("real time, idle", lambda: measure_realtime(options, False, say)),
-        ("real time, loaded", lambda: measure_realtime(options, True, say)),
-        ("live view", lambda: measure_live(options, say)),
-        ("recorder", lambda: recorder_figures(runs)),
-        ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
-        ("startup", lambda: measure_startup(options, say)),
-    ]
+    sections: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
+        "core": ("offline core", lambda: measure_core(options, say)),
+        "sweep": ("sweep", lambda: measure_sweep(options, say)),
+        "sweep-large": ("sweep, 100,000 plants", lambda: measure_sweep_large(options, say)),
+        "tune": ("tune", lambda: measure_tune(options, say)),
+        "floors": ("rclpy round trips (the floors)", lambda: measure_round_trip(options, say)),
+        "lockstep": ("lockstep", lambda: measure_lockstep(options, figures, say)),
+        "realtime-idle": ("real time, idle", lambda: measure_realtime(options, False, say)),
+        "realtime-loaded": ("real time, loaded", lambda: measure_realtime(options, True, say)),
+        "live": ("live view", lambda: measure_live(options, say)),
+        "recorder": ("recorder", lambda: recorder_figures(runs)),
+        "replay": ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
+        "startup": ("startup", lambda: measure_startup(options, say)),
+    }
     if options.network:
         from servo_sil.bench_network import measure_network
 
-        steps.append(("two hosts (network namespaces)", lambda: measure_network(options, say)))
+        sections["network"] = (
+            "two hosts (network namespaces)",
+            lambda: measure_network(options, say),
+        )
+    if unknown := sorted(set(options.only) - set(sections)):
+        raise BenchError(f"no benchmark section {', '.join(unknown)}; known: {', '.join(sections)}")
+    chosen = [key for key in sections if not options.only or key in options.only]
+    steps = [sections[key] for key in chosen]
     for index, (title, step) in enumerate(steps, 1):
+        if title in ("recorder", "replay") and not runs:
+            say(f"[{index}/{len(steps)}] {title}: skipped (no graph runs in this benchmark)")
+            continue
         say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
         result = step()
         if "figures" in result:

@@ -15,6 +15,12 @@ from pathlib import Path
 from servo_sil.commands.arguments import positive_int
 from servo_sil.interfaces import LAYOUTS
 
+#: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
+SECTIONS = (
+    "core", "sweep", "sweep-large", "tune", "floors", "lockstep", "realtime-idle",
+    "realtime-loaded", "live", "recorder", "replay", "startup", "network",
+)  # fmt: skip
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench``."""
@@ -51,6 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network-only", action="store_true",
                         help="only the two-host section")  # fmt: skip
     parser.add_argument(
+        "--only", nargs="+", choices=SECTIONS, metavar="SECTION",
+        help="measure only these sections (" + ", ".join(SECTIONS) + "; recorder and replay"
+        " use the runs of lockstep and real time); default: all but network",
+    )  # fmt: skip
+    parser.add_argument(
         "--work-dir", type=Path, metavar="DIR",
         help="keep the runs, bags and logs here (default: a temporary folder, deleted after a"
         " successful benchmark)",
@@ -66,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         # The two-host section always measures DSMC with the default parameters (its links are
         # compared with one another); options of the other sections would be silently ignored.
         given = (("--set", args.set), ("--layout", args.layout),
-                 ("--quality-repeat", args.quality_repeat))  # fmt: skip
+                 ("--quality-repeat", args.quality_repeat), ("--only", args.only))  # fmt: skip
         ignored = [name for name, value in given if value]
         if ignored:
             raise BenchError(
@@ -91,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
         quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides,
         layouts=tuple(dict.fromkeys(args.layout or LAYOUTS)),
         quality_repeat=args.quality_repeat or 1,
-        network=args.network or args.network_only,
+        network=args.network or args.network_only or "network" in (args.only or ()),
+        only=tuple(dict.fromkeys(args.only or ())),
     )  # fmt: skip
 
     def say(line: str) -> None:

@@ -6,12 +6,22 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from servo_control.registry import CONTROLLERS
-from servo_sil.bench import figure, figure_rows, loss_accounting, markdown_report, section_of
+from servo_sil.bench import (
+    BenchError,
+    BenchOptions,
+    figure,
+    figure_rows,
+    loss_accounting,
+    markdown_report,
+    run_benchmark,
+    section_of,
+)
 
 LAYOUTS = ("separate", "composed")
 TIMING = {
@@ -251,3 +261,14 @@ def test_report_names_the_machine_and_every_figure(quick_bench: dict[str, Any]) 
     for f in result["figures"].values():
         assert f["label"] in md
     assert "rclpy " + machine["rclpy"] in md
+
+
+@pytest.mark.timeout(120)
+def test_only_some_sections(tmp_path: Path) -> None:
+    options = BenchOptions(quick=True, work_dir=tmp_path, only=("core", "recorder"))
+    lines: list[str] = []
+    result = run_benchmark(options, say=lines.append)
+    assert result["figures"] and all(key.startswith("core.") for key in result["figures"])
+    assert any("recorder: skipped (no graph runs" in line for line in lines)
+    with pytest.raises(BenchError, match="no benchmark section nope"):
+        run_benchmark(BenchOptions(quick=True, work_dir=tmp_path, only=("nope",)))

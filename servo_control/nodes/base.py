@@ -123,7 +123,7 @@ class ControllerNode(Node):
             raise NodeStartupError(f"stream_chunk must be >= 1, got {chunk}")
         return int(chunk)
 
-    def close(self) -> None:
+    def flush_streams(self) -> None:
         """Publish the internals collected since the last chunk (the process is stopping)."""
         with contextlib.suppress(RuntimeError, InvalidHandle):  # the context is already gone
             self.internals.flush()

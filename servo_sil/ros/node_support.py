@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -286,6 +287,20 @@ class CountedPublisher:
 _PUBLISHERS: list[CountedPublisher] = []
 
 
+def flush_streams(nodes: Sequence[Node], loop: HotLoop | None) -> None:
+    """Publish what the nodes' chunked streams still hold (``flush_streams``), and let a
+    recorder of the same process (composed layout) take it before it closes its bag."""
+    flushed = False
+    for node in nodes:
+        flush = getattr(node, "flush_streams", None)
+        if flush is not None:
+            flush()
+            flushed = True
+    if flushed and loop is not None and len(nodes) > 1:
+        with contextlib.suppress(Exception):  # the context may be gone: nothing to take then
+            loop.run_until(lambda: False, 0.05)
+
+
 def wait_for_acknowledgements(node: Node, limit: float = RECORDER_DRAIN_LIMIT) -> None:
     """Before the process exits: wait until every reliable subscriber still matched (the
     recorder) acknowledged every message this process published, at most ``limit`` s.
@@ -382,6 +397,7 @@ def run_nodes(
     finally:
         if loop is not None:
             loop.stop_service_thread()
+        flush_streams(nodes, loop)
         for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:

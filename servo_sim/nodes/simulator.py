@@ -496,7 +496,7 @@ class ServoSimulatorNode(Node):
             stopped_by=stopped,
         )
 
-    def close(self) -> None:
+    def flush_streams(self) -> None:
         """Publish the applied torques collected since the last chunk (the process stops)."""
         with contextlib.suppress(RuntimeError, InvalidHandle):  # the context is already gone
             self.applied.flush()

@@ -34,7 +34,7 @@ def tick_of(topic: str, msg) -> int:
     """The k a graph_publisher message carries."""
     if topic == CLOCK_TOPIC:
         return round((msg.clock.sec * 1e9 + msg.clock.nanosec) / 1e6)
-    if topic == REFERENCE_TOPIC:
+    if hasattr(msg, "points"):  # the reference and the chunked streams
         return round(msg.points[0].positions[0])
     return round(msg.position[0])
 
@@ -75,7 +75,9 @@ def test_records_every_message_and_the_settings(processes, tmp_path: Path) -> No
         assert values == list(range(1500)), topic
     with BagReader(tmp_path / "bag") as bag:
         assert bag.settings == SETTINGS
-        assert bag.duration_ns / 1e9 == pytest.approx(report["elapsed_s"], abs=0.3)
+        # On the simulation timeline: the stamps of ticks 0 and 1499, 1 ms apart (the wall time
+        # the publisher took depends on the machine's load).
+        assert bag.duration_ns == 1_499_000_000
         qos = bag.topics[REFERENCE_TOPIC].offered_qos_profiles[0]
         assert qos["reliability"] == "reliable" and qos["durability"] == "transient_local"
     log = recorder.log_tail(5)

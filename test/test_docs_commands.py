@@ -331,8 +331,12 @@ class Runner:
         self.env = env
         self.popens: list[subprocess.Popen[bytes]] = []
         self.lock = threading.Lock()
+        self.closed = False
 
     def start(self, words: list[str], cwd: Path, log: Path) -> subprocess.Popen:
+        with self.lock:
+            if self.closed:
+                raise RuntimeError("the test is stopping: no more commands")
         with open(log, "wb") as out:
             popen = subprocess.Popen(
                 ["bash", "-c", shlex.join(words)], cwd=cwd, env=self.env,
@@ -377,6 +381,7 @@ class Runner:
 
     def close(self) -> None:
         with self.lock:
+            self.closed = True
             alive = [p for p in self.popens if p.poll() is None]
         for popen in alive:
             self.signal(popen, signal.SIGINT)
@@ -476,6 +481,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
     found: dict[str, Result] = {}
     graph: LiveGraph | None = None
     graph_ready = threading.Event()
+    pool: ThreadPoolExecutor | None = None
     try:
         # The live graph the commands with `--domain-id N` share (real time, normal priority).
         domain = graph_domain
@@ -550,9 +556,9 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
 
         started = time.monotonic()
         cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
-            for future in [pool.submit(run_and_release, c) for c in sorted(chains, key=rank)]:
-                future.result()
+        pool = ThreadPoolExecutor(max_workers=WORKERS)
+        for future in [pool.submit(run_and_release, c) for c in sorted(chains, key=rank)]:
+            future.result()
         with contextlib.suppress(subprocess.TimeoutExpired):
             graph_process.wait(timeout=30.0)
         cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -566,8 +572,10 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         (base / "timings.txt").write_text("\n".join(lines) + "\n")
         print("\n" + "\n".join(lines))
         yield found
-    finally:
+    finally:  # also on a timeout or Ctrl-C: stop every process, then let the threads end
         runner.close()
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def expected_pattern(text: str) -> re.Pattern[str]:
@@ -575,6 +583,7 @@ def expected_pattern(text: str) -> re.Pattern[str]:
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(900)  # the first one runs them all (about 4 min on the loaded machine)
 @pytest.mark.parametrize("command", RUNNABLE, ids=[f"{c.source} {c.text}" for c in RUNNABLE])
 def test_command_runs_as_written(command: Command, results: dict[str, Result]) -> None:
     result = results[key(command)]

@@ -89,10 +89,34 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
     assert done.returncode == 0, done.stderr
 
 
+#: What ``colcon test`` runs: one pure test file of each part (the physics, a law, the CLI's
+#: parameter checks, the CDR codec). The point is that ``colcon test`` finds, runs and reports
+#: the package's tests, not to run the suite a second time (``./sil test`` runs all of them).
+COLCON_TESTS = (
+    "test/servo_sim/test_plant.py",
+    "test/servo_control/test_sliding_mode.py",
+    "test/servo_sil/test_overrides.py",
+    "test/servo_sil/ros/test_cdr.py",
+)
+
+
+def collected(paths: tuple[str, ...]) -> int:
+    """How many tests pytest collects from ``paths`` under ``-m "not ros and not slow"``."""
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "not ros and not slow",
+         *paths],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    tail = [line for line in done.stdout.splitlines() if " selected" in line or "collected" in line]
+    return int(tail[-1].split("/")[0].split()[0])
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(1200)  # the pure suite again, under colcon: about 5 min on 2 busy cores
+@pytest.mark.timeout(600)
 def test_colcon_test_passes(colcon_install: Path) -> None:
-    """``colcon test`` of the built package runs its pure (non-ROS, non-slow) tests and passes."""
+    """``colcon test`` of the built package runs its tests (a representative subset, see
+    :data:`COLCON_TESTS`) and reports every one of them as passed."""
     workspace = colcon_install.parents[1]
     source = workspace / "src" / PACKAGE
     shutil.copytree(REPO / "test", source / "test",
@@ -101,7 +125,7 @@ def test_colcon_test_passes(colcon_install: Path) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
     done = subprocess.run(
         [str(COLCON), "test", "--base-paths", "src", "--return-code-on-test-failure",
-         "--pytest-args", "-m", "not ros and not slow", "-q"],
+         "--pytest-args", "-m", "not ros and not slow", "-q", *COLCON_TESTS],
         cwd=workspace, env=env, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -112,4 +136,4 @@ def test_colcon_test_passes(colcon_install: Path) -> None:
     summary = results.stdout.strip().splitlines()[-1]
     assert "0 errors, 0 failures" in summary, results.stdout
     tests = int(summary.split("Summary:")[1].split("tests")[0])
-    assert tests > 50, summary
+    assert tests == collected(COLCON_TESTS) > 40, summary  # every test of the subset ran

@@ -33,6 +33,7 @@ from servo_sim.simulation import (
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from set_parameters import set_while_running
+from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
@@ -200,9 +201,12 @@ def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> None:
-    """Switch the active controller while the graph runs, with the standard service."""
-    # Long enough in wall time for the service call to land while the graph runs (a quiet
-    # machine runs the composed layout at about 10x real time: 90 s take about 9 s).
+    """Switch the active controller while the graph runs, with the standard service.
+
+    The run is long enough in wall time for the calls to land while it runs on a loaded machine
+    (a quiet one runs the composed layout at about 10x real time: 90 s take about 9 s), and is
+    stopped by SIGTERM (the launcher's stop in order) a moment after both answers are in.
+    """
     duration = 6.0 if layout == "separate" else 90.0
     run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration,
                     layout=layout)  # fmt: skip
@@ -213,8 +217,17 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
         calls = [["servo_simulator", "active_controller", v] for v in ("pid", "smc")]
         set_while_running(processes, run.run_dir, calls, "progress 20 %", answers)
 
-    outcome = launch(run, say=print, on_started=switch_when_running)
-    assert_clean(outcome)
+    # The separate layout runs in real time (6 s, the time the calls need); the composed one
+    # goes on at 10x and is stopped some thousand steps after the switch.
+    stopper = StopWhen(lambda: layout == "composed" and len(answers) == 2)
+    outcome = stopper.launch(run, say=print, on_started=switch_when_running)
+    if stopper.stopped_at is not None:  # stopped in order by the test: a stopped run's checks
+        assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
+        assert outcome.stats is not None and outcome.stats["stopped_by"] is not None
+        for pid in json.loads((outcome.run_dir / "pids.json").read_text()).values():
+            assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"process {pid} left"
+    else:
+        assert_clean(outcome)
     (_, _, bad_ok, bad_reason), (_, _, good_ok, _) = answers
     assert not bad_ok and "must be one of" in bad_reason
     assert good_ok

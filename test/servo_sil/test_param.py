@@ -12,7 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from servo_sil.launch import GraphRun, launch, main_process
+from servo_sil.launch import GraphRun, main_process
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
@@ -23,8 +26,10 @@ def run_domain(run: GraphRun) -> int:
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
+    """The run is long enough for the calls on a loaded machine (60 s) and is stopped by SIGTERM
+    (the launcher's stop in order) once the last answer is in, so it takes what the calls take."""
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=30.0, clock_mode="realtime",
+        controller="asmc", standby=("smc",), duration=60.0, clock_mode="realtime",
         record=False, layout=layout, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
     )  # fmt: skip
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
@@ -66,11 +71,16 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
             # environment names another domain, so only --domain-id can reach the graph.
             env["ROS_DOMAIN_ID"] = str((domain + 1) % 100)
             one(["set", "servo_simulator", "active_controller", "smc", "--domain-id", str(domain)])
+            done.set()
 
         threading.Thread(target=worker, daemon=True).start()
 
-    outcome = launch(run, say=print, on_started=drive)
-    assert outcome.status == 0, outcome.failures
+    done = threading.Event()
+    stopper = StopWhen(done.is_set)  # the swap takes effect at the next step
+    outcome = stopper.launch(run, say=print, on_started=drive)
+    assert stopper.stopped_at is not None, "the calls did not end within the run"
+    assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
+    assert outcome.stats is not None and outcome.stats["stopped_by"] == "SIGTERM"
     out = {" ".join(args): (r.returncode, r.stdout + r.stderr) for args, r in results}
     assert out["get servo_simulator active_controller"] == (0, "String value is: asmc\n")
     code, text = out["describe servo_simulator control_period"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -12,8 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from servo_sil.launch import GraphRun, launch
+from servo_sil.launch import GraphRun
 from servo_sil.respawn import RespawnTiming, respawn_timing
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stop_run import StopWhen
 
 NODE_LOG = [
     "[INFO] [100.500000000] [smc_controller]: classical SMC ready: SmcParameters(...)",
@@ -88,14 +92,14 @@ def test_respawned_controller_answers_the_newest_state(tmp_path: Path) -> None:
             events["killed"] = time.time()
             while time.monotonic() < deadline and text().count(resumed) == before:
                 time.sleep(0.01)
-            time.sleep(0.3)  # a few hundred steps of the restarted controller's commands
-            events["stopped"] = time.time()
-            os.kill(os.getpid(), signal.SIGTERM)  # the launcher's StopSignals: stop in order
+            events["resumed"] = time.time()
 
         threading.Thread(target=worker, daemon=True).start()
 
-    outcome = launch(run, say=print, on_started=kill_then_stop)
-    assert "stopped" in events, "the restarted controller never took over"
+    # Stopped in order a few hundred steps after the restarted controller's commands resumed.
+    stopper = StopWhen(lambda: "resumed" in events)
+    outcome = stopper.launch(run, say=print, on_started=kill_then_stop)
+    assert stopper.stopped_at is not None, "the restarted controller never took over"
     assert outcome.respawns == ["smc_controller"]
     (timing,) = outcome.respawn_timings
     print(timing.describe())

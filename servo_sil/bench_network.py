@@ -60,7 +60,7 @@ def on_time_target(key: str) -> float:
     """Target share of commands on time, %, of link ``key``: the composed layout's on one host
     (the loopback reference runs the composed layout), the separate layout's across two hosts
     (the controller is a process of its own there, as in the separate layout)."""
-    from servo_sil.bench import ON_TIME_TARGET
+    from servo_sil.bench.realtime import ON_TIME_TARGET
 
     return ON_TIME_TARGET["composed" if key == "loopback" else "separate"]
 
@@ -70,7 +70,7 @@ def link_figures(
 ) -> dict[str, Any]:
     """Figures of one link over its runs (median where repeated): commands on time, latency,
     DSMC max|e1|, frames dropped and the link's own UDP round trip."""
-    from servo_sil.bench import _ms
+    from servo_sil.bench.figures import in_ms
 
     target = on_time_target(key)
 
@@ -92,11 +92,11 @@ def link_figures(
         ),
         f"network.{key}.command_latency_p50": figure(
             f"{what}: command latency p50", "ms",
-            each(lambda r: _ms(r["stats"].get("command_latency_s"), "p50")),
+            each(lambda r: in_ms(r["stats"].get("command_latency_s"), "p50")),
         ),
         f"network.{key}.command_latency_p99": figure(
             f"{what}: command latency p99", "ms",
-            each(lambda r: _ms(r["stats"].get("command_latency_s"), "p99")),
+            each(lambda r: in_ms(r["stats"].get("command_latency_s"), "p99")),
         ),
         f"network.{key}.e1_max": figure(
             f"{what}: DSMC max|e1|", "rad", each(lambda r: r["e1_max"])
@@ -208,7 +208,8 @@ def _bench_error(message: str, output: str) -> Exception:
 
 def run_network_benchmark(options: Any, say: Say = print) -> dict[str, Any]:
     """Only the network section, in the shape of :func:`servo_sil.bench.run_benchmark`."""
-    from servo_sil.bench import _load_average, command_line, machine_info
+    from servo_sil.bench import command_line, machine_info
+    from servo_sil.bench.machine import load_average
 
     started = time.monotonic()
     machine = machine_info()
@@ -219,7 +220,7 @@ def run_network_benchmark(options: Any, say: Say = print) -> dict[str, Any]:
         "settings": options.to_json(),
         "command": command_line(options).replace("--network", "--network-only"),
         "elapsed_s": time.monotonic() - started,
-        "load_average_at_end": _load_average(),
+        "load_average_at_end": load_average(),
         "figures": result.get("figures", result),
         "runs": result.get("runs", []),
     }

@@ -101,7 +101,9 @@ def _received(run: Mapping[str, Any]) -> int:
 
 def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
     """The ``live`` section of the benchmark (see the module docstring)."""
-    from servo_sil.bench import _describe, _ms, figure
+    from servo_sil.bench import figure
+    from servo_sil.bench.figures import in_ms
+    from servo_sil.bench.harness import describe
 
     duration = options.live_lockstep_duration
     n = options.repetitions
@@ -116,7 +118,7 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
             client = run.get("live_client") or {}
             received = f", the client received {_received(run)} states" if rate is not None else ""
             problem = f" (client: {client['error']})" if client.get("error") else ""
-            say(f"    {_describe(run)}{received}{problem}")
+            say(f"    {describe(run)}{received}{problem}")
             runs.append(run)
             rtf[tag].append(float(run["stats"]["real_time_factor"]))
             rates[tag].append(_received(run))
@@ -177,9 +179,9 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
             [100.0 * int(s["commands_on_time"]) / int(s["steps"])],
         )  # fmt: skip
         figures[f"live.realtime_{tag}.command_latency_p99"] = figure(
-            f"{what}: command latency p99", "ms", [_ms(s.get("command_latency_s"), "p99")]
+            f"{what}: command latency p99", "ms", [in_ms(s.get("command_latency_s"), "p99")]
         )
         figures[f"live.realtime_{tag}.publish_lateness_p99"] = figure(
-            f"{what}: publish lateness p99", "ms", [_ms(s.get("publish_lateness_s"), "p99")]
+            f"{what}: publish lateness p99", "ms", [in_ms(s.get("publish_lateness_s"), "p99")]
         )
     return {"figures": figures, "runs": runs}

@@ -1,0 +1,135 @@
+"""What the benchmark measures and how long (the ``servo-sil bench`` options), and its error."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from servo_sil.errors import SilError
+
+Say = Callable[[str], None]
+
+LAYOUTS: tuple[str, ...] = ("separate", "composed")
+
+
+class BenchError(SilError):
+    """A benchmark step failed; the message says which and where its logs are."""
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """What to measure and how long (the ``servo-sil bench`` options).
+
+    Parameters
+    ----------
+    quick : bool
+        Short runs for a smoke test: fewer plants, shorter graph runs, one repetition.
+    repeat : int, optional
+        Repetitions of the repeated figures (core, lockstep, startup); 3, or 1 with ``quick``.
+    work_dir : Path
+        Where the runs, bags and logs go.
+    controller : str
+        Controller of the graph runs.
+    overrides : dict
+        Parameter overrides of every graph run (``servo-sil run --set``).
+    """
+
+    quick: bool = False
+    repeat: int | None = None
+    work_dir: Path = field(default_factory=lambda: Path("bench"))
+    controller: str = "asmc"
+    overrides: dict[str, Any] = field(default_factory=dict)
+    layouts: tuple[str, ...] = LAYOUTS
+    quality_repeat: int = 1
+    #: Add the two-host section (servo_sil.bench_network; needs root for network namespaces).
+    network: bool = False
+    #: Only these sections (the keys of :func:`run_benchmark`'s list); empty: all of them.
+    only: tuple[str, ...] = ()
+
+    @property
+    def repetitions(self) -> int:
+        return self.repeat if self.repeat is not None else (1 if self.quick else 3)
+
+    @property
+    def core_duration(self) -> float:
+        return 2.0
+
+    @property
+    def core_step(self) -> float:
+        return 1e-5
+
+    @property
+    def sweep_samples(self) -> int:
+        return 100 if self.quick else 1000
+
+    @property
+    def sweep_duration(self) -> float:
+        return 2.0
+
+    @property
+    def lockstep_duration(self) -> float:
+        return 0.5 if self.quick else 10.0
+
+    @property
+    def live_lockstep_duration(self) -> float:
+        """Lockstep runs of the live-view suite (:mod:`servo_sil.live.bench`)."""
+        return 0.5 if self.quick else 2.0
+
+    @property
+    def realtime_duration(self) -> float:
+        return 1.0 if self.quick else 10.0
+
+    @property
+    def round_trip_count(self) -> int:
+        return 300 if self.quick else 3000
+
+    def quality_matrix(self, loaded: bool) -> list[tuple[str, str]]:
+        """(law, case) of the real-time runs: every law on both parameter sets idle, every law
+        on the nominal set loaded; DSMC nominal only with ``quick``."""
+        from servo_control.registry import CONTROLLERS
+
+        if self.quick:
+            return [("dsmc", "nominal")]
+        cases = ("nominal",) if loaded else ("nominal", "perturbed")
+        return [(law, case) for law in CONTROLLERS for case in cases]
+
+    @property
+    def startup_duration(self) -> float:
+        return 0.5
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "quick": self.quick,
+            "repetitions": self.repetitions,
+            "controller": self.controller,
+            "overrides": dict(self.overrides),
+            "core": {"duration_s": self.core_duration, "step_s": self.core_step},
+            "sweep": {"plants": self.sweep_samples, "duration_s": self.sweep_duration},
+            "layouts": list(self.layouts),
+            "quality_repeat": self.quality_repeat,
+            "lockstep_duration_s": self.lockstep_duration,
+            "realtime_duration_s": self.realtime_duration,
+            "startup_duration_s": self.startup_duration,
+            "network": self.network,
+            "only": list(self.only),
+            "work_dir": str(self.work_dir),
+        }
+
+
+def command_line(options: BenchOptions) -> str:
+    """The ``servo-sil bench`` command line that gives these options."""
+    words = ["servo-sil bench"]
+    if options.quick:
+        words.append("--quick")
+    if options.repeat is not None:
+        words.append(f"--repeat {options.repeat}")
+    if options.quality_repeat != 1:
+        words.append(f"--quality-repeat {options.quality_repeat}")
+    if set(options.layouts) != set(LAYOUTS):
+        words.append(f"--layout {' '.join(options.layouts)}")
+    words += [f"--set {k}={v}" for k, v in options.overrides.items()]
+    if options.network:
+        words.append("--network")
+    return " ".join(words)

@@ -1,0 +1,81 @@
+"""Every suite of the benchmark in one go, on one machine."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from servo_sil.bench.figures import Figures
+from servo_sil.bench.lockstep import measure_lockstep
+from servo_sil.bench.machine import load_average, machine_info
+from servo_sil.bench.offline import measure_core, measure_sweep, measure_sweep_large, measure_tune
+from servo_sil.bench.options import BenchError, BenchOptions, Say, command_line
+from servo_sil.bench.realtime import measure_realtime
+from servo_sil.bench.recorder import recorder_figures
+from servo_sil.bench.replay import measure_replay
+from servo_sil.bench.round_trip import measure_round_trip
+from servo_sil.bench.startup import measure_startup
+
+
+def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
+    """Every measurement, in one go; returns machine, settings, figures and the graph runs."""
+    from servo_sil.live.bench import measure_live
+
+    started = time.monotonic()
+    machine = machine_info()
+    figures: Figures = {}
+    runs: list[dict[str, Any]] = []
+    sections: dict[str, tuple[str, Callable[[], Mapping[str, Any]]]] = {
+        "core": ("offline core", lambda: measure_core(options, say)),
+        "sweep": ("sweep", lambda: measure_sweep(options, say)),
+        "sweep-large": ("sweep, 100,000 plants", lambda: measure_sweep_large(options, say)),
+        "tune": ("tune", lambda: measure_tune(options, say)),
+        "floors": ("rclpy round trips (the floors)", lambda: measure_round_trip(options, say)),
+        "lockstep": ("lockstep", lambda: measure_lockstep(options, figures, say)),
+        "realtime-idle": ("real time, idle", lambda: measure_realtime(options, False, say)),
+        "realtime-loaded": ("real time, loaded", lambda: measure_realtime(options, True, say)),
+        "live": ("live view", lambda: measure_live(options, say)),
+        "recorder": ("recorder", lambda: recorder_figures(runs)),
+        "replay": ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
+        "startup": ("startup", lambda: measure_startup(options, say)),
+    }
+    if options.network:
+        from servo_sil.bench_network import measure_network
+
+        sections["network"] = (
+            "two hosts (network namespaces)",
+            lambda: measure_network(options, say),
+        )
+    if unknown := sorted(set(options.only) - set(sections)):
+        raise BenchError(f"no benchmark section {', '.join(unknown)}; known: {', '.join(sections)}")
+    chosen = [key for key in sections if not options.only or key in options.only]
+    steps = [sections[key] for key in chosen]
+    for index, (title, step) in enumerate(steps, 1):
+        if title in ("recorder", "replay") and not runs:
+            say(f"[{index}/{len(steps)}] {title}: skipped (no graph runs in this benchmark)")
+            continue
+        say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
+        result = step()
+        if "figures" in result:
+            figures.update(result["figures"])
+            runs.extend(result["runs"])
+        else:
+            figures.update(result)
+    return {
+        "machine": machine,
+        "settings": options.to_json(),
+        "command": command_line(options),
+        "elapsed_s": time.monotonic() - started,
+        "load_average_at_end": load_average(),
+        "figures": figures,
+        "runs": runs,
+    }
+
+
+def _replay_bag(runs: Sequence[Mapping[str, Any]]) -> Path:
+    for run in runs:
+        if run["clock_mode"] == "realtime" and run.get("bag") and "_idle_" in run["name"]:
+            return Path(run["bag"])
+    raise BenchError("no real-time bag to replay")

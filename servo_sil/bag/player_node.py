@@ -105,18 +105,12 @@ def select_topics(bag_topics: dict[str, TopicInfo], options: PlayOptions) -> lis
 
 
 def publisher_qos(info: TopicInfo) -> Any:
-    """QoS matching what was recorded: reliable / transient-local if every offer was."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    """QoS matching what was recorded (:mod:`servo_sil.ros.qos`): reliable / transient-local if
+    every offer was."""
+    from servo_sil.ros.qos import Offer, keep_last, match_offers
 
-    offers = info.offered_qos_profiles
-    reliable = all(o.get("reliability") == "reliable" for o in offers) if offers else True
-    latched = all(o.get("durability") == "transient_local" for o in offers) if offers else False
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=PUBLISHER_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    offers = [Offer.of_record(o) for o in info.offered_qos_profiles]
+    return keep_last(match_offers(offers, Offer(reliable=True, latched=False)), PUBLISHER_DEPTH)
 
 
 def clock_bytes(stamp_ns: int) -> bytes:

@@ -77,13 +77,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    LivelinessPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
+from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
@@ -111,6 +105,7 @@ from servo_sil.ros.node_support import (
     run_node,
     run_nodes,
 )
+from servo_sil.ros.qos import Offer, keep_last, match_offers
 
 MODULE = "servo_sil.bag.recorder_node"
 DEFAULT_DEPTH = 10000
@@ -215,17 +210,10 @@ def offered_profile(info: TopicEndpointInfo) -> dict[str, Any]:
 
 
 def subscription_qos(offers: Sequence[TopicEndpointInfo], depth: int) -> QoSProfile:
-    """QoS matching every publisher (as rosbag2 adapts it): reliable and transient-local when
-    all publishers offer it, keep-last ``depth``."""
-    reliable = all(o.qos_profile.reliability == ReliabilityPolicy.RELIABLE for o in offers)
-    latched = all(o.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-        liveliness=LivelinessPolicy.AUTOMATIC,
-    )
+    """QoS matching every publisher (as rosbag2 adapts it, :mod:`servo_sil.ros.qos`): reliable
+    and transient-local when all publishers offer it, keep-last ``depth``."""
+    match = match_offers([Offer.of_profile(o.qos_profile) for o in offers], Offer(True, True))
+    return keep_last(match, depth, automatic_liveliness=True)
 
 
 def graph_topic_type(topic: str) -> str | None:

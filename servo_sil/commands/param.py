@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         SetParameters,
     )
 
-    from servo_sil.topic_tools import GraphSession
+    from servo_sil.topic_tools.session import GraphSession
 
     with GraphSession(args.domain_id) as session:
         if args.verb == "list":

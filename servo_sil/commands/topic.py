@@ -28,7 +28,7 @@ HZ_FIRST_MESSAGE_TIMEOUT = 10.0
 
 
 def _add_graph_options(parser: argparse.ArgumentParser) -> None:
-    from servo_sil.topic_tools import DEFAULT_SPIN_TIME
+    from servo_sil.topic_tools.session import DEFAULT_SPIN_TIME
 
     parser.add_argument(
         "--domain-id",
@@ -47,7 +47,8 @@ def _add_graph_options(parser: argparse.ArgumentParser) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Verbs of ``topic`` and their options."""
-    from servo_sil.topic_tools import DEFAULT_HZ_WINDOW, DEFAULT_TRUNCATE_LENGTH
+    from servo_sil.topic_tools.formatting import DEFAULT_TRUNCATE_LENGTH
+    from servo_sil.topic_tools.rates import DEFAULT_HZ_WINDOW
 
     verbs = parser.add_subparsers(dest="verb", metavar="VERB")
     verbs.required = True
@@ -189,7 +190,7 @@ def _emit(text: str) -> None:
 
 
 def _session(args: argparse.Namespace):  # -> GraphSession
-    from servo_sil.topic_tools import GraphSession
+    from servo_sil.topic_tools.session import GraphSession
 
     return GraphSession(args.domain_id)
 
@@ -250,7 +251,7 @@ def run_info(args: argparse.Namespace) -> int:
 
 
 def _resolve_type(session: Any, topic: str, given: str | None) -> type:
-    from servo_sil.topic_tools import message_class
+    from servo_sil.topic_tools.fields import message_class
 
     if given is not None:
         return message_class(given)
@@ -262,14 +263,9 @@ def _resolve_type(session: Any, topic: str, given: str | None) -> type:
 
 def run_echo(args: argparse.Namespace) -> int:
     """``topic echo``: decoded messages until ``--once``/``-n``/``--timeout`` or Ctrl-C."""
-    from servo_sil.topic_tools import (
-        FormatOptions,
-        check_field_path,
-        compatible_qos,
-        parse_field_path,
-        select_field,
-        value_to_text,
-    )
+    from servo_sil.topic_tools.fields import check_field_path, parse_field_path, select_field
+    from servo_sil.topic_tools.formatting import FormatOptions, value_to_text
+    from servo_sil.topic_tools.session import compatible_qos
 
     steps = parse_field_path(args.field) if args.field is not None else None
     options = FormatOptions(
@@ -326,13 +322,9 @@ def run_echo(args: argparse.Namespace) -> int:
 
 def run_hz(args: argparse.Namespace) -> int:
     """``topic hz``: rate every second, a summary at the end (``--duration`` or Ctrl-C)."""
-    from servo_sil.topic_tools import (
-        RateMeter,
-        compatible_qos,
-        has_header_stamp,
-        header_stamp_ns,
-        type_name_of,
-    )
+    from servo_sil.topic_tools.fields import type_name_of
+    from servo_sil.topic_tools.rates import RateMeter, has_header_stamp, header_stamp_ns
+    from servo_sil.topic_tools.session import compatible_qos
 
     meter = RateMeter(args.window)
     with _session(args) as session:

@@ -20,18 +20,20 @@ import pytest
 import yaml
 
 from servo_sil.errors import SilError
-from servo_sil.topic_tools import (
-    FormatOptions,
-    RateMeter,
+from servo_sil.topic_tools.fields import (
     check_field_path,
-    compatible_qos,
     message_class,
-    message_to_csv,
-    message_to_yaml,
     parse_field_path,
     select_field,
+)
+from servo_sil.topic_tools.formatting import (
+    FormatOptions,
+    message_to_csv,
+    message_to_yaml,
     value_to_text,
 )
+from servo_sil.topic_tools.rates import RateMeter
+from servo_sil.topic_tools.session import compatible_qos
 
 HERE = Path(__file__).resolve().parent
 PUBLISHER = HERE / "topic_publisher.py"

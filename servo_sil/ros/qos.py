@@ -1,0 +1,125 @@
+"""Offer matching: the QoS a subscriber (or a replaying publisher) takes so that every publisher's
+offer connects.
+
+One rule, used by the recorder, the player and ``servo-sil topic``: reliable only when every offer
+is reliable, transient-local only when every offer is (so a latched message published before the
+subscriber joined still arrives), keep-last ``depth``. Offers come either from the live graph
+(:meth:`Offer.of_profile`) or from a bag's ``offered_qos_profiles`` records
+(:meth:`Offer.of_record`). rclpy is imported only when a profile is built or read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+
+
+@dataclass(frozen=True)
+class Offer:
+    """What one publisher offers, as far as matching goes."""
+
+    reliable: bool
+    latched: bool
+
+    @classmethod
+    def of_profile(cls, profile: QoSProfile) -> Offer:
+        """The offer of an rclpy profile (``TopicEndpointInfo.qos_profile``)."""
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+        return cls(
+            reliable=profile.reliability == ReliabilityPolicy.RELIABLE,
+            latched=profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+
+    @classmethod
+    def of_record(cls, record: Mapping[str, Any]) -> Offer:
+        """The offer of a bag's ``offered_qos_profiles`` entry (``reliability: reliable``...)."""
+        return cls(
+            reliable=record.get("reliability") == "reliable",
+            latched=record.get("durability") == "transient_local",
+        )
+
+
+@dataclass(frozen=True)
+class Match:
+    """The chosen policies and, for mixed offers, what was given up."""
+
+    reliable: bool
+    latched: bool
+    warnings: tuple[str, ...] = ()
+
+
+def match_offers(
+    offers: Sequence[Offer],
+    without_offers: Offer,
+    reliability: str | None = None,
+    durability: str | None = None,
+    allow_transient_local: bool = True,
+) -> Match:
+    """The policies that match every offer.
+
+    Parameters
+    ----------
+    offers : sequence of Offer
+        One per publisher (or per recorded offer).
+    without_offers : Offer
+        The choice when there is no offer at all.
+    reliability, durability : str, optional
+        ``reliable``/``best_effort`` and ``volatile``/``transient_local`` override the choice.
+    allow_transient_local : bool
+        False: volatile whatever is offered (a subscriber that wants only new messages).
+    """
+    warnings: list[str] = []
+    reliable = [o.reliable for o in offers]
+    latched = [o.latched for o in offers]
+    if reliability is not None:
+        use_reliable = reliability == "reliable"
+    elif not offers:
+        use_reliable = without_offers.reliable
+    else:
+        use_reliable = all(reliable)
+        if any(reliable) and not all(reliable):
+            warnings.append(
+                "some, but not all, publishers offer RELIABLE; subscribing BEST_EFFORT so that"
+                " every publisher connects"
+            )
+    if durability is not None:
+        use_latched = durability == "transient_local"
+    elif not allow_transient_local:
+        use_latched = False
+    elif not offers:
+        use_latched = without_offers.latched
+    else:
+        use_latched = all(latched)
+        if any(latched) and not all(latched):
+            warnings.append(
+                "some, but not all, publishers offer TRANSIENT_LOCAL; subscribing VOLATILE so"
+                " that every publisher connects"
+            )
+    return Match(use_reliable, use_latched, tuple(warnings))
+
+
+def keep_last(match: Match, depth: int, automatic_liveliness: bool = False) -> QoSProfile:
+    """The keep-last ``depth`` profile of a match (liveliness AUTOMATIC when asked)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile
+
+    extra = {"liveliness": LivelinessPolicy.AUTOMATIC} if automatic_liveliness else {}
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=_reliability(match.reliable),
+        durability=(
+            DurabilityPolicy.TRANSIENT_LOCAL if match.latched else DurabilityPolicy.VOLATILE
+        ),
+        **extra,
+    )
+
+
+def _reliability(reliable: bool) -> Any:
+    from rclpy.qos import ReliabilityPolicy
+
+    return ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT

@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from servo_sil.ros.stamps import to_ns
+
 # The simulator's and the controllers' names are the core's (parameter changes address them).
 from servo_sim.schedule import SIMULATOR_NODE as SIMULATOR_NODE
 from servo_sim.schedule import controller_node_name as controller_node_name
@@ -57,10 +59,10 @@ def reference_points(msg: Any) -> list[tuple[int, float, float, float]]:
 
     Works on rclpy and on rosbags-decoded messages alike (same field names).
     """
-    start = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    start = to_ns(msg.header.stamp)
     return [
         (
-            start + p.time_from_start.sec * 1_000_000_000 + p.time_from_start.nanosec,
+            start + to_ns(p.time_from_start),
             float(p.positions[0]),
             float(p.velocities[0]),
             float(p.accelerations[0]),

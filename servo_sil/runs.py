@@ -23,6 +23,7 @@ import numpy as np
 from servo_control.base import INTERNAL_SIGNALS
 from servo_sil import interfaces
 from servo_sil.errors import SilError
+from servo_sil.ros.stamps import header_stamp_ns
 from servo_sim.parameters import CASES
 from servo_sim.schedule import AppliedChange
 from servo_sim.simulation import RUN_COLUMNS, RunLog, read_csv
@@ -324,12 +325,6 @@ def bag_custom_data(path: Path) -> dict[str, str]:
     return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
 
-def stamp_ns(message: Any) -> int:
-    """``header.stamp`` of a message in integer nanoseconds."""
-    stamp = message.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def topic_controllers(topics: list[str], topic_of: Any) -> list[str]:
     """Controller names ``c`` for which ``topic_of(c)`` is among ``topics``."""
     names = []
@@ -414,7 +409,7 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
 
 def _take(stream: _Stream, key: str, message: Any) -> None:
     """Add one decoded message to its stream."""
-    ns = stamp_ns(message)
+    ns = header_stamp_ns(message)
     if key == "state":
         stream.add(ns, (first(message.position), first(message.velocity), first(message.effort)))
     elif key == "reference":

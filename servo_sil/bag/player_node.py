@@ -38,9 +38,9 @@ from servo_sil.bag.reader import BagReader, TopicInfo
 from servo_sil.bag.schemas import message_class
 from servo_sil.bag.timeline import WALL_CLOCK
 from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, PLAYER_NODE
+from servo_sil.ros.stamps import NANOSECONDS, split_ns
 
 PUBLISHER_DEPTH = 1000
-NS = 1_000_000_000
 
 
 @dataclass
@@ -120,13 +120,14 @@ def clock_bytes(stamp_ns: int) -> bytes:
     store = typestore()
     clock = store.types[CLOCK_TYPE]
     time_type = store.types["builtin_interfaces/msg/Time"]
-    msg = clock(clock=time_type(sec=stamp_ns // NS, nanosec=stamp_ns % NS))
+    sec, nanosec = split_ns(stamp_ns)
+    msg = clock(clock=time_type(sec=sec, nanosec=nanosec))
     return bytes(store.serialize_cdr(msg, CLOCK_TYPE))
 
 
 def generated_clock(start_ns: int, end_ns: int, hz: float) -> Iterator[tuple[int, str, bytes]]:
     """``(log time, /clock, bytes)`` every 1/hz s of bag time over ``[start_ns, end_ns]``."""
-    step = max(1, round(NS / hz))
+    step = max(1, round(NANOSECONDS / hz))
     stamp = start_ns
     while stamp <= end_ns:
         yield stamp, CLOCK_TOPIC, clock_bytes(stamp)
@@ -203,7 +204,7 @@ class PlayerNode:
         deadline = time.monotonic() + timeout
         for publisher in self.publishers.values():
             left = max(0.0, deadline - time.monotonic())
-            publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NS)))
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NANOSECONDS)))
 
     def destroy(self) -> None:
         # Join the spin thread before anything goes down: a thread still inside the executor at
@@ -253,18 +254,18 @@ def play_bag(
             )
         names = select_topics(bag.topics, options)
         topics = {n: bag.topics[n] for n in names}
-        start_ns = bag.start_ns + round(options.start_offset * NS)
+        start_ns = bag.start_ns + round(options.start_offset * NANOSECONDS)
         end_ns = bag.end_ns
         if bag.message_count and start_ns > end_ns:
             raise BagError(
                 f"--start-offset {options.start_offset:g} s is past the end of the bag"
-                f" ({bag.duration_ns / NS:.3f} s)"
+                f" ({bag.duration_ns / NANOSECONDS:.3f} s)"
             )
         report.generated_clock = options.clock_hz is not None and CLOCK_TOPIC not in bag.topics
         if report.generated_clock:
             topics[CLOCK_TOPIC] = TopicInfo(CLOCK_TOPIC, CLOCK_TYPE, 0)
         report.published = dict.fromkeys(topics, 0)
-        report.bag_span_s = max(0, end_ns - start_ns) / NS
+        report.bag_span_s = max(0, end_ns - start_ns) / NANOSECONDS
 
         ensure_localhost_discovery()
         context = Context()
@@ -350,7 +351,7 @@ def _play_once(
     if first is None:
         return
     origin = clock()
-    next_progress = origin + NS // 2
+    next_progress = origin + NANOSECONDS // 2
     for log_time, topic, data in itertools.chain((first,), stream):
         offset = round((log_time - start_ns) / rate)
         while True:
@@ -363,12 +364,12 @@ def _play_once(
             now = clock()
             if deadline <= now:
                 break
-            time.sleep(min(deadline - now, 50_000_000) / NS)
+            time.sleep(min(deadline - now, 50_000_000) / NANOSECONDS)
         publishers[topic].publish(data)
         errors.append(clock() - deadline)
         published[topic] += 1
         if progress is not None and now >= next_progress:
-            next_progress = now + NS // 2
+            next_progress = now + NANOSECONDS // 2
             progress(min(1.0, (log_time - start_ns) / span), sum(published.values()))
     if progress is not None:
         progress(1.0, sum(published.values()))

@@ -24,13 +24,13 @@ from collections.abc import Mapping
 from functools import cache
 
 from servo_sil.interfaces import CLOCK_TOPIC
+from servo_sil.ros.stamps import NANOSECONDS
 
 #: ``custom_data`` key of metadata.yaml naming the bag's timeline, and its values.
 TIMELINE_KEY = "servo_sil_timeline"
 SIMULATION = "simulation"
 WALL_CLOCK = "wall_clock"
 
-NS = 1_000_000_000
 _STAMP_TYPES = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
 _LITTLE = struct.Struct("<iI")
 _BIG = struct.Struct(">iI")
@@ -57,7 +57,7 @@ def source_stamp_ns(data: bytes | memoryview) -> int:
         raise ValueError(f"{len(data)} bytes of CDR cannot hold a stamp")
     layout = _LITTLE if data[1] & 1 else _BIG  # encapsulation 0x0001: CDR little endian
     sec, nanosec = layout.unpack_from(data, 4)
-    return sec * NS + nanosec
+    return sec * NANOSECONDS + nanosec
 
 
 class SimTimeline:

@@ -47,6 +47,7 @@ from servo_sil.bag.schemas import (
     message_definition,
 )
 from servo_sil.locks import lock_file
+from servo_sil.ros.stamps import split_ns
 
 #: rosbag2 metadata version written (Jazzy's).
 METADATA_VERSION = 9
@@ -92,7 +93,8 @@ def qos_profile(
     def duration(ns: int | None) -> dict[str, int]:
         if ns is None:
             return dict(INFINITE_DURATION)
-        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+        sec, nsec = split_ns(ns)
+        return {"sec": sec, "nsec": nsec}
 
     return {
         "history": history,

@@ -16,6 +16,7 @@ import numpy as np
 
 from servo_sil.bench.figures import Figures
 from servo_sil.bench.options import BenchError, BenchOptions, Say
+from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
 from servo_sim.run_statistics import RunStatistics
 
 
@@ -90,12 +91,12 @@ def sample_stamps(bag: Path, topic: str, period: float, steps: int) -> dict[str,
     """Distinct samples k in [0, steps) with a message stamped exactly k Ts on ``topic``."""
     from servo_sil.bag.reader import BagReader
 
-    period_ns = round(period * 1e9)
+    period_ns = round(period * NANOSECONDS)
     seen: set[int] = set()
     off_grid = 0
     with BagReader(bag) as reader:
         for _topic, _t, msg in reader.decoded([topic]):
-            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            stamp = header_stamp_ns(msg)
             k, rest = divmod(stamp, period_ns)
             if rest:
                 off_grid += 1

@@ -322,8 +322,9 @@ def run_echo(args: argparse.Namespace) -> int:
 
 def run_hz(args: argparse.Namespace) -> int:
     """``topic hz``: rate every second, a summary at the end (``--duration`` or Ctrl-C)."""
+    from servo_sil.ros.stamps import header_stamp_ns
     from servo_sil.topic_tools.fields import type_name_of
-    from servo_sil.topic_tools.rates import RateMeter, has_header_stamp, header_stamp_ns
+    from servo_sil.topic_tools.rates import RateMeter, has_header_stamp
     from servo_sil.topic_tools.session import compatible_qos
 
     meter = RateMeter(args.window)

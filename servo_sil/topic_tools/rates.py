@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 from servo_sil.errors import SilError
 
@@ -97,12 +96,6 @@ class RateMeter:
             math.sqrt(variance) * 1e-9,
             n,
         )
-
-
-def header_stamp_ns(msg: Any) -> int:
-    """``header.stamp`` of a message in nanoseconds."""
-    stamp = msg.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def has_header_stamp(cls: type) -> bool:

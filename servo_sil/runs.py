@@ -23,7 +23,8 @@ import numpy as np
 from servo_control.base import INTERNAL_SIGNALS
 from servo_sil import interfaces
 from servo_sil.errors import SilError
-from servo_sil.ros.stamps import header_stamp_ns
+from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
+from servo_sim.multiplexer import WATCHDOG_SOURCE
 from servo_sim.parameters import CASES
 from servo_sim.schedule import AppliedChange
 from servo_sim.simulation import RUN_COLUMNS, RunLog, read_csv
@@ -34,7 +35,7 @@ SIGNAL_COLUMNS: dict[str, str] = dict(
 )
 
 #: applied_effort frame_ids that name no controller: the simulator's own zero torque.
-NO_CONTROLLER_IDS: tuple[str, ...] = ("watchdog", "none")
+NO_CONTROLLER_IDS: tuple[str, ...] = (WATCHDOG_SOURCE, "none")
 
 #: Columns that must be finite for a sample to count as complete.
 ESSENTIAL_COLUMNS: tuple[str, ...] = ("x", "v", "x_ref", "v_ref", "u", "s", "K")
@@ -190,29 +191,17 @@ def load_run(path: str | Path, label: str | None = None) -> LoadedRun:
         The path does not exist or is neither a readable bag nor a run CSV; the message says what
         to do.
     """
+    from servo_sil.bag.writer import METADATA_FILE
+
     path = Path(path)
     if not path.exists():
         raise SilError(f"{path}: no such bag folder or CSV file; {HOW_TO_GET_A_RUN}")
-    if path.is_file() and path.name == "metadata.yaml":
-        path = path.parent
-    if path.is_dir():
-        if not (path / "metadata.yaml").exists():
-            if any(path.glob("*.mcap")):
-                raise SilError(
-                    f"{path}: the bag has no metadata.yaml (the recording was cut off);"
-                    f" run `servo-sil bag repair {path}` first"
-                )
-            raise SilError(
-                f"{path}: folder is not a rosbag2 bag (no metadata.yaml); {HOW_TO_GET_A_RUN}"
-            )
-        return load_bag(path, label)
-    if path.suffix == ".mcap":
-        if (path.parent / "metadata.yaml").exists():
-            return load_bag(path.parent, label)
+    if path.is_dir() and not (path / METADATA_FILE).exists() and not any(path.glob("*.mcap")):
         raise SilError(
-            f"{path}: a bare .mcap file without metadata.yaml; give its bag folder, or run"
-            f" `servo-sil bag repair {path.parent}` to rebuild metadata.yaml"
+            f"{path}: folder is not a rosbag2 bag (no {METADATA_FILE}); {HOW_TO_GET_A_RUN}"
         )
+    if path.is_dir() or path.suffix == ".mcap" or path.name == METADATA_FILE:
+        return load_bag(path, label)  # the bag reader locates it and says what is wrong
     return load_csv(path, label)
 
 
@@ -312,19 +301,6 @@ def parse_custom_data(custom: Mapping[str, str] | None) -> dict[str, Any]:
     return {**nested, **settings}
 
 
-def bag_custom_data(path: Path) -> dict[str, str]:
-    """The ``custom_data`` of a bag's ``metadata.yaml`` (empty when it has none)."""
-    import yaml
-
-    try:
-        document = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as error:
-        raise SilError(f"{path}: cannot read metadata.yaml ({error})") from None
-    info = document.get("rosbag2_bagfile_information", {}) if isinstance(document, dict) else {}
-    custom = info.get("custom_data") if isinstance(info, dict) else None
-    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
-
-
 def topic_controllers(topics: list[str], topic_of: Any) -> list[str]:
     """Controller names ``c`` for which ``topic_of(c)`` is among ``topics``."""
     names = []
@@ -355,8 +331,10 @@ class _Stream:
 def load_bag(path: Path, label: str | None = None) -> LoadedRun:
     """Load a rosbag2 folder of a SIL run (see the module docstring for the alignment).
 
-    A damaged chunk is skipped with a note (``LoadedRun.notes``) naming the chunk and its log
-    times; its samples are NaN like any missing message.
+    ``path`` is the bag folder, its ``metadata.yaml`` or its ``.mcap`` file; a missing, cut-off
+    or unreadable bag raises the bag reader's error (:mod:`servo_sil.bag.reader`). A damaged
+    chunk is skipped with a note (``LoadedRun.notes``) naming the chunk and its log times; its
+    samples are NaN like any missing message.
     """
     from servo_sil.bag.errors import BagError
     from servo_sil.bag.reader import BagReader
@@ -365,7 +343,8 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
     undecodable = 0
     try:
         with BagReader(path) as reader:
-            settings = parse_custom_data(bag_custom_data(path))
+            path = reader.path
+            settings = parse_custom_data(reader.custom_data)
             topics = sorted(reader.topics)
             for needed in (interfaces.JOINT_STATE_TOPIC, interfaces.REFERENCE_TOPIC):
                 if needed not in topics:
@@ -423,17 +402,44 @@ def _take(stream: _Stream, key: str, message: Any) -> None:
             stream.add(stamp, values)
 
 
-def _assemble(
-    path: Path,
-    label: str | None,
-    settings: dict[str, Any],
-    streams: dict[str, _Stream],
-    commanders: list[str],
-    reporters: list[str],
-    duration_ns: int,
-) -> LoadedRun:
-    """Put the streams of a bag on the sample grid."""
-    state = streams["state"]
+@dataclass(frozen=True)
+class _Grid:
+    """The sample grid of a bag: ``t[k] = t0 + k Ts`` for k in [0, n)."""
+
+    t0_ns: int
+    period: float
+    n: int
+
+    @property
+    def period_ns(self) -> float:
+        return self.period * NANOSECONDS
+
+    def indices(self, stream: _Stream) -> np.ndarray:
+        """Grid index of each message of ``stream`` (nearest sample; may fall outside)."""
+        ns = np.asarray(stream.stamps, dtype=np.int64)
+        return np.rint((ns - self.t0_ns) / self.period_ns).astype(np.int64)
+
+    def inside(self, stream: _Stream) -> tuple[np.ndarray, np.ndarray]:
+        """Grid indices and the positions in ``stream`` of its messages that fall on the grid."""
+        k = self.indices(stream)
+        return k, np.flatnonzero((k >= 0) & (k < self.n))
+
+    def place(self, stream: _Stream, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Values on the grid (NaN where absent) and a mask of present samples."""
+        grid = np.full((self.n, width), np.nan)
+        present = np.zeros(self.n, dtype=bool)
+        if stream.stamps:
+            k = self.indices(stream)
+            keep = (k >= 0) & (k < self.n)
+            rows = np.asarray([stream.values[i][:width] for i in np.flatnonzero(keep)], dtype=float)
+            if len(rows):
+                grid[k[keep]] = rows.reshape(-1, width)
+                present[k[keep]] = True
+        return grid, present
+
+
+def _sample_grid(path: Path, settings: Mapping[str, Any], state: _Stream) -> _Grid:
+    """The grid of the state's stamps: Ts from the settings, else the median stamp step."""
     if len(state.stamps) < 2:
         raise SilError(
             f"{path}: the bag has {len(state.stamps)} {interfaces.JOINT_STATE_TOPIC} message(s);"
@@ -448,60 +454,42 @@ def _assemble(
     if not (math.isfinite(period) and period > 0):
         steps = np.diff(np.unique(state_ns))
         period = nice_period(float(np.median(steps)) * 1e-9)
-    period_ns = period * 1e9
     t0_ns = int(state_ns.min())
-    n = round((int(state_ns.max()) - t0_ns) / period_ns) + 1
+    n = round((int(state_ns.max()) - t0_ns) / (period * NANOSECONDS)) + 1
+    return _Grid(t0_ns, period, n)
 
-    def indices(stream: _Stream) -> np.ndarray:
-        ns = np.asarray(stream.stamps, dtype=np.int64)
-        return np.rint((ns - t0_ns) / period_ns).astype(np.int64)
 
-    def place(stream: _Stream, width: int) -> tuple[np.ndarray, np.ndarray]:
-        """Values on the grid (NaN where absent) and a mask of present samples."""
-        grid = np.full((n, width), np.nan)
-        present = np.zeros(n, dtype=bool)
-        if stream.stamps:
-            k = indices(stream)
-            keep = (k >= 0) & (k < n)
-            rows = np.asarray([stream.values[i][:width] for i in np.flatnonzero(keep)], dtype=float)
-            if len(rows):
-                grid[k[keep]] = rows.reshape(-1, width)
-                present[k[keep]] = True
-        return grid, present
+def _applied_torque(
+    grid: _Grid, applied: _Stream, state_effort: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Torque per sample and who applied it (the applied_effort frame_id).
 
-    columns: dict[str, np.ndarray] = {"t": t0_ns * 1e-9 + np.arange(n) * period}
-    state_grid, state_present = place(state, 3)
-    columns["x"], columns["v"] = state_grid[:, 0], state_grid[:, 1]
-    reference_grid, reference_present = place(streams["reference"], 3)
-    columns["x_ref"], columns["v_ref"], columns["a_ref"] = reference_grid.T
-    columns["e1"] = columns["x"] - columns["x_ref"]
-    columns["e2"] = columns["v"] - columns["v_ref"]
-
-    applied = streams["applied"]
-    u = np.full(n, np.nan)
-    applied_present = np.zeros(n, dtype=bool)
-    frame_ids = np.full(n, "", dtype=object)
+    Where /servo/applied_effort has no message, the next state's effort (the torque of the
+    period that ends at its stamp) fills in. Returns ``u``, whether /servo/applied_effort had
+    the sample, the frame ids, and the samples filled from the state.
+    """
+    u = np.full(grid.n, np.nan)
+    applied_present = np.zeros(grid.n, dtype=bool)
+    frame_ids = np.full(grid.n, "", dtype=object)
     if applied.stamps:
-        k = indices(applied)
-        for i in np.flatnonzero((k >= 0) & (k < n)):
+        k, inside = grid.inside(applied)
+        for i in inside:
             u[k[i]], frame_ids[k[i]] = applied.values[i]
             applied_present[k[i]] = True
-    # The state's effort is the torque of the period ending at its stamp: u[k-1].
-    from_state = ~applied_present[:-1] & np.isfinite(state_grid[1:, 2])
-    u[:-1][from_state] = state_grid[1:, 2][from_state]
-    columns["u"] = u
-    # The simulator publishes the state that ends the run, but applies no torque after it.
-    last_torque = np.flatnonzero(np.isfinite(u))
-    keep = int(last_torque[-1]) + 1 if len(last_torque) else n
-    trailing = n - keep
-    if trailing:
-        n = keep
-        columns = {name: values[:n] for name, values in columns.items()}
-        u, frame_ids = u[:n], frame_ids[:n]
-        state_present, reference_present = state_present[:n], reference_present[:n]
+    from_state = ~applied_present[:-1] & np.isfinite(state_effort[1:])
+    u[:-1][from_state] = state_effort[1:][from_state]
+    return u, applied_present, frame_ids, from_state
 
+
+def _active_controllers(
+    frame_ids: np.ndarray,
+    configured: Any,
+    commanders: list[str],
+    reporters: list[str],
+) -> np.ndarray:
+    """Per sample, the controller whose internals describe it: the one whose command was
+    applied last (before the first, the configured controller, else the first seen)."""
     controllers_seen = [c for c in dict.fromkeys(frame_ids) if c in commanders or c in reporters]
-    configured = settings.get("controller")
     pool = reporters or commanders
     if isinstance(configured, str) and (configured in pool or not pool):
         current = configured
@@ -509,36 +497,78 @@ def _assemble(
         current = controllers_seen[0]
     else:
         current = pool[0] if pool else ""
-    active = np.empty(n, dtype=object)
-    for k in range(n):
+    active = np.empty(len(frame_ids), dtype=object)
+    for k in range(len(frame_ids)):
         if frame_ids[k] in pool:
             current = frame_ids[k]
         active[k] = current
-    controllers = tuple(dict.fromkeys(c for c in active if c))
+    return active
 
-    for column in SIGNAL_COLUMNS.values():
-        columns[column] = np.full(n, np.nan)
+
+def _internals(
+    grid: _Grid, streams: Mapping[str, _Stream], reporters: list[str], active: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The columns of SIGNAL_COLUMNS: each sample from the internals of its active controller."""
+    columns = {column: np.full(grid.n, np.nan) for column in SIGNAL_COLUMNS.values()}
     placed: dict[str, np.ndarray] = {}
     for name in reporters:
         stream = streams[name]
-        grid = np.full((n, len(SIGNAL_COLUMNS)), np.nan)
+        values_grid = np.full((grid.n, len(SIGNAL_COLUMNS)), np.nan)
         if stream.stamps:
-            k = indices(stream)
-            for i in np.flatnonzero((k >= 0) & (k < n)):
+            k, inside = grid.inside(stream)
+            for i in inside:
                 values = stream.values[i]
-                grid[k[i]] = [values.get(signal, math.nan) for signal in SIGNAL_COLUMNS]
-        placed[name] = grid
-    for name, grid in placed.items():
+                values_grid[k[i]] = [values.get(signal, math.nan) for signal in SIGNAL_COLUMNS]
+        placed[name] = values_grid
+    for name, values_grid in placed.items():
         rows = active == name
         for j, column in enumerate(SIGNAL_COLUMNS.values()):
-            columns[column][rows] = grid[rows, j]
-    internals_missing = int(np.count_nonzero(~np.isfinite(columns["s"])))
+            columns[column][rows] = values_grid[rows, j]
+    return columns
+
+
+def _assemble(
+    path: Path,
+    label: str | None,
+    settings: dict[str, Any],
+    streams: dict[str, _Stream],
+    commanders: list[str],
+    reporters: list[str],
+    duration_ns: int,
+) -> LoadedRun:
+    """Put the streams of a bag on the sample grid: grid, state and reference, torque, trailing
+    samples cut, active controller, its internals, what is missing."""
+    grid = _sample_grid(path, settings, streams["state"])
+    columns: dict[str, np.ndarray] = {"t": grid.t0_ns * 1e-9 + np.arange(grid.n) * grid.period}
+    state_grid, state_present = grid.place(streams["state"], 3)
+    columns["x"], columns["v"] = state_grid[:, 0], state_grid[:, 1]
+    reference_grid, reference_present = grid.place(streams["reference"], 3)
+    columns["x_ref"], columns["v_ref"], columns["a_ref"] = reference_grid.T
+    columns["e1"] = columns["x"] - columns["x_ref"]
+    columns["e2"] = columns["v"] - columns["v_ref"]
+    u, _, frame_ids, from_state = _applied_torque(grid, streams["applied"], state_grid[:, 2])
+    columns["u"] = u
+
+    # The simulator publishes the state that ends the run, but applies no torque after it.
+    last_torque = np.flatnonzero(np.isfinite(u))
+    keep = int(last_torque[-1]) + 1 if len(last_torque) else grid.n
+    trailing = grid.n - keep
+    if trailing:
+        grid = dataclasses.replace(grid, n=keep)
+        columns = {name: values[:keep] for name, values in columns.items()}
+        u, frame_ids = u[:keep], frame_ids[:keep]
+        state_present, reference_present = state_present[:keep], reference_present[:keep]
+    n = grid.n
+
+    active = _active_controllers(frame_ids, settings.get("controller"), commanders, reporters)
+    controllers = tuple(dict.fromkeys(c for c in active if c))
+    columns.update(_internals(grid, streams, reporters, active))
 
     missing = {
         interfaces.JOINT_STATE_TOPIC: int(n - state_present.sum()),
         interfaces.REFERENCE_TOPIC: int(n - reference_present.sum()),
         interfaces.APPLIED_EFFORT_TOPIC: int(np.count_nonzero(~np.isfinite(u))),
-        "controller internals": internals_missing,
+        "controller internals": int(np.count_nonzero(~np.isfinite(columns["s"]))),
     }
     case = settings.get("case") if isinstance(settings.get("case"), str) else guess_case(path)
     metadata = {
@@ -550,7 +580,7 @@ def _assemble(
         "trailing_samples_without_torque": trailing,
         "watchdog_samples": int(np.count_nonzero(np.isin(frame_ids, NO_CONTROLLER_IDS))),
     }
-    log = RunLog({name: columns[name] for name in RUN_COLUMNS}, period)
+    log = RunLog({name: columns[name] for name in RUN_COLUMNS}, grid.period)
     return LoadedRun(
         log=log,
         label=label or run_label(controllers, case, path.name),

@@ -186,7 +186,8 @@ class BagReader:
 
     @property
     def custom_data(self) -> dict[str, str]:
-        return dict(self.information.get("custom_data") or {})
+        """The ``custom_data`` of ``metadata.yaml`` (values as text; empty when it has none)."""
+        return custom_data_of(self.information)
 
     @property
     def timeline(self) -> str:
@@ -332,6 +333,12 @@ class BagReader:
             yield message.topic, message.log_time_ns, self.deserialize(message)
 
 
+def custom_data_of(information: dict[str, Any]) -> dict[str, str]:
+    """``custom_data`` of a ``rosbag2_bagfile_information`` mapping, values as text."""
+    custom = information.get("custom_data")
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+
+
 def settings_of(custom_data: dict[str, str], where: Path | str) -> dict[str, Any] | None:
     """Run settings of a bag's ``custom_data`` (None if absent)."""
     text = custom_data.get(SETTINGS_KEY)
@@ -355,4 +362,4 @@ def read_messages(
 def read_settings(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     """The run settings stored with a bag (None if it has none)."""
     folder = locate_bag(path)
-    return settings_of(dict(read_information(folder).get("custom_data") or {}), folder)
+    return settings_of(custom_data_of(read_information(folder)), folder)

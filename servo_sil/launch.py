@@ -42,6 +42,7 @@ from servo_sil.processes import (
     ros_environment,
 )
 from servo_sil.respawn import RespawnTiming, respawn_timing
+from servo_sil.run_folder import RunFolder
 from servo_sil.trace import finish_trace, part_path
 from servo_sim.parameters import (
     CASES,
@@ -231,6 +232,11 @@ class GraphRun:
         return self.runs_root / str(self.name)
 
     @property
+    def folder(self) -> RunFolder:
+        """The run folder's files (:class:`servo_sil.run_folder.RunFolder`)."""
+        return RunFolder(self.run_dir)
+
+    @property
     def bag_dir(self) -> Path | None:
         if not self.record:
             return None
@@ -313,7 +319,7 @@ class RunOutcome:
 
 def published_counts(run_dir: Path) -> dict[str, int]:
     """Messages each node of a run published, per topic, summed over the node processes."""
-    return interfaces.read_publish_counts(run_dir / "published")
+    return interfaces.read_publish_counts(RunFolder(run_dir).published)
 
 
 def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]:
@@ -427,8 +433,8 @@ def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path)
                 "controllers": run.controllers,
                 "schedule": run.schedule.for_node(interfaces.SIMULATOR_NODE).to_json(),
                 "expected_graph": json.dumps(expected_graph(run)),
-                "stats_file": str(run.run_dir / "simulator_stats.json"),
-                "trace_file": str(run.run_dir / "trace.npz"),
+                "stats_file": str(run.folder.stats),
+                "trace_file": str(run.folder.trace),
             }
         },
     }
@@ -460,7 +466,7 @@ def node_arguments(run: GraphRun, launch_params: Path) -> dict[str, tuple[str, l
     last = ["--params-file", str(launch_params)]
     tuned: list[str] = []
     if run.gains:  # the --params-file, validated and normalised: after config/, before --set
-        copy = write_params_file(run.gains, run.run_dir / "params_file.yaml", str(run.params_file))
+        copy = write_params_file(run.gains, run.folder.params_file, str(run.params_file))
         tuned = ["--params-file", str(copy)]
     sim_time = ["-p", "use_sim_time:=true"]
     nodes: dict[str, tuple[str, list[str]]] = {}
@@ -512,7 +518,7 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
         from servo_sil.live.bridge_node import bridge_arguments
 
         commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, bridge_arguments(
-            run.live.port, run.live.address, run.live.max_rate, run.run_dir / "live.ready"
+            run.live.port, run.live.address, run.live.max_rate, run.folder.live_ready
         ))  # fmt: skip
     if run.layout == "separate":
         commands.update(
@@ -524,7 +530,7 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
         module, args = nodes.pop(interfaces.RECORDER_NODE)
         commands[interfaces.RECORDER_NODE] = node_command(module, args)
     spec = write_composed_spec(
-        [(name, args) for name, (_, args) in nodes.items()], run.run_dir / "composed.json"
+        [(name, args) for name, (_, args) in nodes.items()], run.folder.composed
     )
     commands[interfaces.COMPOSED_PROCESS] = [*node_command(COMPOSED_MODULE), str(spec)]
     return commands
@@ -561,15 +567,14 @@ def _launch(
     say: Callable[[str], None],
     on_started: Callable[[dict[str, ManagedProcess]], None] | None,
 ) -> RunOutcome:
-    run.run_dir.mkdir(parents=True, exist_ok=True)
+    folder = run.folder
+    folder.path.mkdir(parents=True, exist_ok=True)
     settings = run_settings(run, domain_id)
-    (run.run_dir / "settings.json").write_text(json.dumps(settings, indent=2))
-    launch_params = write_launch_parameters(run, settings, run.run_dir / "launch_params.yaml")
+    folder.settings.write_text(json.dumps(settings, indent=2))
+    launch_params = write_launch_parameters(run, settings, folder.launch_params)
     discovery = run.discovery
-    env = ros_environment(
-        domain_id, run.run_dir / "ros_log", discovery.range, peers=discovery.peers
-    )
-    env[interfaces.COUNTS_DIR_ENV] = str(run.run_dir / "published")
+    env = ros_environment(domain_id, folder.ros_log, discovery.range, peers=discovery.peers)
+    env[interfaces.COUNTS_DIR_ENV] = str(folder.published)
     env.pop(interfaces.REALTIME_PRIORITY_ENV, None)
     if run.clock_mode == "realtime":
         priority = run.realtime_priority
@@ -588,7 +593,7 @@ def _launch(
     started = time.monotonic()
     startup_seconds = None
     inherit = (domain_fd,) if domain_fd is not None else ()
-    group = ProcessGroup(env, log_dir=run.run_dir / "logs", inherit_fds=inherit)
+    group = ProcessGroup(env, log_dir=folder.logs, inherit_fds=inherit)
     # Shared memory a killed earlier run on this domain left behind (this run holds its lock).
     shm.clean(shm.recorded(shm.registry(domain_id)), domain_id)
     segments: set[str] = set()
@@ -672,15 +677,12 @@ def _launch(
                     say(f"the bag was not finalised: run `servo-sil bag repair {run.bag_dir}`")
                 status = status or 137
             group.close()
-    segments |= set(shm.recorded(run.run_dir / "shm.json"))
+    segments |= set(shm.recorded(folder.shm))
     if not any(proc.alive() for proc in group.processes):
         shm.clean(segments, domain_id)  # what killed nodes left in /dev/shm
-    trace_path = run.run_dir / "trace.npz"
-    if not trace_path.exists() and part_path(trace_path).exists():
-        finish_trace(trace_path)  # the simulator was killed: keep the steps it streamed
-    stats_path = run.run_dir / "simulator_stats.json"
-    if stats_path.exists():
-        stats = json.loads(stats_path.read_text())
+    if not folder.trace.exists() and part_path(folder.trace).exists():
+        finish_trace(folder.trace)  # the simulator was killed: keep the steps it streamed
+    stats = folder.read_stats()
     for proc in group.processes:
         if proc.popen.returncode != 0 and not any(f.startswith(proc.name + " ") for f in failures):
             failures.append(describe_exit(proc))
@@ -695,8 +697,10 @@ def _launch(
         # Lockstep waits for every command: a watchdog to the end means the node is gone. In
         # real time a node that lags behind looks the same, so it is said, not counted a failure.
         (failures if run.clock_mode == "lockstep" else notes).extend(silent)
+    from servo_sil.bag.writer import METADATA_FILE
+
     recording = None
-    if run.bag_dir is not None and (run.bag_dir / "metadata.yaml").is_file():
+    if run.bag_dir is not None and (run.bag_dir / METADATA_FILE).is_file():
         recording = without_external_topics(run, recording_accounting(run.run_dir, run.bag_dir))
         foreign = {t: pr for t, pr in recording.items() if pr[1] > pr[0]}
         if foreign:
@@ -707,7 +711,7 @@ def _launch(
                 " a free domain (leave --domain-id out)"
             )
     elif run.bag_dir is not None and stats is not None:
-        failures.append(f"the bag {run.bag_dir} was not finalised (no metadata.yaml)")
+        failures.append(f"the bag {run.bag_dir} was not finalised (no {METADATA_FILE})")
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
     if recording is not None and run.bag_dir is not None:
         changes = recorded_changes(run.bag_dir)
@@ -727,7 +731,7 @@ def live_banner(run: GraphRun, bridge: ManagedProcess) -> str:
     """Wait until the live bridge listens; the line that says where (SilError if it died)."""
     from servo_sil.live.bridge_node import wait_for_bridge
 
-    ready = wait_for_bridge(run.run_dir / "live.ready", 20.0, bridge)
+    ready = wait_for_bridge(run.folder.live_ready, 20.0, bridge)
     return (
         f"  live view: ws://{ready['address']}:{ready['port']} (Foxglove app: Open connection,"
         " Foxglove WebSocket)"
@@ -737,8 +741,8 @@ def live_banner(run: GraphRun, bridge: ManagedProcess) -> str:
 def track_shared_memory(run: GraphRun, domain_id: int, group: ProcessGroup) -> set[str]:
     """The Fast DDS segments the run's nodes hold now, recorded (``servo_sil.shm``)."""
     held = shm.segments_held_by(proc.pid for proc in group.processes if proc.alive())
-    known = set(shm.recorded(run.run_dir / "shm.json")) | held
-    shm.remember(known, run.run_dir / "shm.json", shm.registry(domain_id))
+    known = set(shm.recorded(run.folder.shm)) | held
+    shm.remember(known, run.folder.shm, shm.registry(domain_id))
     return known
 
 
@@ -834,7 +838,7 @@ def node_places(run: GraphRun, group: ProcessGroup) -> dict[str, str]:
 def write_pids(run_dir: Path, group: ProcessGroup) -> None:
     """``pids.json``: every process the run started, by name (respawned ones included)."""
     pids = {proc.name: proc.pid for proc in group.processes}
-    (run_dir / "pids.json").write_text(json.dumps(pids, indent=2))
+    RunFolder(run_dir).pids.write_text(json.dumps(pids, indent=2))
 
 
 def stop_in_order(group: ProcessGroup) -> None:

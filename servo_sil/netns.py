@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from servo_sil.errors import SilError
+from servo_sil.run_folder import RunFolder
 
 #: RFC 2544 benchmarking range: the only addresses the namespaces get.
 TEST_NETWORK = ipaddress.ip_network("198.18.0.0/15")
@@ -326,13 +327,12 @@ class RemoteRun:
 
     @property
     def stats(self) -> dict[str, Any] | None:
-        path = self.run_dir / "simulator_stats.json"
-        return json.loads(path.read_text()) if path.is_file() else None
+        return RunFolder(self.run_dir).read_stats()
 
     def trace(self) -> dict[str, Any]:
         import numpy as np
 
-        with np.load(self.run_dir / "trace.npz") as data:
+        with np.load(RunFolder(self.run_dir).trace) as data:
             return {name: data[name] for name in data.files}
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from servo_sil.bench.figures import Figures
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
+from servo_sil.run_folder import RunFolder
 from servo_sim.run_statistics import RunStatistics
 
 
@@ -149,7 +150,8 @@ def graph_run(
     outcome = launch(run, say=quiet)
     if outcome.status != 0 or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}, no statistics"
-        raise BenchError(f"graph run {name} failed: {details} (logs: {outcome.run_dir / 'logs'})")
+        logs = RunFolder(outcome.run_dir).logs
+        raise BenchError(f"graph run {name} failed: {details} (logs: {logs})")
     result: dict[str, Any] = {
         "name": name,
         "clock_mode": clock_mode,
@@ -237,5 +239,5 @@ def max_error_after(t: np.ndarray, x: np.ndarray) -> float:
 
 def run_error(run: Mapping[str, Any]) -> float:
     """max |e1| after 0.5 s of a graph run, from its trace."""
-    with np.load(Path(run["run_dir"]) / "trace.npz") as data:
+    with np.load(RunFolder(Path(run["run_dir"])).trace) as data:
         return max_error_after(data["t"], data["x"])

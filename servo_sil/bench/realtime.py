@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from servo_sil.bench.harness import (
 )
 from servo_sil.bench.options import BenchOptions, Say
 from servo_sil.launch import published_counts
+from servo_sil.run_folder import RunFolder
 
 SAMPLES_TARGET = 100.0
 #: Commands applied before the next tick, %, per layout.
@@ -57,7 +57,7 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
     lateness: dict[str, list[float | None]] = {"p50": [], "p99": [], "max": []}
     for run in runs:
         s = stats_of(run)
-        settings = json.loads((Path(run["run_dir"]) / "settings.json").read_text())
+        settings = RunFolder(Path(run["run_dir"])).read_settings()
         period = float(settings["control_period"])
         want = sample_count(float(settings["duration"]), period)
         # The simulator's own count, checked against what its publisher counted (which also

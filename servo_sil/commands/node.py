@@ -116,14 +116,13 @@ def run(args: argparse.Namespace) -> int:
     """Write the node's parameters, then become the node (exec), like ``ros2 run``."""
     graph = graph_run_for(args)
     assert graph.domain_id is not None
-    graph.run_dir.mkdir(parents=True, exist_ok=True)
+    folder = graph.folder
+    folder.path.mkdir(parents=True, exist_ok=True)
     settings = run_settings(graph, graph.domain_id)
-    params = write_launch_parameters(graph, settings, graph.run_dir / "launch_params.yaml")
+    params = write_launch_parameters(graph, settings, folder.launch_params)
     command = node_commands(graph, params)[args.executable]
     discovery = graph.discovery
-    env = ros_environment(
-        graph.domain_id, graph.run_dir / "ros_log", discovery.range, peers=discovery.peers
-    )
+    env = ros_environment(graph.domain_id, folder.ros_log, discovery.range, peers=discovery.peers)
     print(
         f"node {args.executable}: ROS_DOMAIN_ID={graph.domain_id}, {discovery.describe()},"
         f" {graph.case} parameters, {graph.clock_mode}; parameters in {params}",

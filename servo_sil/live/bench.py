@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.interfaces import JOINT_STATE_TOPIC, graph_topics
+from servo_sil.run_folder import RunFolder
 
 Say = Callable[[str], None]
 
@@ -47,7 +48,7 @@ def watching(run_dir: Path, controllers: list[str], timeout: float = 60.0) -> It
 
     def watch() -> None:
         try:
-            ready = wait_for_bridge(run_dir / "live.ready", timeout)
+            ready = wait_for_bridge(RunFolder(run_dir).live_ready, timeout)
             with LiveClient(f"ws://127.0.0.1:{ready['port']}", keep=False) as client:
                 wanted = set(graph_topics(controllers))
                 # Subscribe as early as possible (the run may be short): to what is there once

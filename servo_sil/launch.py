@@ -434,6 +434,7 @@ def write_launch_parameters(run: GraphRun, settings: dict[str, Any], path: Path)
                 "schedule": run.schedule.for_node(interfaces.SIMULATOR_NODE).to_json(),
                 "expected_graph": json.dumps(expected_graph(run)),
                 "stats_file": str(run.folder.stats),
+                "ready_file": str(run.folder.ready),
                 "trace_file": str(run.folder.trace),
             }
         },
@@ -571,6 +572,7 @@ def _launch(
     folder.path.mkdir(parents=True, exist_ok=True)
     settings = run_settings(run, domain_id)
     folder.settings.write_text(json.dumps(settings, indent=2))
+    folder.ready.unlink(missing_ok=True)  # the start signal of an earlier run of this name
     launch_params = write_launch_parameters(run, settings, folder.launch_params)
     discovery = run.discovery
     env = ros_environment(domain_id, folder.ros_log, discovery.range, peers=discovery.peers)
@@ -652,7 +654,7 @@ def _launch(
                 if fatal:
                     break
                 lines = log_lines(simulator)
-                if startup_seconds is None and any("starting:" in line for line in lines):
+                if startup_seconds is None and folder.started():
                     startup_seconds = time.monotonic() - started
                     segments |= track_shared_memory(run, domain_id, group)
                     sockets = open_sockets({proc.name: proc.pid for proc in procs.values()})

@@ -39,6 +39,7 @@ LAUNCHER_MANAGED: dict[str, str] = {
     "expected_graph": "nothing: servo-sil run derives it from the graph it starts",
     "stats_file": "nothing: it is runs/<name>/simulator_stats.json",
     "trace_file": "nothing: it is runs/<name>/trace.npz",
+    "ready_file": "nothing: it is runs/<name>/simulator.ready",
     "use_sim_time": "nothing: servo-sil run sets it per node",
     "schedule": "--set-at T NODE:NAME=VALUE",
 }

@@ -4,33 +4,26 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 import time
-from collections.abc import Mapping
-from pathlib import Path
-from typing import Any
 
 from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.options import BenchError, BenchOptions, Say
-from servo_sil.interfaces import COMPOSED_PROCESS, SIMULATOR_NODE
-
-_STARTING = re.compile(r"\[(\d+\.\d+)\] \[[^\]]*servo_simulator[^\]]*\]: starting:")
+from servo_sil.run_folder import RunFolder
 
 
-def first_step_time(stats: Mapping[str, Any] | None, log: Path) -> float | None:
+def first_step_time(folder: RunFolder) -> float | None:
     """Wall-clock time (s since the epoch) of the first simulated step.
 
-    ``first_step_wall_time`` of the simulator's statistics; else the time stamp of its
-    ``starting:`` log line (logged just before step 0).
+    ``first_step_wall_time`` of the simulator's statistics; else the wall time in its start
+    signal (``simulator.ready``, written just before step 0).
     """
+    stats = folder.read_stats()
     if stats and stats.get("first_step_wall_time") is not None:
         return float(stats["first_step_wall_time"])
-    if log.exists():
-        match = _STARTING.search(log.read_text(errors="replace"))
-        if match:
-            return float(match.group(1))
+    if folder.started():
+        return float(json.loads(folder.ready.read_text())["wall_time"])
     return None
 
 
@@ -91,13 +84,11 @@ def measure_startup(options: BenchOptions, say: Say = print) -> Figures:
             elapsed = time.monotonic() - mono0
         if code != 0:
             raise BenchError(f"servo-sil run exited with status {code} (output: {output})")
-        run_dir = root / "runs" / name
-        stats_path = run_dir / "simulator_stats.json"
-        stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
-        logs = [run_dir / "logs" / f"{n}.log" for n in (SIMULATOR_NODE, COMPOSED_PROCESS)]
-        first = first_step_time(stats, next((p for p in logs if p.exists()), logs[0]))
+        folder = RunFolder(root / "runs" / name)
+        stats = folder.read_stats()
+        first = first_step_time(folder)
         if first is None:
-            raise BenchError(f"no first-step time in {stats_path} or the simulator's log")
+            raise BenchError(f"no first-step time in {folder.stats} or {folder.ready}")
         to_first.append(first - wall0)
         to_exit.append(elapsed)
         if stats is not None:

@@ -156,6 +156,10 @@ class ServoSimulatorNode(Node):
         self.stats_file: str = self.declare_parameter(
             "stats_file", "", ParameterDescriptor(description="write run statistics (JSON) here")
         ).value
+        self.ready_file: str = self.declare_parameter(
+            "ready_file", "",
+            ParameterDescriptor(description="write the wall time (JSON) here just before step 0"),
+        ).value  # fmt: skip
         self.trace_file: str = self.declare_parameter(
             "trace_file", "",
             ParameterDescriptor(
@@ -373,6 +377,8 @@ class ServoSimulatorNode(Node):
             f"starting: {steps} steps of {settings.control_period * 1e3:g} ms, {self.clock_mode},"
             f" active controller {self.mux.active}, layout {self.layout}"
         )
+        if self.ready_file:
+            Path(self.ready_file).write_text(json.dumps({"wall_time": time.time()}))
         trace = (
             TraceWriter(self.trace_file, [*self.controllers, WATCHDOG_SOURCE])
             if self.trace_file

@@ -21,16 +21,27 @@ from servo_sim.parameters import (
 )
 from servo_sim.schedule import LoopParameters
 
+#: Units of the switching gain ``K`` a law publishes: an acceleration (the law applies
+#: ``J0 K sgn(s)``) or a torque.
+ACCELERATION_GAIN = "rad/s^2"
+TORQUE_GAIN = "N m"
+
 
 @dataclass(frozen=True)
 class ControllerKind:
-    """One controller law: parameter class, the config files that fill it, and its factory."""
+    """One controller law: parameter class, the config files that fill it, and its factory.
+
+    ``gain_unit`` is the unit of its published switching gain ``K`` (:data:`ACCELERATION_GAIN`
+    or :data:`TORQUE_GAIN`); ``color`` its line colour in every figure.
+    """
 
     name: str
     title: str
     parameter_class: type
     parameter_files: tuple[str, ...]
     factory: Callable[[Any, float], Controller]
+    gain_unit: str
+    color: str
     uses_nominal_inertia: bool = False
 
 
@@ -41,6 +52,8 @@ CONTROLLERS: dict[str, ControllerKind] = {
         SmcParameters,
         ("sliding_surface", "smc"),
         lambda params, _period: SlidingModeController(params),
+        gain_unit=ACCELERATION_GAIN,
+        color="tab:red",
         uses_nominal_inertia=True,
     ),
     "asmc": ControllerKind(
@@ -49,6 +62,8 @@ CONTROLLERS: dict[str, ControllerKind] = {
         AsmcParameters,
         ("sliding_surface", "asmc"),
         AdaptiveSlidingModeController,
+        gain_unit=TORQUE_GAIN,
+        color="tab:blue",
         uses_nominal_inertia=True,
     ),
     "dsmc": ControllerKind(
@@ -57,6 +72,8 @@ CONTROLLERS: dict[str, ControllerKind] = {
         DsmcParameters,
         ("sliding_surface", "dsmc"),
         DiscreteSlidingModeController,
+        gain_unit=ACCELERATION_GAIN,
+        color="tab:green",
         uses_nominal_inertia=True,
     ),
 }

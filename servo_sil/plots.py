@@ -26,18 +26,15 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
+from servo_control.registry import ACCELERATION_GAIN, CONTROLLERS
 from servo_sil.runs import LoadedRun
 from servo_sim.metrics import load_band_width, load_claims
 from servo_sim.schedule import ACTIVE_CONTROLLER, controller_of_node
 
 matplotlib.use("Agg")
 
-#: Controllers whose published gain is an acceleration (rad/s^2, the law applies J0 K sgn):
-#: plotted as the switching torque amplitude J0 K, N m. The ASMC's K is a torque already.
-ACCELERATION_GAIN_CONTROLLERS: frozenset[str] = frozenset({"smc", "dsmc"})
-
-#: Line colour of each controller (others get the remaining colours of the cycle).
-CONTROLLER_COLORS: dict[str, str] = {"smc": "tab:red", "asmc": "tab:blue", "dsmc": "tab:green"}
+#: Line colours of runs of no registered controller (a controller's own colour is its
+#: registry entry's, servo_control.registry.ControllerKind.color).
 SPARE_COLORS: tuple[str, ...] = ("tab:purple", "tab:orange", "tab:brown", "tab:cyan", "tab:olive")
 LINE_STYLES: tuple[str, ...] = ("-", "--", ":", "-.")
 
@@ -162,9 +159,11 @@ def nominal_inertia(run: LoadedRun) -> float:
 
 
 def gain_torque(run: LoadedRun) -> np.ndarray:
-    """The switching gain as a torque, N m: ``J0 K`` where an SMC-like law's K is in rad/s^2."""
+    """The switching gain as a torque, N m: ``J0 K`` where a law's K is an acceleration
+    (``gain_unit`` of its registry entry, rad/s^2: the law applies J0 K sgn)."""
+    accelerations = [n for n, kind in CONTROLLERS.items() if kind.gain_unit == ACCELERATION_GAIN]
     factor = np.ones(len(run.log))
-    scaled = np.isin(run.active.astype(str), list(ACCELERATION_GAIN_CONTROLLERS))
+    scaled = np.isin(run.active.astype(str), accelerations)
     if scaled.any():
         factor[scaled] = nominal_inertia(run)
     return run.log["K"] * factor
@@ -227,7 +226,8 @@ def plot_runs_of(runs: Sequence[LoadedRun]) -> tuple[PlotRun, ...]:
     styled = []
     for run, name in zip(runs, legend_names(runs), strict=True):
         key = run.controller or run.label
-        color = CONTROLLER_COLORS.get(key) if run.controller else None
+        kind = CONTROLLERS.get(key) if run.controller else None
+        color = kind.color if kind is not None else None
         count = seen.get(key, 0)
         seen[key] = count + 1
         if color is None:

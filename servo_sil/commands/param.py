@@ -12,13 +12,14 @@ from typing import Any
 
 from servo_sil.commands.arguments import domain_id, positive_float
 from servo_sil.errors import SilError
+from servo_sil.ros.parameter_values import (
+    DOUBLE_TYPE,
+    TYPE_NAMES,
+    parameter_service,
+    parameter_value,
+    python_value,
+)
 from servo_sim.schedule import parse_value as parse_value  # one parser for every command line
-
-TYPE_NAMES = {
-    1: "bool", 2: "integer", 3: "double", 4: "string", 5: "byte array",
-    6: "bool array", 7: "integer array", 8: "double array", 9: "string array",
-}  # fmt: skip
-DOUBLE_TYPE = 3
 
 
 def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
@@ -56,43 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         _add_common(verb, suppress=True)
 
 
-def parameter_value(value: Any) -> Any:
-    """An ``rcl_interfaces/ParameterValue`` of a Python value (bool, int, float, str, lists)."""
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-
-    if isinstance(value, bool):
-        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
-    if isinstance(value, int):
-        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
-    if isinstance(value, float):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
-    if isinstance(value, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-    if isinstance(value, list) and all(isinstance(v, str) for v in value):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value)
-    if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
-        return ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value]
-        )
-    raise SilError(f"cannot send {value!r} as a parameter value")
-
-
-def python_value(value: Any) -> Any:
-    """The Python value of an ``rcl_interfaces/ParameterValue``."""
-    field = {
-        1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value",
-        5: "byte_array_value", 6: "bool_array_value", 7: "integer_array_value",
-        8: "double_array_value", 9: "string_array_value",
-    }.get(value.type)  # fmt: skip
-    return None if field is None else getattr(value, field)
-
-
 def call(session: Any, node: str, service: str, request: Any, timeout: float) -> Any:
     """Call ``/<node>/<service>`` and return the response, or a SilError saying why not."""
     import rclpy
 
     name = f"/{node.lstrip('/')}/{service}"
-    client = session.node.create_client(_srv(service), name)
+    client = session.node.create_client(parameter_service(service), name)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
             raise SilError(
@@ -108,17 +78,6 @@ def call(session: Any, node: str, service: str, request: Any, timeout: float) ->
         return future.result()
     finally:
         session.node.destroy_client(client)
-
-
-def _srv(service: str) -> type:
-    from rcl_interfaces import srv
-
-    return {
-        "list_parameters": srv.ListParameters,
-        "get_parameters": srv.GetParameters,
-        "set_parameters": srv.SetParameters,
-        "describe_parameters": srv.DescribeParameters,
-    }[service]
 
 
 def run(args: argparse.Namespace) -> int:

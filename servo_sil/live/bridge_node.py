@@ -158,12 +158,12 @@ class ParameterBroker:
 
     # -- service calls ----------------------------------------------------------------------
     def _call(self, node: str, service: str, request: Any) -> Any:
-        from servo_sil.commands.param import _srv
+        from servo_sil.ros.parameter_values import parameter_service
 
         with self._lock:
             client = self._clients.get((node, service))
             if client is None:
-                client = self.node.create_client(_srv(service), f"{node}/{service}")
+                client = self.node.create_client(parameter_service(service), f"{node}/{service}")
                 self._clients[(node, service)] = client
         if not client.wait_for_service(timeout_sec=self.timeout):
             raise LookupError(f"node {node} has no {service} service (is it running?)")
@@ -219,8 +219,8 @@ class ParameterBroker:
         from rcl_interfaces.msg import Parameter as RclParameter
         from rcl_interfaces.srv import GetParameters, SetParameters
 
-        from servo_sil.commands.param import parameter_value
         from servo_sil.errors import SilError
+        from servo_sil.ros.parameter_values import parameter_value
 
         try:
             node, parameter = split_parameter_name(name)
@@ -243,7 +243,7 @@ def foxglove_parameter(name: str, value: Any) -> Any:
     """A ``foxglove.Parameter`` of an rcl ParameterValue (doubles keep their float type)."""
     import foxglove
 
-    from servo_sil.commands.param import python_value
+    from servo_sil.ros.parameter_values import python_value
 
     native = python_value(value)
     if value.type == 3:

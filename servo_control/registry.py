@@ -104,7 +104,7 @@ def make_controller(
     """Build controller ``name`` from its config files, validated, for sample period Ts."""
     kind = controller_kind(name)
     values = controller_parameter_values(name, overrides)
-    params = build(
+    params: Any = build(
         kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})"
     )
     return kind.factory(params, control_period)
@@ -123,7 +123,7 @@ def loop_parameters(
     overrides = dict(overrides or {})
     plant_fields = {s.name for s in specs_of(PlantParameters)}
     plant = load_plant(case, {k: v for k, v in overrides.items() if k in plant_fields})
-    laws = {}
+    laws: dict[str, Any] = {}
     for name in controllers:
         kind = controller_kind(name)
         fields = {s.name for s in specs_of(kind.parameter_class)}

@@ -23,6 +23,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,10 +38,10 @@ LINK_DELAYS_MS: tuple[float, ...] = (0.1, 0.3, 0.5)
 CONTROLLER = "dsmc"
 
 
-def _e1_max(bag: str | os.PathLike[str]) -> float | None:
+def _e1_max(bag: str | Path) -> float | None:
     from servo_sil.runs import load_run
 
-    e1 = np.abs(np.asarray(load_run(bag).log["e1"], dtype=float))
+    e1 = np.abs(np.asarray(load_run(bag).log["e1"], dtype=np.float64))
     return float(np.nanmax(e1)) if np.isfinite(e1).any() else None
 
 
@@ -110,7 +111,7 @@ def link_figures(
         for q in ("p50", "p99"):
             figures[f"network.{key}.udp_rtt_{q}"] = figure(
                 f"{what}: UDP round trip of the link {q} (no DDS)", "ms",
-                each(lambda r, q=q: 1e3 * r["udp_rtt"][q]),
+                each(lambda r, q=q: 1e3 * r["udp_rtt"][q]),  # type: ignore[misc]
             )  # fmt: skip
     return figures
 
@@ -161,7 +162,7 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
                 for line in remote.output.splitlines():
                     if line.startswith(("FAILED:", "note:")):
                         say(f"    {line}")  # a measured outcome (the watchdog), not a bench error
-                run = {"name": name, "clock_mode": "realtime", "stats": stats,
+                run: dict[str, Any] = {"name": name, "clock_mode": "realtime", "stats": stats,
                        "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
                        "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
                        "link_dropped": remote.link_dropped}  # fmt: skip

@@ -382,6 +382,7 @@ def remote_controller_run(
          "--duration", f"{duration:g}", *common, *discovery(pair.a)],
         timeout, env, run_log,
     )  # fmt: skip
+    status: int | None
     try:
         status = graph.wait(timeout=timeout + 20)
     except subprocess.TimeoutExpired:

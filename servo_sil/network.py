@@ -234,7 +234,7 @@ def _address(hex_address: str) -> str:
 
 def socket_inodes(pid: int) -> set[str]:
     """Inodes of the sockets process ``pid`` holds open."""
-    inodes = set()
+    inodes: set[str] = set()
     try:
         names = os.listdir(f"/proc/{pid}/fd")
     except OSError:

@@ -59,7 +59,8 @@ def measure(loop: HotLoop, raw: bool, count: int, warmup: int, timeout: float) -
         wanted = answers[0] + 1
         start = time.perf_counter()
         publisher.publish(message)
-        if not loop.run_until(lambda wanted=wanted: answers[0] >= wanted, timeout):
+        answered = lambda wanted=wanted: answers[0] >= wanted  # noqa: E731
+        if not loop.run_until(answered, timeout):
             raise SystemExit("bench ping: an answer did not come back")
         if i >= warmup:
             times.append(time.perf_counter() - start)

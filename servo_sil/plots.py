@@ -223,7 +223,7 @@ def plot_runs_of(runs: Sequence[LoadedRun]) -> tuple[PlotRun, ...]:
     """
     spare = iter(SPARE_COLORS * 4)
     seen: dict[str, int] = {}
-    styled = []
+    styled: list[PlotRun] = []
     for run, name in zip(runs, legend_names(runs), strict=True):
         key = run.controller or run.label
         kind = CONTROLLERS.get(key) if run.controller else None
@@ -380,7 +380,7 @@ def add_inset(
     in its emptiest corner, by :func:`finish` once the inset's data are drawn.
     """
     bounds, corner = inset_place(ax)
-    inset = ax.inset_axes(bounds)
+    inset = ax.inset_axes(tuple(bounds))  # type: ignore[arg-type]  # (x, y, width, height)
     inset.set_xlim(*xlim)
     inset.set_ylim(*ylim)
     inset.tick_params(labelsize=7, pad=1.5)
@@ -489,12 +489,12 @@ def finish(
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     for inset in ax.child_axes:
-        if inset in _NOTES:
+        if isinstance(inset, Axes) and inset in _NOTES:
             place_note(inset, _NOTES.pop(inset))
     handles, _ = ax.get_legend_handles_labels()
     if handles:
         loc = legend_place(ax, taken, len(handles))
-        ax.legend(loc=loc, fontsize=fontsize, framealpha=0.9)
+        ax.legend(loc=loc, fontsize=fontsize, framealpha=0.9)  # type: ignore[call-overload]
 
 
 def _draw_window(
@@ -895,7 +895,7 @@ def plot_changes(
     return [path]
 
 
-_STYLE: dict[str, Any] = {
+_STYLE: dict[Any, Any] = {
     "font.size": 9,
     "axes.titlesize": 10,
     "axes.labelsize": 9,

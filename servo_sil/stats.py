@@ -6,9 +6,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 
-def summarize(values: Sequence[float]) -> dict[str, Any] | None:
+def summarize(values: Sequence[float] | npt.NDArray[Any]) -> dict[str, Any] | None:
     """Count, min, p50, p99, max and mean of ``values`` (None when empty)."""
     if len(values) == 0:
         return None

@@ -234,7 +234,13 @@ def evaluate_claims(
     """
     checks: list[ClaimCheck] = []
 
-    def add(claim: str, case: str, subject: str, paper: str, outcome: Callable) -> None:
+    def add(
+        claim: str,
+        case: str,
+        subject: str,
+        paper: str,
+        outcome: Callable[[str], tuple[str, bool | None] | None],
+    ) -> None:
         model: dict[str, str] = {}
         verdicts: dict[str, bool | None] = {}
         for rate in rates:
@@ -256,7 +262,12 @@ def evaluate_claims(
             )
             for spec in tracking_claims(claims):
 
-                def tracking(rate: str, case=case, controller=controller, spec=spec):
+                def tracking(
+                    rate: str,
+                    case: str = case,
+                    controller: str = controller,
+                    spec: TrackingClaim = spec,
+                ) -> tuple[str, bool | None] | None:
                     run = metrics.get((rate, case, controller))
                     if run is None:
                         return None
@@ -267,22 +278,28 @@ def evaluate_claims(
         return tuple(checks)
     subject = f"{ADAPTIVE} vs {CLASSICAL}"
     for case in cases:
-        claimed = getattr(claims, f"effort_reduction_{case}", None)
-        for definition in EFFORT_DEFINITIONS if claimed is not None else ():
+        claimed: float | None = getattr(claims, f"effort_reduction_{case}", None)
+        if claimed is not None:
+            for definition in EFFORT_DEFINITIONS:
 
-            def effort(rate: str, case=case, definition=definition, claimed=claimed):
-                values = pair(rate, case, definition)
-                return None if values is None else _effort_outcome(*values, claimed)
+                def effort(
+                    rate: str,
+                    case: str = case,
+                    definition: str = definition,
+                    claimed: float = claimed,
+                ) -> tuple[str, bool | None] | None:
+                    values = pair(rate, case, definition)
+                    return None if values is None else _effort_outcome(*values, claimed)
 
-            add(
-                f"effort reduction, {definition}",
-                case,
-                subject,
-                f"{_percent(claimed)} lower",
-                effort,
-            )
+                add(
+                    f"effort reduction, {definition}",
+                    case,
+                    subject,
+                    f"{_percent(claimed)} lower",
+                    effort,
+                )
 
-        def chattering(rate: str, case=case):
+        def chattering(rate: str, case: str = case) -> tuple[str, bool | None] | None:
             values = pair(rate, case, "torque_variation")
             return None if values is None else _chattering_outcome(*values)
 

@@ -146,11 +146,12 @@ def replaced(params: T, changes: Mapping[str, Any], source: str = "parameters") 
     ParameterError
         A name is not a field of the set, or the new set breaks a range or a consistency rule.
     """
-    fields = {f.name for f in dataclasses.fields(params)}
+    instance: Any = params  # a parameter set: a dataclass
+    fields = {f.name for f in dataclasses.fields(instance)}
     unknown = sorted(set(changes) - fields)
     if unknown:
         raise ParameterError(f"{source}: unknown parameter(s) {', '.join(unknown)}")
-    return build(type(params), {**dataclasses.asdict(params), **changes}, source)
+    return build(type(params), {**dataclasses.asdict(instance), **changes}, source)
 
 
 def whole_number_problem(instance: Any, names: tuple[str, ...]) -> str | None:

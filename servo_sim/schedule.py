@@ -277,7 +277,8 @@ class LoopParameters:
         owner, _ = self._owner(node, name)
         if owner is None:
             return self.active
-        return getattr(owner, name)
+        value: Scalar = getattr(owner, name)
+        return value
 
     def _owner(self, node: str, name: str) -> tuple[Any, ParameterSpec | None]:
         """The parameter set holding ``node:name`` (None for active_controller) and its spec;

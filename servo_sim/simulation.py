@@ -170,7 +170,7 @@ def write_csv(log: RunLog, path: str, columns: tuple[str, ...] = RUN_COLUMNS[:11
 def read_csv(path: str, control_period: float | None = None) -> RunLog:
     """Read a run log written by :func:`write_csv` (Ts inferred from the time column if omitted)."""
     data = np.genfromtxt(path, delimiter=",", names=True)
-    columns = {name: np.asarray(data[name], dtype=float) for name in data.dtype.names}
+    columns = {name: np.asarray(data[name], dtype=float) for name in data.dtype.names or ()}
     if control_period is None:
         t = columns["t"]
         control_period = float(np.median(np.diff(t))) if len(t) > 1 else 1.0

@@ -91,9 +91,11 @@ def draw_plants(
     """``samples`` plants uniform over the box, each field an array; reproducible for a seed."""
     rng = np.random.default_rng(seed)
     box = parameter_box(nominal, spread)
-    return PlantParameters(
-        **{name: rng.uniform(low, high, samples) for name, (low, high) in box.items()}
-    )
+    # Each field an array: the model's functions are elementwise (servo_sim.numerics.Value).
+    fields: dict[str, Any] = {
+        name: rng.uniform(low, high, samples) for name, (low, high) in box.items()
+    }
+    return PlantParameters(**fields)
 
 
 def plant_at(plants: PlantParameters, index: int) -> PlantParameters:
@@ -145,7 +147,8 @@ class LateCommands:
         if row >= len(self.block):
             draws = np.column_stack([stream.random(LATE_BLOCK) for stream in self.streams])
             self.block, self.block_start, row = draws < self.fraction, k, 0
-        return self.block[row]
+        late: np.ndarray = self.block[row]
+        return late
 
 
 Recorder = Callable[[int, np.ndarray, Any, np.ndarray, Any], None]
@@ -515,7 +518,7 @@ def run_sweep(
         make_controller(name, simulation.control_period, overrides_of)  # validate once, clearly
         begin = time.perf_counter()
         metrics = sweep_figures(
-            lambda _start, _stop, name=name, values=overrides_of: make_controller(
+            lambda _start, _stop, name=name, values=overrides_of: make_controller(  # type: ignore[misc]
                 name, simulation.control_period, values
             ),
             plants,

@@ -405,7 +405,7 @@ def tune(
     settings = load_tune_settings(overrides)
     kind = controller_kind(controller)
     start_values = controller_parameter_values(controller, gains)
-    base = build(kind.parameter_class, start_values, f"{controller} parameters")
+    base: Any = build(kind.parameter_class, start_values, f"{controller} parameters")
     ranges = search_box(controller, searched, bounds)
     simulation = simulation or load_simulation({} if duration is None else {"duration": duration})
     run_duration = simulation.duration if duration is None else duration

@@ -67,7 +67,7 @@ class ControllerNode(Node):
         control_period = declare_spec(
             self, guard, period_spec, load_parameters("simulation")["control_period"]
         )
-        params = declare_parameter_set(
+        params: Any = declare_parameter_set(
             self,
             guard,
             kind.parameter_class,
@@ -183,11 +183,12 @@ class ControllerNode(Node):
         out = self.law.compute(state, self.references.pop(step))
         if self.last_step < 0:
             now = time.monotonic()
+            first_state_at = self._first_state_at or now  # set by the state that got here
             # servo_sil.respawn reads this line (a restarted controller answers the newest state).
             self.get_logger().info(
                 f"first command: step {step}, newest state received: step {self._newest_step},"
                 f" first state received: step {self._first_state_step};"
-                f" {1e3 * (now - self._first_state_at):.1f} ms after the first state received,"
+                f" {1e3 * (now - first_state_at):.1f} ms after the first state received,"
                 f" {1e3 * (now - self._ready_at):.1f} ms after start-up"
             )
         self.last_step = step

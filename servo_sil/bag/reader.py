@@ -180,7 +180,10 @@ class BagReader:
             previous = topics.get(connection.topic)
             count = connection.msgcount + (previous.message_count if previous else 0)
             topics[connection.topic] = TopicInfo(
-                connection.topic, connection.msgtype, count, list(dump_qos_v9(list(qos)))
+                connection.topic,
+                connection.msgtype,
+                count,
+                [dict(q) for q in dump_qos_v9(list(qos))],
             )
         return topics
 

@@ -295,7 +295,7 @@ class RecorderNode(Node):
         self.hot_loop = loop
         self._discovery.cancel()
         self._flusher.cancel()
-        loop.every(DISCOVERY_PERIOD, lambda: self._discovering and self.discover())
+        loop.every(DISCOVERY_PERIOD, self._discover_while_discovering)
         loop.every(self.writer.flush_interval / 2, self.writer.flush_if_due)
 
     def _string_array(self, name: str) -> list[str]:
@@ -323,6 +323,10 @@ class RecorderNode(Node):
                 )
             return None
         return expected
+
+    def _discover_while_discovering(self) -> None:
+        if self._discovering:
+            self.discover()
 
     def discover(self) -> None:
         """Subscribe to new topics; write the ready file once the expected ones are matched."""

@@ -119,7 +119,7 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
             "%",
             on_time,
             f">= {target:g}",
-            lambda v, t=target: v >= t,
+            lambda v, t=target: v >= t,  # type: ignore[misc]
             "min",
         ),
         f"{key}.commands_late": figure(f"{what}: commands late", "commands", late),
@@ -152,13 +152,13 @@ def quality_figures(
         figures[f"{key}.max_e1"] = figure(
             f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})", "rad", errors,
             f"<= {limit:g} x lockstep{bound}",
-            lambda v, r=reference, x=limit, law=law: v <= x * r
+            lambda v, r=reference, x=limit, law=law: v <= x * r  # type: ignore[misc]
             and (law != "dsmc" or v <= DSMC_BOUND_RAD),
             "max",
         )  # fmt: skip
         figures[f"{key}.over_lockstep"] = figure(
             f"{what}: max |e1| / lockstep", "x", [e / reference for e in errors],
-            f"<= {limit:g}", lambda v, x=limit: v <= x, "max",
+            f"<= {limit:g}", lambda v, x=limit: v <= x, "max",  # type: ignore[misc]
         )  # fmt: skip
     return figures
 

@@ -107,13 +107,13 @@ def measure_replay(options: BenchOptions, bag: Path, say: Say = print) -> Figure
             [report.message_count],
         ),
         "replay.timing_error_p50": figure(
-            "replay publish time - bag schedule p50", "ms", [played and played["p50"]]
+            "replay publish time - bag schedule p50", "ms", [played["p50"] if played else None]
         ),
         "replay.timing_error_p99": figure(
-            "replay publish time - bag schedule p99", "ms", [played and played["p99"]]
+            "replay publish time - bag schedule p99", "ms", [played["p99"] if played else None]
         ),
         "replay.timing_error_max": figure(
-            "replay publish time - bag schedule max", "ms", [played and played["max"]]
+            "replay publish time - bag schedule max", "ms", [played["max"] if played else None]
         ),
         "replay.received_error_p50": figure(
             "replay as received by a recorder: |timing error| vs the bag p50",

@@ -55,6 +55,7 @@ def measure_round_trip(options: BenchOptions, say: Say = print) -> Figures:
         figures[f"{key}.p99_us"] = figure(f"{what}: p99", "us", [1e6 * stats["p99"]])
     for layout, floor in LAYOUT_FLOOR.items():
         p50 = figures[f"round_trip.{floor}.p50_us"]["value"]
+        assert p50 is not None  # every floor was measured above
         figures[f"round_trip.{layout}_rtf_ceiling"] = figure(
             f"{layout}: lockstep ceiling, 1 ms / round-trip p50 ({floor.replace('_', ', ')})",
             "x",

@@ -10,12 +10,13 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from servo_sil.commands.arguments import non_negative_float, port_number, positive_float
 from servo_sim.parameters import load_parameters
 
 
-def live_defaults() -> dict[str, object]:
+def live_defaults() -> dict[str, Any]:
     """The bridge's defaults (``config/live.yaml``)."""
     return load_parameters("live")
 

@@ -355,7 +355,7 @@ class LiveBridge(Node):
                 host=address,
                 port=port,
                 capabilities=[Capability.Parameters, Capability.Time],
-                server_listener=Listener(self),
+                server_listener=Listener(self),  # type: ignore[arg-type]  # duck-typed
                 context=self._sink_context,
             )
         except Exception as error:  # the SDK raises its own types for a busy port, bad host

@@ -44,6 +44,7 @@ class LiveClient:
 
     def __init__(self, url: str, timeout: float = 10.0, keep: bool = True) -> None:
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         self.url = url
         self.timeout = timeout
@@ -51,7 +52,8 @@ class LiveClient:
         self._stack = contextlib.ExitStack()
         self.ws = self._stack.enter_context(
             connect(
-                url, subprotocols=list(SUBPROTOCOLS), open_timeout=timeout, max_size=None,
+                url, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], open_timeout=timeout,
+                max_size=None,
                 proxy=None,
             )
         )  # fmt: skip

@@ -73,7 +73,7 @@ class RateLimiter:
         if due is not None and now_ns < due:
             return False
         late = due is None or now_ns - due >= gap
-        self._due[topic] = now_ns + gap if late else due + gap
+        self._due[topic] = now_ns + gap if late or due is None else due + gap
         return True
 
 

@@ -149,7 +149,7 @@ class HotLoop:
             self._added.append(hot)
         return hot
 
-    def every(self, period: float, task: Callable[[], None]) -> None:
+    def every(self, period: float, task: Callable[[], object]) -> None:
         """Run ``task()`` in the loop's thread about every ``period`` s (from the polls)."""
         self._periodic.append([time.perf_counter() + period, period, task])
 

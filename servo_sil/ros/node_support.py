@@ -423,7 +423,7 @@ def _spin_executor(node: Node, executor: Any) -> None:
 def run_node(
     make_node: Callable[[], Node],
     args: Sequence[str] | None = None,
-    spin: Callable[[Node, Any], None] | None = None,
+    spin: Callable[[Any, Any], None] | None = None,
 ) -> int:
     """``main()`` of a process of one node served by its executor (recorder, player).
 

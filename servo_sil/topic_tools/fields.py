@@ -77,7 +77,7 @@ def check_field_path(cls: type, steps: Sequence[FieldStep]) -> None:
     """Raise a :class:`SilError` naming the valid fields when ``steps`` do not exist in ``cls``."""
     from rosidl_parser.definition import AbstractNestedType, NamespacedType
 
-    current: type | None = cls
+    current: Any = cls
     done: list[str] = []
     for step in steps:
         if current is None:

@@ -130,8 +130,10 @@ def message_to_csv(msg: Any, options: FormatOptions = FormatOptions()) -> str:
             return ",".join(cells)
         if isinstance(value, str) and options.no_str:
             return f"<string length: <{len(value)}>>"
-        if isinstance(value, (str, bytes)) and limit is not None and len(value) > limit:
-            value = value[:limit] + (b"..." if isinstance(value, bytes) else "...")
+        if isinstance(value, bytes) and limit is not None and len(value) > limit:
+            value = value[:limit] + b"..."
+        elif isinstance(value, str) and limit is not None and len(value) > limit:
+            value = value[:limit] + "..."
         return str(value)
 
     fields = msg.get_fields_and_field_types()

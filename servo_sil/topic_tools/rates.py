@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 from servo_sil.errors import SilError
 
@@ -98,7 +99,7 @@ class RateMeter:
         )
 
 
-def has_header_stamp(cls: type) -> bool:
+def has_header_stamp(cls: Any) -> bool:
     """True when messages of ``cls`` carry ``header.stamp`` (std_msgs/Header)."""
     fields = cls.get_fields_and_field_types()
     return fields.get("header") == "std_msgs/Header"

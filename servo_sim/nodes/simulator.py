@@ -201,7 +201,7 @@ class ServoSimulatorNode(Node):
                 JointState,
                 interfaces.command_topic(name),
                 STREAM_QOS,
-                lambda data, name=name: self._on_command(name, data),
+                lambda data, name=name: self._on_command(name, data),  # type: ignore[misc]
             )
             for name in self.controllers
         ]
@@ -528,7 +528,11 @@ class ServoSimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``servo_simulator``."""
-    return run_nodes([ServoSimulatorNode], args, main=lambda nodes, loop: nodes[0].run(loop))
+    return run_nodes(
+        [ServoSimulatorNode],
+        args,
+        main=lambda nodes, loop: nodes[0].run(loop),  # type: ignore[attr-defined]
+    )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,59 @@
+"""The controller registry (servo_control.registry): every law, its files, facts and factory."""
+
+from __future__ import annotations
+
+import pytest
+
+from servo_control.base import Controller
+from servo_control.registry import (
+    ACCELERATION_GAIN,
+    CONTROLLERS,
+    TORQUE_GAIN,
+    controller_kind,
+    controller_parameter_values,
+    loop_parameters,
+    make_controller,
+)
+from servo_sim.parameters import ParameterError, load_parameters, load_simulation
+
+
+def test_every_law_is_complete() -> None:
+    assert set(CONTROLLERS) == {"smc", "asmc", "dsmc"}
+    colours = [kind.color for kind in CONTROLLERS.values()]
+    assert len(set(colours)) == len(colours)
+    for name, kind in CONTROLLERS.items():
+        assert kind.name == name and kind.title
+        assert kind.gain_unit in (ACCELERATION_GAIN, TORQUE_GAIN)
+        controller: Controller = make_controller(name, 1e-3)
+        assert callable(controller.compute)
+
+
+def test_gain_units() -> None:
+    """The SMC-like laws publish K as an acceleration (u = J0 (.. - K sgn s)); the ASMC a torque."""
+    assert CONTROLLERS["asmc"].gain_unit == TORQUE_GAIN
+    assert CONTROLLERS["smc"].gain_unit == CONTROLLERS["dsmc"].gain_unit == ACCELERATION_GAIN
+
+
+def test_unknown_law_lists_the_known_ones() -> None:
+    with pytest.raises(ParameterError, match="smc, asmc, dsmc"):
+        controller_kind("pid")
+
+
+def test_parameter_values_from_the_files_and_overrides() -> None:
+    values = controller_parameter_values("asmc")
+    assert values["nominal_inertia"] == load_parameters("plant_nominal")["inertia"]
+    assert values["surface_slope"] == load_parameters("sliding_surface")["surface_slope"]
+    assert controller_parameter_values("asmc", {"gain_rate": 1.0})["gain_rate"] == 1.0
+    with pytest.raises(ParameterError):
+        make_controller("asmc", 1e-3, {"gain_rate": -1.0})
+
+
+def test_loop_parameters_take_gains_then_overrides() -> None:
+    settings = load_simulation()
+    loop = loop_parameters(
+        "perturbed", ["dsmc", "smc"], settings, overrides={"inertia": 0.3, "gain_margin": 7.0},
+        gains={"smc": {"gain_margin": 5.0}},
+    )  # fmt: skip
+    assert loop.active == "dsmc" and set(loop.laws) == {"dsmc", "smc"}
+    assert loop.plant.inertia == 0.3
+    assert loop.laws["smc"].gain_margin == 7.0  # the override wins over the params file

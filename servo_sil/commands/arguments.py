@@ -131,6 +131,12 @@ def schedule_from_args(args: argparse.Namespace):  # -> servo_sim.schedule.Sched
     return schedule
 
 
+def add_set_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--set PARAM=VALUE`` (repeatable): parameter overrides, parsed by
+    :func:`servo_sil.overrides.parse_overrides`."""
+    parser.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help=help)
+
+
 def add_params_file_argument(parser: argparse.ArgumentParser) -> None:
     """``--params-file FILE``: controller gains over config/ (``servo-sil tune`` writes them)."""
     parser.add_argument(

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from servo_sil.commands.arguments import positive_int
+from servo_sil.commands.arguments import add_set_argument, positive_int
 from servo_sil.interfaces import LAYOUTS
 
 #: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
@@ -44,11 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="real-time runs of each law, case and layout (default 1; 3 for the three-run"
         " evidence of the control-quality targets, about three times as long)",
     )  # fmt: skip
-    parser.add_argument(
-        "--set", action="append", default=[], metavar="PARAM=VALUE",
-        help="parameter override of every graph run, as in servo-sil run --set (e.g. to measure"
+    add_set_argument(
+        parser,
+        "parameter override of every graph run, as in servo-sil run --set (e.g. to measure"
         " the graph with clock_divider=10)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--network", action="store_true",
         help="add the two-host section: controller and graph in two network namespaces, link"

@@ -16,8 +16,8 @@ from datetime import datetime
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.commands.arguments import add_set_argument, positive_float
 from servo_sil.commands.arguments import domain_id as domain_id_type
-from servo_sil.commands.arguments import positive_float
 from servo_sil.commands.run import add_network_arguments
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, node_commands, run_settings, write_launch_parameters
@@ -64,12 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_network_arguments(parser)
     parser.add_argument("--name", help="folder under runs/ for its parameter file and ROS logs")
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="PARAM=VALUE",
-        help="override a parameter the node declares, e.g. --set filter_time_constant=0.02",
+    add_set_argument(
+        parser, "override a parameter the node declares, e.g. --set filter_time_constant=0.02"
     )
     parser.add_argument(
         "--dry-run", action="store_true", help="print the command and environment, start nothing"

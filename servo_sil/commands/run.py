@@ -11,6 +11,7 @@ from servo_sil import interfaces
 from servo_sil.commands.arguments import (
     add_params_file_argument,
     add_schedule_arguments,
+    add_set_argument,
     domain_id,
     port_number,
     positive_float,
@@ -62,10 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout", type=positive_float, help="give up after this many wall seconds"
     )
-    parser.add_argument(
-        "--set", action="append", default=[], metavar="PARAM=VALUE",
-        help="override a parameter in every node that declares it, e.g. --set inertia=0.25",
-    )  # fmt: skip
+    add_set_argument(
+        parser, "override a parameter in every node that declares it, e.g. --set inertia=0.25"
+    )
     parser.add_argument(
         "--live", nargs="?", type=port_number, const=int(live_defaults()["port"]), metavar="PORT",
         help="serve the graph to the Foxglove app while it runs (Foxglove WebSocket on PORT,"

@@ -74,33 +74,38 @@ def match_offers(
         False: volatile whatever is offered (a subscriber that wants only new messages).
     """
     warnings: list[str] = []
-    reliable = [o.reliable for o in offers]
-    latched = [o.latched for o in offers]
     if reliability is not None:
         use_reliable = reliability == "reliable"
-    elif not offers:
-        use_reliable = without_offers.reliable
     else:
-        use_reliable = all(reliable)
-        if any(reliable) and not all(reliable):
-            warnings.append(
-                "some, but not all, publishers offer RELIABLE; subscribing BEST_EFFORT so that"
-                " every publisher connects"
-            )
+        use_reliable = _agreed(
+            [o.reliable for o in offers], without_offers.reliable, "RELIABLE", "BEST_EFFORT",
+            warnings,
+        )  # fmt: skip
     if durability is not None:
         use_latched = durability == "transient_local"
     elif not allow_transient_local:
         use_latched = False
-    elif not offers:
-        use_latched = without_offers.latched
     else:
-        use_latched = all(latched)
-        if any(latched) and not all(latched):
-            warnings.append(
-                "some, but not all, publishers offer TRANSIENT_LOCAL; subscribing VOLATILE so"
-                " that every publisher connects"
-            )
+        use_latched = _agreed(
+            [o.latched for o in offers], without_offers.latched, "TRANSIENT_LOCAL", "VOLATILE",
+            warnings,
+        )  # fmt: skip
     return Match(use_reliable, use_latched, tuple(warnings))
+
+
+def _agreed(
+    offered: Sequence[bool], without_offers: bool, policy: str, fallback: str, warnings: list[str]
+) -> bool:
+    """True when every offer has ``policy`` (``without_offers`` when there is none); a warning
+    when only some have it (the subscriber then takes ``fallback``, so that every one connects)."""
+    if not offered:
+        return without_offers
+    if any(offered) and not all(offered):
+        warnings.append(
+            f"some, but not all, publishers offer {policy}; subscribing {fallback} so that"
+            " every publisher connects"
+        )
+    return all(offered)
 
 
 def keep_last(match: Match, depth: int, automatic_liveliness: bool = False) -> QoSProfile:

@@ -25,7 +25,7 @@ import struct
 from collections.abc import Sequence
 from typing import NamedTuple
 
-NANOSECONDS = 1_000_000_000
+from servo_sil.ros.stamps import NANOSECONDS
 
 #: Encapsulation header: CDR, little endian, no options.
 ENCAPSULATION = b"\x00\x01\x00\x00"

@@ -20,9 +20,8 @@ from servo_sil.ros.cdr import (
     decode_joint_state,
     decode_trajectory,
 )
+from servo_sil.ros.stamps import NANOSECONDS
 from servo_sim.reference import ReferenceSample
-
-NANOSECONDS = 1_000_000_000
 
 #: History of every stream: 10 s at 1 kHz, so a subscriber (the recorder) that was starved of
 #: CPU for a moment still gets every sample re-sent (with the 100 ms heartbeat of
@@ -76,12 +75,8 @@ def reference_reader_qos(lookahead: int, chunk: int) -> QoSProfile:
     )
 
 
-CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=HISTORY_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+#: /clock: the same profile as the streams it paces.
+CLOCK_QOS = STREAM_QOS
 
 
 class SampleClock:

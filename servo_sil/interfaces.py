@@ -71,14 +71,10 @@ def reference_points(msg: Any) -> list[tuple[int, float, float, float]]:
     ]
 
 
-def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def chunk_points(msg: Any) -> list[tuple[int, Any]]:
     """``(stamp_ns, point)`` of every point of a chunked stream (a JointTrajectory)."""
-    start = _stamp_ns(msg.header.stamp)
-    return [(start + _stamp_ns(p.time_from_start), p) for p in msg.points]
+    start = to_ns(msg.header.stamp)
+    return [(start + to_ns(p.time_from_start), p) for p in msg.points]
 
 
 def applied_samples(msg: Any) -> list[tuple[int, float, str]]:
@@ -91,7 +87,7 @@ def applied_samples(msg: Any) -> list[tuple[int, float, str]]:
             for stamp, p in chunk_points(msg)
         ]
     torque = float(msg.effort[0]) if len(msg.effort) else math.nan
-    return [(_stamp_ns(msg.header.stamp), torque, source)]
+    return [(to_ns(msg.header.stamp), torque, source)]
 
 
 def internals_samples(msg: Any) -> list[tuple[int, dict[str, float]]]:
@@ -105,7 +101,7 @@ def internals_samples(msg: Any) -> list[tuple[int, dict[str, float]]]:
             for stamp, p in chunk_points(msg)
         ]
     values = dict(zip(msg.name, map(float, msg.position), strict=False))
-    return [(_stamp_ns(msg.header.stamp), values)]
+    return [(to_ns(msg.header.stamp), values)]
 
 
 def command_topic(controller: str) -> str:

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.bag.timeline import SIMULATION, WALL_CLOCK
+from servo_sil.ros.stamps import NANOSECONDS
 
-NS = 1_000_000_000
 TIMELINE_TEXT = {
     SIMULATION: "simulation time (log time = source stamp; t = 0 is the first step)",
     WALL_CLOCK: "wall clock (log time = reception; an older or foreign bag)",
@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
 def format_time(stamp_ns: int) -> str:
     """``Dec 12 2026 20:43:27.880226133 (1797108207.880226133)`` as ros2 bag info prints."""
-    seconds, nanos = divmod(stamp_ns, NS)
+    seconds, nanos = divmod(stamp_ns, NANOSECONDS)
     text = datetime.fromtimestamp(seconds).strftime("%b %d %Y %H:%M:%S")
     return f"{text}.{nanos:09d} ({seconds}.{nanos:09d})"
 
@@ -118,7 +118,7 @@ def run_info(args: argparse.Namespace) -> int:
         label("Bag size:") + format_size(info["size_bytes"]),
         label("Storage id:") + info["storage_id"],
         label("ROS Distro:") + info["ros_distro"],
-        label("Duration:") + f"{info['duration_ns'] / NS:.9f}s",
+        label("Duration:") + f"{info['duration_ns'] / NANOSECONDS:.9f}s",
         label("Start:") + format_time(info["start_ns"]),
         label("End:") + format_time(info["end_ns"]),
         label("Messages:") + str(info["message_count"]),
@@ -171,7 +171,7 @@ def run_repair(args: argparse.Namespace) -> int:
         print(f"{report.path}: {report.reason}; nothing to repair (--force rewrites it)")
         return 0
     print(f"{args.bag}: {report.reason}")
-    span = (report.end_ns - report.start_ns) / NS if report.message_count else 0.0
+    span = (report.end_ns - report.start_ns) / NANOSECONDS if report.message_count else 0.0
     print(
         f"recovered {report.message_count} messages over {span:.3f} s"
         f" ({report.bytes_dropped} bytes dropped; end: {report.stop_reason})"

@@ -21,8 +21,8 @@ from servo_sil.interfaces import (
     applied_samples,
     reference_points,
 )
+from servo_sil.ros.stamps import NANOSECONDS as NS
 
-NS = 1_000_000_000
 DEFAULT_TOPICS = (JOINT_STATE_TOPIC, REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC)
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from servo_control.base import INTERNAL_SIGNALS, ControlOutput
@@ -59,18 +57,20 @@ def test_effort_and_internals() -> None:
     assert messages.effort_of_bytes(raw, "asmc") == (3_000_000, -0.5)
     assert messages.effort_of_bytes(serialize_message(effort), "asmc") == (3_000_000, -0.5)
     output = ControlOutput(1.0, 0.1, 2.0, 0.3, 1.0, -0.6)
-    internals = messages.internals_msg(4_000_000, "asmc", output)
-    assert list(internals.name) == list(INTERNAL_SIGNALS)
-    raw = messages.internals_bytes(4_000_000, "asmc", output)
-    assert fields(deserialize_message(raw, JointState)) == fields(internals)
+    values = messages.internals_values(output)
+    assert values == [float(getattr(output, s)) for s in INTERNAL_SIGNALS]
 
 
 def test_reference_round_trip() -> None:
+    """The reference as raw CDR both ways, and the message object, agree exactly."""
+    from rclpy.serialization import serialize_message
+
     samples = [(k * 1_000_000, ReferenceSample(0.1 * k, 0.2 * k, -0.3 * k)) for k in range(5)]
-    back = messages.reference_from_msg(messages.reference_msg(samples))
-    assert [stamp for stamp, _ in back] == [stamp for stamp, _ in samples]
-    for (_, got), (_, want) in zip(back, samples, strict=True):
-        assert all(math.isclose(a, b, rel_tol=0, abs_tol=0) for a, b in zip(got, want, strict=True))
+    raw = messages.reference_bytes(samples, 1_000_000)
+    assert messages.reference_of_bytes(raw) == samples
+    assert messages.reference_of_bytes(serialize_message(messages.reference_msg(samples))) == (
+        samples
+    )
 
 
 def test_qos_of_the_streams() -> None:

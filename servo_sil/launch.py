@@ -67,9 +67,11 @@ REFERENCE_MODULE = "servo_sim.nodes.reference"
 RECORDER_MODULE = "servo_sil.bag.recorder_node"
 LIVE_MODULE = "servo_sil.live.bridge_node"
 COMPOSED_MODULE = "servo_sil.composed"
-#: Composed layout: whether the recorder joins the composed process by default (measured by
-#: ``servo-sil bench``, see docs/graph.md).
-RECORDER_JOINS = False
+#: Composed layout: whether the recorder joins the composed process by default, per clock mode
+#: (``servo-sil bench`` measures both in lockstep, see docs/graph.md). In lockstep it joins: the
+#: loop then publishes to no other process, which measured faster. In real time it keeps its own
+#: process: writing and compressing a bag chunk in the loop's thread would delay that tick.
+RECORDER_JOINS: dict[str, bool] = {"lockstep": True, "realtime": False}
 
 
 def default_root(kind: str) -> Path:
@@ -126,7 +128,7 @@ class GraphRun:
     #: process per node); None: composed, or separate with ``respawn``.
     layout: str | None = None
     #: Composed layout: the recorder in the composed process too (True) or in its own (False);
-    #: None: the measured faster choice, :data:`RECORDER_JOINS`.
+    #: None: :data:`RECORDER_JOINS` of the clock mode.
     recorder_joins: bool | None = None
     #: Real time: SCHED_FIFO priority of the graph's node processes (0: normal); None:
     #: ``realtime_priority`` of config/graph.yaml.
@@ -505,9 +507,8 @@ def main_process(run: GraphRun) -> str:
 def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     """Command line of every process of the run, in start order.
 
-    ``separate``: one process per node. ``composed``: the recorder in a process of its own (a
-    subscriber in another process costs the publishers less than the recorder's work in the
-    loop's thread, see docs/graph.md), everything else in one :mod:`servo_sil.composed` process.
+    ``separate``: one process per node. ``composed``: one :mod:`servo_sil.composed` process, and
+    the recorder in it or in a process of its own (:data:`RECORDER_JOINS`, docs/graph.md).
     """
     nodes = {
         name: value
@@ -526,7 +527,7 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
             {name: node_command(module, args) for name, (module, args) in nodes.items()}
         )
         return commands
-    joins = RECORDER_JOINS if run.recorder_joins is None else run.recorder_joins
+    joins = RECORDER_JOINS[run.clock_mode] if run.recorder_joins is None else run.recorder_joins
     if interfaces.RECORDER_NODE in nodes and not joins:
         module, args = nodes.pop(interfaces.RECORDER_NODE)
         commands[interfaces.RECORDER_NODE] = node_command(module, args)

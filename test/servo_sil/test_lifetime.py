@@ -157,10 +157,13 @@ def test_repeated_stop_signals(launcher, signals: tuple[int, ...], forced: bool)
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("layout", ["separate", "composed"])
 def test_a_recorder_that_falls_behind_loses_nothing(launcher, layout: str) -> None:
-    """A recorder starved of CPU (here: stopped for 4 s while the lockstep run ends) still gets
+    """A recorder process starved of CPU (here: stopped for 4 s while the run ends) still gets
     every message: each node process waits for its acknowledgements before it exits, the
-    recorder drains its queues."""
-    run = launcher("starved", "--duration", "3", "--controller", "dsmc", "--layout", layout)
+    recorder drains its queues. (A composed lockstep run records in the composed process, so the
+    composed case runs in real time, where the recorder has a process of its own.)"""
+    clock = "realtime" if layout == "composed" else "lockstep"
+    run = launcher("starved", "--duration", "3", "--controller", "dsmc", "--layout", layout,
+                   "--clock", clock)  # fmt: skip
     run.wait_started()
     recorder = run.node_pids()["bag_recorder"]
     os.kill(recorder, signal.SIGSTOP)

@@ -36,12 +36,12 @@ also logs ``recording N topics: ...`` at that moment. The strict check is on the
 (each graph publisher sees the recorder in ``get_subscription_count()``), which the simulator's
 start-up wait already does; the ready file is for launchers that cannot do that.
 
-Executor
---------
-``run_node``'s executor (the EventsExecutor) with one raw callback per topic: about 35-55 us of
-process CPU per message on this VM (most of it rclpy/Fast DDS), 16k messages/s sustained.
-rclpy 7.1's EventsExecutor cannot call ``(msg, info)`` callbacks ("SystemError: null argument"),
-so the middleware's receive timestamp is not available.
+Taking messages
+---------------
+Every topic is a raw :class:`~servo_sil.ros.hot_loop.HotInput` taken by the process's HotLoop
+(a WaitSet and ``take``, no executor callbacks), in its own process or in the composed one; the
+executor only serves the node's services. A take gives the bytes, not the middleware's receive
+timestamp, which the simulation timeline does not need.
 
 Timing
 ------
@@ -64,15 +64,12 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
-import rclpy.signals
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -101,8 +98,6 @@ from servo_sil.interfaces import (
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.node_support import (
     NodeStartupError,
-    apply_realtime_priority,
-    run_node,
     run_nodes,
 )
 from servo_sil.ros.qos import Offer, keep_last, match_offers
@@ -432,7 +427,7 @@ class RecorderNode(Node):
         self._discovery.cancel()
 
     def close(self) -> None:
-        """Finalise the bag and log what was recorded (called by ``run_node`` at exit)."""
+        """Finalise the bag and log what was recorded (called by ``run_nodes`` at exit)."""
         if not self.writer.is_open:
             return
         try:
@@ -447,29 +442,6 @@ class RecorderNode(Node):
             f" (CPU {time.process_time() - self._cpu_at_ready:.2f} s since ready)",
             flush=True,
         )
-
-
-def spin_recorder(node: RecorderNode, executor: Any) -> None:
-    """Spin ``executor`` until SIGINT/SIGTERM, then :func:`drain` and return.
-
-    rclpy's own signal handlers would shut the context down at once and drop what is still
-    queued; they are replaced by handlers that only ask this loop to stop.
-    """
-    stop: list[int] = []
-    # In a real-time run the recorder keeps up with the graph at the graph's priority.
-    note = apply_realtime_priority()
-    if note is not None:
-        node.get_logger().info(note)
-
-    def request_stop(signum: int, _frame: object) -> None:
-        stop.append(signum)
-
-    rclpy.signals.uninstall_signal_handlers()
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-    while not stop and node.context.ok():
-        executor.spin_once(timeout_sec=0.1)
-    drain(node, lambda timeout: executor.spin_once(timeout_sec=timeout))
 
 
 def serve_recorder(nodes: list[Node], loop: HotLoop) -> None:
@@ -534,8 +506,6 @@ def drain(
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``bag_recorder``."""
-    if os.environ.get("SERVO_SIL_RECORDER_EXECUTOR"):
-        return run_node(RecorderNode, args, spin=spin_recorder)
     return run_nodes([RecorderNode], args, main=serve_recorder)
 
 

@@ -318,8 +318,9 @@ def _check_header(data: bytes | memoryview) -> None:
         raise CdrError("not little-endian plain CDR (encapsulation 00 01)")
 
 
-def decode_joint_state(data: bytes | memoryview) -> JointStateData:
-    """Every field of a JointState from its CDR bytes (trailing bytes are ignored)."""
+def _read_header_and_names(data: bytes | memoryview) -> tuple[int, str, tuple[str, ...], int]:
+    """``header`` (stamp ns, frame_id) and the string sequence after it (JointState ``name``,
+    JointTrajectory ``joint_names``), and the offset after them."""
     _check_header(data)
     sec, nanosec = _STAMP.unpack_from(data, _HEADER)
     frame_id, offset = _read_string(data, _HEADER + 8)
@@ -328,12 +329,16 @@ def decode_joint_state(data: bytes | memoryview) -> JointStateData:
     for _ in range(count):
         name, offset = _read_string(data, offset)
         names.append(name)
+    return sec * NANOSECONDS + nanosec, frame_id, tuple(names), offset
+
+
+def decode_joint_state(data: bytes | memoryview) -> JointStateData:
+    """Every field of a JointState from its CDR bytes (trailing bytes are ignored)."""
+    stamp_ns, frame_id, names, offset = _read_header_and_names(data)
     position, offset = _read_doubles(data, offset)
     velocity, offset = _read_doubles(data, offset)
     effort, offset = _read_doubles(data, offset)
-    return JointStateData(
-        sec * NANOSECONDS + nanosec, frame_id, tuple(names), position, velocity, effort
-    )
+    return JointStateData(stamp_ns, frame_id, names, position, velocity, effort)
 
 
 class TrajectoryData(NamedTuple):
@@ -349,14 +354,7 @@ class TrajectoryData(NamedTuple):
 
 def decode_trajectory(data: bytes | memoryview) -> TrajectoryData:
     """Every field of a JointTrajectory from its CDR bytes (trailing bytes are ignored)."""
-    _check_header(data)
-    sec, nanosec = _STAMP.unpack_from(data, _HEADER)
-    frame_id, offset = _read_string(data, _HEADER + 8)
-    count, offset = _read_u32(data, offset)
-    names = []
-    for _ in range(count):
-        name, offset = _read_string(data, offset)
-        names.append(name)
+    stamp_ns, frame_id, names, offset = _read_header_and_names(data)
     count, offset = _read_u32(data, offset)
     if count > len(data):
         raise CdrError("JointTrajectory CDR: bad point count")
@@ -375,7 +373,7 @@ def decode_trajectory(data: bytes | memoryview) -> TrajectoryData:
         points.append(
             (t_sec * NANOSECONDS + t_nanosec, positions, velocities, accelerations, effort)
         )
-    return TrajectoryData(sec * NANOSECONDS + nanosec, frame_id, tuple(names), tuple(points))
+    return TrajectoryData(stamp_ns, frame_id, names, tuple(points))
 
 
 def stamp_of(data: bytes | memoryview) -> int:

@@ -322,6 +322,7 @@ def run_echo(args: argparse.Namespace) -> int:
 
 def run_hz(args: argparse.Namespace) -> int:
     """``topic hz``: rate every second, a summary at the end (``--duration`` or Ctrl-C)."""
+    from servo_sil.ros.hot_loop import HotInput, HotLoop
     from servo_sil.ros.stamps import header_stamp_ns
     from servo_sil.topic_tools.fields import type_name_of
     from servo_sil.topic_tools.rates import RateMeter, has_header_stamp
@@ -338,15 +339,15 @@ def run_hz(args: argparse.Namespace) -> int:
         qos, _ = compatible_qos(
             session.publisher_profiles(topic), depth=100, allow_transient_local=False
         )
+        # Taken by a WaitSet, every waiting message per wake (not one executor callback each,
+        # which costs a few hundred us here): at 1 kHz a loaded host then rates the publisher,
+        # not this probe. Receive times use raw bytes, so nothing is decoded.
+        loop = HotLoop(session.context, session.executor)
         if args.use_header_stamp:
-            session.node.create_subscription(
-                cls, topic, lambda msg: meter.add(header_stamp_ns(msg)), qos
-            )
+            handler, raw = (lambda msg: meter.add(header_stamp_ns(msg))), False
         else:
-            # Raw bytes: no decoding, so a 1 kHz topic costs little.
-            session.node.create_subscription(
-                cls, topic, lambda _raw: meter.add(time.monotonic_ns()), qos, raw=True
-            )
+            handler, raw = (lambda _raw: meter.add(time.monotonic_ns())), True
+        loop.add(HotInput(session.node, cls, topic, qos, handler, raw=raw))
         subscribed = time.monotonic()
         first_wait = (
             args.timeout
@@ -359,7 +360,7 @@ def run_hz(args: argparse.Namespace) -> int:
         printed_at = 0
         try:
             while end is None or time.monotonic() < end:
-                session.spin_once(0.05)
+                loop.poll(0.05)
                 now = time.monotonic()
                 if start is None:
                     if meter.messages == 0:
@@ -376,6 +377,8 @@ def run_hz(args: argparse.Namespace) -> int:
                         _emit(stats.format() + "\n")
         except KeyboardInterrupt:
             pass
+        finally:
+            loop.destroy()
         elapsed = 0.0 if start is None else time.monotonic() - start
         waited = time.monotonic() - subscribed
         publishers = session.node.count_publishers(topic)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 from collections.abc import Sequence
@@ -61,8 +62,21 @@ def examples_epilog(name: str) -> str | None:
     return "examples:\n" + "\n".join(f"  {line}" for line in lines) if lines else None
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every sub-command whose module is installed."""
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The sub-command ``argv`` names (its first argument that is not an option), if any."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every sub-command whose module is installed.
+
+    With ``only``, just that command's module is imported and given its arguments (the others
+    are listed with their summary): importing every command (numpy, the laws, the demo) took
+    6.8 s of a ``servo-sil param get`` on this machine, and over 40 s with six at once.
+    """
     parser = argparse.ArgumentParser(
         prog="servo-sil", description="Servo actuator software-in-the-loop (ROS 2 Jazzy)."
     )
@@ -70,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name, summary in COMMANDS.items():
         module_name = f"servo_sil.commands.{name}"
+        if only is not None and name != only:
+            if importlib.util.find_spec(module_name) is not None:
+                sub.add_parser(name, help=summary, description=summary)
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as error:
@@ -94,7 +112,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     command = "servo-sil"
     try:
-        parser = build_parser()
+        argv = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(chosen_command(argv))
         args = parser.parse_args(argv)
         command = f"servo-sil {args.command}"
         return int(args.handler(args) or 0)

@@ -17,7 +17,7 @@ from servo_sil.launch import GraphRun, main_process
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stop_run import STOPPED_STATUS, StopWhen
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 
 
 def run_domain(run: GraphRun) -> int:
@@ -26,10 +26,10 @@ def run_domain(run: GraphRun) -> int:
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
-    """The run is long enough for the calls on a loaded machine (60 s) and is stopped by SIGTERM
+    """The run is long enough for the calls on a loaded machine (300 s) and is stopped by SIGTERM
     (the launcher's stop in order) once the last answer is in, so it takes what the calls take."""
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=60.0, clock_mode="realtime",
+        controller="asmc", standby=("smc",), duration=300.0, clock_mode="realtime",
         record=False, layout=layout, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
     )  # fmt: skip
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
@@ -47,10 +47,13 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
                 time.sleep(0.05)
 
             def one(args: list[str]) -> None:
-                results.append((args, subprocess.run(
-                    [sys.executable, "-m", "servo_sil", "param", *args], env=env,
-                    capture_output=True, text=True, timeout=60,
-                )))  # fmt: skip
+                command = [sys.executable, "-m", "servo_sil", "param", *args]
+                try:
+                    result = subprocess.run(command, env=env, capture_output=True, text=True,
+                                            timeout=120)  # fmt: skip
+                except subprocess.TimeoutExpired as error:
+                    result = subprocess.CompletedProcess(command, -1, "", f"timed out: {error}")
+                results.append((args, result))
 
             first = [
                 threading.Thread(target=one, args=(args,))
@@ -71,9 +74,14 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
             # environment names another domain, so only --domain-id can reach the graph.
             env["ROS_DOMAIN_ID"] = str((domain + 1) % 100)
             one(["set", "servo_simulator", "active_controller", "smc", "--domain-id", str(domain)])
-            done.set()
 
-        threading.Thread(target=worker, daemon=True).start()
+        def work_then_stop() -> None:
+            try:
+                worker()
+            finally:
+                done.set()
+
+        threading.Thread(target=work_then_stop, daemon=True).start()
 
     done = threading.Event()
     stopper = StopWhen(done.is_set)  # the swap takes effect at the next step

@@ -14,14 +14,26 @@ from pathlib import Path
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.launch import GraphRun, launch, main_process
+from servo_sil.launch import GraphRun, main_process
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stop_run import STOPPED_STATUS, StopWhen
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
+
+#: The inspection commands the test runs at once against the live graph.
+COMMANDS = {
+    "list": ["list", "-t", "--spin-time", "8"],
+    "info": ["info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"],
+    "hz": ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "2"],
+}
 
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
-    run = GraphRun(controller="asmc", duration=25.0, clock_mode="realtime", record=False,
+    """The run is long enough for the commands on a loaded machine (300 s) and is stopped in
+    order once every command has ended."""
+    run = GraphRun(controller="asmc", duration=300.0, clock_mode="realtime", record=False,
                    layout=layout, runs_root=tmp_path / "runs",
                    bags_root=tmp_path / "bags")  # fmt: skip
     results: dict[str, subprocess.CompletedProcess[str]] = {}
@@ -38,19 +50,20 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
                 log.read_text(errors="replace") if log.exists() else ""
             ):
                 time.sleep(0.05)
-            results[key] = subprocess.run(
-                [*base, *args], env=env, capture_output=True, text=True, timeout=60
-            )
+            try:
+                results[key] = subprocess.run(
+                    [*base, *args], env=env, capture_output=True, text=True, timeout=120
+                )
+            except subprocess.TimeoutExpired as error:
+                results[key] = subprocess.CompletedProcess(args, -1, "", f"{error}")
 
-        for key, args in (
-            ("list", ["list", "-t", "--spin-time", "8"]),
-            ("info", ["info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"]),
-            ("hz", ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "2"]),
-        ):
+        for key, args in COMMANDS.items():
             threading.Thread(target=worker, args=(key, args), daemon=True).start()
 
-    outcome = launch(run, say=print, on_started=inspect)
-    assert outcome.status == 0, outcome.failures
+    stopper = StopWhen(lambda: len(results) == len(COMMANDS))
+    outcome = stopper.launch(run, say=print, on_started=inspect)
+    assert stopper.stopped_at is not None, "the commands did not end within the run"
+    assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
     # Fast DDS can take seconds to announce every endpoint of a busy participant, hence the
     # long --spin-time (docs: "servo-sil topic" in README).
     listing = results["list"].stdout
@@ -61,5 +74,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
     assert "Node name: asmc_controller" in info and "RELIABLE" in info
     rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", results["hz"].stdout)]
     assert rates, results["hz"].stdout + results["hz"].stderr
-    # Receive-time rate of the 1 kHz real-time stream, loose enough for a loaded 2-core VM.
+    # Receive-time rate of the 1 kHz real-time stream, loose enough for a loaded 2-core VM
+    # (hz takes every waiting message per wake, so the probe keeps up: 1002 Hz beside two busy
+    # loops, where one executor callback per message gave 417 Hz).
     assert 700.0 < rates[-1] < 1300.0

@@ -7,7 +7,7 @@
                         # internals (off the 1 kHz critical path; 1: a message every sample)
     lookahead: 50       # reference samples published ahead of /clock
     state_queue_depth: 1000  # states a controller queues; servo-sil run --clock realtime sets 1
-    first_command_timeout: 10.0  # s: lockstep wait for the command of step 0 (start-up)
+    first_command_timeout: 10.0  # s: wait for the command of step 0 (start-up, both clock modes)
     lockstep_timeout: 0.5        # s: lockstep wall-time wait for each later command
     startup_timeout: 30.0        # s: wait for the expected graph before t = 0
     realtime_priority: 20        # SCHED_FIFO priority of the graph's node processes in real-time

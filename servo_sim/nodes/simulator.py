@@ -13,7 +13,9 @@ integrates. Two clock modes:
     ``command_timeout`` per step once a command was missed (a dead controller slows the run
     down, it never hangs it) until commands resume.
 ``realtime``
-    Steps on an absolute wall-clock schedule t0 + k Ts. A missed tick is caught up, never
+    Steps on an absolute wall-clock schedule t0 + k Ts, where t0 is when the command of step 0
+    came in (the loop is closed before the clock starts; at most ``first_command_timeout``
+    after the state of step 0; step 0's wait is not counted as command latency). A missed tick is caught up, never
     dropped. The command answering sample k is applied over [t_k, t_k+1) if it arrived before
     the tick k+1; a late command is applied from the period in which it arrived (zero-order hold
     of the latest command), and counted late.
@@ -109,7 +111,7 @@ class ServoSimulatorNode(Node):
         graph = load_parameters("graph")
         self.first_command_timeout: float = self.declare_parameter(
             "first_command_timeout", graph["first_command_timeout"],
-            ParameterDescriptor(description="lockstep: wait for the first command [s]"),
+            ParameterDescriptor(description="wait for the command of step 0 [s]"),
         ).value  # fmt: skip
         self.clock_divider: int = self.declare_parameter(
             "clock_divider", graph["clock_divider"],
@@ -292,7 +294,7 @@ class ServoSimulatorNode(Node):
             return
         if offer.active:
             published = self.published_at.pop(step, None)
-            if published is not None:
+            if published is not None and step > 0:  # step 0's wait is the start's handshake
                 self.latencies.append(now - published)
 
     def _torque_for(self, step: int) -> tuple[float, str, bool]:
@@ -388,6 +390,8 @@ class ServoSimulatorNode(Node):
         self.first_step_wall_time = time.time()
         self._cpu_start = time.process_time()
         wall_start = time.perf_counter()
+        #: When the schedule started (real time: once the loop closed, see _steps).
+        self.clock_started = wall_start
         done = 0  # steps integrated: what a stopped run keeps
         try:
             done = self._steps(loop, steps, state, trace, report_every, wall_start)
@@ -395,7 +399,7 @@ class ServoSimulatorNode(Node):
             # SIGINT, SIGTERM (the context shut down), --timeout, a dead recorder, a diverged
             # plant: keep the statistics and the trace of the steps that ran, then stop.
             stopped = stopped_by(error) if self.step < steps else None
-            self.wall_seconds = time.perf_counter() - wall_start
+            self.wall_seconds = time.perf_counter() - self.clock_started
             self.cpu_seconds = time.process_time() - self._cpu_start
             self._finish(self.step, self.wall_seconds, trace, stopped)
             if is_stop(error):
@@ -439,7 +443,16 @@ class ServoSimulatorNode(Node):
                 add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
             if k % self.clock_divider == 0:
                 self.clock_pub.publish(encode_clock(stamp))
-            if realtime:
+            if realtime and k == 0:
+                # The loop is closed before the clock starts: the schedule t0 + k Ts begins when
+                # the command of step 0 is in (or after first_command_timeout), so a controller
+                # whose endpoints matched late on a loaded host still answers from step 0 on.
+                give_up = perf_counter() + self.first_command_timeout
+                while not mux.has_command(0) and (remaining := give_up - perf_counter()) > 0.0:
+                    loop.poll(remaining)
+                wall_start = perf_counter()
+                self.clock_started = wall_start
+            elif realtime:
                 next_tick = wall_start + (k + 1) * period
                 while not mux.has_command(k) and (remaining := next_tick - perf_counter()) > 0.0:
                     loop.poll(remaining)

@@ -373,6 +373,34 @@ def test_non_finite_commands_are_refused_and_large_ones_clamped(
     assert stats["commands_on_time"] == 80 and stats["commands_missing"] == 0
 
 
+def test_realtime_clock_starts_once_the_loop_is_closed(tmp_path: Path, processes: object) -> None:
+    """A controller whose first answer takes 1 s (longer than the 0.2 s run): the real-time
+    schedule starts when that answer is in, so step 0 is answered."""
+    stats_file, trace_file = tmp_path / "stats.json", tmp_path / "trace.npz"
+    params = tmp_path / "sim.yaml"
+    params.write_text(
+        "/servo_simulator:\n  ros__parameters:\n    controllers: [smc]\n"
+        "    active_controller: smc\n    clock_mode: realtime\n    duration: 0.2\n"
+        f"    stats_file: '{stats_file}'\n    trace_file: '{trace_file}'\n"
+    )
+    processes.start("slow_first_answer", [sys.executable, str(Path(__file__).with_name(
+        "slow_first_answer.py")), "1.0"])  # fmt: skip
+    simulator = processes.start(
+        "servo_simulator",
+        [sys.executable, "-m", "servo_sim.nodes.simulator", "--ros-args", "--params-file",
+         str(params)],
+    )  # fmt: skip
+    assert simulator.popen.wait(timeout=120) == 0, simulator.log_tail()
+    stats = json.loads(stats_file.read_text())
+    with np.load(trace_file) as data:
+        u, source = data["u"], data["source"]
+    # Without the handshake the answer to step 0 came 0.8 s after the run's end: zero torque.
+    assert source[0] == "smc" and u[0] == 1.0
+    # (The stand-in answers through rclpy's executor, too slowly for every later step at 1 kHz.)
+    # Step 0's wait (1 s) is the handshake, not a command latency.
+    assert stats["command_latency_s"]["max"] < 0.5, stats["command_latency_s"]
+
+
 @pytest.mark.parametrize("joins", [True, False])
 def test_composed_recording_loses_nothing(tmp_path: Path, joins: bool) -> None:
     """The recorder in the composed process or in its own: every message is in the bag."""

@@ -84,9 +84,9 @@ def test_respawned_controller_answers_the_newest_state(tmp_path: Path) -> None:
 
         def worker() -> None:
             deadline = time.monotonic() + 180
-            while time.monotonic() < deadline and resumed not in text():
-                time.sleep(0.005)  # the controller's commands applied since t = 0 (or so)
-            time.sleep(0.5)
+            while time.monotonic() < deadline and "starting:" not in text():
+                time.sleep(0.005)
+            time.sleep(0.5)  # its commands applied from step 0 (the clock starts on its answer)
             before = text().count(resumed)
             os.kill(controller.pid, signal.SIGKILL)
             events["killed"] = time.time()

@@ -15,10 +15,10 @@ integrates. Two clock modes:
 ``realtime``
     Steps on an absolute wall-clock schedule t0 + k Ts, where t0 is when the command of step 0
     came in (the loop is closed before the clock starts; at most ``first_command_timeout``
-    after the state of step 0; step 0's wait is not counted as command latency). A missed tick is caught up, never
-    dropped. The command answering sample k is applied over [t_k, t_k+1) if it arrived before
-    the tick k+1; a late command is applied from the period in which it arrived (zero-order hold
-    of the latest command), and counted late.
+    after the state of step 0; step 0's wait is not counted as command latency). A missed tick
+    is caught up, never dropped. The command answering sample k is applied over [t_k, t_k+1)
+    if it arrived before the tick k+1; a late command is applied from the period in which it
+    arrived (zero-order hold of the latest command), and counted late.
 
 Parameter changes: the plant's parameters, ``max_torque``, ``command_timeout`` and
 ``active_controller`` can be set while it runs (``set_parameters``) and on a ``schedule``; each acts

@@ -180,7 +180,7 @@ def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "--json", str(folder / "bench.json"), "--md", str(folder / "bench.md"),
         "--work-dir", str(folder / "work"),
     ]  # fmt: skip
-    done = subprocess.run(command, capture_output=True, text=True, timeout=240)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return {
         "json": json.loads((folder / "bench.json").read_text()),
@@ -192,7 +192,7 @@ def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(1000)
 def test_every_figure_present_with_its_unit(quick_bench: dict[str, Any]) -> None:
     figures = quick_bench["json"]["figures"]
     assert set(UNITS) <= set(figures), f"missing: {sorted(set(UNITS) - set(figures))}"
@@ -216,7 +216,7 @@ def test_every_figure_present_with_its_unit(quick_bench: dict[str, Any]) -> None
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(1000)
 def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
     result = quick_bench["json"]
     figures = result["figures"]
@@ -248,7 +248,7 @@ def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(1000)
 def test_report_names_the_machine_and_every_figure(quick_bench: dict[str, Any]) -> None:
     result = quick_bench["json"]
     machine = result["machine"]

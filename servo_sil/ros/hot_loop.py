@@ -17,6 +17,7 @@ whose commands it takes in the next ``poll``, all in one thread.
 
 from __future__ import annotations
 
+import gc
 import struct
 import sys
 import threading
@@ -45,6 +46,50 @@ MAX_WAIT = 0.01
 #: What a handler raises for a message it cannot use (a foreign publisher's malformed data):
 #: the message is dropped and counted, the node carries on.
 MALFORMED = (ValueError, IndexError, struct.error)
+
+
+class CollectorPauses:
+    """How long the interpreter's cyclic garbage collector held the process (``gc.callbacks``).
+
+    A full collection walks every tracked object: about 30 ms for the 35,000 objects that
+    rclpy, numpy and the nodes leave after start-up, thirty ticks at 1 kHz. :meth:`start`
+    therefore collects once and freezes what start-up made (``gc.freeze``), so the loop's
+    collections see only the objects made since.
+    """
+
+    def __init__(self) -> None:
+        self.collections = [0, 0, 0]
+        self.longest = 0.0
+        self.total = 0.0
+        self._began = 0.0
+
+    def _observe(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._began = time.perf_counter()
+            return
+        pause = time.perf_counter() - self._began
+        self.collections[info["generation"]] += 1
+        self.total += pause
+        self.longest = max(self.longest, pause)
+
+    def start(self) -> None:
+        """Collect, freeze the start-up objects, and time every collection from now on."""
+        gc.collect()
+        gc.freeze()
+        gc.callbacks.append(self._observe)
+
+    def stop(self) -> None:
+        """Stop timing (idempotent)."""
+        if self._observe in gc.callbacks:
+            gc.callbacks.remove(self._observe)
+
+    def describe(self) -> str:
+        """One line for the process's log."""
+        young, middle, full = self.collections
+        return (
+            f"garbage collector: {young}/{middle}/{full} collections of generation 0/1/2,"
+            f" {1e3 * self.total:.1f} ms in all, longest {1e3 * self.longest:.2f} ms"
+        )
 
 
 class HotInput:

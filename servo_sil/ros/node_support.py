@@ -31,7 +31,7 @@ from servo_sil.interfaces import (
     SIMULATOR_NODE,
 )
 from servo_sil.processes import watch_lifeline
-from servo_sil.ros.hot_loop import HotLoop
+from servo_sil.ros.hot_loop import CollectorPauses, HotLoop
 from servo_sil.ros.stopping import install_stop_signals
 from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
 
@@ -365,6 +365,7 @@ def run_nodes(
     install_stop_signals()
     nodes: list[Node] = []
     loop: HotLoop | None = None
+    collector = CollectorPauses()
     status = 0
     try:
         for make in factories:
@@ -385,6 +386,7 @@ def run_nodes(
             note = apply_realtime_priority()
             if note is not None and nodes:
                 nodes[0].get_logger().info(note)
+        collector.start()
         if main is not None:
             main(nodes, loop)
         else:
@@ -395,6 +397,9 @@ def run_nodes(
         print(f"error: {error}", file=sys.stderr)
         status = 2
     finally:
+        collector.stop()
+        if nodes and sum(collector.collections):
+            nodes[0].get_logger().info(collector.describe())
         if loop is not None:
             loop.stop_service_thread()
         flush_streams(nodes, loop)

@@ -53,3 +53,28 @@ def test_malformed_message_is_dropped_and_counted(ros_env: dict[str, str]) -> No
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[0] == "2 1 [(0, 1.0, 2.0, 3.0)]"
     assert "dropped a malformed message on /probe/reference (IndexError" in done.stderr
+
+
+def test_collector_pauses_freeze_start_up_and_time_each_collection() -> None:
+    import gc
+
+    from servo_sil.ros.hot_loop import CollectorPauses
+
+    pauses = CollectorPauses()
+    try:
+        pauses.start()
+        assert gc.get_freeze_count() > 0  # the start-up objects are out of every collection
+        frozen = gc.get_freeze_count()
+        gc.collect(0)
+        gc.collect(2)
+        assert pauses.collections[0] >= 1 and pauses.collections[2] >= 1
+        assert 0.0 < pauses.longest <= pauses.total
+        assert gc.get_freeze_count() == frozen
+        assert "collections of generation 0/1/2" in pauses.describe()
+    finally:
+        pauses.stop()
+        gc.unfreeze()
+    pauses.stop()  # idempotent
+    counted = sum(pauses.collections)
+    gc.collect(0)
+    assert sum(pauses.collections) == counted  # no longer timed

@@ -25,6 +25,8 @@ from servo_sil.errors import SilError
 
 #: With --duration, hz gives up when no message arrived this long after subscribing.
 HZ_FIRST_MESSAGE_TIMEOUT = 10.0
+#: hz's subscription queue, messages (2 s of a 1 kHz topic).
+HZ_QUEUE_DEPTH = 2000
 
 
 def _add_graph_options(parser: argparse.ArgumentParser) -> None:
@@ -335,9 +337,10 @@ def run_hz(args: argparse.Namespace) -> int:
         cls = _resolve_type(session, topic, None)
         if args.use_header_stamp and not has_header_stamp(cls):
             raise SilError(f"--use-header-stamp: {type_name_of(cls)} has no header.stamp")
-        # Volatile: latched samples would arrive in a burst and fake a rate.
+        # Volatile: latched samples would arrive in a burst and fake a rate. Deep: a probe the
+        # host starves for a while catches up instead of losing what came meanwhile.
         qos, _ = compatible_qos(
-            session.publisher_profiles(topic), depth=100, allow_transient_local=False
+            session.publisher_profiles(topic), depth=HZ_QUEUE_DEPTH, allow_transient_local=False
         )
         # Taken by a WaitSet, every waiting message per wake (not one executor callback each,
         # which costs a few hundred us here): at 1 kHz a loaded host then rates the publisher,

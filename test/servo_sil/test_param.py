@@ -86,7 +86,10 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
     done = threading.Event()
     stopper = StopWhen(done.is_set)  # the swap takes effect at the next step
     outcome = stopper.launch(run, say=print, on_started=drive)
-    assert stopper.stopped_at is not None, "the calls did not end within the run"
+    assert stopper.stopped_at is not None, (
+        f"the calls did not end within the run: status {outcome.status}, {outcome.failures},"
+        f" {[(args, r.returncode, r.stderr[-300:]) for args, r in results]}"
+    )
     assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
     assert outcome.stats is not None and outcome.stats["stopped_by"] is not None
     out = {" ".join(args): (r.returncode, r.stdout + r.stderr) for args, r in results}

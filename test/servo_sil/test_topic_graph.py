@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 COMMANDS = {
     "list": ["list", "-t", "--spin-time", "8"],
     "info": ["info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"],
-    "hz": ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "2"],
+    "hz": ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "3"],
 }
 
 
@@ -43,26 +43,36 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
         base = [sys.executable, "-m", "servo_sil", "topic"]
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
-        def worker(key: str, args: list[str]) -> None:
+        def one(key: str) -> None:
+            try:
+                results[key] = subprocess.run(
+                    [*base, *COMMANDS[key]], env=env, capture_output=True, text=True, timeout=120
+                )
+            except subprocess.TimeoutExpired as error:
+                results[key] = subprocess.CompletedProcess(COMMANDS[key], -1, "", f"{error}")
+
+        def worker() -> None:
             log = processes[main_process(run)].log_path
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and "starting:" not in (
                 log.read_text(errors="replace") if log.exists() else ""
             ):
                 time.sleep(0.05)
-            try:
-                results[key] = subprocess.run(
-                    [*base, *args], env=env, capture_output=True, text=True, timeout=120
-                )
-            except subprocess.TimeoutExpired as error:
-                results[key] = subprocess.CompletedProcess(args, -1, "", f"{error}")
+            one("hz")  # alone: the other two probes' start-up would load the cores it rates on
+            others = [threading.Thread(target=one, args=(key,)) for key in ("list", "info")]
+            for thread in others:
+                thread.start()
+            for thread in others:
+                thread.join()
 
-        for key, args in COMMANDS.items():
-            threading.Thread(target=worker, args=(key, args), daemon=True).start()
+        threading.Thread(target=worker, daemon=True).start()
 
     stopper = StopWhen(lambda: len(results) == len(COMMANDS))
     outcome = stopper.launch(run, say=print, on_started=inspect)
-    assert stopper.stopped_at is not None, "the commands did not end within the run"
+    assert stopper.stopped_at is not None, (
+        f"the commands did not end within the run: status {outcome.status}, {outcome.failures},"
+        f" {[(key, r.returncode, r.stderr[-300:]) for key, r in results.items()]}"
+    )
     assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
     # Fast DDS can take seconds to announce every endpoint of a busy participant, hence the
     # long --spin-time (docs: "servo-sil topic" in README).

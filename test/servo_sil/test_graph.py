@@ -19,6 +19,7 @@ from servo_sil.cli import main
 from servo_sil.errors import SilError
 from servo_sil.launch import GraphRun, RunOutcome, launch
 from servo_sil.params_file import read_params_file
+from servo_sil.run_folder import RunFolder
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.plant import advance
 from servo_sim.reference import reference
@@ -317,14 +318,12 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
     proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)  # fmt: skip
     try:
-        pids_file = runs / "term" / "pids.json"
+        folder = RunFolder(runs / "term")
         deadline = time.monotonic() + 60
-        log = runs / "term" / "logs" / "servo_simulator.log"
-        while time.monotonic() < deadline:
-            if log.exists() and "starting:" in log.read_text(errors="replace"):
-                break
+        while time.monotonic() < deadline and not folder.started():
             time.sleep(0.05)
-        pids = json.loads(pids_file.read_text())
+        assert folder.started(), "the run did not start within 60 s"
+        pids = json.loads(folder.pids.read_text())
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=30)
     finally:

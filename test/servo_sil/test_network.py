@@ -215,7 +215,8 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
                        name="ext", external=("asmc",), domain_id=domain_id)  # fmt: skip
 
         def kill_midway(processes: dict) -> None:
-            at_progress(processes, "progress 50 %", lambda: os.kill(node.pid, signal.SIGKILL))
+            # Late in the run: in lockstep each step without it waits command_timeout (50 ms).
+            at_progress(processes, "progress 90 %", lambda: os.kill(node.pid, signal.SIGKILL))
 
         outcome = launch(run, say=print, on_started=kill_midway)
     finally:

@@ -42,6 +42,7 @@ from servo_sil.processes import (
     ros_environment,
 )
 from servo_sil.respawn import RespawnTiming, respawn_timing
+from servo_sil.ros.graph_settings import GRAPH_FILE, graph_defaults
 from servo_sil.run_folder import RunFolder
 from servo_sil.trace import finish_trace, part_path
 from servo_sim.parameters import (
@@ -409,7 +410,7 @@ def run_settings(run: GraphRun, domain_id: int) -> dict[str, Any]:
         "parameters": {
             "plant": applied(load_parameters(CASES[run.case]), values),
             "simulation": simulation,
-            "graph": applied(load_parameters("graph"), values),
+            "graph": applied(graph_defaults(), values),
             **{
                 name: applied(
                     load_parameters(*controller_kind(name).parameter_files)
@@ -464,7 +465,7 @@ def node_arguments(run: GraphRun, launch_params: Path) -> dict[str, tuple[str, l
     """Module and ROS arguments of every node of the run, in start order."""
     common = [
         "--params-file", str(parameter_file("simulation")),
-        "--params-file", str(parameter_file("graph")),
+        "--params-file", str(parameter_file(GRAPH_FILE)),
     ]  # fmt: skip
     last = ["--params-file", str(launch_params)]
     tuned: list[str] = []
@@ -582,7 +583,7 @@ def _launch(
     if run.clock_mode == "realtime":
         priority = run.realtime_priority
         if priority is None:
-            priority = int(load_parameters("graph")["realtime_priority"])
+            priority = int(graph_defaults()["realtime_priority"])
         env[interfaces.REALTIME_PRIORITY_ENV] = str(priority)
     commands = local_commands(run, node_commands(run, launch_params))
     sockets: dict[str, list[SocketInfo]] | None = None
@@ -782,7 +783,7 @@ def external_instructions(run: GraphRun, domain_id: int) -> list[str]:
     """What the run says about its external controllers before it waits for them."""
     if not run.external:
         return []
-    timeout = load_parameters("graph", overrides=run.overrides).get("startup_timeout")
+    timeout = graph_defaults(run.overrides)["startup_timeout"]
     lines = [
         f"waiting up to {timeout} s for the external node(s) {', '.join(run.external_nodes)};"
         " start each on its host with:"

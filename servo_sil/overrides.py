@@ -2,13 +2,15 @@
 
 A name no node of the graph declares is an error that lists the nearest known names; a value of
 the wrong type is an error naming the parameter and the type it wants; a value outside the range
-of a core parameter is refused with the core's own message. What passes is exactly what the nodes
-apply (``run_settings`` records it), so a run never records one value and uses another.
+of a core parameter or a graph setting is refused with its spec's message. What passes is
+exactly what the nodes apply (``run_settings`` records it), so a run never records one value and
+uses another.
 
 The catalogue is built from the same sources the nodes declare their parameters from: the core's
-dataclass specs (every double, with its range) and ``config/graph.yaml`` (graph settings, typed by
-their YAML values). Parameters the launcher sets from its own options are refused with the option
-to use instead (``test/servo_sil/test_overrides.py`` checks the catalogue against live nodes).
+dataclass specs (every double, with its range) and the graph settings' specs
+(``servo_sil/ros/graph_settings.py``: integers and doubles, with their ranges). Parameters the
+launcher sets from its own options are refused with the option to use instead
+(``test/servo_sil/test_overrides.py`` checks the catalogue against live nodes).
 """
 
 from __future__ import annotations
@@ -20,13 +22,8 @@ from typing import Any
 
 from servo_sil.commands.param import parse_value
 from servo_sil.errors import SilError
-from servo_sim.parameters import (
-    ParameterSpec,
-    PlantParameters,
-    SimulationSettings,
-    load_parameters,
-    specs_of,
-)
+from servo_sil.ros.graph_settings import graph_specs
+from servo_sim.parameters import ParameterSpec, PlantParameters, SimulationSettings, specs_of
 
 #: Node parameters set by ``servo-sil run`` itself -> what to use instead of ``--set``.
 LAUNCHER_MANAGED: dict[str, str] = {
@@ -70,9 +67,8 @@ def settable_parameters() -> dict[str, Settable]:
     for cls in classes:
         for spec in specs_of(cls):
             found[spec.name] = Settable(spec.name, float, spec)
-    for name, value in load_parameters("graph").items():
-        kind = bool if isinstance(value, bool) else type(value)
-        found.setdefault(name, Settable(name, kind))
+    for spec in graph_specs().values():
+        found.setdefault(spec.name, Settable(spec.name, spec.kind, spec))
     return found
 
 

@@ -48,6 +48,8 @@ class ParameterSpec:
     read_only_reason : str
         Empty when the value may change while the graph runs (from the next sample, the law's
         state kept); otherwise why changing it mid-run would be unsafe or meaningless.
+    integer : bool
+        The value is a whole number (a ROS ``INTEGER``: counts, sizes), else a double.
     """
 
     name: str
@@ -57,21 +59,32 @@ class ParameterSpec:
     maximum: float = math.inf
     exclusive_minimum: bool = False
     read_only_reason: str = ""
+    integer: bool = False
 
     @property
     def read_only(self) -> bool:
         """The value is fixed for the whole run (see ``read_only_reason``)."""
         return bool(self.read_only_reason)
 
+    @property
+    def kind(self) -> type:
+        """The Python type of the value: ``int`` for an integer spec, else ``float``."""
+        return int if self.integer else float
+
     def problem(self, value: Any) -> str | None:
         """Return why ``value`` is not admissible, or ``None`` when it is."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if self.integer:
+            if isinstance(value, bool) or not isinstance(value, int):
+                return f"{self.name} must be a whole number ({self.unit}), got {value!r}"
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
             return f"{self.name} must be a number ({self.unit}), got {value!r}"
         number = float(value)
         if not math.isfinite(number):
             return f"{self.name} must be finite, got {number}"
         if self.exclusive_minimum and number <= self.minimum:
             return f"{self.name} must be > {self.minimum:g} {self.unit}, got {number:g}"
+        if math.isinf(self.maximum) and number < self.minimum:
+            return f"{self.name} must be >= {self.minimum:g} {self.unit}, got {number:g}"
         if number < self.minimum or number > self.maximum:
             return (
                 f"{self.name} must lie in [{self.minimum:g}, {self.maximum:g}] {self.unit},"
@@ -88,11 +101,13 @@ def spec(
     maximum: float = math.inf,
     positive: bool = False,
     read_only: str = "",
+    integer: bool = False,
 ) -> dict[str, Any]:
     """Field metadata describing a parameter; ``positive`` means strictly greater than zero.
 
     ``read_only`` is empty for a value that may change while the graph runs, else the reason it
-    may not (shown in the ROS parameter descriptor and in the refusal).
+    may not (shown in the ROS parameter descriptor and in the refusal). ``integer``: a whole
+    number (the field is an ``int``), else a double.
     """
     return {
         "parameter": {
@@ -102,6 +117,7 @@ def spec(
             "maximum": maximum,
             "exclusive_minimum": positive,
             "read_only_reason": read_only,
+            "integer": integer,
         }
     }
 
@@ -131,7 +147,7 @@ def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "pa
     problems = [p for name, s in specs.items() if (p := s.problem(values[name])) is not None]
     if problems:
         raise ParameterError(f"{source}: " + "; ".join(problems))
-    instance = parameter_class(**{name: float(values[name]) for name in specs})
+    instance = parameter_class(**{name: s.kind(values[name]) for name, s in specs.items()})
     check = getattr(instance, "consistency_problem", None)
     if check is not None and (reason := check()) is not None:
         raise ParameterError(f"{source}: {reason}")

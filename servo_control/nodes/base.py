@@ -19,7 +19,6 @@ import math
 import time
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -42,14 +41,14 @@ from servo_sil.ros.messages import (
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
-    NodeStartupError,
     ParameterGuard,
+    declare_control_period,
+    declare_graph_settings,
     declare_parameter_set,
-    declare_spec,
     run_nodes,
 )
 from servo_sil.ros.tuning import RuntimeChanges
-from servo_sim.parameters import SimulationSettings, load_parameters, replaced, specs_of
+from servo_sim.parameters import replaced
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
 from servo_sim.schedule import AppliedChange, writable_specs
@@ -63,10 +62,7 @@ class ControllerNode(Node):
         super().__init__(interfaces.controller_node_name(name), **options)
         kind = controller_kind(name)
         guard = ParameterGuard(self)
-        period_spec = next(s for s in specs_of(SimulationSettings) if s.name == "control_period")
-        control_period = declare_spec(
-            self, guard, period_spec, load_parameters("simulation")["control_period"]
-        )
+        control_period = declare_control_period(self, guard)
         params: Any = declare_parameter_set(
             self,
             guard,
@@ -75,12 +71,10 @@ class ControllerNode(Node):
             ", ".join(f"config/{f}.yaml" for f in kind.parameter_files),
         )
         self.name = name
-        depth = self.declare_parameter(
-            "state_queue_depth", load_parameters("graph")["state_queue_depth"],
-            ParameterDescriptor(description="states queued (1: newest only)", read_only=True),
-        ).value  # fmt: skip
-        if depth < 1:
-            raise NodeStartupError(f"state_queue_depth must be >= 1, got {depth}")
+        graph = declare_graph_settings(
+            self, guard, "state_queue_depth", "stream_chunk", "lookahead", "chunk"
+        )
+        depth: int = graph["state_queue_depth"]
         #: Depth 1 (real time): a controller that fell behind, or (re)started and waits for its
         #: reference, answers the newest state only, never a backlog of stale ones.
         self.newest_only = depth == 1
@@ -100,50 +94,25 @@ class ControllerNode(Node):
         #: The internals leave the critical path: one message every ``stream_chunk`` samples.
         self.internals = ChunkedStream(
             self.internals_pub.publish, INTERNAL_SIGNALS, self.clock.period_ns,
-            self._stream_chunk(), "positions",
+            graph["stream_chunk"], "positions",
         )  # fmt: skip
         #: Served by the process's HotLoop: the state and the reference as raw CDR.
         self.hot_inputs = [
             HotInput(self, JointState, interfaces.JOINT_STATE_TOPIC, state_qos(depth),
                      self._on_state),
             HotInput(self, JointTrajectory, interfaces.REFERENCE_TOPIC,
-                     reference_reader_qos(*self._reference_shape()), self._on_reference),
+                     reference_reader_qos(graph["lookahead"], graph["chunk"]),
+                     self._on_reference),
         ]  # fmt: skip
         self.get_logger().info(f"{kind.title} ready: {params}")
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
         self._first_state_step = self._newest_step = -1
 
-    def _stream_chunk(self) -> int:
-        chunk = self.declare_parameter(
-            "stream_chunk", load_parameters("graph")["stream_chunk"],
-            ParameterDescriptor(description="samples per internals message", read_only=True),
-        ).value  # fmt: skip
-        if chunk < 1:
-            raise NodeStartupError(f"stream_chunk must be >= 1, got {chunk}")
-        return int(chunk)
-
     def flush_streams(self) -> None:
         """Publish the internals collected since the last chunk (the process is stopping)."""
         with contextlib.suppress(RuntimeError, InvalidHandle):  # the context is already gone
             self.internals.flush()
-
-    def _reference_shape(self) -> tuple[int, int]:
-        """The reference node's ``lookahead`` and ``chunk`` (same parameters, same files)."""
-        graph = load_parameters("graph")
-        values = [
-            self.declare_parameter(
-                name,
-                graph[name],
-                ParameterDescriptor(
-                    description=f"the reference's {name} (sizes the queue)", read_only=True
-                ),
-            ).value
-            for name in ("lookahead", "chunk")
-        ]
-        if min(values) < 1:
-            raise NodeStartupError(f"lookahead and chunk must be >= 1, got {values}")
-        return values[0], values[1]
 
     def _on_reference(self, data: bytes) -> None:
         for stamp, sample in reference_of_bytes(data):

@@ -13,7 +13,12 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -31,9 +36,17 @@ from servo_sil.interfaces import (
     SIMULATOR_NODE,
 )
 from servo_sil.processes import watch_lifeline
+from servo_sil.ros.graph_settings import cross_problem, graph_defaults, graph_specs
 from servo_sil.ros.hot_loop import CollectorPauses, HotLoop
 from servo_sil.ros.stopping import install_stop_signals
-from servo_sim.parameters import ParameterError, ParameterSpec, build, specs_of
+from servo_sim.parameters import (
+    ParameterError,
+    ParameterSpec,
+    SimulationSettings,
+    build,
+    load_parameters,
+    specs_of,
+)
 
 T = TypeVar("T")
 
@@ -64,7 +77,12 @@ def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
     descriptor = ParameterDescriptor(
         description=description, read_only=spec.read_only, additional_constraints=when
     )
-    if math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
+    if spec.integer:
+        if math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
+            descriptor.integer_range = [
+                IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)
+            ]
+    elif math.isfinite(spec.minimum) and math.isfinite(spec.maximum):
         descriptor.floating_point_range = [
             FloatingPointRange(from_value=spec.minimum, to_value=spec.maximum, step=0.0)
         ]
@@ -233,16 +251,50 @@ def make_executor() -> Any:
     return EventsExecutor()
 
 
-def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default: Any) -> float:
-    """Declare one parameter from a core spec (for nodes that need a single setting)."""
+def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default: Any) -> Any:
+    """Declare one parameter from a spec (for nodes that need single settings): a double, or an
+    ``int`` for an integer spec. A refused value raises :class:`NodeStartupError`."""
     guard.add_specs((spec,))
     try:
-        value = node.declare_parameter(spec.name, float(default), descriptor_for(spec)).value
+        value = node.declare_parameter(spec.name, spec.kind(default), descriptor_for(spec)).value
     except Exception as error:  # rclpy raises several unrelated exception types here
         raise NodeStartupError(f"{node.get_name()}: {guard.last_refusal or error}") from None
     if (problem := spec.problem(value)) is not None:
         raise NodeStartupError(f"{node.get_name()}: {problem}")
-    return float(value)
+    return spec.kind(value)
+
+
+def declare_simulation_setting(node: Node, guard: ParameterGuard, name: str) -> float:
+    """Declare one setting of ``config/simulation.yaml`` (``SimulationSettings``) on its own."""
+    specs = {s.name: s for s in specs_of(SimulationSettings)}
+    return float(declare_spec(node, guard, specs[name], load_parameters("simulation")[name]))
+
+
+def declare_control_period(node: Node, guard: ParameterGuard) -> float:
+    """Declare ``control_period`` (read-only, s) as every node of the graph but the simulator
+    does (the simulator declares it with the whole :class:`SimulationSettings`)."""
+    return declare_simulation_setting(node, guard, "control_period")
+
+
+def declare_graph_settings(node: Node, guard: ParameterGuard, *names: str) -> dict[str, Any]:
+    """Declare the graph settings ``names`` (``config/graph.yaml``) from their specs
+    (``servo_sil/ros/graph_settings.py``) and return their values, by name.
+
+    Defaults come from ``config/graph.yaml``, checked against the table; ``--params-file`` and
+    ``-p`` win. A value that breaks its spec or a cross rule (``chunk`` <= ``lookahead``) is
+    refused at declaration (:class:`NodeStartupError`) and, for a writable setting, at runtime.
+    """
+    try:
+        defaults = graph_defaults()
+    except ParameterError as error:
+        raise NodeStartupError(str(error)) from None
+    specs = graph_specs()
+    declared = set(names)
+    guard.add_check(lambda values: cross_problem({n: values[n] for n in declared & set(values)}))
+    values = {name: declare_spec(node, guard, specs[name], defaults[name]) for name in names}
+    if (problem := cross_problem(values)) is not None:
+        raise NodeStartupError(f"{node.get_name()}: {problem}")
+    return values
 
 
 class CountedPublisher:

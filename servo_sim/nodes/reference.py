@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
@@ -29,12 +28,12 @@ from servo_sil.ros.messages import (
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
-    NodeStartupError,
     ParameterGuard,
-    declare_spec,
+    declare_control_period,
+    declare_graph_settings,
+    declare_simulation_setting,
     run_nodes,
 )
-from servo_sim.parameters import SimulationSettings, load_parameters, specs_of
 from servo_sim.reference import reference
 from servo_sim.simulation import sample_count, sample_time
 
@@ -45,30 +44,11 @@ class ReferenceNode(Node):
     def __init__(self, **options: Any) -> None:
         super().__init__(interfaces.REFERENCE_NODE, **options)
         guard = ParameterGuard(self)
-        specs = {s.name: s for s in specs_of(SimulationSettings)}
-        defaults = load_parameters("simulation")
-        self.control_period = declare_spec(
-            self, guard, specs["control_period"], defaults["control_period"]
-        )
-        duration = declare_spec(self, guard, specs["duration"], defaults["duration"])
-        graph = load_parameters("graph")
-        self.lookahead: int = self.declare_parameter(
-            "lookahead", graph["lookahead"],
-            ParameterDescriptor(description="samples published ahead of /clock", read_only=True),
-        ).value  # fmt: skip
-        if self.lookahead < 1 or self.lookahead > REFERENCE_QOS.depth // 2:
-            raise NodeStartupError(
-                f"lookahead must lie in [1, {REFERENCE_QOS.depth // 2}] samples,"
-                f" got {self.lookahead}"
-            )
-        self.chunk: int = self.declare_parameter(
-            "chunk", graph["chunk"],
-            ParameterDescriptor(description="samples per message", read_only=True),
-        ).value  # fmt: skip
-        if not 1 <= self.chunk <= self.lookahead:
-            raise NodeStartupError(
-                f"chunk must lie in [1, lookahead = {self.lookahead}], got {self.chunk}"
-            )
+        self.control_period = declare_control_period(self, guard)
+        duration = declare_simulation_setting(self, guard, "duration")
+        graph = declare_graph_settings(self, guard, "lookahead", "chunk")
+        self.lookahead: int = graph["lookahead"]
+        self.chunk: int = graph["chunk"]
         self.clock = SampleClock(self.control_period)
         #: Step of the final state the simulator publishes: the reference stops there.
         self.final_step = sample_count(duration, self.control_period)

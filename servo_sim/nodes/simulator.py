@@ -64,6 +64,7 @@ from servo_sil.ros.node_support import (
     CountedPublisher,
     NodeStartupError,
     ParameterGuard,
+    declare_graph_settings,
     declare_parameter_set,
     graph_intruders,
     run_nodes,
@@ -108,35 +109,16 @@ class ServoSimulatorNode(Node):
             ACTIVE_CONTROLLER, self.controllers[0], self.controllers,
             "controller whose commands are applied (switchable at runtime)", False,
         )  # fmt: skip
-        graph = load_parameters("graph")
-        self.first_command_timeout: float = self.declare_parameter(
-            "first_command_timeout", graph["first_command_timeout"],
-            ParameterDescriptor(description="wait for the command of step 0 [s]"),
-        ).value  # fmt: skip
-        self.clock_divider: int = self.declare_parameter(
-            "clock_divider", graph["clock_divider"],
-            ParameterDescriptor(
-                description="publish /clock every N steps (1: every step)", read_only=True
-            ),
-        ).value  # fmt: skip
-        if self.clock_divider < 1:
-            raise NodeStartupError(f"clock_divider must be >= 1, got {self.clock_divider}")
-        self.stream_chunk: int = self.declare_parameter(
-            "stream_chunk", graph["stream_chunk"],
-            ParameterDescriptor(
-                description="samples per /servo/applied_effort message", read_only=True
-            ),
-        ).value  # fmt: skip
-        if self.stream_chunk < 1:
-            raise NodeStartupError(f"stream_chunk must be >= 1, got {self.stream_chunk}")
-        self.lockstep_timeout: float = self.declare_parameter(
-            "lockstep_timeout", graph["lockstep_timeout"],
-            ParameterDescriptor(description="lockstep: wall-time wait for each command [s]"),
-        ).value  # fmt: skip
-        self.startup_timeout: float = self.declare_parameter(
-            "startup_timeout", graph["startup_timeout"],
-            ParameterDescriptor(description="wait for the expected graph [s]", read_only=True),
-        ).value  # fmt: skip
+        graph = declare_graph_settings(
+            self, self.guard, "first_command_timeout", "clock_divider", "stream_chunk",
+            "lockstep_timeout", "startup_timeout", "realtime_priority",
+        )  # fmt: skip
+        self.first_command_timeout: float = graph["first_command_timeout"]
+        self.clock_divider: int = graph["clock_divider"]
+        self.stream_chunk: int = graph["stream_chunk"]
+        self.lockstep_timeout: float = graph["lockstep_timeout"]
+        self.startup_timeout: float = graph["startup_timeout"]
+        self.realtime_priority: int = graph["realtime_priority"]
         expected = self.declare_parameter(
             "expected_graph", "",
             ParameterDescriptor(
@@ -148,13 +130,6 @@ class ServoSimulatorNode(Node):
             self.expected_graph: dict[str, list[int]] = json.loads(expected or "{}")
         except json.JSONDecodeError as error:
             raise NodeStartupError(f"expected_graph is not valid JSON: {error}") from None
-        self.realtime_priority: int = self.declare_parameter(
-            "realtime_priority", graph["realtime_priority"],
-            ParameterDescriptor(
-                description="real time: SCHED_FIFO priority the launcher gives the graph's"
-                " processes when the OS grants it (0: normal priority)", read_only=True,
-            ),
-        ).value  # fmt: skip
         self.stats_file: str = self.declare_parameter(
             "stats_file", "", ParameterDescriptor(description="write run statistics (JSON) here")
         ).value

@@ -214,3 +214,26 @@ def test_descriptors_say_when_a_value_takes_effect_or_why_it_cannot_change() -> 
     timeout = descriptor_for(by_name["command_timeout"])
     assert not timeout.read_only
     assert "takes effect from the next sample" in timeout.additional_constraints
+
+
+def test_an_integer_spec_wants_a_whole_number_and_build_keeps_the_int() -> None:
+    from dataclasses import dataclass, field
+
+    from servo_sim.parameters import spec
+
+    @dataclass(frozen=True)
+    class Counts:
+        depth: int = field(metadata=spec("queue depth", "messages", minimum=1, integer=True))
+        rate: float = field(metadata=spec("rate", "Hz", positive=True))
+
+    (depth, rate) = specs_of(Counts)
+    assert depth.integer and depth.kind is int and rate.kind is float
+    assert depth.problem(3) is None
+    assert depth.problem(3.0) == "depth must be a whole number (messages), got 3.0"
+    assert depth.problem(True) == "depth must be a whole number (messages), got True"
+    assert depth.problem(0) == "depth must be >= 1 messages, got 0"
+    assert rate.problem(2) is None  # a double takes an integer value
+    built = build(Counts, {"depth": 4, "rate": 2})
+    assert built == Counts(4, 2.0) and type(built.depth) is int and type(built.rate) is float
+    with pytest.raises(ParameterError, match=r"depth must be a whole number"):
+        build(Counts, {"depth": 4.5, "rate": 2})

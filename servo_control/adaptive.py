@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Generic
 
 from servo_control.base import ControlOutput, sliding_variable, tracking_errors
-from servo_sim.numerics import Value, exp, select, sign
+from servo_sim.numerics import Condition, Value, absolute, exp, select, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
@@ -49,7 +50,7 @@ class AsmcParameters:
     )
 
 
-class AdaptiveSlidingModeController:
+class AdaptiveSlidingModeController(Generic[Value]):
     """ASMC ``u = -K(t) sign(s)`` with the two-regime gain of Eqs. (8)-(10), sampled every Ts.
 
     Discretisation (``docs/model.md``): outside the band K follows forward Euler of (8); the filter
@@ -80,7 +81,7 @@ class AdaptiveSlidingModeController:
         self.gain: Value = self.params.initial_gain
         self.beta: Value = self.params.initial_gain
         self.eta: Value = 0.0
-        self.in_band: Value = False
+        self.in_band: Condition = False
 
     def band_width_at(self, gain: Value) -> Value:
         """Band half width: ``eps``, or ``c K Ts / J0`` where wider (Plestan et al., 2010)."""
@@ -94,16 +95,16 @@ class AdaptiveSlidingModeController:
     def note_gap(self, missed: int) -> None:
         """Nothing to do: K and eta simply advance once for the sample that is seen."""
 
-    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+    def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque of Eq. (6) for one sample, then the state update for the next one."""
         p = self.params
         e1, e2 = tracking_errors(measurement, ref)
         s = sliding_variable(e1, e2, p.surface_slope)
-        magnitude = abs(s)
+        magnitude = absolute(s)
         in_band = magnitude <= self.band_width_at(self.gain)
         entering = in_band > self.in_band  # True where the band is entered at this sample
         self.beta = select(entering, self.gain, self.beta)
-        gain = select(in_band, self.beta * abs(self.eta) + p.gain_floor, self.gain)
+        gain = select(in_band, self.beta * absolute(self.eta) + p.gain_floor, self.gain)
         switching = sign(s)
         torque = -gain * switching
         output = ControlOutput(torque, s, gain, self.eta, 1.0 * in_band, -gain * self.eta)

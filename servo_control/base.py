@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Protocol
+import sys
+from typing import Any, Generic, Protocol
 
 from servo_sim.numerics import Value
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
 
+if sys.version_info >= (3, 11):
+    from typing import NamedTuple
+else:  # a generic NamedTuple needs Python 3.11; rosbags brings typing_extensions on 3.10
+    from typing_extensions import NamedTuple
 
-class ControlOutput(NamedTuple):
+
+class ControlOutput(NamedTuple, Generic[Value]):
     """One controller sample: the torque and the internals worth plotting.
 
     ``gain`` is the switching gain in the controller's own units (SMC: rad/s^2, ASMC: N m),
     ``eta`` the ASMC's low-pass filtered sign(s) (0 where the law has none), ``in_band`` 1.0
     when |s| <= eps (ASMC) and ``equivalent_control`` the continuous part of the torque (SMC) or
-    the estimate -K eta of the equivalent control (ASMC), N m.
+    the estimate -K eta of the equivalent control (ASMC), N m. Floats, or arrays of them (a
+    sweep; :data:`~servo_sim.numerics.Value`).
     """
 
     torque: Value
@@ -29,8 +36,12 @@ class ControlOutput(NamedTuple):
 INTERNAL_SIGNALS: tuple[str, ...] = ControlOutput._fields[1:]
 
 
-class Controller(Protocol):
-    """A sampled controller with explicit state: one :meth:`compute` call per control period."""
+class Controller(Protocol[Value]):
+    """A sampled controller with explicit state: one :meth:`compute` call per control period.
+
+    ``Controller[float]`` runs the hot loop; ``Controller[Samples]`` one plant per element of its
+    arrays (the sweep). Every law of the registry is both (``Controller[Any]`` there).
+    """
 
     name: str
     params: Any
@@ -39,7 +50,7 @@ class Controller(Protocol):
         """Return to the initial state."""
         ...
 
-    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+    def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque and internals for the sample ``measurement`` taken with reference ``ref``."""
         ...
 
@@ -59,7 +70,7 @@ class Controller(Protocol):
         ...
 
 
-def tracking_errors(measurement: ServoState, ref: ReferenceSample) -> tuple[Value, Value]:
+def tracking_errors(measurement: ServoState[Value], ref: ReferenceSample) -> tuple[Value, Value]:
     """``(e1, e2) = (x - x_d, x' - x_d')``."""
     return measurement.position - ref.position, measurement.velocity - ref.velocity
 

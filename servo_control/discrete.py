@@ -9,9 +9,10 @@ J0 of Table 1 and nothing else of the plant.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Generic
 
 from servo_control.base import ControlOutput, sliding_variable, tracking_errors
-from servo_sim.numerics import Value, select
+from servo_sim.numerics import Value, absolute, select
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
@@ -61,7 +62,7 @@ def project_unit(value: Value) -> Value:
     return select(value > 1.0, 1.0, select(value < -1.0, -1.0, value))
 
 
-class DiscreteSlidingModeController:
+class DiscreteSlidingModeController(Generic[Value]):
     """``u[k] = J0 (x_d''[k] - d_hat[k]) - J0 K proj((1 - rho) z[k] / (b K))``, sampled at Ts.
 
     ``d_hat[k]`` is the lumped disturbance of the error dynamics measured over the last period,
@@ -92,7 +93,7 @@ class DiscreteSlidingModeController:
     def reset(self) -> None:
         """No previous sample, disturbance estimate 0, no torque applied yet."""
         self.disturbance: Value = 0.0
-        self.previous: tuple[Value, Value] | None = None  # e2[k-1], x_d''[k-1]
+        self.previous: tuple[Value, float] | None = None  # e2[k-1], x_d''[k-1]
         self.last_torque: Value = 0.0  # the torque that acted over the last period
 
     def observe_applied_torque(self, torque: Value) -> None:
@@ -110,7 +111,7 @@ class DiscreteSlidingModeController:
         if missed > 0:
             self.previous = None
 
-    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+    def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque for one sample, then the state update for the next one."""
         p = self.params
         ts = self.control_period
@@ -137,6 +138,6 @@ class DiscreteSlidingModeController:
             s,
             p.switching_gain + 0.0 * s,
             multiplier,
-            1.0 * (abs(multiplier) < 1.0),
+            1.0 * (absolute(multiplier) < 1.0),
             equivalent,
         )

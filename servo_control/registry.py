@@ -39,7 +39,7 @@ class ControllerKind:
     title: str
     parameter_class: type
     parameter_files: tuple[str, ...]
-    factory: Callable[[Any, float], Controller]
+    factory: Callable[[Any, float], Controller[Any]]
     gain_unit: str
     color: str
     uses_nominal_inertia: bool = False
@@ -100,8 +100,11 @@ def controller_parameter_values(
 
 def make_controller(
     name: str, control_period: float, overrides: Mapping[str, Any] | None = None
-) -> Controller:
-    """Build controller ``name`` from its config files, validated, for sample period Ts."""
+) -> Controller[Any]:
+    """Build controller ``name`` from its config files, validated, for sample period Ts.
+
+    The law works on floats or elementwise on arrays: the caller's type says which
+    (``Controller[float]``, ``Controller[Samples]``)."""
     kind = controller_kind(name)
     values = controller_parameter_values(name, overrides)
     params: Any = build(
@@ -137,6 +140,6 @@ def loop_parameters(
 
 def make_controllers(
     names: Sequence[str], control_period: float, overrides: Mapping[str, Any] | None = None
-) -> list[Controller]:
+) -> list[Controller[Any]]:
     """One controller per name (duplicates dropped, order kept), as :func:`make_controller`."""
     return [make_controller(name, control_period, overrides) for name in dict.fromkeys(names)]

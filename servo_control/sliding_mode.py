@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Generic
 
 from servo_control.base import ControlOutput, sliding_variable, tracking_errors
-from servo_sim.numerics import Value, sign
+from servo_sim.numerics import Value, absolute, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
@@ -57,7 +58,7 @@ class SmcParameters:
         )
 
 
-def smc_gain(velocity: Value, reference_acceleration: Value, e2: Value, p: SmcParameters) -> Value:
+def smc_gain(velocity: Value, reference_acceleration: float, e2: Value, p: SmcParameters) -> Value:
     """Switching gain K(e) of (A.16), rad/s^2, with the disturbance d(t) kept in the bound.
 
     ``K = k0 + (D + rho |f20 + lambda e2|) / (1 - rho)`` where ``f20 = -x_d''``,
@@ -69,14 +70,14 @@ def smc_gain(velocity: Value, reference_acceleration: Value, e2: Value, p: SmcPa
     disturbance_bound = (
         p.coulomb_torque_max
         + p.stiction_torque_max
-        + p.viscous_friction_max * abs(velocity)
+        + p.viscous_friction_max * absolute(velocity)
         + p.load_torque_max
     ) / p.inertia_min
-    nominal_drift = abs(-reference_acceleration + p.surface_slope * e2)
+    nominal_drift = absolute(-reference_acceleration + p.surface_slope * e2)
     return p.gain_margin + (disturbance_bound + rho * nominal_drift) / (1.0 - rho)
 
 
-class SlidingModeController:
+class SlidingModeController(Generic[Value]):
     """Classical SMC (A.10): ``u = J0 (x_d'' - lambda e2 - K(e) sign(s))``. It has no state."""
 
     name = "smc"
@@ -97,7 +98,7 @@ class SlidingModeController:
     def note_gap(self, missed: int) -> None:
         """Nothing to do: the law is static."""
 
-    def compute(self, measurement: ServoState, ref: ReferenceSample) -> ControlOutput:
+    def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque of (A.10) for one sample."""
         p = self.params
         e1, e2 = tracking_errors(measurement, ref)

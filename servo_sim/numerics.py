@@ -1,13 +1,32 @@
-"""Elementwise helpers that take Python floats (fast path) or numpy arrays (vectorised sweeps)."""
+"""Elementwise helpers that take Python floats (fast path) or numpy arrays (vectorised sweeps).
+
+Types: a quantity of the model is a :data:`Value`, a type variable that is either ``float`` (the
+hot loop, the nodes, the offline runner: every quantity a Python float) or :data:`Samples`
+(``float | FloatArray``, the vectorised sweep: one element per plant, where quantities that do
+not depend on the plant, such as the reference or a law's state before its first sample, stay
+floats and broadcast). A function of the model written with ``Value`` is checked by mypy for both,
+and returns a ``float`` where it is given floats. Types cost nothing at run time: no cast, no
+check is added to a step.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import Any, TypeAlias
+from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
-Value: TypeAlias = Any  # float or numpy.ndarray, elementwise
+#: One float per plant of a vectorised sweep (float64; numpy types ``1.0 * bools`` as floating).
+FloatArray: TypeAlias = NDArray[np.floating[Any]]
+#: One truth value per plant of a vectorised sweep.
+BoolArray: TypeAlias = NDArray[np.bool_]
+#: A quantity of a vectorised run: per plant, or one float for every plant (it broadcasts).
+Samples: TypeAlias = float | FloatArray
+#: A quantity of the model: ``float`` in the scalar paths, :data:`Samples` in the vectorised one.
+Value = TypeVar("Value", float, Samples)
+#: A comparison of values: a bool for floats, elementwise bools for arrays.
+Condition: TypeAlias = bool | np.bool_ | BoolArray
 
 
 def sign(value: Value) -> Value:
@@ -38,8 +57,23 @@ def exp_negative(value: Value) -> Value:
     return np.exp(-np.minimum(value, EXPONENT_FLOOR))
 
 
-def select(condition: Value, if_true: Value, if_false: Value) -> Value:
-    """``if_true`` where ``condition`` holds, else ``if_false`` (``numpy.where`` for arrays)."""
+def select(condition: Condition, if_true: Value, if_false: Value) -> Value:
+    """``if_true`` where ``condition`` holds, else ``if_false`` (``numpy.where`` for arrays).
+
+    The condition compares values of the same kind: a bool where they are floats.
+    """
     if isinstance(condition, (bool, np.bool_)):
         return if_true if condition else if_false
-    return np.where(condition, if_true, if_false)
+    chosen: Value = np.where(condition, if_true, if_false)  # type: ignore[assignment]
+    return chosen
+
+
+if TYPE_CHECKING:
+
+    def absolute(value: Value, /) -> Value:
+        """``abs``, elementwise for arrays, typed for both kinds of :data:`Value`."""
+        ...
+
+else:
+    #: The builtin itself (no call added to a step); typed above for both kinds of Value.
+    absolute = abs

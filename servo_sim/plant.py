@@ -6,10 +6,16 @@ elementwise on numpy arrays (used by the vectorised robustness sweep), with one 
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import sys
+from typing import Generic
 
-from servo_sim.numerics import Value, exp_negative, sign
+from servo_sim.numerics import Value, absolute, exp_negative, sign
 from servo_sim.parameters import PlantParameters
+
+if sys.version_info >= (3, 11):
+    from typing import NamedTuple
+else:  # a generic NamedTuple needs Python 3.11; rosbags brings typing_extensions on 3.10
+    from typing_extensions import NamedTuple
 
 
 def friction_torque(velocity: Value, params: PlantParameters) -> Value:
@@ -24,21 +30,21 @@ def friction_torque(velocity: Value, params: PlantParameters) -> Value:
     magnitude = (
         params.stiction_torque * weight
         + params.coulomb_torque * (1.0 - weight)
-        + params.viscous_friction * abs(velocity)
+        + params.viscous_friction * absolute(velocity)
     )
     return magnitude * sign(velocity)
 
 
-class ServoState(NamedTuple):
-    """Actuator position (rad) and velocity (rad/s)."""
+class ServoState(NamedTuple, Generic[Value]):
+    """Actuator position (rad) and velocity (rad/s): floats, or arrays of them (a sweep)."""
 
     position: Value
     velocity: Value
 
 
 def servo_dynamics(
-    t: float, state: ServoState, torque: Value, params: PlantParameters
-) -> ServoState:
+    t: float, state: ServoState[Value], torque: Value, params: PlantParameters
+) -> ServoState[Value]:
     """Right-hand side of Eq. (1): ``J x'' = u - F(x') - T_L``.
 
     Parameters
@@ -64,8 +70,8 @@ def servo_dynamics(
 
 
 def rk4_step(
-    t: float, state: ServoState, torque: Value, step: float, params: PlantParameters
-) -> ServoState:
+    t: float, state: ServoState[Value], torque: Value, step: float, params: PlantParameters
+) -> ServoState[Value]:
     """One classical fourth-order Runge-Kutta step of length ``step`` with constant torque."""
     half = 0.5 * step
     k1 = servo_dynamics(t, state, torque, params)
@@ -98,12 +104,12 @@ def rk4_step(
 
 def advance(
     t: float,
-    state: ServoState,
+    state: ServoState[Value],
     torque: Value,
     substep: float,
     substeps: int,
     params: PlantParameters,
-) -> ServoState:
+) -> ServoState[Value]:
     """Integrate ``substeps`` RK4 steps of length ``substep`` under a zero-order-held torque.
 
     This is one control period of the plant, the same call in the offline runner and the node.

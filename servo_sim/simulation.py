@@ -60,7 +60,7 @@ def sample_count(duration: float, control_period: float) -> int:
     return max(1, round(duration / control_period))
 
 
-def initial_state(settings: SimulationSettings) -> ServoState:
+def initial_state(settings: SimulationSettings) -> ServoState[float]:
     """Plant state at t = 0: the reference at 0 plus the initial errors e(0)."""
     ref = reference(0.0)
     return ServoState(
@@ -79,13 +79,13 @@ def saturate(torque: float, limit: float) -> tuple[float, bool]:
 
 
 def simulate(
-    controller: Controller,
+    controller: Controller[float],
     plant: PlantParameters,
     settings: SimulationSettings,
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
     schedule: Schedule | None = None,
-    standby: Sequence[Controller] = (),
+    standby: Sequence[Controller[float]] = (),
 ) -> RunLog:
     """Run the sampled closed loop offline and log every control sample.
 
@@ -94,7 +94,7 @@ def simulate(
 
     Parameters
     ----------
-    controller : Controller
+    controller : Controller[float]
         A freshly reset controller; its state is advanced in place. It is the active one at t = 0.
     plant : PlantParameters
         The plant that is simulated (nominal or perturbed).
@@ -107,7 +107,7 @@ def simulate(
     schedule : Schedule, optional
         Parameter changes, each applied at its step (``servo_sim.schedule``): plant, actuator
         limit and ``active_controller`` of ``servo_simulator``, the constants of each law.
-    standby : sequence of Controller
+    standby : sequence of Controller[float]
         Further controllers that run on every sample, as in the graph's hot standby (their
         commands are applied once ``active_controller`` names them); every law is told the
         torque that was applied.
@@ -118,7 +118,7 @@ def simulate(
     rows = np.empty((steps, len(RUN_COLUMNS)))
     state = initial_state(settings)
     report_every = max(1, steps // 20)
-    laws: dict[str, Controller] = {}
+    laws: dict[str, Controller[float]] = {}
     for law in (controller, *standby):
         laws.setdefault(law.name, law)  # one law per name, the active one first
     params = {n: getattr(c, "params", None) for n, c in laws.items()}

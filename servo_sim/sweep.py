@@ -21,6 +21,7 @@ import numpy as np
 from servo_control.base import Controller
 from servo_control.registry import make_controller
 from servo_sim.metrics import FIGURES_OF_MERIT, PaperClaims, load_band_width, load_claims
+from servo_sim.numerics import Samples
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -151,11 +152,13 @@ class LateCommands:
         return late
 
 
-Recorder = Callable[[int, np.ndarray, Any, np.ndarray, Any], None]
+#: ``record(k, e1, sliding, applied_torque, gain)``, each per plant (typed as every quantity of
+#: the vectorised path: ``Samples``, servo_sim.numerics).
+Recorder = Callable[[int, Samples, Samples, np.ndarray, Samples], None]
 
 
 def closed_loop(
-    controller: Controller,
+    controller: Controller[Samples],
     plants: PlantParameters,
     settings: SimulationSettings,
     steps: int,
@@ -221,7 +224,7 @@ def every_twentieth(steps: int, progress: Callable[[float], None] | None) -> Cal
 
 
 def simulate_batch(
-    controller: Controller,
+    controller: Controller[Samples],
     plants: PlantParameters,
     settings: SimulationSettings,
     duration: float | None = None,
@@ -242,7 +245,7 @@ def simulate_batch(
     t = np.array([sample_time(k, period) for k in range(steps)])
     e1, sliding, torque, gain = (np.empty((steps, n)) for _ in range(4))
 
-    def record(k: int, e: np.ndarray, s: Any, u: np.ndarray, g: Any) -> None:
+    def record(k: int, e: Samples, s: Samples, u: np.ndarray, g: Samples) -> None:
         e1[k], sliding[k], torque[k], gain[k] = e, s, u, g
 
     late = LateCommands(late_fraction, seed, 0, n) if late_fraction > 0.0 else None
@@ -280,7 +283,7 @@ class MetricStream:
         self.outside_band = np.full(n, -1)  # last sample with |s| > eps
         self.unsettled = np.full(n, -1)  # last sample with |e1| > the claimed bound
 
-    def add(self, k: int, e1: np.ndarray, s: Any, u: np.ndarray, gain: Any) -> None:
+    def add(self, k: int, e1: Samples, s: Samples, u: np.ndarray, gain: Samples) -> None:
         """Take sample ``k`` (in order from 0) of every plant."""
         abs_e1, abs_s, abs_u = np.abs(e1), np.abs(s), np.abs(u)
         self.probe += e1 + s + u + gain  # non-finite for good once any of them is
@@ -352,7 +355,7 @@ def sweep_memory_bytes(samples: int, controllers: int) -> int:
 
 
 def sweep_figures(
-    make: Callable[[int, int], Controller],
+    make: Callable[[int, int], Controller[Samples]],
     plants: PlantParameters,
     settings: SimulationSettings,
     duration: float | None = None,

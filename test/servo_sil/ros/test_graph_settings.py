@@ -62,7 +62,9 @@ def test_a_graph_yaml_without_a_setting_is_refused_when_loaded(
     folder = tmp_path / "config"
     shutil.copytree(REPO_CONFIG, folder)
     text = (folder / "graph.yaml").read_text()
-    (folder / "graph.yaml").write_text(text.replace("    stream_chunk: 10", "    stream_chunk_: 10"))
+    (folder / "graph.yaml").write_text(
+        text.replace("    stream_chunk: 10", "    stream_chunk_: 10")
+    )
     monkeypatch.setenv(CONFIG_DIR_ENV, str(folder))
     with pytest.raises(ParameterError) as caught:
         graph_defaults()

@@ -1,4 +1,6 @@
 # Settings of the node graph's traffic (not of the model). Measured effect: docs/graph.md.
+# Each has a spec (type, unit, range, read-only) in servo_sil/ros/graph_settings.py: a setting
+# added here needs one there, and the reverse.
 /**:
   ros__parameters:
     clock_divider: 10   # the simulator publishes /clock every N control periods

@@ -97,3 +97,19 @@ def test_the_catalogue_is_what_the_nodes_declare() -> None:
     known = set(settable_parameters()) | set(LAUNCHER_MANAGED)
     assert declared - builtin <= known, sorted(declared - builtin - known)
     assert set(settable_parameters()) <= declared, sorted(set(settable_parameters()) - declared)
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("clock_divider=0", "--set clock_divider=0: clock_divider must be >= 1 periods, got 0"),
+        ("lookahead=6000", "lookahead must lie in [1, 5000] samples, got 6000"),
+        ("lockstep_timeout=-1", "lockstep_timeout must be >= 0 s, got -1"),
+        ("lockstep_timeout=abc", "lockstep_timeout wants a number (double), got 'abc'"),
+    ],
+)
+def test_graph_settings_are_checked_against_their_specs(item: str, message: str) -> None:
+    with pytest.raises(SilError) as caught:
+        parse_overrides([item])
+    assert message in str(caught.value)
+    assert settable_parameters()["clock_divider"].kind is int

@@ -12,5 +12,6 @@
     first_command_timeout: 10.0  # s: wait for the command of step 0 (start-up, both clock modes)
     lockstep_timeout: 0.5        # s: lockstep wall-time wait for each later command
     startup_timeout: 30.0        # s: wait for the expected graph before t = 0
+    tick_spin: 0.0               # s: real time, the end of each wait for a tick is spent polling
     realtime_priority: 20        # SCHED_FIFO priority of the graph's node processes in real-time
                                  # runs, if the OS grants it (root or CAP_SYS_NICE); 0: normal

@@ -27,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 from servo_control.base import INTERNAL_SIGNALS
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
-from servo_sil.ros.hot_loop import HotInput
+from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     STREAM_QOS,
     ChunkedStream,
@@ -108,6 +108,10 @@ class ControllerNode(Node):
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
         self._first_state_step = self._newest_step = -1
+
+    def bind_loop(self, loop: HotLoop) -> None:
+        """Publish full internals chunks after the poll's takes (off the critical path)."""
+        self.internals.defer = loop.defer
 
     def flush_streams(self) -> None:
         """Publish the internals collected since the last chunk (the process is stopping)."""

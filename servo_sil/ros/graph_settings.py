@@ -92,6 +92,13 @@ class GraphSettings:
             read_only="used once, before t = 0",
         )
     )  # fmt: skip
+    tick_spin: float = field(
+        metadata=spec(
+            "real time: the last part of each wait for a tick is spent polling, not asleep (a"
+            " vCPU woken from sleep can be late; 0: sleep to the tick)", "s", minimum=0.0,
+            maximum=1e-3, read_only="the loop's schedule is set at start-up",
+        )
+    )  # fmt: skip
     realtime_priority: int = field(
         metadata=spec(
             "real time: SCHED_FIFO priority the launcher gives the graph's processes when the OS"

@@ -187,12 +187,30 @@ class HotLoop:
         self._stop = threading.Event()
         #: An exception the service thread stopped with (re-raised by the next poll).
         self.service_error: BaseException | None = None
+        self._deferred: list[Callable[[], object]] = []
 
     def add(self, hot: HotInput) -> HotInput:
         """Serve ``hot`` from the next poll on (may be called from any thread)."""
         with self._lock:
             self._added.append(hot)
         return hot
+
+    def defer(self, task: Callable[[], object]) -> None:
+        """Run ``task()`` at the end of the current (or next) poll, after every take.
+
+        For what is not needed for the next command (chunks of the secondary streams, /clock):
+        in one process (``--layout composed``) the controllers answer inside the simulator's
+        poll, and a chunk published before the command is taken delayed every tenth command
+        (the real-time misses came every 10 steps).
+        """
+        self._deferred.append(task)
+
+    def run_deferred(self) -> None:
+        """Run the deferred tasks now, in the order they came (also those they defer)."""
+        while self._deferred:
+            tasks, self._deferred = self._deferred, []
+            for task in tasks:
+                task()
 
     def every(self, period: float, task: Callable[[], object]) -> None:
         """Run ``task()`` in the loop's thread about every ``period`` s (from the polls)."""
@@ -260,6 +278,7 @@ class HotLoop:
         that is ready; returns how many were handled."""
         self._housekeeping()
         if not self.inputs:  # rcl refuses to wait on an empty WaitSet (a recorder at start-up)
+            self.run_deferred()
             time.sleep(max(0.0, min(timeout, MAX_WAIT)))
             return 0
         try:
@@ -274,6 +293,8 @@ class HotLoop:
                 # one process: the simulator's commands after the controllers' states).
                 if handled or wait_set.is_ready("subscription", index):
                     handled += hot.take_all()
+            if self._deferred:
+                self.run_deferred()
         except RuntimeError:
             # rcl calls fail once Ctrl-C / SIGTERM shut the context down under them.
             if not self.context.ok():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from functools import lru_cache
+from functools import lru_cache, partial
 
 from builtin_interfaces.msg import Duration, Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -257,22 +257,29 @@ class ChunkedStream:
         self._start = 0
         self._count = 0
         self._values: list[float] = []
+        #: ``defer(task)``: where the chunks that :meth:`add` completes are published from
+        #: (``HotLoop.defer``: after the poll's takes); None publishes at once.
+        self.defer: Callable[[Callable[[], None]], None] | None = None
 
     def add(self, stamp_ns: int, frame_id: str, values: Sequence[float]) -> None:
         """One sample (``values``: one per name, or the one effort)."""
         if self._count and (
             frame_id != self._frame_id or stamp_ns != self._start + self._count * self._period_ns
         ):
-            self.flush()
+            self._complete(self.defer)
         if not self._count:
             self._start, self._frame_id = stamp_ns, frame_id
         self._values.extend(values)
         self._count += 1
         if self._count == self._chunk:
-            self.flush()
+            self._complete(self.defer)
 
     def flush(self) -> None:
-        """Publish the samples collected so far, if any."""
+        """Publish the samples collected so far, if any, at once (the end of a run: run the
+        loop's deferred chunks first, ``HotLoop.run_deferred``, to keep their order)."""
+        self._complete(None)
+
+    def _complete(self, defer: Callable[[Callable[[], None]], None] | None) -> None:
         if not self._count:
             return
         width = self._width
@@ -280,7 +287,11 @@ class ChunkedStream:
             self._frame_id, self._names, self._count, self._period_ns,
             width if self._positions else 0, 0 if self._positions else width,
         )  # fmt: skip
-        self._publish(layout.encode(self._start, self._values))
+        data = layout.encode(self._start, self._values)
+        if defer is None:
+            self._publish(data)
+        else:
+            defer(partial(self._publish, data))
         self._count = 0
         self._values = []
 

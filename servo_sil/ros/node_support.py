@@ -342,6 +342,9 @@ _PUBLISHERS: list[CountedPublisher] = []
 def flush_streams(nodes: Sequence[Node], loop: HotLoop | None) -> None:
     """Publish what the nodes' chunked streams still hold (``flush_streams``), and let a
     recorder of the same process (composed layout) take it before it closes its bag."""
+    if loop is not None:
+        with contextlib.suppress(Exception):  # the context may be gone: nothing to publish then
+            loop.run_deferred()
     flushed = False
     for node in nodes:
         flush = getattr(node, "flush_streams", None)

@@ -11,6 +11,8 @@ wake up ``chunk`` times less often. It ends with the run: no sample past the fin
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 from rclpy.node import Node
@@ -19,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_sil import interfaces
 from servo_sil.ros.cdr import decode_clock
-from servo_sil.ros.hot_loop import HotInput
+from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
     REFERENCE_QOS,
@@ -36,6 +38,10 @@ from servo_sil.ros.node_support import (
 )
 from servo_sim.reference import reference
 from servo_sim.simulation import sample_count, sample_time
+
+
+def _at_once(task: Callable[[], None]) -> None:
+    task()
 
 
 class ReferenceNode(Node):
@@ -56,6 +62,7 @@ class ReferenceNode(Node):
             self, JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
         )
         self.next_step = 0
+        self._defer: Callable[[Callable[[], None]], None] = _at_once
         self.publish_until(self.lookahead)
         #: /clock as raw CDR, served by the process's HotLoop.
         self.hot_inputs = [
@@ -74,8 +81,14 @@ class ReferenceNode(Node):
             self.publisher.publish(reference_bytes(samples, self.clock.period_ns))
             self.next_step = steps.stop
 
+    def bind_loop(self, loop: HotLoop) -> None:
+        """Publish after the poll's takes: in one process a chunk computed and published
+        before the controllers' takes would delay their command."""
+        self._defer = loop.defer
+
     def _on_clock(self, data: bytes) -> None:
-        self.publish_until(self.clock.step_of(decode_clock(data)) + self.lookahead)
+        self._defer(partial(self.publish_until, self.clock.step_of(decode_clock(data))
+                            + self.lookahead))  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:

@@ -37,6 +37,7 @@ import json
 import math
 import time
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,7 @@ class ServoSimulatorNode(Node):
         )  # fmt: skip
         graph = declare_graph_settings(
             self, self.guard, "first_command_timeout", "clock_divider", "stream_chunk",
-            "lockstep_timeout", "startup_timeout", "realtime_priority",
+            "lockstep_timeout", "startup_timeout", "realtime_priority", "tick_spin",
         )  # fmt: skip
         self.first_command_timeout: float = graph["first_command_timeout"]
         self.clock_divider: int = graph["clock_divider"]
@@ -119,6 +120,7 @@ class ServoSimulatorNode(Node):
         self.lockstep_timeout: float = graph["lockstep_timeout"]
         self.startup_timeout: float = graph["startup_timeout"]
         self.realtime_priority: int = graph["realtime_priority"]
+        self.tick_spin: float = graph["tick_spin"]
         expected = self.declare_parameter(
             "expected_graph", "",
             ParameterDescriptor(
@@ -400,24 +402,31 @@ class ServoSimulatorNode(Node):
         mux = self.mux
         last_applied = (0.0, WATCHDOG_SOURCE)
         publish_state, add_applied = self.state_pub.publish, self.applied.add
+        # The applied torque and /clock leave the critical path: published after the poll's
+        # takes (in one process the controllers answer inside that poll).
+        self.applied.defer = defer = loop.defer
+        publish_clock = self.clock_pub.publish
         perf_counter = time.perf_counter
+        spin = self.tick_spin
         for k in range(steps):
             self.step = k
             self._apply_changes(k)
             stamp = k * period_ns
             if realtime:
                 deadline = wall_start + k * period
-                while (remaining := deadline - perf_counter()) > 0.0:
-                    loop.poll(remaining)
+                while (remaining := deadline - perf_counter()) > spin:
+                    loop.poll(remaining - spin)
+                while perf_counter() < deadline:
+                    loop.poll(0.0)
                 self.lateness.append(perf_counter() - deadline)
             # The state first: it is on the critical path; the applied torque of the previous
-            # step and /clock are published while the controllers compute.
+            # step and /clock follow once the poll has taken what is ready (HotLoop.defer).
             self.published_at[k] = perf_counter()
             publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
             if k > 0:
                 add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
             if k % self.clock_divider == 0:
-                self.clock_pub.publish(encode_clock(stamp))
+                defer(partial(publish_clock, encode_clock(stamp)))
             if realtime and k == 0:
                 # The loop is closed before the clock starts: the schedule t0 + k Ts begins when
                 # the command of step 0 is in (or after first_command_timeout), so a controller
@@ -458,8 +467,10 @@ class ServoSimulatorNode(Node):
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
         publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))
+        loop.run_deferred()
         self.clock_pub.publish(encode_clock(final_stamp))
         add_applied(final_stamp - period_ns, last_applied[1], (last_applied[0],))
+        loop.run_deferred()
         self.applied.flush()
         # The process waits for the recorder's acknowledgements before it exits (run_nodes).
         loop.run_until(lambda: False, 0.2)

@@ -300,8 +300,12 @@ def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
     assert log.count("applying zero torque") == 1 and log.count("resumed") == 1
 
 
-def test_realtime_publishes_every_sample(tmp_path: Path) -> None:
-    outcome = launch(graph_run(tmp_path, clock_mode="realtime", duration=1.0), say=print)
+@pytest.mark.parametrize("tick_spin", [0.0, 5e-4])
+def test_realtime_publishes_every_sample(tmp_path: Path, tick_spin: float) -> None:
+    """Sleeping to each tick, and polling the last 0.5 ms of each wait (``tick_spin``)."""
+    run = graph_run(tmp_path, clock_mode="realtime", duration=1.0,
+                    overrides={"tick_spin": tick_spin})  # fmt: skip
+    outcome = launch(run, say=print)
     assert_clean(outcome)
     stats = outcome.stats
     assert stats["samples_published"] == 1000 == len(trace(outcome)["t"])

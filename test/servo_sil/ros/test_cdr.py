@@ -256,3 +256,38 @@ def test_chunked_stream_splits_at_full_source_change_gap_and_flush() -> None:
     internals.flush()
     (chunk,) = interfaces.internals_samples(deserialize_message(sent[-1], JointTrajectory))
     assert chunk == (4_000_000, {"s": 0.5, "beta": 2.0})
+
+
+def test_chunked_stream_defers_the_chunks_that_add_completes() -> None:
+    from servo_sil.ros.hot_loop import HotLoop
+
+    loop = HotLoop(context=None, executor=None)  # defer / run_deferred touch no rcl handle
+    sent: list[bytes] = []
+    stream = messages.ChunkedStream(sent.append, ["servo_joint"], 1_000_000, 2, "effort")
+    stream.defer = loop.defer
+    for k in range(5):
+        stream.add(k * 1_000_000, "smc", (float(k),))
+    assert sent == []  # two full chunks wait for the end of the poll
+    loop.run_deferred()
+    assert len(sent) == 2
+    stream.flush()  # the end of a run: at once
+    loop.run_deferred()  # nothing deferred is left
+    stamps = [
+        stamp
+        for data in sent
+        for stamp, _, _ in interfaces.applied_samples(deserialize_message(data, JointTrajectory))
+    ]
+    assert stamps == [k * 1_000_000 for k in range(5)]
+
+
+def test_hot_loop_runs_deferred_tasks_in_order_with_those_they_defer() -> None:
+    from servo_sil.ros.hot_loop import HotLoop
+
+    loop = HotLoop(context=None, executor=None)
+    done: list[str] = []
+    loop.defer(lambda: done.append("a"))
+    loop.defer(lambda: (done.append("b"), loop.defer(lambda: done.append("c"))))
+    loop.run_deferred()
+    assert done == ["a", "b", "c"]
+    loop.run_deferred()
+    assert done == ["a", "b", "c"]

@@ -188,6 +188,10 @@ class HotLoop:
         #: An exception the service thread stopped with (re-raised by the next poll).
         self.service_error: BaseException | None = None
         self._deferred: list[Callable[[], object]] = []
+        #: Each poll runs the deferred tasks after its takes; a caller that knows better when
+        #: they are off its critical path (the simulator: once the command is in) sets False
+        #: and calls :meth:`run_deferred` itself.
+        self.run_deferred_in_poll = True
 
     def add(self, hot: HotInput) -> HotInput:
         """Serve ``hot`` from the next poll on (may be called from any thread)."""
@@ -200,7 +204,7 @@ class HotLoop:
 
         For what is not needed for the next command (chunks of the secondary streams, /clock):
         in one process (``--layout composed``) the controllers answer inside the simulator's
-        poll, and a chunk published before the command is taken delayed every tenth command
+        polls, and a chunk published before the command is taken delayed every tenth command
         (the real-time misses came every 10 steps).
         """
         self._deferred.append(task)
@@ -278,7 +282,8 @@ class HotLoop:
         that is ready; returns how many were handled."""
         self._housekeeping()
         if not self.inputs:  # rcl refuses to wait on an empty WaitSet (a recorder at start-up)
-            self.run_deferred()
+            if self.run_deferred_in_poll:
+                self.run_deferred()
             time.sleep(max(0.0, min(timeout, MAX_WAIT)))
             return 0
         try:
@@ -293,7 +298,7 @@ class HotLoop:
                 # one process: the simulator's commands after the controllers' states).
                 if handled or wait_set.is_ready("subscription", index):
                     handled += hot.take_all()
-            if self._deferred:
+            if self._deferred and self.run_deferred_in_poll:
                 self.run_deferred()
         except RuntimeError:
             # rcl calls fail once Ctrl-C / SIGTERM shut the context down under them.

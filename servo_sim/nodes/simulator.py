@@ -402,9 +402,11 @@ class ServoSimulatorNode(Node):
         mux = self.mux
         last_applied = (0.0, WATCHDOG_SOURCE)
         publish_state, add_applied = self.state_pub.publish, self.applied.add
-        # The applied torque and /clock leave the critical path: published after the poll's
-        # takes (in one process the controllers answer inside that poll).
+        # The applied torque, /clock and what the other nodes of the process defer leave the
+        # critical path: published once the command of the step is in.
         self.applied.defer = defer = loop.defer
+        loop.run_deferred_in_poll = False
+        run_deferred = loop.run_deferred
         publish_clock = self.clock_pub.publish
         perf_counter = time.perf_counter
         spin = self.tick_spin
@@ -420,7 +422,7 @@ class ServoSimulatorNode(Node):
                     loop.poll(0.0)
                 self.lateness.append(perf_counter() - deadline)
             # The state first: it is on the critical path; the applied torque of the previous
-            # step and /clock follow once the poll has taken what is ready (HotLoop.defer).
+            # step and /clock follow once the command is in (HotLoop.defer).
             self.published_at[k] = perf_counter()
             publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
             if k > 0:
@@ -450,6 +452,7 @@ class ServoSimulatorNode(Node):
                 give_up = perf_counter() + timeout
                 while not mux.has_command(k) and (remaining := give_up - perf_counter()) > 0.0:
                     loop.poll(remaining)
+            run_deferred()
             torque, source, fresh = self._torque_for(k)
             if trace is not None:
                 trace.append(sample_time(k, period), state.position, state.velocity, torque,
@@ -471,6 +474,7 @@ class ServoSimulatorNode(Node):
         self.clock_pub.publish(encode_clock(final_stamp))
         add_applied(final_stamp - period_ns, last_applied[1], (last_applied[0],))
         loop.run_deferred()
+        loop.run_deferred_in_poll = True
         self.applied.flush()
         # The process waits for the recorder's acknowledgements before it exits (run_nodes).
         loop.run_until(lambda: False, 0.2)

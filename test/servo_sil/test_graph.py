@@ -341,26 +341,35 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
         assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"{name} ({pid}) left over"
 
 
-def test_non_finite_commands_are_refused_and_large_ones_clamped(
-    tmp_path: Path, processes: object
-) -> None:
-    """NaN and Inf are refused (the previous command stays), beyond max_torque is clamped."""
+def simulate_with_stand_in(
+    tmp_path: Path, processes: object, behaviour: list[str], duration: float,
+    clock_mode: str = "lockstep",
+) -> tuple[dict, Path]:  # fmt: skip
+    """The simulator alone against ``bad_controller.py BEHAVIOUR`` as "smc": its statistics and
+    the path of its trace."""
     stats_file, trace_file = tmp_path / "stats.json", tmp_path / "trace.npz"
     params = tmp_path / "sim.yaml"
     params.write_text(
         "/servo_simulator:\n  ros__parameters:\n    controllers: [smc]\n"
-        f"    active_controller: smc\n    duration: 0.1\n    stats_file: '{stats_file}'\n"
-        f"    trace_file: '{trace_file}'\n"
+        f"    active_controller: smc\n    clock_mode: {clock_mode}\n    duration: {duration}\n"
+        f"    stats_file: '{stats_file}'\n    trace_file: '{trace_file}'\n"
     )
     processes.start("bad_controller", [sys.executable, str(Path(__file__).with_name(
-        "bad_controller.py"))])  # fmt: skip
+        "bad_controller.py")), *behaviour])  # fmt: skip
     simulator = processes.start(
         "servo_simulator",
         [sys.executable, "-m", "servo_sim.nodes.simulator", "--ros-args", "--params-file",
          str(params)],
     )  # fmt: skip
     assert simulator.popen.wait(timeout=120) == 0, simulator.log_tail()
-    stats = json.loads(stats_file.read_text())
+    return json.loads(stats_file.read_text()), trace_file
+
+
+def test_non_finite_commands_are_refused_and_large_ones_clamped(
+    tmp_path: Path, processes: object
+) -> None:
+    """NaN and Inf are refused (the previous command stays), beyond max_torque is clamped."""
+    stats, trace_file = simulate_with_stand_in(tmp_path, processes, ["scripted"], duration=0.1)
     assert stats["commands_refused"] == 20  # steps 3, 5, 13, 15, ... of 100
     assert stats["commands_clamped"] == 10
     with np.load(trace_file) as data:
@@ -379,22 +388,9 @@ def test_non_finite_commands_are_refused_and_large_ones_clamped(
 def test_realtime_clock_starts_once_the_loop_is_closed(tmp_path: Path, processes: object) -> None:
     """A controller whose first answer takes 1 s (longer than the 0.2 s run): the real-time
     schedule starts when that answer is in, so step 0 is answered."""
-    stats_file, trace_file = tmp_path / "stats.json", tmp_path / "trace.npz"
-    params = tmp_path / "sim.yaml"
-    params.write_text(
-        "/servo_simulator:\n  ros__parameters:\n    controllers: [smc]\n"
-        "    active_controller: smc\n    clock_mode: realtime\n    duration: 0.2\n"
-        f"    stats_file: '{stats_file}'\n    trace_file: '{trace_file}'\n"
+    stats, trace_file = simulate_with_stand_in(
+        tmp_path, processes, ["slow-first", "1.0"], duration=0.2, clock_mode="realtime"
     )
-    processes.start("slow_first_answer", [sys.executable, str(Path(__file__).with_name(
-        "slow_first_answer.py")), "1.0"])  # fmt: skip
-    simulator = processes.start(
-        "servo_simulator",
-        [sys.executable, "-m", "servo_sim.nodes.simulator", "--ros-args", "--params-file",
-         str(params)],
-    )  # fmt: skip
-    assert simulator.popen.wait(timeout=120) == 0, simulator.log_tail()
-    stats = json.loads(stats_file.read_text())
     with np.load(trace_file) as data:
         u, source = data["u"], data["source"]
     # Without the handshake the answer to step 0 came 0.8 s after the run's end: zero torque.

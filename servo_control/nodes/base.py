@@ -110,7 +110,8 @@ class ControllerNode(Node):
         self._first_state_step = self._newest_step = -1
 
     def bind_loop(self, loop: HotLoop) -> None:
-        """Publish full internals chunks after the poll's takes (off the critical path)."""
+        """Publish full internals chunks when the loop runs its deferred tasks (HotLoop.defer:
+        after the command is in), off the critical path."""
         self.internals.defer = loop.defer
 
     def flush_streams(self) -> None:

@@ -200,7 +200,8 @@ class HotLoop:
         return hot
 
     def defer(self, task: Callable[[], object]) -> None:
-        """Run ``task()`` at the end of the current (or next) poll, after every take.
+        """Run ``task()`` at the end of the current (or next) poll, after every take, or where
+        the owner of the loop calls :meth:`run_deferred` (``run_deferred_in_poll`` False).
 
         For what is not needed for the next command (chunks of the secondary streams, /clock):
         in one process (``--layout composed``) the controllers answer inside the simulator's

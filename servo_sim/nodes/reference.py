@@ -82,8 +82,8 @@ class ReferenceNode(Node):
             self.next_step = steps.stop
 
     def bind_loop(self, loop: HotLoop) -> None:
-        """Publish after the poll's takes: in one process a chunk computed and published
-        before the controllers' takes would delay their command."""
+        """Publish when the loop runs its deferred tasks (HotLoop.defer: after the command is
+        in): in one process a chunk computed and published first would delay the command."""
         self._defer = loop.defer
 
     def _on_clock(self, data: bytes) -> None:

@@ -429,29 +429,22 @@ class ServoSimulatorNode(Node):
                 add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
             if k % self.clock_divider == 0:
                 defer(partial(publish_clock, encode_clock(stamp)))
-            if realtime and k == 0:
-                # The loop is closed before the clock starts: the schedule t0 + k Ts begins when
-                # the command of step 0 is in (or after first_command_timeout), so a controller
-                # whose endpoints matched late on a loaded host still answers from step 0 on.
+            # How long to wait for the command of step k. Real time: until the next tick, but
+            # the schedule t0 + k Ts starts only once the command of step 0 is in (or after
+            # first_command_timeout), so a controller whose endpoints matched late on a loaded
+            # host still answers from step 0 on. Lockstep: bounded waits in wall time.
+            if realtime and k > 0:
+                give_up = wall_start + (k + 1) * period
+            elif k == 0:
                 give_up = perf_counter() + self.first_command_timeout
-                while not mux.has_command(0) and (remaining := give_up - perf_counter()) > 0.0:
-                    loop.poll(remaining)
-                wall_start = perf_counter()
-                self.clock_started = wall_start
-            elif realtime:
-                next_tick = wall_start + (k + 1) * period
-                while not mux.has_command(k) and (remaining := next_tick - perf_counter()) > 0.0:
-                    loop.poll(remaining)
+            elif mux.watchdog_active:
+                give_up = perf_counter() + mux.command_timeout
             else:
-                if k == 0:
-                    timeout = self.first_command_timeout
-                elif mux.watchdog_active:
-                    timeout = mux.command_timeout
-                else:
-                    timeout = self.lockstep_timeout
-                give_up = perf_counter() + timeout
-                while not mux.has_command(k) and (remaining := give_up - perf_counter()) > 0.0:
-                    loop.poll(remaining)
+                give_up = perf_counter() + self.lockstep_timeout
+            while not mux.has_command(k) and (remaining := give_up - perf_counter()) > 0.0:
+                loop.poll(remaining)
+            if realtime and k == 0:
+                wall_start = self.clock_started = perf_counter()
             run_deferred()
             torque, source, fresh = self._torque_for(k)
             if trace is not None:

@@ -21,16 +21,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
-
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.errors import SilError
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotLoop
 from servo_sil.ros.node_support import run_nodes
 
 
-def node_factory(node: str, ros_args: Sequence[str]) -> Callable[[], Node]:
+def node_factory(node: str, ros_args: Sequence[str]) -> Callable[[], GraphNode]:
     """A factory of graph node ``node`` that reads only its own ``ros_args``."""
     options: dict[str, Any] = {
         "cli_args": ["--ros-args", *ros_args],
@@ -56,7 +55,7 @@ def node_factory(node: str, ros_args: Sequence[str]) -> Callable[[], Node]:
     raise SilError(f"the composed layout has no node {node!r}")
 
 
-def drive(nodes: list[Node], loop: HotLoop) -> None:
+def drive(nodes: list[GraphNode], loop: HotLoop) -> None:
     """Run the simulator's stepping loop if the process has one, else serve until shutdown."""
     from servo_sim.nodes.simulator import ServoSimulatorNode
 

@@ -6,12 +6,11 @@ Foxglove see an ordinary graph.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from pathlib import Path
 from typing import Any
 
+from servo_sil.ros.ledger import read_ledgers, totals
 from servo_sil.ros.stamps import to_ns
 
 # The simulator's and the controllers' names are the core's (parameter changes address them).
@@ -161,7 +160,7 @@ COMPOSED_PROCESS = "servo_graph"
 #: ``N`` > 0: the graph's node processes ask for SCHED_FIFO priority N (set for real-time runs).
 REALTIME_PRIORITY_ENV = "SERVO_SIL_REALTIME_PRIORITY"
 
-#: Where each node process writes ``{topic: messages published}`` at exit (set by the launcher).
+#: The folder of the node processes' publish ledgers (set by the launcher).
 COUNTS_DIR_ENV = "SERVO_SIL_COUNTS_DIR"
 #: Longest a stopped recorder takes the messages still queued for it, s (it fell behind on a
 #: loaded machine); the launcher waits that long before it signals it again.
@@ -169,16 +168,7 @@ RECORDER_DRAIN_LIMIT = 120.0
 
 
 def read_publish_counts(folder: str | os.PathLike[str] | None) -> dict[str, int]:
-    """``{topic: messages}`` published by the processes that wrote their counts to ``folder``
-    (:func:`write_publish_counts`), summed over them; empty without a folder."""
-    totals: dict[str, int] = {}
-    if not folder:
-        return totals
-    for path in sorted(Path(folder).glob("*.json")):
-        try:
-            counts = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue  # a process killed while writing it: its counts are unknown
-        for topic, count in counts.items():
-            totals[topic] = totals.get(topic, 0) + int(count)
-    return totals
+    """``{topic: messages}`` that the processes of a run published for sure (their ledgers in
+    ``folder``, :mod:`servo_sil.ros.ledger`, summed; a killed process's too); empty without a
+    folder."""
+    return {topic: count.done for topic, count in totals(read_ledgers(folder)).items()}

@@ -15,6 +15,7 @@ import contextlib
 import json
 import os
 import zipfile
+from array import array
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -41,7 +42,7 @@ class TraceWriter:
         self.path = Path(path)
         self.sources = list(sources)
         self._codes = {name: i for i, name in enumerate(self.sources)}
-        self._block = np.empty((BLOCK_ROWS, len(COLUMNS) + 1))
+        self._block = array("d")
         self._fill = 0
         self.rows = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -58,7 +59,7 @@ class TraceWriter:
             code = self._codes[source] = len(self.sources)
             self.sources.append(source)
             names_path(self.path).write_text(json.dumps(self.sources))
-        self._block[self._fill] = (t, x, v, u, float(on_time), code)
+        self._block.extend((t, x, v, u, 1.0 if on_time else 0.0, code))
         self._fill += 1
         self.rows += 1
         if self._fill == BLOCK_ROWS:
@@ -67,8 +68,9 @@ class TraceWriter:
     def flush(self) -> None:
         """Append the buffered rows to the part file."""
         if self._fill:
-            self._file.write(self._block[: self._fill].tobytes())
+            self._file.write(self._block.tobytes())
             self._file.flush()
+            del self._block[:]
             self._fill = 0
 
     def close(self) -> Path:

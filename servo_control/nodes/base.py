@@ -17,16 +17,17 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.exceptions import InvalidHandle
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.base import INTERNAL_SIGNALS
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     STREAM_QOS,
@@ -34,6 +35,7 @@ from servo_sil.ros.messages import (
     SampleClock,
     effort_bytes,
     internals_values,
+    reference_layout,
     reference_of_bytes,
     reference_reader_qos,
     state_of_bytes,
@@ -55,7 +57,7 @@ from servo_sim.schedule import AppliedChange, writable_specs
 from servo_sim.simulation import sample_time
 
 
-class ControllerNode(Node):
+class ControllerNode(GraphNode):
     """Runs controller ``name`` of the registry on the graph's state and reference streams."""
 
     def __init__(self, name: str, **options: Any) -> None:
@@ -82,6 +84,8 @@ class ControllerNode(Node):
         self.control_period = control_period
         self.changes = RuntimeChanges(self, control_period, writable_specs(kind.parameter_class))
         self.clock = SampleClock(control_period)
+        #: The layout of a full reference chunk (read in one unpack; others field by field).
+        self._reference_layout = reference_layout(graph["chunk"], self.clock.period_ns)
         self.references: dict[int, ReferenceSample] = {}
         self.pending: dict[int, tuple[int, ServoState]] = {}
         self.last_step = -1
@@ -108,11 +112,15 @@ class ControllerNode(Node):
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
         self._first_state_step = self._newest_step = -1
+        self._set_time: Callable[[int], None] = _no_time
 
     def bind_loop(self, loop: HotLoop) -> None:
         """Publish full internals chunks when the loop runs its deferred tasks (HotLoop.defer:
-        after the command is in), off the critical path."""
+        after the command is in), off the critical path; the node's time follows the states."""
         self.internals.defer = loop.defer
+        self._set_time = loop.set_time
+        if loop.budget is not None:
+            self.law.compute = loop.budget.wrap("law", self.law.compute)  # type: ignore[method-assign]
 
     def flush_streams(self) -> None:
         """Publish the internals collected since the last chunk (the process is stopping)."""
@@ -120,7 +128,7 @@ class ControllerNode(Node):
             self.internals.flush()
 
     def _on_reference(self, data: bytes) -> None:
-        for stamp, sample in reference_of_bytes(data):
+        for stamp, sample in reference_of_bytes(data, self._reference_layout, self.clock.period_ns):
             step = self.clock.step_of(stamp)
             if step > self.last_step:
                 self.references[step] = sample
@@ -129,6 +137,7 @@ class ControllerNode(Node):
 
     def _on_state(self, data: bytes) -> None:
         stamp, position, velocity, effort = state_of_bytes(data)
+        self._set_time(stamp)
         step = self.clock.step_of(stamp)
         if step <= self.last_step:
             return  # a duplicate or an old sample: the law must see each sample once, in order
@@ -151,7 +160,8 @@ class ControllerNode(Node):
     def _answer(self, step: int, stamp: int, state: ServoState) -> None:
         if step <= self.last_step:
             return
-        if self.last_step >= 0 and step > self.last_step + 1:
+        skipped = self.last_step < 0 or step > self.last_step + 1
+        if self.last_step >= 0 and skipped:
             self.law.note_gap(step - self.last_step - 1)
         self._apply_changes(step)
         out = self.law.compute(state, self.references.pop(step))
@@ -168,10 +178,12 @@ class ControllerNode(Node):
         self.last_step = step
         self.command_pub.publish(effort_bytes(stamp, float(out.torque), self.name))
         self.internals.add(stamp, self.name, internals_values(out))
-        for old in [k for k in self.references if k <= step]:
-            del self.references[old]
-        for old in [k for k in self.pending if k <= step]:
-            del self.pending[old]
+        if self.pending:
+            for old in [k for k in self.pending if k <= step]:
+                del self.pending[old]
+        if skipped:  # references of the steps skipped (or from before the first answer)
+            for old in [k for k in self.references if k <= step]:
+                del self.references[old]
 
     def _apply_changes(self, step: int) -> None:
         """Put the changes accepted since the last sample (and those scheduled for ``step``) in
@@ -190,6 +202,10 @@ class ControllerNode(Node):
             ))  # fmt: skip
             params = updated
         self.law.update_parameters(params)
+
+
+def _no_time(_stamp_ns: int) -> None:
+    """No loop sets the node's time (yet)."""
 
 
 def controller_main(name: str, args: list[str] | None = None) -> int:

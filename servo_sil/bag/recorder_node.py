@@ -72,7 +72,6 @@ from typing import Any
 
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
@@ -95,6 +94,7 @@ from servo_sil.interfaces import (
     graph_topics,
     read_publish_counts,
 )
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.node_support import (
     NodeStartupError,
@@ -230,7 +230,7 @@ def publisher_count(subscription: Subscription | HotInput) -> int:
     return subscription.get_publisher_count()
 
 
-class RecorderNode(Node):
+class RecorderNode(GraphNode):
     """Subscribes (raw) to the graph's topics and writes each message to a :class:`BagWriter`."""
 
     def __init__(self, **options: Any) -> None:
@@ -288,6 +288,9 @@ class RecorderNode(Node):
         discover and flush in the loop's thread (the executor's thread must not touch the bag
         while the loop writes to it)."""
         self.hot_loop = loop
+        if loop.budget is not None:
+            self.writer.write = loop.budget.wrap("recorder", self.writer.write)  # type: ignore[method-assign]
+            self.writer.flush_if_due = loop.budget.wrap("recorder", self.writer.flush_if_due)  # type: ignore[method-assign]
         self._discovery.cancel()
         self._flusher.cancel()
         loop.every(DISCOVERY_PERIOD, self._discover_while_discovering)
@@ -355,7 +358,7 @@ class RecorderNode(Node):
         if self.hot_loop is not None:
             self._subscriptions_by_topic[topic] = self.hot_loop.add(HotInput(
                 self, message_class(msgtype), topic, subscription_qos(offers, self._depth),
-                self._callback(topic, msgtype, topic_id),
+                self._callback(topic, msgtype, topic_id), background=True,
             ))  # fmt: skip
             return
         self._subscriptions_by_topic[topic] = self.create_subscription(
@@ -444,7 +447,7 @@ class RecorderNode(Node):
         )
 
 
-def serve_recorder(nodes: list[Node], loop: HotLoop) -> None:
+def serve_recorder(nodes: list[GraphNode], loop: HotLoop) -> None:
     """The recorder's own process: every topic taken through the process's WaitSet (its
     HotLoop, as in the composed layout) until SIGINT/SIGTERM, then :func:`drain`."""
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):

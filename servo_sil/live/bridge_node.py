@@ -75,6 +75,7 @@ from servo_sil.live.core import (
     parameter_name,
     split_parameter_name,
 )
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.node_support import NodeStartupError, run_node
 from servo_sim.parameters import load_parameters
 
@@ -304,7 +305,7 @@ class Listener:
         self.bridge.watch_parameters(param_names, False)
 
 
-class LiveBridge(Node):
+class LiveBridge(GraphNode):
     """The ``live_bridge`` node (see the module docstring)."""
 
     def __init__(self) -> None:

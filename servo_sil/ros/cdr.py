@@ -21,9 +21,10 @@ append some; a raw subscription and this encoder give exact sizes).
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from servo_sil.ros.stamps import NANOSECONDS
 
@@ -58,6 +59,45 @@ def _pad(offset: int, alignment: int) -> int:
 def _split_stamp(stamp_ns: int) -> tuple[int, int]:
     sec, nanosec = divmod(stamp_ns, NANOSECONDS)
     return sec, nanosec
+
+
+class FixedFields:
+    """Reads a message of a fixed layout through its ``struct``: the fields of ``unpack_from``
+    are the encapsulation, sec, nanosec, then each constant piece followed by its doubles (and
+    maybe a constant tail); :meth:`decode` checks the constant pieces and picks the doubles."""
+
+    def __init__(self, layout: struct.Struct, pieces: Sequence[bytes], counts: Sequence[int]):
+        self._unpack = layout.unpack_from
+        self._size = layout.size
+        checks = [(0, ENCAPSULATION)]
+        values: list[int] = []
+        index = 3
+        for piece, count in zip(pieces, counts, strict=False):
+            checks.append((index, piece))
+            values.extend(range(index + 1, index + 1 + count))
+            index += 1 + count
+        for piece in pieces[len(counts) :]:  # a constant tail after the last doubles
+            checks.append((index, piece))
+            index += 1
+        self._checks = tuple(checks)
+        self._values = (
+            operator.itemgetter(*values) if len(values) > 1 else _one_of(values[0] if values else 0)
+        )
+        self._empty = not values
+
+    def decode(self, data: bytes | memoryview) -> tuple[int, tuple[float, ...]] | None:
+        """``(stamp_ns, every double in order)`` of ``data``, or None if not of this layout."""
+        if len(data) < self._size:
+            return None
+        fields = self._unpack(data)
+        for index, piece in self._checks:
+            if fields[index] != piece:
+                return None
+        return fields[1] * NANOSECONDS + fields[2], () if self._empty else self._values(fields)
+
+
+def _one_of(index: int) -> Any:
+    return lambda fields: (fields[index],)
 
 
 class JointStateLayout:
@@ -122,10 +162,7 @@ class JointStateLayout:
             offset += 8 * count
         self._struct = struct.Struct("".join(fmt))
         self._fixed = fixed
-        self._values = struct.Struct(
-            "<4xiI" + "".join(f"{len(p)}x{n}d" for p, n in zip(fixed, self.counts, strict=True))
-        )
-        self._template = self.encode(0, *([0.0] * n for n in self.counts))
+        self._fields = FixedFields(self._struct, fixed, self.counts)
         #: Size of an encoded message, bytes.
         self.size = _HEADER + offset
         #: Offsets of the alignment padding bytes (zeros here; other writers may leave garbage).
@@ -148,22 +185,11 @@ class JointStateLayout:
     def decode(self, data: bytes | memoryview) -> tuple[int, tuple[float, ...]] | None:
         """``(stamp_ns, position + velocity + effort)`` if ``data`` has this layout, else None.
 
-        Fast path for the hot loop; a message of another layout (another writer's padding, other
-        names or lengths) gives None and the caller falls back to :func:`decode_joint_state`.
+        Fast path for the hot loop (one ``unpack_from``, the fixed pieces compared); a message
+        of another layout (another writer's padding, other names or lengths) gives None and the
+        caller falls back to :func:`decode_joint_state`.
         """
-        if len(data) < self.size:
-            return None
-        view = memoryview(data)
-        template = self._template
-        # Everything between the stamp and the first double, and between the arrays, is fixed.
-        start = _HEADER + 8
-        for piece, count in zip(self._fixed, self.counts, strict=True):
-            end = start + len(piece)
-            if view[start:end] != template[start:end]:
-                return None
-            start = end + 8 * count
-        sec, nanosec, *values = self._values.unpack_from(data)
-        return sec * NANOSECONDS + nanosec, tuple(values)
+        return self._fields.decode(data)
 
 
 class _Template:
@@ -259,18 +285,29 @@ class TrajectoryLayout:
         #: Values per point, in the order positions, velocities, accelerations, efforts.
         self.values_per_point = sum(self.counts)
         self._slots = [count for _ in offsets_ns for count in self.counts if count]
+        self._fields = FixedFields(self._struct, self._pieces, self._slots)
+        # The struct's arguments from [encapsulation, sec, nanosec, *pieces, *values]: each
+        # piece in turn followed by its values, in one C call.
+        order = [0, 1, 2]
+        value = 3 + len(self._pieces)
+        for piece, count in enumerate(self._slots):
+            order.append(3 + piece)
+            order.extend(range(value, value + count))
+            value += count
+        order.append(3 + len(self._pieces) - 1)
+        self._interleave = operator.itemgetter(*order)
+
+    def decode(self, data: bytes | memoryview) -> tuple[int, tuple[float, ...]] | None:
+        """``(stamp_ns, values)`` (as :meth:`encode` takes them) if ``data`` has this layout,
+        else None (decode it with :func:`decode_trajectory`)."""
+        return self._fields.decode(data)
 
     def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
         """The CDR bytes of one message; ``values``: every point's arrays in turn, flattened."""
         sec, nanosec = _split_stamp(stamp_ns)
-        args: list[object] = [ENCAPSULATION, sec, nanosec]
-        start = 0
-        for piece, count in zip(self._pieces, self._slots, strict=False):
-            args.append(piece)
-            args.extend(values[start : start + count])
-            start += count
-        args.append(self._pieces[-1])
-        return self._struct.pack(*args)
+        return self._struct.pack(
+            *self._interleave([ENCAPSULATION, sec, nanosec, *self._pieces, *values])
+        )
 
 
 def encode_joint_state(

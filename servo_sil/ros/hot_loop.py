@@ -1,47 +1,64 @@
-"""The 1 kHz path without an executor: a WaitSet over the hot subscriptions of a process.
+"""The 1 kHz path of a graph process: one thread, no executor on the way of a step.
 
 Each node of the graph creates its 1 kHz subscriptions as :class:`HotInput` s (raw CDR bytes by
-default), outside rclpy's executor, and registers them with the process's one :class:`HotLoop`.
-``HotLoop.poll`` waits on a WaitSet over all of them and takes every message that is ready
-(take, no callback machinery). Everything else of the nodes (parameter services, the time source,
-parameter events) stays with the executor, which a background thread spins
-(:meth:`HotLoop.start_service_thread`): it waits in C++ without the GIL, so it costs the loop
-nothing until a request comes (a non-blocking ``spin_once`` of rclpy 7.1's EventsExecutor costs
-80-120 us, too much for the loop's own thread). Callbacks of the executor therefore run in that
-thread: nodes hand what changes the loop's state over to it (the simulator queues parameter
-changes and applies them at the next step), and :meth:`HotLoop.every` runs periodic work in the
-loop's thread. With several nodes in one process (``--layout composed``) one loop
-serves them all: the simulator's ``poll`` after publishing a state runs the controllers' handlers,
-whose commands it takes in the next ``poll``, all in one thread.
+default), outside rclpy's executor, and the process's one :class:`HotLoop` takes them. Everything
+of a process runs in the loop's thread, and costs the loop only when there is something to do:
+
+- **In-process messages are taken where they are.** In one process (``--layout composed``) Fast
+  DDS delivers a message to the readers of the same participant inside ``publish``, so a
+  :class:`~servo_sil.ros.node_support.CountedPublisher` whose topic has readers in the process
+  marks them (:meth:`HotLoop.mark`) and the poll takes exactly what was published to them: no
+  wait, and no take tried on an input that holds nothing. The simulator's poll after it publishes
+  a state thus runs the controllers' handlers, whose commands it takes in the same poll.
+- **Messages from other processes** are found by a WaitSet over every input, entered only when a
+  poll has nothing marked to take and may wait. A zero-timeout rmw wait with nothing ready costs
+  about 90 us here (Fast DDS attaches and detaches every condition), a take on an empty reader
+  under 1 us, so a poll that must not wait probes the inputs by taking instead.
+- **Parameter services** are served from the loop (:class:`RequestDesk`): every ``look_period``
+  (2 ms of wall time) each service is probed by a take, and a request is answered at once. A
+  blocking wait includes the services, so an idle process answers at once too.
+- **The nodes' time** comes from the loop (:meth:`HotLoop.set_time`): a node with
+  ``use_sim_time`` gets no ``/clock`` subscription of rclpy's time source (whose executor
+  callbacks at 100 Hz of simulated time would keep the executor busy); whoever in the process
+  knows the simulation time (the simulator, a controller's state, the reference's ``/clock``) sets
+  it on every node's clock.
+- **The executor** keeps what is left (QoS event callbacks, timers of tools): a non-blocking
+  ``spin_once`` every ``EXECUTOR_PERIOD``.
+
+:meth:`HotLoop.defer` queues what is not needed for the next command (the chunks of the secondary
+streams, ``/clock``), and inputs marked ``background`` (the recorder's) are taken with the
+deferred tasks: in one process the controllers answer inside the simulator's polls, and a chunk
+published or a bag message written before the command is taken would delay it.
 """
 
 from __future__ import annotations
 
 import gc
 import struct
-import sys
-import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+from rclpy.clock_type import ClockType
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.time import Time
 from rclpy.type_support import check_is_valid_msg_type
 
-#: Without a service thread: seconds between two non-blocking spins of the executor.
-SERVICE_INTERVAL = 0.002
-#: The service thread's longest wait, s (how soon it notices a stop).
-SERVICE_WAIT = 0.05
-#: The interpreter's GIL switch interval while a service thread runs, s. The loop's thread holds
-#: the GIL between its waits; the service thread's executor gives it up and takes it back around
-#: every rcl call, each time waiting up to the switch interval (5 ms by default), so a parameter
-#: request took over 10 s to answer in a lockstep composed run. At 0.1 ms it answers at once.
-SERVICE_SWITCH_INTERVAL = 1e-4
-#: Longest single WaitSet wait, s: bounds how long shutdown and services wait.
+from servo_sil.ros.budget import budget_from_environment
+
+#: Wall seconds between two looks at the services and the inputs fed from other processes:
+#: a request waits at most this long (each look probes every service, about 2 us each).
+LOOK_PERIOD = 0.005
+#: Wall seconds between two non-blocking spins of the executor (what is left for it).
+EXECUTOR_PERIOD = 0.1
+#: Longest single WaitSet wait, s: bounds how long a blocked loop takes to notice a stop.
 MAX_WAIT = 0.01
+#: Simulated time set on the nodes' clocks in steps of this many ns (as ``/clock`` paces it).
+TIME_RESOLUTION_NS = 10_000_000
 
 #: What a handler raises for a message it cannot use (a foreign publisher's malformed data):
 #: the message is dropped and counted, the node carries on.
@@ -112,6 +129,8 @@ class HotInput:
     logger : object, optional
         Told (``warning``) about the first malformed message of the topic; the node's logger
         by default.
+    background : bool
+        Not needed for the next command (the recorder's): taken with the deferred tasks.
     """
 
     def __init__(
@@ -123,24 +142,50 @@ class HotInput:
         handler: Callable[[Any], None],
         raw: bool = True,
         logger: Any = None,
+        background: bool = False,
     ) -> None:
         check_is_valid_msg_type(msg_type)  # imports the type support the subscription needs
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self.msg_type = msg_type
-        self.topic = self.handle.get_topic_name()
+        #: The rcl take (a budget may wrap it).
+        self.take: Callable[[type, bool], Any] = self.handle.take_message
+        self.topic: str = self.handle.get_topic_name()
         self.handler = handler
         self.raw = raw
+        self.background = background
         self.taken = 0
+        #: Messages published to it in this process and not yet taken (:meth:`HotLoop.mark`).
+        self.pending = 0
         #: Messages dropped because the handler could not use them (see MALFORMED).
         self.malformed = 0
         self._logger = logger if logger is not None else node.get_logger()
 
     def take_all(self) -> int:
         """Take and handle every message that is waiting; how many."""
+        self.pending = 0
         n = 0
-        take = self.handle.take_message
+        take = self.take
         while (got := take(self.msg_type, self.raw)) is not None:
+            n += 1
+            try:
+                self.handler(got[0])
+            except MALFORMED as error:
+                self._refuse(error)
+        self.taken += n
+        return n
+
+    def take_pending(self) -> int:
+        """Take and handle the messages published to it in this process (:attr:`pending`),
+        without the take that finds the reader empty; how many."""
+        n = 0
+        take = self.take
+        while self.pending:
+            self.pending -= 1
+            got = take(self.msg_type, self.raw)
+            if got is None:  # not delivered yet (another process's, or a full history)
+                self.pending = 0
+                break
             n += 1
             try:
                 self.handler(got[0])
@@ -163,143 +208,217 @@ class HotInput:
         self.handle.destroy_when_not_in_use()
 
 
+class RequestDesk:
+    """The services of a process's nodes (their parameter services), served from its loop.
+
+    :meth:`serve` probes every service by a take (under 1 us each when there is no request)
+    and answers each request at once, as rclpy's executor would (``callback(request,
+    Response())``, then the response), in the calling thread.
+    """
+
+    def __init__(self, nodes: Iterable[Node] = ()) -> None:
+        self._nodes = list(nodes)
+        self._services: list[tuple[Any, type, type, Callable[[Any, Any], Any]]] = []
+        self._counts: tuple[int, ...] = ()
+        self.answered = 0
+        self.refresh()
+
+    @property
+    def handles(self) -> list[Any]:
+        """The rcl handles of the services (for a blocking WaitSet)."""
+        return [entry[0] for entry in self._services]
+
+    def refresh(self) -> bool:
+        """Take up the nodes' services anew if they changed; True if they did."""
+        counts = tuple(len(list(node.services)) for node in self._nodes)
+        if counts == self._counts:
+            return False
+        self._counts = counts
+        services: list[Any] = [srv for node in self._nodes for srv in node.services]
+        self._services = [
+            (srv.handle, srv.srv_type.Request, srv.srv_type.Response, srv.callback)
+            for srv in services
+        ]
+        return True
+
+    def serve(self) -> int:
+        """Answer every request that is waiting; how many."""
+        answered = 0
+        for handle, request_type, response_type, callback in self._services:
+            try:
+                request, header = handle.service_take_request(request_type)
+                while header is not None:
+                    response = callback(request, response_type())
+                    # Jazzy takes the request with an rmw_service_info_t, answers by its id.
+                    handle.service_send_response(response, getattr(header, "request_id", header))
+                    answered += 1
+                    request, header = handle.service_take_request(request_type)
+            except InvalidHandle:  # destroyed with its node while the process stops
+                continue
+        self.answered += answered
+        return answered
+
+
+class SimulatedTime:
+    """The ROS time of the nodes of a process that use simulated time, set from the loop.
+
+    Takes over from rclpy's time source of each node with ``use_sim_time``: its ``/clock``
+    subscription is destroyed (and not made again if ``use_sim_time`` is set later) and the
+    loop sets the time on the node's clocks, in steps of ``TIME_RESOLUTION_NS``.
+    """
+
+    def __init__(self, nodes: Iterable[Node]) -> None:
+        self._sources: list[Any] = []
+        for node in nodes:
+            source = getattr(node, "_time_source", None)
+            if source is None:
+                continue
+            subscription = getattr(source, "_clock_sub", None)
+            if subscription is not None:
+                node.destroy_subscription(subscription)
+                source._clock_sub = None
+            source._subscribe_to_clock_topic = _no_clock_subscription
+            self._sources.append(source)
+        self.now_ns = -TIME_RESOLUTION_NS
+
+    def set(self, stamp_ns: int) -> None:
+        """Simulated time is ``stamp_ns``: the nodes' clocks follow at the resolution."""
+        if 0 <= stamp_ns - self.now_ns < TIME_RESOLUTION_NS:
+            return
+        self.now_ns = stamp_ns
+        now = Time(nanoseconds=stamp_ns, clock_type=ClockType.ROS_TIME)
+        point = now._time_handle
+        for source in self._sources:
+            source._last_time_set = now
+            if source.ros_time_is_active:
+                for clock in source._associated_clocks:
+                    clock.handle.set_ros_time_override(point)
+
+
+def _no_clock_subscription() -> None:
+    """The loop sets the time (:class:`SimulatedTime`): no ``/clock`` subscription."""
+
+
 class HotLoop:
-    """One WaitSet over the :class:`HotInput` s of every node of the process, plus the executor.
+    """Every hot input of the process, its services, its deferred work (see the module doc).
 
     Parameters
     ----------
     context : rclpy Context
         The process's context (every node of it).
     executor : Executor
-        The executor of the same nodes, for everything that is not a hot input.
+        The executor of the same nodes, for what is neither a hot input nor a service.
+    nodes : iterable of Node
+        The process's nodes: their services are served and their clocks set by the loop.
     """
 
-    def __init__(self, context: Any, executor: Any) -> None:
+    def __init__(self, context: Any, executor: Any, nodes: Iterable[Node] = ()) -> None:
         self.context = context
         self.executor = executor
+        nodes = list(nodes)
+        self.desk = RequestDesk(nodes)
+        #: Where the steps' time goes, if ``$SERVO_SIL_BUDGET`` asks (servo_sil.ros.budget).
+        self.budget = budget_from_environment()
+        if self.budget is not None:
+            self._wait = self.budget.wrap("wait", self._wait)  # type: ignore[method-assign]
+            self.desk.serve = self.budget.wrap("services", self.desk.serve)  # type: ignore[method-assign]
+        self.time = SimulatedTime(nodes)
         self.inputs: list[HotInput] = []
+        self._publishers: list[Any] = []
         self._wait_set: Any = None
-        self._next_service = 0.0
-        self._lock = threading.Lock()
-        self._added: list[HotInput] = []
-        self._periodic: list[list[Any]] = []
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        #: An exception the service thread stopped with (re-raised by the next poll).
-        self.service_error: BaseException | None = None
+        self._wait_services = 0
+        self._marked: list[HotInput] = []
+        self._remote: list[HotInput] = []
+        self._background: list[HotInput] = []
         self._deferred: list[Callable[[], object]] = []
-        #: Each poll runs the deferred tasks after its takes; a caller that knows better when
-        #: they are off its critical path (the simulator: once the command is in) sets False
-        #: and calls :meth:`run_deferred` itself.
+        self._periodic: list[list[Any]] = []
+        self._next_look = 0.0
+        self._next_executor = 0.0
+        #: Each poll runs the deferred tasks (and takes the background inputs) after its takes;
+        #: a caller that knows better when they are off its critical path (the simulator: once
+        #: the command is in) sets False and calls :meth:`run_deferred` itself.
         self.run_deferred_in_poll = True
 
+    # -- set-up -------------------------------------------------------------------------------
     def add(self, hot: HotInput) -> HotInput:
-        """Serve ``hot`` from the next poll on (may be called from any thread)."""
-        with self._lock:
-            self._added.append(hot)
+        """Serve ``hot`` from now on."""
+        if self.budget is not None:
+            hot.take = self.budget.wrap("take", hot.take)
+        self.inputs.append(hot)
+        self._remote.append(hot)  # until the next look at the graph says otherwise
+        self._wait_set = None
+        self._route()
         return hot
+
+    def attach(self, publisher: Any) -> None:
+        """Let ``publisher`` (a ``CountedPublisher``) mark the inputs of this process on its
+        topic each time it publishes (``publisher.route``)."""
+        if publisher not in self._publishers:
+            if self.budget is not None:
+                publisher.wrap_publish(lambda call: self.budget.wrap("publish", call))
+            self._publishers.append(publisher)
+            self._route()
+
+    def _route(self) -> None:
+        for publisher in self._publishers:
+            publisher.route = [hot for hot in self.inputs if hot.topic == publisher.topic]
+            publisher.mark = self.mark
 
     def defer(self, task: Callable[[], object]) -> None:
         """Run ``task()`` at the end of the current (or next) poll, after every take, or where
         the owner of the loop calls :meth:`run_deferred` (``run_deferred_in_poll`` False).
 
-        For what is not needed for the next command (chunks of the secondary streams, /clock):
-        in one process (``--layout composed``) the controllers answer inside the simulator's
-        polls, and a chunk published before the command is taken delayed every tenth command
-        (the real-time misses came every 10 steps).
+        For what is not needed for the next command (chunks of the secondary streams, /clock).
         """
         self._deferred.append(task)
 
+    def every(self, period: float, task: Callable[[], object]) -> None:
+        """Run ``task()`` in the loop's thread about every ``period`` s (from the looks)."""
+        self._periodic.append([time.perf_counter() + period, period, task])
+
+    def set_time(self, stamp_ns: int) -> None:
+        """The simulation time is ``stamp_ns``: the nodes with ``use_sim_time`` follow."""
+        self.time.set(stamp_ns)
+
+    # -- taking -------------------------------------------------------------------------------
+    def mark(self, route: Sequence[HotInput]) -> None:
+        """A message was published to each input of ``route`` in this process."""
+        for hot in route:
+            if not hot.pending:
+                (self._background if hot.background else self._marked).append(hot)
+            hot.pending += 1
+
+    def _take_marked(self, queue: list[HotInput]) -> int:
+        handled = 0
+        index = 0
+        while index < len(queue):  # handlers append what they publish to
+            handled += queue[index].take_pending()
+            index += 1
+        queue.clear()
+        return handled
+
     def run_deferred(self) -> None:
-        """Run the deferred tasks now, in the order they came (also those they defer)."""
-        while self._deferred:
+        """Run the deferred tasks now, in the order they came (also those they defer), then
+        take what they and the earlier polls published to (background inputs included)."""
+        while self._deferred or self._marked or self._background:
             tasks, self._deferred = self._deferred, []
             for task in tasks:
                 task()
-
-    def every(self, period: float, task: Callable[[], object]) -> None:
-        """Run ``task()`` in the loop's thread about every ``period`` s (from the polls)."""
-        self._periodic.append([time.perf_counter() + period, period, task])
-
-    def start_service_thread(self) -> None:
-        """Spin the executor in a background thread from now on (see the module docstring)."""
-
-        def serve() -> None:
-            try:
-                while not self._stop.is_set() and self.context.ok():
-                    self.executor.spin_once(timeout_sec=SERVICE_WAIT)
-            except ExternalShutdownException:
-                pass
-            except BaseException as error:  # handed to the loop's thread
-                self.service_error = error
-
-        sys.setswitchinterval(SERVICE_SWITCH_INTERVAL)
-        self._thread = threading.Thread(target=serve, name="ros_services", daemon=True)
-        self._thread.start()
-
-    def stop_service_thread(self) -> None:
-        """Stop the service thread (before the nodes are destroyed)."""
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join(timeout=5.0)
-            self._thread = None
-
-    def _housekeeping(self) -> None:
-        if self._added:
-            with self._lock:
-                self.inputs.extend(self._added)
-                self._added.clear()
-            self._wait_set = None
-        if self._periodic:
-            now = time.perf_counter()
-            for entry in self._periodic:
-                if now >= entry[0]:
-                    entry[0] = now + entry[1]
-                    entry[2]()
-        if self.service_error is not None:
-            error, self.service_error = self.service_error, None
-            raise error
-        if self._thread is None:
-            self.service()
-        elif not self.context.ok():
-            raise ExternalShutdownException
-
-    def _build(self) -> Any:
-        wait_set = _rclpy.WaitSet(len(self.inputs), 0, 0, 0, 0, 0, self.context.handle)
-        self._wait_set = wait_set
-        return wait_set
-
-    def service(self, force: bool = False) -> None:
-        """Spin the executor once without blocking, at most every SERVICE_INTERVAL s."""
-        now = time.perf_counter()
-        if force or now >= self._next_service:
-            self._next_service = now + SERVICE_INTERVAL
-            if not self.context.ok():
-                raise ExternalShutdownException
-            self.executor.spin_once(timeout_sec=0.0)
+            self._take_marked(self._marked)
+            self._take_marked(self._background)
 
     def poll(self, timeout: float) -> int:
-        """Wait up to ``timeout`` s (0: not at all) for any hot input and handle every message
-        that is ready; returns how many were handled."""
-        self._housekeeping()
-        if not self.inputs:  # rcl refuses to wait on an empty WaitSet (a recorder at start-up)
-            if self.run_deferred_in_poll:
-                self.run_deferred()
-            time.sleep(max(0.0, min(timeout, MAX_WAIT)))
-            return 0
+        """Handle what was published to the hot inputs; if nothing was and ``timeout`` > 0,
+        wait up to ``timeout`` s for a message from another process. Returns how many messages
+        were handled."""
         try:
-            wait_set = self._wait_set or self._build()
-            wait_set.clear_entities()
-            for hot in self.inputs:
-                wait_set.add_subscription(hot.handle)
-            wait_set.wait(int(max(0.0, min(timeout, MAX_WAIT)) * 1e9))
-            handled = 0
-            for index, hot in enumerate(self.inputs):
-                # Once a handler ran, the inputs after it may hold what it just published (in
-                # one process: the simulator's commands after the controllers' states).
-                if handled or wait_set.is_ready("subscription", index):
-                    handled += hot.take_all()
-            if self._deferred and self.run_deferred_in_poll:
+            now = time.perf_counter()
+            handled = self.look(now) if now >= self._next_look else 0
+            if self._marked:
+                handled += self._take_marked(self._marked)
+            if not handled:
+                handled = self._wait(timeout) if timeout > 0.0 else self._probe()
+            if self.run_deferred_in_poll:
                 self.run_deferred()
         except RuntimeError:
             # rcl calls fail once Ctrl-C / SIGTERM shut the context down under them.
@@ -308,10 +427,77 @@ class HotLoop:
             raise
         return handled
 
-    def _housekeeping_inputs_only(self) -> None:
-        with self._lock:
-            self.inputs.extend(self._added)
-            self._added.clear()
+    def _probe(self) -> int:
+        """Take from every input that other processes publish to (cheaper than a zero wait)."""
+        handled = 0
+        for hot in self._remote:
+            handled += hot.take_all()
+        return handled + self._take_marked(self._marked)
+
+    def _find_remote(self) -> None:
+        """The inputs with a publisher outside this process (the only ones a probe can find
+        something in; the others get what they hold through :meth:`mark`)."""
+        local: dict[str, int] = {}
+        for publisher in self._publishers:
+            local[publisher.topic] = local.get(publisher.topic, 0) + 1
+        self._remote = [
+            hot for hot in self.inputs if hot.handle.get_publisher_count() > local.get(hot.topic, 0)
+        ]
+
+    def _wait(self, timeout: float) -> int:
+        if not self.inputs:  # rcl refuses to wait on an empty WaitSet (a recorder at start-up)
+            time.sleep(min(timeout, MAX_WAIT))
+            return 0
+        timeout = min(timeout, MAX_WAIT)
+        services = self.desk.handles if timeout >= LOOK_PERIOD else []
+        wait_set = self._wait_set
+        if wait_set is None or self._wait_services != len(services):
+            wait_set = self._build(len(services))
+        wait_set.clear_entities()
+        for hot in self.inputs:
+            wait_set.add_subscription(hot.handle)
+        for handle in services:
+            wait_set.add_service(handle)
+        wait_set.wait(int(timeout * 1e9))
+        handled = 0
+        for index, hot in enumerate(self.inputs):
+            # Once a handler ran, the inputs after it may hold what it just published.
+            if handled or wait_set.is_ready("subscription", index):
+                handled += hot.take_all()
+        if services and any(wait_set.is_ready("service", i) for i in range(len(services))):
+            self.desk.serve()
+        return handled + self._take_marked(self._marked)
+
+    def _build(self, services: int) -> Any:
+        if self._wait_set is not None:
+            self._wait_set.destroy_when_not_in_use()
+        self._wait_set = _rclpy.WaitSet(
+            len(self.inputs), 0, 0, 0, services, 0, self.context.handle
+        )
+        self._wait_services = services
+        return self._wait_set
+
+    def look(self, now: float | None = None) -> int:
+        """The periodic work of the loop: answer requests, take what other processes sent,
+        run the periodic tasks, and now and then the executor. Returns the messages handled."""
+        now = time.perf_counter() if now is None else now
+        self._next_look = now + LOOK_PERIOD
+        if not self.context.ok():
+            raise ExternalShutdownException
+        self.desk.serve()
+        handled = self._probe()
+        for entry in self._periodic:
+            if now >= entry[0]:
+                entry[0] = now + entry[1]
+                entry[2]()
+        if now >= self._next_executor:
+            self._next_executor = now + EXECUTOR_PERIOD
+            self._find_remote()
+            if self.desk.refresh():
+                self._wait_set = None
+            if self.executor is not None:
+                self.executor.spin_once(timeout_sec=0.0)
+        return handled
 
     def run_until(self, done: Callable[[], bool], timeout: float) -> bool:
         """Poll until ``done()`` or ``timeout`` s pass; ``done()`` at the end."""
@@ -330,9 +516,9 @@ class HotLoop:
         raise ExternalShutdownException
 
     def destroy(self) -> None:
-        """Stop the service thread, destroy every hot input."""
-        self.stop_service_thread()
-        self._housekeeping_inputs_only()
+        """Destroy every hot input and the WaitSet."""
+        for publisher in self._publishers:
+            publisher.route = []
         for hot in self.inputs:
             hot.destroy()
         self.inputs.clear()

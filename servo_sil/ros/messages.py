@@ -309,9 +309,22 @@ def reference_bytes(samples: Sequence[tuple[int, ReferenceSample]], period_ns: i
     return reference_layout(len(samples), period_ns).encode(samples[0][0], values)
 
 
-def reference_of_bytes(data: bytes) -> list[tuple[int, ReferenceSample]]:
+def reference_of_bytes(
+    data: bytes, layout: TrajectoryLayout | None = None, period_ns: int = 0
+) -> list[tuple[int, ReferenceSample]]:
     """``(stamp_ns, sample)`` of every point of a reference message's CDR bytes (a point
-    without position, velocity or acceleration is malformed: ``IndexError``)."""
+    without position, velocity or acceleration is malformed: ``IndexError``).
+
+    With the ``layout`` the message most likely has (``reference_layout(chunk, period_ns)``)
+    it is read in one ``unpack_from``; any other message is decoded field by field.
+    """
+    fast = layout.decode(data) if layout is not None else None
+    if fast is not None:
+        start, values = fast
+        return [
+            (start + i * period_ns, ReferenceSample(values[j], values[j + 1], values[j + 2]))
+            for i, j in enumerate(range(0, len(values), 3))
+        ]
     msg = decode_trajectory(data)
     start = msg.stamp_ns
     return [

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
@@ -36,8 +34,11 @@ from servo_sil.interfaces import (
     SIMULATOR_NODE,
 )
 from servo_sil.processes import watch_lifeline
+from servo_sil.ros.budget import BUDGET_ENV
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.graph_settings import cross_problem, graph_defaults, graph_specs
 from servo_sil.ros.hot_loop import CollectorPauses, HotLoop
+from servo_sil.ros.ledger import process_ledger
 from servo_sil.ros.stopping import install_stop_signals
 from servo_sim.parameters import (
     ParameterError,
@@ -234,21 +235,10 @@ def scheduling_policy() -> str:
     return "normal"
 
 
-EXECUTOR_ENV = "SERVO_SIL_EXECUTOR"
-EXECUTORS = ("events", "single")
-
-
-def make_executor() -> Any:
-    """The executor the nodes use: rclpy's EventsExecutor, or with ``SERVO_SIL_EXECUTOR=single``
-    the default SingleThreadedExecutor (the benchmark compares the two)."""
-    choice = os.environ.get(EXECUTOR_ENV, "events")
-    if choice not in EXECUTORS:
-        raise NodeStartupError(f"{EXECUTOR_ENV}={choice!r}: choose one of {', '.join(EXECUTORS)}")
-    if choice == "single":
-        return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
-
-    return EventsExecutor()
+def make_executor() -> SingleThreadedExecutor:
+    """The executor of a graph process: entered only now and then by its HotLoop (what is left
+    for it: QoS event callbacks, timers), so the plain single-threaded one."""
+    return SingleThreadedExecutor()
 
 
 def declare_spec(node: Node, guard: ParameterGuard, spec: ParameterSpec, default: Any) -> Any:
@@ -298,14 +288,24 @@ def declare_graph_settings(node: Node, guard: ParameterGuard, *names: str) -> di
 
 
 class CountedPublisher:
-    """A publisher that counts what it publishes, so a run can prove its bag lost nothing."""
+    """A publisher that counts what it publishes (:mod:`servo_sil.ros.ledger`), so a run can
+    prove its bag lost nothing, and marks the readers of its topic in this process
+    (:meth:`servo_sil.ros.hot_loop.HotLoop.mark`), so the loop takes what it published."""
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: Any) -> None:
         self._publisher = node.create_publisher(msg_type, topic, qos)
         self._msg_type = msg_type
-        self._handle = self._publisher.handle
-        self.topic = self._publisher.topic_name
+        self._publish_raw = self._publisher.handle.publish_raw
+        self._publish_msg = self._publisher.handle.publish
+        self.topic: str = self._publisher.topic_name
         self.count = 0
+        ledger = process_ledger(os.environ.get(COUNTS_DIR_ENV), node.get_name())
+        self._counters = ledger.counters
+        self._attempted = 2 * ledger.slot(self.topic)
+        self._done = self._attempted + 1
+        #: The hot inputs of this process on the topic, and who to tell (set by the HotLoop).
+        self.route: list[Any] = []
+        self.mark: Callable[[list[Any]], None] = _nobody
         _PUBLISHERS.append(self)
 
     def publish(self, msg: Any) -> None:
@@ -315,17 +315,33 @@ class CountedPublisher:
         (the interpreter handles signals between instructions) still counts the message that
         went out; one raised before the call is raised before anything was sent.
         """
+        counters = self._counters
+        counters[self._attempted] += 1
         try:
-            if isinstance(msg, bytes):
-                self._handle.publish_raw(msg)
+            if type(msg) is bytes:
+                self._publish_raw(msg)
             elif isinstance(msg, self._msg_type):
-                self._handle.publish(msg)
+                self._publish_msg(msg)
             else:
                 raise TypeError(f"expected {self._msg_type.__name__} or bytes, got {type(msg)}")
         except KeyboardInterrupt:
-            self.count += 1
+            self._sent()
             raise
+        counters[self._done] += 1
         self.count += 1
+        if self.route:
+            self.mark(self.route)
+
+    def _sent(self) -> None:
+        self._counters[self._done] += 1
+        self.count += 1
+        if self.route:
+            self.mark(self.route)
+
+    def wrap_publish(self, wrap: Callable[[Callable[[Any], None]], Callable[[Any], None]]) -> None:
+        """Replace the rcl publish calls by ``wrap(call)`` (a budget times them)."""
+        self._publish_raw = wrap(self._publish_raw)
+        self._publish_msg = wrap(self._publish_msg)
 
     def get_subscription_count(self) -> int:
         """Matched subscriptions of the underlying publisher."""
@@ -336,23 +352,24 @@ class CountedPublisher:
         return self._publisher.wait_for_all_acked(Duration(seconds=timeout_sec))
 
 
+def _nobody(_route: list[Any]) -> None:
+    """No loop takes this publisher's in-process readers (yet)."""
+
+
 _PUBLISHERS: list[CountedPublisher] = []
 
 
-def flush_streams(nodes: Sequence[Node], loop: HotLoop | None) -> None:
+def flush_streams(nodes: Sequence[GraphNode], loop: HotLoop | None) -> None:
     """Publish what the nodes' chunked streams still hold (``flush_streams``), and let a
     recorder of the same process (composed layout) take it before it closes its bag."""
     if loop is not None:
         with contextlib.suppress(Exception):  # the context may be gone: nothing to publish then
             loop.run_deferred()
-    flushed = False
     for node in nodes:
-        flush = getattr(node, "flush_streams", None)
-        if flush is not None:
-            flush()
-            flushed = True
-    if flushed and loop is not None and len(nodes) > 1:
+        node.flush_streams()
+    if loop is not None and len(nodes) > 1:
         with contextlib.suppress(Exception):  # the context may be gone: nothing to take then
+            loop.run_deferred()
             loop.run_until(lambda: False, 0.05)
 
 
@@ -382,33 +399,18 @@ def wait_for_acknowledgements(node: Node, limit: float = RECORDER_DRAIN_LIMIT) -
                 )
 
 
-def write_publish_counts(node_name: str) -> None:
-    """Write ``{topic: messages}`` of this process to ``$SERVO_SIL_COUNTS_DIR`` if it is set."""
-    folder = os.environ.get(COUNTS_DIR_ENV)
-    if not folder or not _PUBLISHERS:
-        return
-    counts: dict[str, int] = {}
-    for publisher in _PUBLISHERS:
-        counts[publisher.topic] = counts.get(publisher.topic, 0) + publisher.count
-    path = Path(folder) / f"{node_name}.{os.getpid()}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(counts, indent=2))
-
-
 def run_nodes(
-    factories: Sequence[Callable[[], Node]],
+    factories: Sequence[Callable[[], GraphNode]],
     args: Sequence[str] | None = None,
-    main: Callable[[list[Node], HotLoop], None] | None = None,
+    main: Callable[[list[GraphNode], HotLoop], None] | None = None,
     process_name: str | None = None,
-    service_thread: bool = True,
 ) -> int:
     """``main()`` of a process of graph nodes (one, or several with ``--layout composed``).
 
-    Builds every node in one context, adds each to one executor and their ``hot_inputs`` to one
-    :class:`~servo_sil.ros.hot_loop.HotLoop`, then runs ``main(nodes, loop)`` (the simulator's
-    stepping loop) or serves the nodes until shutdown. With ``service_thread`` the executor is
-    spun by the loop's background thread (after each node's ``bind_loop(loop)``, if it has one);
-    without, ``main`` spins it. Exits cleanly on Ctrl-C or SIGTERM; a
+    Builds every node in one context and one :class:`~servo_sil.ros.hot_loop.HotLoop` over
+    them (their ``hot_inputs``, services, clocks and publishers), binds each node to it
+    (``bind_loop``), then runs ``main(nodes, loop)`` (the simulator's stepping loop) or serves
+    the nodes until shutdown, all in this thread. Exits cleanly on Ctrl-C or SIGTERM; a
     :class:`NodeStartupError` is printed as one line and the process exits with 2.
     """
     ensure_localhost_discovery()
@@ -418,7 +420,7 @@ def run_nodes(
         signal_handler_options=SignalHandlerOptions.NO,
     )
     install_stop_signals()
-    nodes: list[Node] = []
+    nodes: list[GraphNode] = []
     loop: HotLoop | None = None
     collector = CollectorPauses()
     status = 0
@@ -426,21 +428,18 @@ def run_nodes(
         for make in factories:
             nodes.append(make())
         executor = make_executor()
-        loop = HotLoop(rclpy.get_default_context(), executor)
+        loop = HotLoop(rclpy.get_default_context(), executor, nodes)
         for node in nodes:
             executor.add_node(node)
-            for hot in getattr(node, "hot_inputs", ()):
+            for hot in node.hot_inputs:
                 loop.add(hot)
-        if service_thread:
-            for node in nodes:
-                bind = getattr(node, "bind_loop", None)
-                if bind is not None:
-                    bind(loop)
-            loop.start_service_thread()
-            # The graph's nodes (not tools such as the live bridge, which runs at nice 19).
-            note = apply_realtime_priority()
-            if note is not None and nodes:
-                nodes[0].get_logger().info(note)
+        for publisher in _PUBLISHERS:
+            loop.attach(publisher)
+        for node in nodes:
+            node.bind_loop(loop)
+        note = apply_realtime_priority()
+        if note is not None and nodes:
+            nodes[0].get_logger().info(note)
         collector.start()
         if main is not None:
             main(nodes, loop)
@@ -452,18 +451,15 @@ def run_nodes(
         print(f"error: {error}", file=sys.stderr)
         status = 2
     finally:
+        if loop is not None and loop.budget is not None and loop.budget.steps and nodes:
+            loop.budget.write(os.environ[BUDGET_ENV] + f".{process_name or nodes[0].get_name()}")
         collector.stop()
         if nodes and sum(collector.collections):
             nodes[0].get_logger().info(collector.describe())
-        if loop is not None:
-            loop.stop_service_thread()
         flush_streams(nodes, loop)
         for node in reversed(nodes):
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
+            node.close()
         if nodes:
-            write_publish_counts(process_name or nodes[0].get_name())
             wait_for_acknowledgements(nodes[0])
         if loop is not None:
             loop.destroy()
@@ -481,16 +477,13 @@ def _spin_executor(node: Node, executor: Any) -> None:
 
 
 def run_node(
-    make_node: Callable[[], Node],
+    make_node: Callable[[], GraphNode],
     args: Sequence[str] | None = None,
     spin: Callable[[Any, Any], None] | None = None,
 ) -> int:
-    """``main()`` of a process of one node served by its executor (recorder, player).
+    """``main()`` of a process of one node served by its executor (player, live bridge).
 
     ``spin(node, executor)`` replaces the plain executor loop for nodes that drive their own.
     """
     drive = spin or _spin_executor
-    return run_nodes(
-        [make_node], args, main=lambda nodes, loop: drive(nodes[0], loop.executor),
-        service_thread=False,
-    )  # fmt: skip
+    return run_nodes([make_node], args, main=lambda nodes, loop: drive(nodes[0], loop.executor))

@@ -10,7 +10,6 @@ cross rules, read-only) and show in ``/parameter_events`` and ``get_parameters``
 from __future__ import annotations
 
 import json
-import threading
 from collections.abc import Iterable
 from typing import Any
 
@@ -41,6 +40,7 @@ CHANGES_QOS = QoSProfile(
 )
 
 SCHEDULE_PARAMETER = "schedule"
+_NOTHING: list[tuple[str, Any, str]] = []
 
 
 def change_message(change: AppliedChange) -> String:
@@ -70,10 +70,9 @@ class RuntimeChanges:
         self._node = node
         self.names = set(names)
         self._pending: list[tuple[str, Any, str]] = []
-        # set_parameters callbacks run in the executor's thread (HotLoop's service thread), the
-        # node's sample loop takes the changes in its own.
-        self._lock = threading.Lock()
-        self._scheduling = threading.local()  # set while this thread sets a scheduled change
+        #: True while the node sets a scheduled change (its set_parameters callbacks run at once,
+        #: in the loop's thread, as do those of a request served by the loop).
+        self._scheduling = False
         text = node.declare_parameter(
             SCHEDULE_PARAMETER, "",
             ParameterDescriptor(
@@ -95,31 +94,30 @@ class RuntimeChanges:
         node.add_post_set_parameters_callback(self._after_set)
 
     def _after_set(self, parameters: list[Parameter]) -> None:
-        source = SCHEDULED if getattr(self._scheduling, "active", False) else LIVE
-        with self._lock:
-            self._pending.extend(
-                (p.name, p.value, source) for p in parameters if p.name in self.names
-            )
+        source = SCHEDULED if self._scheduling else LIVE
+        self._pending.extend((p.name, p.value, source) for p in parameters if p.name in self.names)
 
     def due(self, step: int) -> list[tuple[str, Any, str]]:
         """Set the changes scheduled for ``step``, then hand out every accepted change that waits
         for this step: ``(name, value, source)`` in the order they were accepted."""
-        if self._cursor.next_step is not None and step >= self._cursor.next_step:
+        due = self._cursor.next_step
+        if due is not None and step >= due:
             for change in self._cursor.due(step):
                 self._set_scheduled(change.name, coerce(change.value), change.text)
-        with self._lock:
-            pending, self._pending = self._pending, []
+        if not self._pending:
+            return _NOTHING
+        pending, self._pending = self._pending, []
         return pending
 
     def _set_scheduled(self, name: str, value: Any, text: str) -> None:
-        self._scheduling.active = True
+        self._scheduling = True
         try:
             (result,) = self._node.set_parameters([Parameter(name, value=value)])
             ok, reason = result.successful, result.reason
         except Exception as error:  # rclpy raises for undeclared names and wrong types
             ok, reason = False, str(error)
         finally:
-            self._scheduling.active = False
+            self._scheduling = False
         if not ok:
             self.refused.append(f"{text}: {reason}")
             self._node.get_logger().error(f"scheduled change {text} refused: {reason}")

@@ -15,12 +15,12 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
 from servo_sil import interfaces
 from servo_sil.ros.cdr import decode_clock
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
@@ -44,7 +44,11 @@ def _at_once(task: Callable[[], None]) -> None:
     task()
 
 
-class ReferenceNode(Node):
+def _no_time(_stamp_ns: int) -> None:
+    """No loop sets the node's time (yet)."""
+
+
+class ReferenceNode(GraphNode):
     """Publishes reference samples up to ``lookahead`` samples past the latest ``/clock``."""
 
     def __init__(self, **options: Any) -> None:
@@ -63,6 +67,7 @@ class ReferenceNode(Node):
         )
         self.next_step = 0
         self._defer: Callable[[Callable[[], None]], None] = _at_once
+        self._set_time: Callable[[int], None] = _no_time
         self.publish_until(self.lookahead)
         #: /clock as raw CDR, served by the process's HotLoop.
         self.hot_inputs = [
@@ -85,10 +90,12 @@ class ReferenceNode(Node):
         """Publish when the loop runs its deferred tasks (HotLoop.defer: after the command is
         in): in one process a chunk computed and published first would delay the command."""
         self._defer = loop.defer
+        self._set_time = loop.set_time
 
     def _on_clock(self, data: bytes) -> None:
-        self._defer(partial(self.publish_until, self.clock.step_of(decode_clock(data))
-                            + self.lookahead))  # fmt: skip
+        stamp = decode_clock(data)
+        self._set_time(stamp)
+        self._defer(partial(self.publish_until, self.clock.step_of(stamp) + self.lookahead))
 
 
 def main(args: list[str] | None = None) -> int:

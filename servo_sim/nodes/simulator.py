@@ -36,6 +36,7 @@ import contextlib
 import json
 import math
 import time
+from array import array
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
@@ -43,7 +44,6 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidHandle
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -52,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.ros.cdr import encode_clock
+from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
@@ -88,8 +89,12 @@ from servo_sim.run_statistics import RunStatistics, TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER, SCHEDULED, AppliedChange, writable_specs
 from servo_sim.simulation import initial_state, sample_count, sample_time
 
+#: Steps whose publish times are kept for the command latency (a command answering a step
+#: older than that is counted late, without a latency).
+PUBLISHED_RING = 4096
 
-class ServoSimulatorNode(Node):
+
+class ServoSimulatorNode(GraphNode):
     """The plant, its clock and the command multiplexer (see the module docstring)."""
 
     def __init__(self, **options: Any) -> None:
@@ -184,9 +189,13 @@ class ServoSimulatorNode(Node):
             )
             for name in self.controllers
         ]
-        self.published_at: dict[int, float] = {}
-        self.latencies: list[float] = []
-        self.lateness: list[float] = []
+        #: When the state of step k went out (``perf_counter``), in slot ``k % PUBLISHED_RING``
+        #: with k beside it: a command's latency counts once, for the step it answers.
+        self._published_at = array("d", bytes(8 * PUBLISHED_RING))
+        self._published_step = array("q", [-1]) * PUBLISHED_RING
+        #: Seconds, 8 bytes per step (array, not a list of float objects).
+        self.latencies = array("d")
+        self.lateness = array("d")
         self.step = 0
         self.steps_done = 0
         self.wall_seconds = 0.0
@@ -270,9 +279,11 @@ class ServoSimulatorNode(Node):
             )
             return
         if offer.active:
-            published = self.published_at.pop(step, None)
-            if published is not None and step > 0:  # step 0's wait is the start's handshake
-                self.latencies.append(now - published)
+            slot = step % PUBLISHED_RING
+            if self._published_step[slot] == step:
+                self._published_step[slot] = -1
+                if step > 0:  # step 0's wait is the start's handshake
+                    self.latencies.append(now - self._published_at[slot])
 
     def _torque_for(self, step: int) -> tuple[float, str, bool]:
         """Torque over [t_k, t_k+1), who it came from, whether it answered this step (the
@@ -408,8 +419,14 @@ class ServoSimulatorNode(Node):
         loop.run_deferred_in_poll = False
         run_deferred = loop.run_deferred
         publish_clock = self.clock_pub.publish
+        set_time = loop.set_time
+        published_at, published_step = self._published_at, self._published_step
         perf_counter = time.perf_counter
         spin = self.tick_spin
+        budget = loop.budget
+        integrate = advance if budget is None else budget.wrap("plant", advance)
+        if budget is not None:
+            budget.start()
         for k in range(steps):
             self.step = k
             self._apply_changes(k)
@@ -423,12 +440,15 @@ class ServoSimulatorNode(Node):
                 self.lateness.append(perf_counter() - deadline)
             # The state first: it is on the critical path; the applied torque of the previous
             # step and /clock follow once the command is in (HotLoop.defer).
-            self.published_at[k] = perf_counter()
+            slot = k % PUBLISHED_RING
+            published_step[slot] = k
+            published_at[slot] = perf_counter()
             publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
             if k > 0:
                 add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
             if k % self.clock_divider == 0:
                 defer(partial(publish_clock, encode_clock(stamp)))
+                set_time(stamp)
             # How long to wait for the command of step k. Real time: until the next tick, but
             # the schedule t0 + k Ts starts only once the command of step 0 is in (or after
             # first_command_timeout), so a controller whose endpoints matched late on a loaded
@@ -450,8 +470,8 @@ class ServoSimulatorNode(Node):
             if trace is not None:
                 trace.append(sample_time(k, period), state.position, state.velocity, torque,
                              source, fresh)  # fmt: skip
-            state = advance(sample_time(k, period), state, torque, settings.substep, substeps,
-                            self.plant)  # fmt: skip
+            state = integrate(sample_time(k, period), state, torque, settings.substep, substeps,
+                              self.plant)  # fmt: skip
             last_applied = (torque, source)
             self.step = k + 1  # integrated
             if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
@@ -460,6 +480,8 @@ class ServoSimulatorNode(Node):
                 self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
         self.wall_seconds = perf_counter() - wall_start
         self.cpu_seconds = time.process_time() - self._cpu_start
+        if budget is not None:
+            budget.stop(steps)
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
         publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))

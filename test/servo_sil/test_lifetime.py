@@ -20,6 +20,7 @@ from servo_sil.bag.reader import read_information
 from servo_sil.bag.repair import BagRepairError, repair_bag
 from servo_sil.bag.writer import BagWriter
 from servo_sil.errors import SilError
+from servo_sil.interfaces import read_publish_counts
 from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free, locked_by
 from servo_sil.processes import domain_id_range, reserve_domain
 
@@ -173,10 +174,7 @@ def test_a_recorder_that_falls_behind_loses_nothing(launcher, layout: str) -> No
         os.kill(recorder, signal.SIGCONT)
     out = run.popen.communicate(timeout=150)[0]
     assert run.popen.returncode == 0, out
-    published: dict[str, int] = {}
-    for path in (run.run_dir / "published").glob("*.json"):
-        for topic, count in json.loads(path.read_text()).items():
-            published[topic] = published.get(topic, 0) + count
+    published = read_publish_counts(run.run_dir / "published")
     recorded = {
         entry["topic_metadata"]["name"]: entry["message_count"]
         for entry in read_information(run.bag_dir)["topics_with_message_count"]

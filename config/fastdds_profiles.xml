@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Fast DDS profile of every node of the graph (servo_sil.network sets
+<!-- Fast DDS profile of every node of the graph (servo_sil.network.dds sets
      FASTRTPS_DEFAULT_PROFILES_FILE / FASTDDS_DEFAULT_PROFILES_FILE to it).
 
      Participant (the loopback default): shared memory, plus UDPv4 on 127.0.0.1 only; discovery by

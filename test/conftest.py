@@ -19,7 +19,7 @@ sys.path.insert(0, str(REPO))
 @pytest.fixture
 def ros_env(tmp_path: Path) -> dict[str, str]:
     """Environment for a multi-process test: loopback only, a fresh domain id, logs in tmp_path."""
-    from servo_sil.processes import ros_environment
+    from servo_sil.graph.processes import ros_environment
 
     return ros_environment(log_dir=tmp_path / "ros_log")
 
@@ -27,7 +27,7 @@ def ros_env(tmp_path: Path) -> dict[str, str]:
 @pytest.fixture
 def processes(ros_env: dict[str, str], tmp_path: Path) -> Iterator[object]:
     """A ProcessGroup whose children are stopped at teardown, even when the test fails."""
-    from servo_sil.processes import ProcessGroup
+    from servo_sil.graph.processes import ProcessGroup
 
     group = ProcessGroup(ros_env, log_dir=tmp_path / "logs")
     try:

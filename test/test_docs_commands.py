@@ -453,7 +453,7 @@ def distinct(commands: list[Command]) -> list[Command]:
 @pytest.fixture(scope="module")
 def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Result]]:
     """Every runnable command's result, run in parallel chains beside one shared live graph."""
-    from servo_sil.processes import fresh_domain_id, ros_environment
+    from servo_sil.graph.processes import fresh_domain_id, ros_environment
 
     base = tmp_path_factory.mktemp("docs_commands")
     prefix = Path(sys.prefix)

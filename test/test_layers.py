@@ -5,14 +5,16 @@
 2. closed loop        what runs plant and laws together: the offline runner, the command
                       multiplexer, run statistics; the experiments (paper, sweep, tuning)
 3. ROS glue           messages, the CDR codec, QoS, stamps, node support, topic names, processes,
-                      and the bag format (servo_sil.ros, servo_sil.interfaces, servo_sil.bag.*)
+                      the network and the bag format (servo_sil.ros, .interfaces, .network, .bag.*)
 4. nodes              the processes of the graph (servo_sim.nodes, servo_control.nodes, the
                       recorder, the player, the live bridge, the composed process)
-5. tools              the launcher, the bag tools, plots, benchmarks and the CLI (the rest of
-                      servo_sil)
+5. tools              the launcher (servo_sil.graph), bag repair, run analysis, benchmarks,
+                      live-graph inspection
+6. command line       servo_sil.cli: the top, nothing imports it
 
-A module may import its own layer and the layers below it, never one above. The scan reads every
-import statement, the ones inside functions included, as written in the source (AST).
+A module may import its own layer and the layers below it, never one above, and the imports have
+no cycle. The scan reads every import statement, the ones inside functions included, as written
+in the source (AST).
 """
 
 from __future__ import annotations
@@ -38,19 +40,13 @@ LAYERS: dict[str, int] = {
     "servo_sim.paper": 2,
     "servo_sim.sweep": 2,
     "servo_sim.tuning": 2,
-    # 3. ROS glue
+    # 3. ROS glue and the shared facts (errors, names, locks, memory, statistics)
     "servo_sil": 3,
-    "servo_sil.errors": 3,
-    "servo_sil.interfaces": 3,
     "servo_sil.ros": 3,
     "servo_sil.bag": 3,
     "servo_sil.network": 3,
-    "servo_sil.processes": 3,
-    "servo_sil.locks": 3,
-    "servo_sil.shm": 3,
-    "servo_sil.stats": 3,
-    "servo_sil.trace": 3,
-    "servo_sil.delayline": 3,
+    "servo_sil.graph.processes": 3,
+    "servo_sil.graph.trace": 3,
     "servo_sil.live.core": 3,
     # 4. nodes
     "servo_sim.nodes": 4,
@@ -58,27 +54,19 @@ LAYERS: dict[str, int] = {
     "servo_sil.bag.recorder_node": 4,
     "servo_sil.bag.player_node": 4,
     "servo_sil.live.bridge_node": 4,
-    "servo_sil.composed": 4,
-    "servo_sil.pingpong": 4,
-    # 5. launcher, bag tools, plots, benchmarks, CLI
+    "servo_sil.graph.composed": 4,
+    "servo_sil.bench.pingpong": 4,
+    # 5. tools: the launcher, bag tools, run analysis, benchmarks, live-graph inspection
+    "servo_sil.graph": 5,
     "servo_sil.bag.repair": 5,
-    "servo_sil.launch": 5,
-    "servo_sil.cli": 5,
-    "servo_sil.__main__": 5,
-    "servo_sil.commands": 5,
-    "servo_sil.bench": 5,
-    "servo_sil.bench_network": 5,
-    "servo_sil.netns": 5,
+    "servo_sil.network.netns": 5,
     "servo_sil.live": 5,
-    "servo_sil.overrides": 5,
-    "servo_sil.params_file": 5,
-    "servo_sil.plots": 5,
-    "servo_sil.progress": 5,
-    "servo_sil.report": 5,
-    "servo_sil.respawn": 5,
-    "servo_sil.run_folder": 5,
-    "servo_sil.runs": 5,
+    "servo_sil.analysis": 5,
+    "servo_sil.bench": 5,
     "servo_sil.topic_tools": 5,
+    # 6. the command line: the top, nothing imports it
+    "servo_sil.cli": 6,
+    "servo_sil.__main__": 6,
 }
 
 
@@ -131,13 +119,89 @@ def violations() -> list[str]:
     return found
 
 
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the project modules its import statements name.
+
+    ``from package import name`` counts as an import of ``package.name`` alone when that is a
+    module, of ``package`` otherwise (importing a submodule runs its package's ``__init__`` first,
+    which is no cycle of its own).
+    """
+    modules = project_modules()
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        edges = graph.setdefault(module, set())
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                edges.update(alias.name for alias in node.names if alias.name in modules)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                for alias in node.names:
+                    target = f"{node.module}.{alias.name}"
+                    target = target if target in modules else node.module
+                    if target in modules and target != module:
+                        edges.add(target)
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One cycle through every strongly connected group of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for target in sorted(graph.get(module, ())):
+            if target not in index:
+                visit(target)
+                low[module] = min(low[module], low[target])
+            elif target in stack:
+                low[module] = min(low[module], index[target])
+        if low[module] == index[module]:
+            group = []
+            while True:
+                member = stack.pop()
+                group.append(member)
+                if member == module:
+                    break
+            if len(group) > 1:
+                found.append(sorted(group))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return found
+
+
 def test_every_module_has_a_layer() -> None:
     for module in project_modules():
-        assert layer_of(module) in (1, 2, 3, 4, 5), module
+        assert layer_of(module) in (1, 2, 3, 4, 5, 6), module
 
 
 def test_imports_point_down() -> None:
     assert violations() == []
+
+
+def test_nothing_imports_the_command_line() -> None:
+    """Only the CLI's own modules import ``servo_sil.cli``."""
+    found = [
+        f"{module} imports {target}"
+        for module, targets in import_graph().items()
+        if not module.startswith("servo_sil.cli") and module != "servo_sil.__main__"
+        for target in targets
+        if target == "servo_sil.cli" or target.startswith("servo_sil.cli.")
+    ]
+    assert found == []
+
+
+def test_no_import_cycles() -> None:
+    assert cycles(import_graph()) == []
+
+
+def test_the_cycle_check_sees_a_cycle() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert cycles(graph) == [["a", "b", "c"]]
 
 
 @pytest.mark.parametrize(
@@ -147,10 +211,13 @@ def test_imports_point_down() -> None:
         ("servo_control.registry", 1),
         ("servo_sim.sweep", 2),
         ("servo_sil.ros.cdr", 3),
+        ("servo_sil.network.dds", 3),
         ("servo_sim.nodes.simulator", 4),
         ("servo_sil.bag.recorder_node", 4),
         ("servo_sil.bag.reader", 3),
-        ("servo_sil.launch", 5),
+        ("servo_sil.graph.launch", 5),
+        ("servo_sil.analysis.plots", 5),
+        ("servo_sil.cli.run", 6),
     ],
 )
 def test_layer_map(module: str, layer: int) -> None:

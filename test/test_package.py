@@ -95,7 +95,7 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
 COLCON_TESTS = (
     "test/servo_sim/test_plant.py",
     "test/servo_control/test_sliding_mode.py",
-    "test/servo_sil/test_overrides.py",
+    "test/servo_sil/graph/test_overrides.py",
     "test/servo_sil/ros/test_cdr.py",
 )
 

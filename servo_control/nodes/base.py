@@ -158,7 +158,8 @@ class ControllerNode(Node):
         if self.last_step < 0:
             now = time.monotonic()
             first_state_at = self._first_state_at or now  # set by the state that got here
-            # servo_sil.respawn reads this line (a restarted controller answers the newest state).
+            # servo_sil.graph.respawn reads this line (a restarted controller answers the newest
+            # state).
             self.get_logger().info(
                 f"first command: step {step}, newest state received: step {self._newest_step},"
                 f" first state received: step {self._first_state_step};"

@@ -143,7 +143,7 @@ def recorder_arguments(
 
 def recorder_command(output: str | os.PathLike[str], **kwargs: Any) -> list[str]:
     """Full command line of a recorder process (see :func:`recorder_arguments`)."""
-    from servo_sil.processes import node_command
+    from servo_sil.graph.processes import node_command
 
     return node_command(MODULE, recorder_arguments(output, **kwargs))
 

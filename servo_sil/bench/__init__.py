@@ -18,7 +18,7 @@ What is measured and how:
   Ts = 1 ms (the elapsed time of each controller's vectorised run, and the whole call);
 - sweep_large, tune: ``servo-sil sweep --samples 100000`` and ``servo-sil tune --controller dsmc``
   (1,000 plants) as subprocesses: wall time and peak resident memory (``wait4``);
-- floors: the bare round trip of one JointState out and back (:mod:`servo_sil.pingpong`, a
+- floors: the bare round trip of one JointState out and back (:mod:`servo_sil.bench.pingpong`, a
   WaitSet and take as in the graph), between two processes and between two nodes of one process,
   as message objects and as raw CDR bytes; each layout's figures are printed beside the floor of
   its own transport (``LAYOUT_FLOOR``), with the ratio graph step / bare round trip;

@@ -14,7 +14,7 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from servo_sil.progress import format_value, markdown_table
+from servo_sil.analysis.progress import format_value, markdown_table
 
 
 class Figure(TypedDict):

@@ -16,8 +16,8 @@ import numpy as np
 
 from servo_sil.bench.figures import Figures
 from servo_sil.bench.options import BenchError, BenchOptions, Say
+from servo_sil.graph.run_folder import RunFolder
 from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
-from servo_sil.run_folder import RunFolder
 from servo_sim.run_statistics import RunStatistics
 
 
@@ -120,13 +120,13 @@ def graph_run(
     recorder_joins: bool | None = None,
     live: Any = None,
 ) -> dict[str, Any]:
-    """One SIL run through :func:`servo_sil.launch.launch`; its statistics and bag accounting.
+    """One SIL run through :func:`servo_sil.graph.launch.launch`; its statistics and bag accounting.
 
     ``overrides`` are added to ``options.overrides`` (parameters of every node).
 
     Raises :class:`BenchError` naming the run and its log folder when the run fails.
     """
-    from servo_sil.launch import GraphRun, launch
+    from servo_sil.graph.launch import GraphRun, launch
 
     run = GraphRun(
         controller=controller or options.controller,

@@ -41,7 +41,7 @@ def load_average() -> list[float] | None:
 
 def machine_info() -> dict[str, Any]:
     """Cores, CPU, OS, Python, rclpy, numpy, RMW, git revision, load average, date."""
-    from servo_sil.launch import git_revision
+    from servo_sil.graph.launch import git_revision
 
     return {
         "cores": os.cpu_count(),

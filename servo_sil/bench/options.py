@@ -43,7 +43,7 @@ class BenchOptions:
     overrides: dict[str, Any] = field(default_factory=dict)
     layouts: tuple[str, ...] = LAYOUTS
     quality_repeat: int = 1
-    #: Add the two-host section (servo_sil.bench_network; needs root for network namespaces).
+    #: Add the two-host section (servo_sil.bench.network; needs root for network namespaces).
     network: bool = False
     #: Only these sections (the keys of :func:`run_benchmark`'s list); empty: all of them.
     only: tuple[str, ...] = ()
@@ -74,7 +74,7 @@ class BenchOptions:
 
     @property
     def live_lockstep_duration(self) -> float:
-        """Lockstep runs of the live-view suite (:mod:`servo_sil.live.bench`)."""
+        """Lockstep runs of the live-view suite (:mod:`servo_sil.bench.live`)."""
         return 0.5 if self.quick else 2.0
 
     @property

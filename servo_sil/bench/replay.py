@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from servo_sil.analysis.progress import format_value
 from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.harness import bag_counts, environ, loss_accounting
 from servo_sil.bench.options import BenchError, BenchOptions, Say
-from servo_sil.progress import format_value
 from servo_sil.stats import summarize
 
 
@@ -54,7 +54,7 @@ def measure_replay(options: BenchOptions, bag: Path, say: Say = print) -> Figure
     from servo_sil.bag.player_node import PlayOptions, play_bag
     from servo_sil.bag.reader import BagReader
     from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
-    from servo_sil.processes import ProcessGroup, fresh_domain_id, ros_environment
+    from servo_sil.graph.processes import ProcessGroup, fresh_domain_id, ros_environment
 
     with BagReader(bag) as reader:
         topics = list(reader.topics)

@@ -1,4 +1,4 @@
-"""The floors: the bare round trip of one JointState (:mod:`servo_sil.pingpong`)."""
+"""The floors: the bare round trip of one JointState (:mod:`servo_sil.bench.pingpong`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.stats import summarize
 
-#: The floors: (processes, payload) of the bare round trip (servo_sil.pingpong).
+#: The floors: (processes, payload) of the bare round trip (servo_sil.bench.pingpong).
 ROUND_TRIPS: tuple[tuple[str, str], ...] = (
     ("two", "msg"), ("two", "raw"), ("one", "msg"), ("one", "raw")
 )  # fmt: skip
@@ -19,17 +19,22 @@ LAYOUT_FLOOR: dict[str, str] = {"separate": "two_raw", "composed": "one_raw"}
 
 
 def round_trip_times(options: BenchOptions, processes: str, payload: str) -> list[float]:
-    """Round-trip times (s) of one variant of :mod:`servo_sil.pingpong`."""
-    from servo_sil.processes import ProcessGroup, fresh_domain_id, node_command, ros_environment
+    """Round-trip times (s) of one variant of :mod:`servo_sil.bench.pingpong`."""
+    from servo_sil.graph.processes import (
+        ProcessGroup,
+        fresh_domain_id,
+        node_command,
+        ros_environment,
+    )
 
     raw = ["--raw"] if payload == "raw" else []
     count = ["--count", str(options.round_trip_count)]
     folder = options.work_dir / "pingpong" / f"{processes}_{payload}"
     env = ros_environment(fresh_domain_id(), folder / "ros_log")
-    ping = [sys.executable, "-m", "servo_sil.pingpong"]
+    ping = [sys.executable, "-m", "servo_sil.bench.pingpong"]
     with ProcessGroup(env, log_dir=folder) as group:
         if processes == "two":
-            group.start("bench_echo", [*node_command("servo_sil.pingpong"), "echo", *raw])
+            group.start("bench_echo", [*node_command("servo_sil.bench.pingpong"), "echo", *raw])
             command = [*ping, "ping", *raw, *count]
         else:
             command = [*ping, "one", *raw, *count]

@@ -21,7 +21,7 @@ from servo_sil.bench.startup import measure_startup
 
 def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     """Every measurement, in one go; returns machine, settings, figures and the graph runs."""
-    from servo_sil.live.bench import measure_live
+    from servo_sil.bench.live import measure_live
 
     started = time.monotonic()
     machine = machine_info()
@@ -42,7 +42,7 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         "startup": ("startup", lambda: measure_startup(options, say)),
     }
     if options.network:
-        from servo_sil.bench_network import measure_network
+        from servo_sil.bench.network import measure_network
 
         sections["network"] = (
             "two hosts (network namespaces)",

@@ -10,7 +10,7 @@ import time
 
 from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.options import BenchError, BenchOptions, Say
-from servo_sil.run_folder import RunFolder
+from servo_sil.graph.run_folder import RunFolder
 
 
 def first_step_time(folder: RunFolder) -> float | None:

@@ -8,7 +8,7 @@ read-only or not. The table is :class:`GraphSettings`; :func:`graph_defaults` re
 without a setting, a value out of range are errors). Every node declares the settings it uses
 through :func:`servo_sil.ros.node_support.declare_graph_settings`, so the simulator, the
 reference and the controllers refuse a bad value by one rule and one message, the rule ``--set``
-applies before a run (``servo_sil.overrides``).
+applies before a run (``servo_sil.graph.overrides``).
 """
 
 from __future__ import annotations

@@ -27,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from servo_sil.errors import SilError
+from servo_sil.graph.processes import watch_lifeline
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
     REALTIME_PRIORITY_ENV,
@@ -35,7 +36,6 @@ from servo_sil.interfaces import (
     REFERENCE_NODE,
     SIMULATOR_NODE,
 )
-from servo_sil.processes import watch_lifeline
 from servo_sil.ros.graph_settings import cross_problem, graph_defaults, graph_specs
 from servo_sil.ros.hot_loop import CollectorPauses, HotLoop
 from servo_sil.ros.stopping import install_stop_signals
@@ -57,7 +57,7 @@ class NodeStartupError(SilError):
 
 def ensure_localhost_discovery() -> None:
     """Keep DDS on loopback (every socket) unless the environment chose a wider discovery."""
-    from servo_sil.network import ensure_loopback
+    from servo_sil.network.dds import ensure_loopback
 
     ensure_loopback()
 

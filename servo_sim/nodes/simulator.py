@@ -51,6 +51,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.graph.trace import TraceWriter
 from servo_sil.ros.cdr import encode_clock
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
@@ -74,7 +75,6 @@ from servo_sil.ros.node_support import (
 from servo_sil.ros.stopping import is_stop, stopped_by
 from servo_sil.ros.tuning import RuntimeChanges
 from servo_sil.stats import summarize
-from servo_sil.trace import TraceWriter
 from servo_sim.multiplexer import WATCHDOG_SOURCE, CommandMultiplexer
 from servo_sim.parameters import (
     PlantParameters,

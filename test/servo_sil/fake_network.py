@@ -29,7 +29,7 @@ FAKE_STATS: dict[str, Any] = {
 
 @dataclasses.dataclass
 class FakePair:
-    """Stands for :class:`servo_sil.netns.NamespacePair`: no namespace is made."""
+    """Stands for :class:`servo_sil.network.netns.NamespacePair`: no namespace is made."""
 
     delay_ms: float | None = None
     line_seconds: float = 0.0
@@ -48,7 +48,7 @@ class FakePair:
 
 @dataclasses.dataclass
 class FakeRemoteRun:
-    """Stands for :class:`servo_sil.netns.RemoteRun`."""
+    """Stands for :class:`servo_sil.network.netns.RemoteRun`."""
 
     run_dir: Path
     bag: Path
@@ -68,9 +68,9 @@ def install(
     lockstep_exact: bool = True,
 ) -> list[str]:
     """Install the fakes; returns the list the fake runs append their names to."""
-    import servo_sil.bench as bench
-    import servo_sil.bench_network as bench_network
-    import servo_sil.netns as netns
+    import servo_sil.bench.harness as harness
+    import servo_sil.bench.network as bench_network
+    import servo_sil.network.netns as netns
 
     names: list[str] = []
     rtt = [1e-4, 2e-4, 3e-4] if udp_rtt is None else udp_rtt
@@ -85,7 +85,7 @@ def install(
         names.append(name)
         return FakeRemoteRun(run_dir=root / "runs" / name, bag=root / "bags" / name)
 
-    monkeypatch.setattr(bench, "graph_run", graph_run)
+    monkeypatch.setattr(harness, "graph_run", graph_run)
     monkeypatch.setattr(netns, "unavailable_reason", lambda: None)
     monkeypatch.setattr(netns, "NamespacePair", FakePair)
     monkeypatch.setattr(netns, "udp_round_trip", lambda *_a, **_k: list(rtt))

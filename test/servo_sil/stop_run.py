@@ -1,7 +1,7 @@
 """Test helper: stop a live run in order once what a test waits for has happened (import with
 this folder on ``sys.path``).
 
-:class:`StopWhen` runs :func:`servo_sil.launch.launch` and, from a thread, sends this process
+:class:`StopWhen` runs :func:`servo_sil.graph.launch.launch` and, from a thread, sends this process
 SIGTERM once ``condition()`` holds (and ``settle`` seconds more): the launcher's own
 ``StopSignals`` then stop the graph in order, as for a user's signal, and the run's statistics are
 written up to the last step. A run can then be given a long ``duration`` (room for a loaded
@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from servo_sil.launch import RunOutcome, launch
+from servo_sil.graph.launch import RunOutcome, launch
 
 #: Exit status of a run stopped by the helper's SIGTERM.
 STOPPED_STATUS = 128 + signal.SIGTERM

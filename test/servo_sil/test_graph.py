@@ -17,9 +17,9 @@ import pytest
 from servo_control.registry import make_controller
 from servo_sil.cli import main
 from servo_sil.errors import SilError
-from servo_sil.launch import GraphRun, RunOutcome, launch
-from servo_sil.params_file import read_params_file
-from servo_sil.run_folder import RunFolder
+from servo_sil.graph.launch import GraphRun, RunOutcome, launch
+from servo_sil.graph.params_file import read_params_file
+from servo_sil.graph.run_folder import RunFolder
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.plant import advance
 from servo_sim.reference import reference

@@ -20,8 +20,8 @@ from servo_sil.bag.reader import read_information
 from servo_sil.bag.repair import BagRepairError, repair_bag
 from servo_sil.bag.writer import BagWriter
 from servo_sil.errors import SilError
+from servo_sil.graph.processes import domain_id_range, reserve_domain
 from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free, locked_by
-from servo_sil.processes import domain_id_range, reserve_domain
 
 
 def alive(pid: int) -> bool:
@@ -249,7 +249,7 @@ def test_repair_refuses_a_bag_whose_recorder_is_alive(tmp_path: Path) -> None:
 @pytest.mark.timeout(120)
 def test_a_foreign_graph_on_the_domain_is_refused_before_t0(processes, ros_env, tmp_path) -> None:
     """A graph that no servo-sil run started (no domain lock): found by its endpoints."""
-    from servo_sil.launch import GraphRun, launch
+    from servo_sil.graph.launch import GraphRun, launch
 
     publisher = Path(__file__).with_name("topic_publisher.py")
     processes.start(
@@ -268,8 +268,8 @@ def test_a_foreign_graph_on_the_domain_is_refused_before_t0(processes, ros_env, 
 
 
 def test_more_recorded_than_published_is_an_error(tmp_path: Path) -> None:
-    from servo_sil.commands.run import summary_table
-    from servo_sil.launch import RunOutcome
+    from servo_sil.cli.run import summary_table
+    from servo_sil.graph.launch import RunOutcome
 
     outcome = RunOutcome(
         0, {}, tmp_path, tmp_path, [], [],
@@ -282,7 +282,7 @@ def test_more_recorded_than_published_is_an_error(tmp_path: Path) -> None:
 def test_shared_memory_cleanup_spares_live_and_foreign_segments(tmp_path: Path) -> None:
     import fcntl
 
-    from servo_sil import shm
+    from servo_sil.network import shm
 
     folder = tmp_path / "shm"
     folder.mkdir()

@@ -18,15 +18,15 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controller
-from servo_sil.netns import (
+from servo_sil.analysis.runs import load_run
+from servo_sil.network.dds import STRICT_LOOPBACK_ENV, SocketInfo, process_sockets
+from servo_sil.network.netns import (
     Host,
     NamespacePair,
     remote_controller_run,
     udp_round_trip,
     unavailable_reason,
 )
-from servo_sil.network import STRICT_LOOPBACK_ENV, SocketInfo, process_sockets
-from servo_sil.runs import load_run
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
 

@@ -153,7 +153,7 @@ def test_qos_follows_the_publishers() -> None:
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     """The test publisher on a fresh domain; stopped at the end of the module, even on failure."""
-    from servo_sil.processes import ProcessGroup, ros_environment
+    from servo_sil.graph.processes import ProcessGroup, ros_environment
 
     root = tmp_path_factory.mktemp("topic_graph")
     env = ros_environment(log_dir=root / "ros_log")
@@ -332,7 +332,7 @@ def test_hz_ends_cleanly_on_ctrl_c(graph: dict) -> None:
         [
             sys.executable,
             "-m",
-            "servo_sil.cli",
+            "servo_sil",
             "topic",
             "hz",
             pub.STATE_TOPIC,

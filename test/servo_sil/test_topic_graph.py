@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.launch import GraphRun, main_process
+from servo_sil.graph.launch import GraphRun, main_process
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stop_run import STOPPED_STATUS, StopWhen

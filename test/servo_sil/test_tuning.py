@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controllers
-from servo_sil.launch import GraphRun, launch
-from servo_sil.runs import load_run
+from servo_sil.analysis.runs import load_run
+from servo_sil.graph.launch import GraphRun, launch
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.schedule import LIVE, SCHEDULED, Schedule, schedule_from_specs
 from servo_sim.simulation import simulate

@@ -13,13 +13,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from servo_sil.analysis.runs import load_run
 from servo_sil.bag.errors import BagError
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.repair import repair_bag
 from servo_sil.bag.scan import Damage, scan
 from servo_sil.cli import main
 from servo_sil.errors import SilError
-from servo_sil.runs import load_run
 
 
 @pytest.fixture(scope="module")

@@ -12,14 +12,14 @@ import pytest
 
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
+from servo_sil.graph.launch import GraphRun, controller_module, launch
+from servo_sil.graph.processes import node_command
 from servo_sil.interfaces import (
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,
     command_topic,
     run_topics,
 )
-from servo_sil.launch import GraphRun, controller_module, launch
-from servo_sil.processes import node_command
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
 

@@ -113,7 +113,7 @@ def stamp_of(topic: str, msg: object) -> int:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One short recorded run per clock mode (ASMC, 0.5 s)."""
-    from servo_sil.launch import GraphRun, launch
+    from servo_sil.graph.launch import GraphRun, launch
 
     root = tmp_path_factory.mktemp("timeline")
     bags = {}
@@ -204,8 +204,8 @@ def old_style_copy(bag: Path, out: Path, wall_start_ns: int = 1_765_000_000 * NS
 def test_older_bags_still_open_in_plot_replay_and_info(
     runs: dict[str, Path], tmp_path: Path
 ) -> None:
+    from servo_sil.analysis.runs import load_run
     from servo_sil.bag.player_node import PlayOptions, play_bag
-    from servo_sil.runs import load_run
 
     new = runs["lockstep"]
     old = old_style_copy(new, tmp_path / "old")

@@ -20,12 +20,12 @@ from numpy.testing import assert_allclose
 
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.schemas import message_definition, typestore
+from servo_sil.graph.launch import GraphRun, LiveOptions, launch
 from servo_sil.interfaces import (
     APPLIED_EFFORT_TOPIC,
     JOINT_STATE_TOPIC,
     graph_topics,
 )
-from servo_sil.launch import GraphRun, LiveOptions, launch
 from servo_sil.live.client import LiveClient
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]

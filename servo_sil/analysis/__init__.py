@@ -1,0 +1,1 @@
+"""The offline tools: recorded and offline runs loaded, plotted and tabulated."""

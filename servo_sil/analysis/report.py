@@ -1,0 +1,131 @@
+"""Metrics of loaded runs as JSON records and a Markdown table (``metrics.md``/``.json``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from servo_sil.analysis.progress import markdown_table
+from servo_sil.analysis.runs import LoadedRun
+from servo_sim.metrics import (
+    CHANGE_METRIC_UNITS,
+    METRIC_UNITS,
+    change_metrics,
+    compute_metrics,
+    load_claims,
+)
+from servo_sim.schedule import AppliedChange
+from servo_sim.simulation import RunLog
+
+
+def changes_report(log: RunLog, changes: Sequence[AppliedChange]) -> list[dict[str, Any]]:
+    """Every change of a run as it took effect, with the loop's response to it: |e1| before and
+    after, and the time it took to get back within the paper's bound (``change_metrics``)."""
+    responses = change_metrics(log["t"], log["e1"], sorted({c.t for c in changes}))
+    by_time = {r["t"]: r for r in responses}
+    return [{**c.to_dict(), **by_time[c.t]} for c in changes]
+
+
+def changes_table(records: Sequence[dict[str, Any]], with_label: bool = False) -> str:
+    """Changes and how the loop met each, as a Markdown table ("never": not back in bound)."""
+    keys = list(CHANGE_METRIC_UNITS)
+    header = [
+        *(["run"] if with_label else []), "t (s)", "step", "change", "source",
+        *(f"{k} ({CHANGE_METRIC_UNITS[k]})" for k in keys),
+    ]  # fmt: skip
+    rows = [
+        [*([r["label"]] if with_label else []), r["t"], r["step"],
+         f"{r['node']}:{r['name']} {r['old']} -> {r['new']}", r["source"],
+         *(r[k] if r[k] is not None else "never" if k == "recovery_time" else None for k in keys)]
+        for r in records
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
+    """``compute_metrics`` of a loaded run over its complete samples, with its own eps."""
+    mask = run.complete_mask()
+    log = run.log
+    if not mask.any():  # nothing to measure (e.g. no controller internals): no figures
+        return {name: 0 if name == "samples" else None for name in METRIC_UNITS}
+    eps = run.setting("band_width")
+    band = float(eps) if isinstance(eps, (int, float)) and eps > 0 else None
+    return compute_metrics(
+        log["t"][mask], log["e1"][mask], log["s"][mask], log["u"][mask], log["K"][mask],
+        log.control_period, band,
+    )  # fmt: skip
+
+
+def run_changes_of(run: LoadedRun) -> list[dict[str, Any]]:
+    """``changes_report`` of a loaded run over its complete samples."""
+    if not run.changes:
+        return []
+    mask = run.complete_mask()
+    complete = RunLog({name: run.log[name][mask] for name in ("t", "e1")}, run.log.control_period)
+    return changes_report(complete, run.changes)
+
+
+def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
+    """One JSON-ready record per run: who it is, then the keys of ``simulate --json`` (and
+    ``changes`` for a run with parameter changes)."""
+    records = []
+    for run in runs:
+        metrics = run_metrics_of(run)
+        changes = run_changes_of(run)
+        records.append(
+            {
+                "label": run.label,
+                "source": str(run.source),
+                "controller": run.controller,
+                "case": run.case,
+                "control_period": run.log.control_period,
+                "incomplete_samples": run.incomplete_samples,
+                **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                   for k, v in metrics.items()},
+                **({"changes": changes} if changes else {}),
+            }
+        )  # fmt: skip
+    return records
+
+
+def metrics_markdown(records: Sequence[dict[str, Any]]) -> str:
+    """Metrics as rows, runs as columns, with units."""
+    if not records:
+        return ""
+    keys = [k for k in records[0] if k in METRIC_UNITS]
+    header = ["metric", "unit", *[str(r["label"]) for r in records]]
+    rows = [[key, METRIC_UNITS[key], *[r.get(key) for r in records]] for key in keys]
+    rows.append(["control_period", "s", *[r["control_period"] for r in records]])
+    return markdown_table(header, rows)
+
+
+def write_metrics(runs: Sequence[LoadedRun], out: str | Path) -> tuple[str, list[Path]]:
+    """Write ``metrics.md`` and ``metrics.json`` in ``out``; returns the table and the paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    records = metrics_records(runs)
+    table = metrics_markdown(records)
+    md = out / "metrics.md"
+    sources = "\n".join(f"- {r['label']}: `{r['source']}`" for r in records)
+    changes = [{"label": r["label"], **c} for r in records for c in r.get("changes", [])]
+    section = ""
+    if changes:
+        claims = load_claims()
+        section = (
+            "\n## Parameter changes\n\nEach change as it took effect, |e1| before it (from"
+            f" {claims.metrics_start:g} s or the previous change) and after it (to the next"
+            " change or the end), and the time from the change until |e1| stays within"
+            f" {claims.position_error_bound:g} rad (0: it never left; never: not back).\n\n"
+            f"{changes_table(changes, with_label=True)}\n"
+        )
+    md.write_text(
+        "# Metrics\n\nDefinitions as in `servo-sil simulate --json` (steady state: t >= "
+        f"{load_claims().metrics_start:g} s).\n\n{table}\n{section}\nRuns:\n\n{sources}\n",
+        encoding="utf-8",
+    )
+    js = out / "metrics.json"
+    js.write_text(json.dumps(records, indent=2) + "\n", encoding="utf-8")
+    return table, [md, js]

@@ -1,0 +1,145 @@
+"""``servo-sil``: one command line for offline runs, the SIL graph, bags, plots and benchmarks.
+
+Each sub-command lives in ``servo_sil.cli.<name>`` with ``add_arguments(parser)`` and
+``run(args) -> int``; heavy imports (rclpy, matplotlib) happen inside ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import os
+import sys
+from collections.abc import Sequence
+
+from servo_sil.errors import SilError
+from servo_sim.parameters import ParameterError
+
+COMMANDS: dict[str, str] = {
+    "demo": "the main job: SIL runs of every controller on both parameter sets, recorded, plotted",
+    "simulate": "offline closed-loop run of the pure core (--paper: the paper comparison)",
+    "run": "start the SIL node graph (simulator, reference, controllers, recorder)",
+    "node": "start one node of the graph (like ros2 run), e.g. a controller on another host",
+    "replay": "republish a recorded bag with its original timing",
+    "bag": "bag tools: info, repair",
+    "plot": "plot one or more runs (bags or CSV files) like the paper's figures",
+    "topic": "inspect a live graph: list, info, echo, hz",
+    "param": "a live node's parameters: list, get, describe, set (like ros2 param)",
+    "live": "serve a running graph to the Foxglove app over the Foxglove WebSocket protocol",
+    "bench": "measure speed and timing of the core and the graph",
+    "sweep": "robustness sweep over the Table A.1 box, vectorised across plants",
+    "tune": "robust tuning of a law's gains over the Table A.1 box (writes a --params-file)",
+}
+
+#: Example lines of ``servo-sil CMD --help`` (test/test_docs_commands.py runs each one; ``N`` is
+#: the ROS_DOMAIN_ID a run printed).
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "simulate": (
+        "servo-sil simulate --controller asmc --case nominal --json",
+        "servo-sil simulate --controller dsmc --set-at 1.0 servo_simulator:load_torque=4.0",
+    ),
+    "run": (
+        "servo-sil run --controller asmc --case perturbed",
+        "servo-sil run --controller asmc --switch-at 1.0 --to dsmc",
+        "servo-sil run --controller asmc --standby smc --duration 60",
+    ),
+    "topic": (
+        "servo-sil topic list -t --domain-id N",
+        "servo-sil topic hz /joint_states --domain-id N --duration 5",
+        "servo-sil topic echo /servo/asmc/internals --once --domain-id N",
+    ),
+    "param": (
+        "servo-sil param set servo_simulator active_controller smc --domain-id N",
+        "servo-sil param list servo_simulator --domain-id N",
+    ),
+}
+
+
+def examples_epilog(name: str) -> str | None:
+    """The ``examples:`` part of a command's help (None: it has none)."""
+    lines = EXAMPLES.get(name)
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines) if lines else None
+
+
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The sub-command ``argv`` names (its first argument that is not an option), if any."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every sub-command whose module is installed.
+
+    With ``only``, just that command's module is imported and given its arguments (the others
+    are listed with their summary): importing every command (numpy, the laws, the demo) took
+    6.8 s of a ``servo-sil param get`` on this machine, and over 40 s with six at once.
+    """
+    parser = argparse.ArgumentParser(
+        prog="servo-sil", description="Servo actuator software-in-the-loop (ROS 2 Jazzy)."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, summary in COMMANDS.items():
+        module_name = f"servo_sil.cli.{name}"
+        if only is not None and name != only:
+            if importlib.util.find_spec(module_name) is not None:
+                sub.add_parser(name, help=summary, description=summary)
+            continue
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            if error.name == module_name:
+                continue
+            raise
+        command = sub.add_parser(
+            name, help=summary, description=summary, epilog=examples_epilog(name),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )  # fmt: skip
+        module.add_arguments(command)
+        command.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``servo-sil`` console script.
+
+    Errors a user can act on are one line and exit status 2; Ctrl-C is "interrupted" and 130
+    (also while the modules load); anything else is reported as an internal error (status 70)
+    without a traceback, unless ``SERVO_SIL_TRACEBACK=1``.
+    """
+    command = "servo-sil"
+    try:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(chosen_command(argv))
+        args = parser.parse_args(argv)
+        command = f"servo-sil {args.command}"
+        return int(args.handler(args) or 0)
+    except (SilError, ParameterError, FileNotFoundError) as error:
+        print(f"{command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{command}: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(f"{command}: error: out of memory; ask for less work (shorter --duration,"
+              " fewer samples)", file=sys.stderr)  # fmt: skip
+        return 2
+    except OSError as error:
+        print(f"{command}: error: {error}", file=sys.stderr)
+        return 2
+    except Exception as error:  # a bug: say so in one line, keep the traceback on request
+        if os.environ.get("SERVO_SIL_TRACEBACK") == "1":
+            raise
+        print(
+            f"{command}: internal error (a bug; SERVO_SIL_TRACEBACK=1 shows the traceback):"
+            f" {type(error).__name__}: {error}",
+            file=sys.stderr,
+        )
+        return 70
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,229 @@
+"""``servo-sil run``: the SIL node graph, one process per node, with a summary at the end."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from servo_control.registry import CONTROLLERS
+from servo_sil import interfaces
+from servo_sil.analysis.progress import format_value, markdown_table
+from servo_sil.cli.arguments import (
+    add_params_file_argument,
+    add_schedule_arguments,
+    add_set_argument,
+    domain_id,
+    port_number,
+    positive_float,
+    schedule_from_args,
+)
+from servo_sil.cli.live import add_bridge_options, live_defaults
+from servo_sil.graph.launch import GraphRun, LiveOptions, RunOutcome, launch
+from servo_sil.graph.overrides import parse_overrides
+from servo_sil.network.dds import DISCOVERY_RANGES
+from servo_sim.parameters import CASES
+from servo_sim.run_statistics import TimingSummary
+from servo_sim.schedule import ACTIVE_CONTROLLER
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``run``."""
+    parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
+    parser.add_argument("--case", choices=sorted(CASES), default="nominal")
+    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
+    parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
+    parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
+    parser.add_argument("--no-bag", action="store_true", help="do not record")
+    parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
+    add_schedule_arguments(parser, sorted(CONTROLLERS))
+    parser.add_argument(
+        "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
+        help="also run these controllers (hot standby, switchable at runtime)",
+    )  # fmt: skip
+    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
+    parser.add_argument("--substep", type=positive_float, help="RK4 step h, s (default: Ts)")
+    parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
+    add_network_arguments(parser)
+    parser.add_argument(
+        "--external", nargs="+", default=[], choices=sorted(CONTROLLERS), metavar="CONTROLLER",
+        help="do not start these controllers: they run elsewhere (servo-sil node"
+        " CONTROLLER_controller); the run waits startup_timeout for them",
+    )  # fmt: skip
+    add_layout_argument(parser)
+    parser.add_argument(
+        "--respawn", action="store_true",
+        help="restart a controller that dies (needs --layout separate)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rt-priority", type=int, metavar="N",
+        help="real time: SCHED_FIFO priority of the graph's processes if the OS grants it"
+        " (root or CAP_SYS_NICE; config/graph.yaml: 20); 0: normal priority",
+    )  # fmt: skip
+    parser.add_argument(
+        "--timeout", type=positive_float, help="give up after this many wall seconds"
+    )
+    add_set_argument(
+        parser, "override a parameter in every node that declares it, e.g. --set inertia=0.25"
+    )
+    parser.add_argument(
+        "--live", nargs="?", type=port_number, const=int(live_defaults()["port"]), metavar="PORT",
+        help="serve the graph to the Foxglove app while it runs (Foxglove WebSocket on PORT,"
+        f" default {live_defaults()['port']}; see servo-sil live)",
+    )  # fmt: skip
+    add_bridge_options(parser, prefix="live-")
+    add_params_file_argument(parser)
+
+
+def add_layout_argument(parser: argparse.ArgumentParser) -> None:
+    """``--layout {composed,separate}`` (run, demo, bench)."""
+    parser.add_argument(
+        "--layout", choices=interfaces.LAYOUTS, default=None,
+        help="composed: simulator, reference and controllers in one process (fast, the"
+        " default); separate: one process per node (fault isolation, --respawn; the default"
+        " with --respawn)",
+    )  # fmt: skip
+
+
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--discovery-range`` and ``--peer`` (run and node)."""
+    parser.add_argument(
+        "--discovery-range", choices=DISCOVERY_RANGES, default=None,
+        help="open discovery beyond loopback: SUBNET (multicast on every interface) or"
+        " SYSTEM_DEFAULT (Fast DDS defaults); default: loopback only, every socket on 127.0.0.1",
+    )  # fmt: skip
+    parser.add_argument(
+        "--peer", action="append", default=[], metavar="HOST",
+        help="discover HOST by unicast (ROS_STATIC_PEERS; for networks without multicast);"
+        " repeat for more hosts. Alone it implies --discovery-range SUBNET",
+    )  # fmt: skip
+
+
+def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
+    """The GraphRun the options describe (checked: it fits in memory and on the disk)."""
+    run = GraphRun(
+        controller=args.controller,
+        case=args.case,
+        duration=args.duration,
+        clock_mode=args.clock,
+        record=not args.no_bag,
+        bag=args.bag,
+        name=args.name,
+        standby=tuple(args.standby),
+        schedule=schedule_from_args(args),
+        control_period=args.control_period,
+        substep=args.substep,
+        domain_id=args.domain_id,
+        discovery_range=args.discovery_range,
+        peers=tuple(args.peer),
+        external=tuple(args.external),
+        respawn=args.respawn,
+        layout=args.layout,
+        realtime_priority=args.rt_priority,
+        timeout=args.timeout,
+        overrides=parse_overrides(args.set),
+        live=None if args.live is None else LiveOptions(
+            args.live, args.live_address, args.live_max_rate
+        ),
+        params_file=None if args.params_file is None else Path(args.params_file),
+    )  # fmt: skip
+    run.check_resources()
+    return run
+
+
+def percentiles_ms(summary: TimingSummary | None) -> str:
+    """``p50 / p99 / max`` of a latency summary (seconds) in milliseconds."""
+    if summary is None:
+        return "-"
+    return " / ".join(f"{1e3 * value:.3f}" for value in (summary.p50, summary.p99, summary.max))
+
+
+def summary_table(outcome: RunOutcome) -> str:
+    """The end-of-run table: steps, speed, command accounting, latencies."""
+    s = outcome.statistics
+    rows: list[tuple[str, Any, str]] = []
+    if s is not None and s.stopped_at is not None:
+        rows.append(("stopped early", f"stopped at t = {s.stopped_at:.3f} s"
+                     f" ({s.stopped_by}): figures up to there", "s"))  # fmt: skip
+    if s is not None:
+        m = s.mux
+        rows += [
+            ("steps", s.steps, "1"),
+            ("simulated time", s.simulated_seconds, "s"),
+            ("wall time (stepping)", s.wall_seconds, "s"),
+            ("real-time factor", s.real_time_factor, "x"),
+            ("process layout", s.layout, ""),
+            ("scheduling of the stepping thread", s.scheduling or "-", ""),
+        ]
+    rows.append(("startup (launch to first step)", outcome.startup_seconds, "s"))
+    if s is not None:
+        rows += [
+            ("commands on time", m.commands_on_time, "1"),
+            ("commands late", m.commands_late, "1"),
+            ("commands missing", m.commands_missing, "1"),
+            ("commands refused (non-finite)", m.commands_refused, "1"),
+            ("commands clamped", m.commands_clamped, "1"),
+            ("zero-torque (watchdog) steps", m.watchdog_steps, "1"),
+            ("command latency p50 / p99 / max", percentiles_ms(s.command_latency), "ms"),
+            ("publish lateness p50 / p99 / max", percentiles_ms(s.publish_lateness), "ms"),
+        ]  # fmt: skip
+    if outcome.recording is not None:
+        recorded = sum(r for _, r in outcome.recording.values())
+        rows.append(("messages recorded", recorded, "1"))
+        rows.append(("messages lost (published - recorded)", outcome.messages_lost, "1"))
+        if outcome.messages_foreign:
+            rows.append(("messages recorded but not published: ERROR", outcome.messages_foreign,
+                         "1"))  # fmt: skip
+    for switch in s.mux.switches if s is not None else []:
+        rows.append((f"switch to {switch.to}", f"t = {switch.t:.3f} ({switch.reason})", "s"))
+    for change in outcome.changes:
+        if change.name != ACTIVE_CONTROLLER:
+            rows.append((
+                f"{change.node}:{change.name} {change.old} -> {change.new}",
+                f"t = {change.t:.3f}, step {change.step} ({change.source})", "s",
+            ))  # fmt: skip
+    for refused in s.changes_refused if s is not None else []:
+        rows.append(("scheduled change refused", refused, ""))
+    return markdown_table(
+        ("figure", "value", "unit"), [(a, format_value(b), c) for a, b, c in rows]
+    )
+
+
+def nodes_table(outcome: RunOutcome) -> str:
+    """Which node ran where, with its DDS sockets as read once the graph had started."""
+    rows = []
+    for node, place in outcome.nodes.items():
+        found = (outcome.sockets or {}).get(node)
+        if found is None:
+            sockets = "-"
+        else:
+            outside = [s for s in found if not s.loopback]
+            sockets = f"{len(found)}, all on loopback"
+            if outside:
+                addresses = sorted({s.address for s in found if not s.loopback})
+                sockets = f"{len(found)}, {len(outside)} beyond loopback ({', '.join(addresses)})"
+        rows.append((node, place, sockets))
+    return markdown_table(("node", "ran on", "UDP/TCP sockets"), rows)
+
+
+def report(outcome: RunOutcome, say: Any = print) -> None:
+    """Print the summary, where things are, and what failed."""
+    say(summary_table(outcome))
+    if outcome.nodes:
+        say(nodes_table(outcome))
+    if outcome.bag is not None:
+        say(f"bag: {outcome.bag}")
+    say(f"logs and statistics: {outcome.run_dir}")
+    for timing in outcome.respawn_timings:
+        say(timing.describe())
+    for note in outcome.notes:
+        say(f"note: {note}")
+    for failure in outcome.failures:
+        say(f"FAILED: {failure}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the graph once and report."""
+    outcome = launch(graph_run_from_args(args))
+    report(outcome)
+    return outcome.status

@@ -1,0 +1,209 @@
+"""``servo-sil sweep``: robustness of each controller over plants drawn from the Table A.1 box."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from servo_control.registry import CONTROLLERS
+from servo_sil.analysis.progress import format_value, markdown_table, progress_printer
+from servo_sil.cli.arguments import (
+    add_params_file_argument,
+    fraction,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    spread_fraction,
+)
+from servo_sil.graph.params_file import gains_for
+from servo_sil.memory import require_memory
+from servo_sim.metrics import METRIC_UNITS, load_claims
+from servo_sim.sweep import (
+    STATISTICS,
+    SWEEP_METRICS,
+    SweepResult,
+    load_sweep_settings,
+    plant_count,
+    run_sweep,
+    sweep_memory_bytes,
+)
+
+#: Metrics drawn in the figure: (metric, axis label, logarithmic axis).
+PLOTTED: tuple[tuple[str, str, bool], ...] = (
+    ("max_abs_position_error", "max |e1| for t >= {start:g} s (rad)", True),
+    ("rms_torque", "rms torque (N m)", False),
+    ("torque_variation", "torque variation (N m/s)", True),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sweep``; the defaults of N, seed, spread come from ``config/sweep.yaml``."""
+    parser.add_argument(
+        "--controller",
+        action="append",
+        choices=sorted(CONTROLLERS),
+        help="controller to sweep; repeat for several (default: all registered)",
+    )
+    parser.add_argument(
+        "--samples", type=positive_int, help="number of plants N (default: config/sweep.yaml)"
+    )
+    parser.add_argument(
+        "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=positive_float,
+        help="simulated time per plant, s (default: config/simulation.yaml)",
+    )
+    parser.add_argument(
+        "--spread",
+        type=spread_fraction,
+        help="relative half width of the box around Table 1 (default: config/sweep.yaml)",
+    )
+    parser.add_argument(
+        "--late-fraction",
+        type=fraction,
+        help="probability per tick that the new command is late and the plant applies the previous"
+        " one (default: config/sweep.yaml)",
+    )
+    parser.add_argument(
+        "--chunk",
+        type=positive_int,
+        help="plants run at once; bounds the memory whatever N (default: config/sweep.yaml)",
+    )
+    add_params_file_argument(parser)
+    parser.add_argument("--out", metavar="DIR", help="write sweep.md, sweep.json and sweep.png")
+
+
+def summary_rows(result: SweepResult) -> list[list[Any]]:
+    """Rows ``metric, unit, then p50/p95/max of every controller`` for the summary table."""
+    rows = []
+    for metric in SWEEP_METRICS:
+        row: list[Any] = [metric, METRIC_UNITS.get(metric, "")]
+        for run in result.runs.values():
+            stats = run.summary[metric]
+            row += [stats[s] for s in STATISTICS]
+        rows.append(row)
+    return rows
+
+
+def undefined_lines(result: SweepResult) -> list[str]:
+    """One line per metric a controller leaves undefined on some plants (never reached)."""
+    return [
+        f"- {name}: {metric} undefined (never reached for good) on"
+        f" {run.summary[metric]['undefined']} plants; percentiles are over the others."
+        for name, run in result.runs.items()
+        for metric in SWEEP_METRICS
+        if run.summary[metric]["undefined"]
+    ]
+
+
+def format_summary(result: SweepResult) -> str:
+    """Heading lines and the Markdown table of a sweep."""
+    names = list(result.runs)
+    header = ["metric", "unit"] + [f"{n} {s}" for n in names for s in STATISTICS]
+    sim = result.simulation
+    lines = [
+        f"Sweep of {plant_count(result.plants)} plants (seed {int(result.settings.seed)},"
+        f" every parameter within +-{100 * result.settings.spread:g} % of Table 1),"
+        f" Ts = {sim.control_period:g} s, h = {sim.substep:g} s, {result.duration:g} s each,"
+        f" late-command fraction {result.settings.late_fraction:g}.",
+        "",
+        markdown_table(header, summary_rows(result)),
+        "",
+        *undefined_lines(result),
+    ]
+    for name, run in result.runs.items():
+        worst = result.worst_plant(name)
+        params = ", ".join(
+            f"{k} = {format_value(float(getattr(result.plants, k)[worst]))}" for k in result.box
+        )
+        error = float(run.metrics["max_abs_position_error"][worst])
+        lines.append(
+            f"- {name}: worst max|e1| {format_value(error)} rad on plant {worst} ({params});"
+            f" {run.elapsed:.2f} s for the vectorised run."
+        )
+    return "\n".join(lines)
+
+
+def write_plot(result: SweepResult, path: Path) -> None:
+    """Empirical distribution over the plants of max|e1|, rms torque and torque variation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    claims = load_claims()
+    bound = claims.position_error_bound
+    fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.0))
+    for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
+        for name, run in result.runs.items():
+            values = np.sort(np.asarray(run.metrics[metric], dtype=float))
+            values = values[np.isfinite(values)]
+            fraction = np.arange(1, len(values) + 1) / len(values)
+            ax.step(values, fraction, where="post", label=CONTROLLERS[name].title)
+        if metric == "max_abs_position_error":
+            ax.axvline(
+                bound, color="k", linestyle="--", linewidth=0.8, label=f"paper bound {bound:g} rad"
+            )
+        if log_scale:
+            ax.set_xscale("log")
+        ax.set_xlabel(label.format(start=claims.metrics_start))
+        ax.set_ylabel("fraction of plants")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(
+        f"{plant_count(result.plants)} plants within"
+        f" +-{100 * result.settings.spread:g} % of Table 1,"
+        f" Ts = {result.simulation.control_period * 1e3:g} ms"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def check_memory(samples: int | None, controllers: int) -> None:
+    """Refuse a sweep whose results alone would not fit in the memory this machine has free (the
+    run itself works in chunks of plants: its memory does not grow with N)."""
+    n = samples if samples is not None else int(load_sweep_settings().samples)
+    require_memory(
+        sweep_memory_bytes(n, controllers),
+        f"the results of {n} plants x {controllers} controller(s)",
+        "use fewer --samples",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep, print the table, and write the files when ``--out`` is given."""
+    controllers = args.controller or list(CONTROLLERS)
+    check_memory(args.samples, len(controllers))
+    gains = gains_for(args.params_file)
+    start = time.perf_counter()
+    result = run_sweep(
+        controllers,
+        samples=args.samples,
+        seed=args.seed,
+        spread=args.spread,
+        duration=args.duration,
+        late_fraction=args.late_fraction,
+        progress=lambda name: progress_printer(f"sweep {name}"),
+        chunk=args.chunk,
+        gains=gains,
+    )
+    text = format_summary(result)
+    print(text)
+    print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
+        (out / "sweep.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
+        write_plot(result, out / "sweep.png")
+        print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
+    sys.stdout.flush()
+    return 0

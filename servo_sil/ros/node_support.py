@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from servo_sil.errors import SilError
+from servo_sil.graph.processes import watch_lifeline
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
     REALTIME_PRIORITY_ENV,
@@ -33,7 +34,6 @@ from servo_sil.interfaces import (
     REFERENCE_NODE,
     SIMULATOR_NODE,
 )
-from servo_sil.processes import watch_lifeline
 from servo_sil.ros.budget import BUDGET_ENV
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.graph_settings import cross_problem, graph_defaults, graph_specs
@@ -58,7 +58,7 @@ class NodeStartupError(SilError):
 
 def ensure_localhost_discovery() -> None:
     """Keep DDS on loopback (every socket) unless the environment chose a wider discovery."""
-    from servo_sil.network import ensure_loopback
+    from servo_sil.network.dds import ensure_loopback
 
     ensure_loopback()
 

@@ -33,8 +33,7 @@ from servo_sil.ros.messages import (
     STREAM_QOS,
     ChunkedStream,
     SampleClock,
-    effort_bytes,
-    internals_values,
+    effort_codec,
     reference_layout,
     reference_of_bytes,
     reference_reader_qos,
@@ -92,6 +91,7 @@ class ControllerNode(GraphNode):
         self.command_pub = CountedPublisher(
             self, JointState, interfaces.command_topic(name), STREAM_QOS
         )
+        self._encode_command = effort_codec(name)[0]
         self.internals_pub = CountedPublisher(
             self, JointTrajectory, interfaces.internals_topic(name), STREAM_QOS
         )
@@ -118,7 +118,7 @@ class ControllerNode(GraphNode):
         """Publish full internals chunks when the loop runs its deferred tasks (HotLoop.defer:
         after the command is in), off the critical path; the node's time follows the states."""
         self.internals.defer = loop.defer
-        self._set_time = loop.set_time
+        self._set_time = loop.time.set
         if loop.budget is not None:
             self.law.compute = loop.budget.wrap("law", self.law.compute)  # type: ignore[method-assign]
 
@@ -163,7 +163,9 @@ class ControllerNode(GraphNode):
         skipped = self.last_step < 0 or step > self.last_step + 1
         if self.last_step >= 0 and skipped:
             self.law.note_gap(step - self.last_step - 1)
-        self._apply_changes(step)
+        changes = self.changes
+        if changes.pending or step >= changes.next_scheduled:
+            self._apply_changes(step)
         out = self.law.compute(state, self.references.pop(step))
         if self.last_step < 0:
             now = time.monotonic()
@@ -177,8 +179,8 @@ class ControllerNode(GraphNode):
                 f" {1e3 * (now - self._ready_at):.1f} ms after start-up"
             )
         self.last_step = step
-        self.command_pub.publish(effort_bytes(stamp, float(out.torque), self.name))
-        self.internals.add(stamp, self.name, internals_values(out))
+        self.command_pub.publish(self._encode_command(stamp, out[0]))
+        self.internals.add(stamp, self.name, out[1:])  # the internals: every field after u
         if self.pending:
             for old in [k for k in self.pending if k <= step]:
                 del self.pending[old]

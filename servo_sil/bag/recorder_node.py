@@ -381,14 +381,10 @@ class RecorderNode(GraphNode):
                 write(topic_id, now(), data)
 
             return on_message
-        times = timeline.times
-        stamped = timeline.stamped(topic, msgtype)
-
-        def on_sim_message(data: bytes) -> None:
-            log_time, publish_time = times(topic, stamped, data)
-            write(topic_id, log_time, data, publish_time)
-
-        return on_sim_message
+        append = self.writer.appender(topic_id)
+        if self.hot_loop is not None and self.hot_loop.budget is not None:
+            append = self.hot_loop.budget.wrap("recorder", append)
+        return timeline.recorder(topic, msgtype, append)
 
     def _check_ready(self) -> None:
         subscriptions = self._subscriptions_by_topic

@@ -20,7 +20,7 @@ Bags recorded before this (log time = wall clock) carry no :data:`TIMELINE_KEY` 
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import cache
 
 from servo_sil.interfaces import CLOCK_TOPIC
@@ -70,6 +70,33 @@ class SimTimeline:
     def stamped(self, topic: str, msgtype: str) -> bool:
         """Whether messages of ``topic`` are timed by their own stamp (decide once per topic)."""
         return has_source_stamp(msgtype)
+
+    def recorder(
+        self, topic: str, msgtype: str, write: Callable[[int, bytes, int], None]
+    ) -> Callable[[bytes], None]:
+        """``on_message(data)`` that calls ``write(log_time_ns, data, publish_time_ns)`` with
+        the times of :meth:`times`, the recorder's hot path (one ``unpack_from`` per message
+        of a stamped topic in little-endian CDR)."""
+        stamped = self.stamped(topic, msgtype)
+        if not stamped or topic == CLOCK_TOPIC:
+
+            def on_other(data: bytes) -> None:
+                log_time, publish_time = self.times(topic, stamped, data)
+                write(log_time, data, publish_time)
+
+            return on_other
+        unpack = _LITTLE.unpack_from
+
+        def on_stamped(data: bytes) -> None:
+            if len(data) >= 12 and data[1] & 1:
+                sec, nanosec = unpack(data, 4)
+                stamp = sec * NANOSECONDS + nanosec
+                write(stamp, data, stamp)
+            else:
+                log_time, publish_time = self.times(topic, True, data)
+                write(log_time, data, publish_time)
+
+        return on_stamped
 
     def times(self, topic: str, stamped: bool, data: bytes | memoryview) -> tuple[int, int]:
         """``(log_time_ns, publish_time_ns)`` of one message of ``topic``."""

@@ -28,17 +28,16 @@ import contextlib
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import yaml
-from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
 
 from servo_sil.bag.errors import BagWriterError
+from servo_sil.bag.mcap_writer import McapFileWriter
 from servo_sil.bag.schemas import (
     MESSAGE_ENCODING,
     PROFILE,
@@ -66,13 +65,8 @@ ROSBAG2_RECORD_KEY = "serialized_metadata"
 DEFAULT_CHUNK_SIZE = 64 * 1024
 DEFAULT_FLUSH_INTERVAL = 0.1
 
-#: Per-record overhead of an MCAP message (opcode, length, channel, sequence, two times).
-_MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
-_COMPRESSION = {
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
+_COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}
+_NEVER = float("inf")
 
 #: ``Infinite`` duration as rmw reports it (seconds, nanoseconds), used for unset QoS durations.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
@@ -233,6 +227,9 @@ class BagWriter:
     exist_ok
         Allow a folder that already holds other files (the MCAP file itself must be new and
         ``metadata.yaml`` is replaced); ``bag repair`` uses it.
+    threaded
+        Compress and write full chunks in a worker thread (:mod:`servo_sil.bag.mcap_writer`),
+        so a recorder in the 1 kHz loop's process does not wait for them.
 
     Leaving the ``with`` block finalises the bag even after an exception, since every message
     written is complete; only if finalising itself fails is the file left to ``bag repair``.
@@ -248,6 +245,7 @@ class BagWriter:
         compression: str = "zstd",
         file_name: str | None = None,
         exist_ok: bool = False,
+        threaded: bool = True,
     ) -> None:
         if compression not in _COMPRESSION:
             raise BagWriterError(
@@ -261,18 +259,17 @@ class BagWriter:
         self.chunk_size = int(chunk_size)
         self.flush_interval = float(flush_interval)
         self.compression = compression
+        self.threaded = threaded
         self._settings_text = settings_text(settings)
         self._custom_data: dict[str, str] = {}
         self._topics: list[TopicRecord] = []
         self._by_name: dict[str, TopicRecord] = {}
         self._schemas: dict[str, int] = {}
         self._file: Any = None
-        self._mcap: McapWriter | None = None
-        self._pending = 0
+        self._mcap: McapFileWriter | None = None
         self._flush_deadline = float("inf")
-        self._start_ns = 2**63 - 1
-        self._end_ns = 0
-        self._count = 0
+        self._closed_count = 0
+        self._closed_span = (0, 0)
 
     # -- life cycle -------------------------------------------------------------------------
     def __enter__(self) -> BagWriter:
@@ -316,28 +313,31 @@ class BagWriter:
         except OSError as error:
             raise BagWriterError(f"cannot create bag {self.path}: {error}") from None
         lock_file(self._file.fileno())
-        self._mcap = McapWriter(
-            self._file,
-            chunk_size=2**62,  # chunks are cut here (size and age), not by the mcap writer
-            compression=_COMPRESSION[self.compression],
-        )
+        self._mcap = McapFileWriter(self._file, _COMPRESSION[self.compression], self.threaded)
         self._mcap.start(profile=PROFILE, library="servo_sil.bag")
         if self._settings_text is not None:
             self._mcap.add_metadata(SETTINGS_RECORD, {"settings": self._settings_text})
         if self._custom_data:
             self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self._custom_data))
-        self._file.flush()
+        self._mcap.flush()
 
     def close(self) -> BagSummary:
         """Write the last chunk, the MCAP summary and footer, then ``metadata.yaml``."""
         if self._mcap is None:
             raise BagWriterError(f"bag {self.path} is not open")
+        summary = self.summary()
+        self._closed_count, self._closed_span = (
+            summary.message_count,
+            (summary.start_ns, summary.end_ns),
+        )
+        for topic in self._topics:
+            topic.message_count = summary.topics[topic.name]
         mcap, self._mcap = self._mcap, None
         custom = dict(self._custom_data)
         if self._settings_text is not None:
             custom[SETTINGS_KEY] = self._settings_text
         information = metadata_dict(
-            self.mcap_path.name, self._topics, self._start_ns, self._end_ns, custom
+            self.mcap_path.name, self._topics, summary.start_ns, summary.end_ns, custom
         )
         try:
             mcap.add_metadata(ROSBAG2_RECORD, {ROSBAG2_RECORD_KEY: dump_yaml(information)})
@@ -346,9 +346,12 @@ class BagWriter:
             self._file.close()  # releases the writer's lock only now: the bag is complete
         except OSError as error:
             raise BagWriterError(f"cannot finalise bag {self.path}: {error}") from None
-        return self.summary()
+        return summary
 
     def _abandon(self) -> None:
+        if self._mcap is not None:
+            with contextlib.suppress(Exception):  # what was written stays for `bag repair`
+                self._mcap.abandon()
         self._mcap = None
         if self._file is not None and not self._file.closed:
             with contextlib.suppress(OSError):
@@ -385,15 +388,15 @@ class BagWriter:
             return existing.channel_id
         definition = definition or message_definition(msgtype)
         if msgtype not in self._schemas:
-            self._schemas[msgtype] = mcap.register_schema(
-                name=msgtype, encoding=SCHEMA_ENCODING, data=definition.text.encode("utf-8")
+            self._schemas[msgtype] = mcap.add_schema(
+                msgtype, SCHEMA_ENCODING, definition.text.encode("utf-8")
             )
         profiles = [dict(p) for p in offered_qos_profiles]
-        channel_id = mcap.register_channel(
-            topic=name,
-            message_encoding=MESSAGE_ENCODING,
-            schema_id=self._schemas[msgtype],
-            metadata={
+        channel_id = mcap.add_channel(
+            name,
+            MESSAGE_ENCODING,
+            self._schemas[msgtype],
+            {
                 "offered_qos_profiles": dump_yaml(profiles).strip() if profiles else "",
                 "topic_type_hash": definition.type_hash,
             },
@@ -403,7 +406,6 @@ class BagWriter:
             raise BagWriterError(f"unexpected MCAP channel id {channel_id} for {name}")
         self._topics.append(record)
         self._by_name[name] = record
-        self._pending += len(definition.text) + 64
         return channel_id
 
     def write(
@@ -427,29 +429,49 @@ class BagWriter:
             log_time_ns if publish_time_ns is None else publish_time_ns,
             sequence & 0xFFFFFFFF,
         )
-        self._topics[topic_id - 1].message_count += 1
-        self._count += 1
-        if log_time_ns < self._start_ns:
-            self._start_ns = log_time_ns
-        if log_time_ns > self._end_ns:
-            self._end_ns = log_time_ns
-        self._pending += len(data) + _MESSAGE_OVERHEAD
-        if self._pending >= self.chunk_size:
+        if mcap.pending >= self.chunk_size:
             self.flush()
         elif self._flush_deadline == float("inf"):
             self._flush_deadline = time.monotonic() + self.flush_interval
         elif time.monotonic() >= self._flush_deadline:
             self.flush()
 
+    def appender(self, topic_id: int) -> Callable[[int, bytes, int], None]:
+        """``append(log_time_ns, data, publish_time_ns)`` for topic ``topic_id``: :meth:`write`
+        for the recorder's hot path. A full chunk is handed over at once; an old one only by
+        :meth:`flush_if_due` (call it at least every ``flush_interval / 2``)."""
+        mcap = self._require_open()
+        if not 0 < topic_id <= len(self._topics):
+            raise BagWriterError(f"unknown topic id {topic_id} in bag {self.path}")
+        add, chunk_size = mcap.add_message, self.chunk_size
+
+        def append(log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
+            if self._mcap is not mcap:
+                raise BagWriterError(f"bag {self.path} is not open")
+            add(topic_id, log_time_ns, data, publish_time_ns, 0)
+            if mcap.pending >= chunk_size:
+                self.flush()
+            elif self._flush_deadline == _NEVER:
+                self._flush_deadline = time.monotonic() + self.flush_interval
+
+        return append
+
     def flush(self) -> None:
-        """Write the chunk being collected (if any) and hand everything to the OS."""
+        """Hand the chunk being collected (if any) over to be written (a worker thread writes
+        it to the OS at once, unless ``threaded`` is False: then it is written here)."""
         mcap = self._require_open()
         try:
             mcap.flush()
         except OSError as error:
             raise BagWriterError(f"cannot write bag {self.path}: {error}") from None
-        self._pending = 0
         self._flush_deadline = float("inf")
+
+    def sync(self) -> None:
+        """Wait until every chunk handed over is in the file (what a SIGKILL now would keep)."""
+        try:
+            self._require_open().sync()
+        except OSError as error:
+            raise BagWriterError(f"cannot write bag {self.path}: {error}") from None
 
     def flush_if_due(self) -> bool:
         """Flush if the collected chunk is older than ``flush_interval``; True if it flushed.
@@ -461,7 +483,7 @@ class BagWriter:
             return True
         return False
 
-    def _require_open(self) -> McapWriter:
+    def _require_open(self) -> McapFileWriter:
         if self._mcap is None:
             raise BagWriterError(f"bag {self.path} is not open")
         return self._mcap
@@ -469,7 +491,7 @@ class BagWriter:
     # -- state ------------------------------------------------------------------------------
     @property
     def message_count(self) -> int:
-        return self._count
+        return self._mcap.message_count if self._mcap is not None else self._closed_count
 
     @property
     def topics(self) -> dict[str, TopicRecord]:
@@ -478,9 +500,18 @@ class BagWriter:
 
     def counts(self) -> dict[str, int]:
         """Messages written per topic."""
-        return {t.name: t.message_count for t in self._topics}
+        if self._mcap is None:
+            return {t.name: t.message_count for t in self._topics}
+        written = self._mcap.channel_counts
+        return {t.name: written[t.channel_id] for t in self._topics}
 
     def summary(self) -> BagSummary:
         """Counts and time span of what has been written."""
-        start, end = (self._start_ns, self._end_ns) if self._count else (0, 0)
-        return BagSummary(self.path, self._count, start, end, self.counts())
+        count = self.message_count
+        if self._mcap is not None:
+            start, end = self._mcap.time_span
+        else:
+            start, end = self._closed_span
+        return BagSummary(
+            self.path, count, start if count else 0, end if count else 0, self.counts()
+        )

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import operator
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from servo_sil.ros.stamps import NANOSECONDS
@@ -34,6 +34,10 @@ _HEADER = len(ENCAPSULATION)
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+
+
+#: ``decode(data) -> (stamp_ns, *values)``, or None for bytes of another layout.
+ScalarDecoder = Callable[[bytes], "tuple[Any, ...] | None"]
 
 
 class CdrError(ValueError):
@@ -190,6 +194,45 @@ class JointStateLayout:
         caller falls back to :func:`decode_joint_state`.
         """
         return self._fields.decode(data)
+
+    def scalar_codec(self) -> tuple[Callable[..., bytes], ScalarDecoder]:
+        """``(encode, decode)`` for a layout whose arrays hold one value or none, the hot loop's
+        messages: ``encode(stamp_ns, *values)`` and ``decode(data) -> (stamp_ns, *values)`` or
+        None when ``data`` has another layout (no tuple per array, no loop: one ``pack`` or
+        ``unpack_from`` and three comparisons)."""
+        pack, unpack, size = self._struct.pack, self._struct.unpack_from, self._struct.size
+        a, b, c = self._fixed
+        if self.counts == (1, 1, 1):
+
+            def encode3(stamp_ns: int, x: float, v: float, u: float) -> bytes:
+                sec, nanosec = divmod(stamp_ns, NANOSECONDS)
+                return pack(ENCAPSULATION, sec, nanosec, a, x, b, v, c, u)
+
+            def decode3(data: bytes) -> tuple[int, float, float, float] | None:
+                if len(data) < size:
+                    return None
+                e, sec, nanosec, a_, x, b_, v, c_, u = unpack(data)
+                if a_ != a or b_ != b or c_ != c or e != ENCAPSULATION:
+                    return None
+                return sec * NANOSECONDS + nanosec, x, v, u
+
+            return encode3, decode3
+        if self.counts == (0, 0, 1):
+
+            def encode1(stamp_ns: int, u: float) -> bytes:
+                sec, nanosec = divmod(stamp_ns, NANOSECONDS)
+                return pack(ENCAPSULATION, sec, nanosec, a, b, c, u)
+
+            def decode1(data: bytes) -> tuple[int, float] | None:
+                if len(data) < size:
+                    return None
+                e, sec, nanosec, a_, b_, c_, u = unpack(data)
+                if a_ != a or b_ != b or c_ != c or e != ENCAPSULATION:
+                    return None
+                return sec * NANOSECONDS + nanosec, u
+
+            return encode1, decode1
+        raise ValueError(f"no scalar codec for arrays of lengths {self.counts}")
 
 
 class _Template:

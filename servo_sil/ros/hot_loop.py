@@ -36,7 +36,7 @@ from __future__ import annotations
 import gc
 import struct
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from rclpy.clock_type import ClockType
@@ -51,10 +51,11 @@ from rclpy.type_support import check_is_valid_msg_type
 from servo_sil.ros.budget import budget_from_environment
 
 #: Wall seconds between two looks at the services and the inputs fed from other processes:
-#: a request waits at most this long (each look probes every service, about 2 us each).
-LOOK_PERIOD = 0.005
+#: a request waits at most this long (each look probes every service by a take, 2-5 us each
+#: here: 60-140 us for the 28 services of a composed process, 1.4 % of the wall time).
+LOOK_PERIOD = 0.01
 #: Wall seconds between two non-blocking spins of the executor (what is left for it).
-EXECUTOR_PERIOD = 0.1
+EXECUTOR_PERIOD = 1.0
 #: Longest single WaitSet wait, s: bounds how long a blocked loop takes to notice a stop.
 MAX_WAIT = 0.01
 #: Simulated time set on the nodes' clocks in steps of this many ns (as ``/clock`` paces it).
@@ -155,37 +156,15 @@ class HotInput:
         self.raw = raw
         self.background = background
         self.taken = 0
-        #: Messages published to it in this process and not yet taken (:meth:`HotLoop.mark`).
-        self.pending = 0
         #: Messages dropped because the handler could not use them (see MALFORMED).
         self.malformed = 0
         self._logger = logger if logger is not None else node.get_logger()
 
     def take_all(self) -> int:
         """Take and handle every message that is waiting; how many."""
-        self.pending = 0
         n = 0
         take = self.take
         while (got := take(self.msg_type, self.raw)) is not None:
-            n += 1
-            try:
-                self.handler(got[0])
-            except MALFORMED as error:
-                self._refuse(error)
-        self.taken += n
-        return n
-
-    def take_pending(self) -> int:
-        """Take and handle the messages published to it in this process (:attr:`pending`),
-        without the take that finds the reader empty; how many."""
-        n = 0
-        take = self.take
-        while self.pending:
-            self.pending -= 1
-            got = take(self.msg_type, self.raw)
-            if got is None:  # not delivered yet (another process's, or a full history)
-                self.pending = 0
-                break
             n += 1
             try:
                 self.handler(got[0])
@@ -361,8 +340,11 @@ class HotLoop:
 
     def _route(self) -> None:
         for publisher in self._publishers:
-            publisher.route = [hot for hot in self.inputs if hot.topic == publisher.topic]
-            publisher.mark = self.mark
+            publisher.route = [
+                (hot, self._background if hot.background else self._marked)
+                for hot in self.inputs
+                if hot.topic == publisher.topic
+            ]
 
     def defer(self, task: Callable[[], object]) -> None:
         """Run ``task()`` at the end of the current (or next) poll, after every take, or where
@@ -381,31 +363,44 @@ class HotLoop:
         self.time.set(stamp_ns)
 
     # -- taking -------------------------------------------------------------------------------
-    def mark(self, route: Sequence[HotInput]) -> None:
-        """A message was published to each input of ``route`` in this process."""
-        for hot in route:
-            if not hot.pending:
-                (self._background if hot.background else self._marked).append(hot)
-            hot.pending += 1
+    def mark(self, hot: HotInput) -> None:
+        """A message was published to ``hot`` in this process (a ``CountedPublisher`` does this
+        itself, through its ``route``): the next poll takes one message from it."""
+        (self._background if hot.background else self._marked).append(hot)
 
     def _take_marked(self, queue: list[HotInput]) -> int:
+        """Take one message from each input of ``queue`` (one entry per message published to
+        it in this process), in order, and handle it; how many were handled."""
         handled = 0
         index = 0
         while index < len(queue):  # handlers append what they publish to
-            handled += queue[index].take_pending()
+            hot = queue[index]
             index += 1
+            got = hot.take(hot.msg_type, hot.raw)
+            if got is None:  # not delivered yet (or already taken by a probe or a wait)
+                continue
+            handled += 1
+            hot.taken += 1
+            try:
+                hot.handler(got[0])
+            except MALFORMED as error:
+                hot._refuse(error)
         queue.clear()
         return handled
 
     def run_deferred(self) -> None:
         """Run the deferred tasks now, in the order they came (also those they defer), then
         take what they and the earlier polls published to (background inputs included)."""
-        while self._deferred or self._marked or self._background:
-            tasks, self._deferred = self._deferred, []
-            for task in tasks:
-                task()
-            self._take_marked(self._marked)
-            self._take_marked(self._background)
+        marked, background = self._marked, self._background
+        while self._deferred or marked or background:
+            if self._deferred:
+                tasks, self._deferred = self._deferred, []
+                for task in tasks:
+                    task()
+            if marked:
+                self._take_marked(marked)
+            if background:
+                self._take_marked(background)
 
     def poll(self, timeout: float) -> int:
         """Handle what was published to the hot inputs; if nothing was and ``timeout`` > 0,

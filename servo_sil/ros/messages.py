@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from functools import lru_cache, partial
+from typing import Any
 
 from builtin_interfaces.msg import Duration, Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -12,7 +13,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from servo_control.base import INTERNAL_SIGNALS, ControlOutput
+from servo_control.base import ControlOutput
 from servo_sil.interfaces import JOINT_NAME
 from servo_sil.ros.cdr import (
     JointStateLayout,
@@ -164,28 +165,34 @@ def effort_layout(source: str) -> JointStateLayout:
     return JointStateLayout(source, [JOINT_NAME], 0, 0, 1)
 
 
-def state_bytes(stamp_ns: int, position: float, velocity: float, effort: float) -> bytes:
-    """CDR of :func:`joint_state_msg`."""
-    return STATE_LAYOUT.encode(stamp_ns, (position,), (velocity,), (effort,))
+#: ``state_bytes(stamp_ns, position, velocity, effort)``: CDR of :func:`joint_state_msg`.
+state_bytes, _decode_state = STATE_LAYOUT.scalar_codec()
+
+
+@lru_cache(maxsize=64)
+def effort_codec(source: str) -> tuple[Callable[..., bytes], Callable[[bytes], Any]]:
+    """``(encode(stamp_ns, torque), decode(data) -> (stamp_ns, torque) | None)`` of the
+    commands of ``source`` in the graph's own layout."""
+    return effort_layout(source).scalar_codec()
 
 
 def effort_bytes(stamp_ns: int, torque: float, source: str) -> bytes:
     """CDR of :func:`effort_msg`."""
-    return effort_layout(source).encode(stamp_ns, (), (), (torque,))
+    return effort_codec(source)[0](stamp_ns, torque)
 
 
-def internals_values(output: ControlOutput) -> list[float]:
-    """A law's internals (``INTERNAL_SIGNALS``, in order) as the values of one sample."""
-    return [float(getattr(output, signal)) for signal in INTERNAL_SIGNALS]
+def internals_values(output: ControlOutput) -> tuple[float, ...]:
+    """A law's internals (``INTERNAL_SIGNALS``, in order) as the values of one sample: the
+    fields after the torque."""
+    return output[1:]
 
 
 def state_of_bytes(data: bytes) -> tuple[int, float, float, float]:
     """``(stamp_ns, position, velocity, effort)`` of a /joint_states message (NaN where an array
     is empty)."""
-    fast = STATE_LAYOUT.decode(data)
+    fast = _decode_state(data)
     if fast is not None:
-        stamp, (x, v, u) = fast
-        return stamp, x, v, u
+        return fast
     msg = decode_joint_state(data)
     return (
         msg.stamp_ns,
@@ -198,9 +205,9 @@ def state_of_bytes(data: bytes) -> tuple[int, float, float, float]:
 def effort_of_bytes(data: bytes, source: str) -> tuple[int, float]:
     """``(stamp_ns, effort[0])`` of a command (NaN when it has no effort); fast when it comes
     from ``source`` with the graph's own layout."""
-    fast = effort_layout(source).decode(data)
+    fast = effort_codec(source)[1](data)
     if fast is not None:
-        return fast[0], fast[1][0]
+        return fast
     msg = decode_joint_state(data)
     return msg.stamp_ns, msg.effort[0] if msg.effort else math.nan
 
@@ -255,6 +262,7 @@ class ChunkedStream:
         self._positions = field == "positions"
         self._frame_id = ""
         self._start = 0
+        self._next = 0  # the stamp that continues the chunk
         self._count = 0
         self._values: list[float] = []
         #: ``defer(task)``: where the chunks that :meth:`add` completes are published from
@@ -263,12 +271,11 @@ class ChunkedStream:
 
     def add(self, stamp_ns: int, frame_id: str, values: Sequence[float]) -> None:
         """One sample (``values``: one per name, or the one effort)."""
-        if self._count and (
-            frame_id != self._frame_id or stamp_ns != self._start + self._count * self._period_ns
-        ):
+        if self._count and (stamp_ns != self._next or frame_id != self._frame_id):
             self._complete(self.defer)
         if not self._count:
             self._start, self._frame_id = stamp_ns, frame_id
+        self._next = stamp_ns + self._period_ns
         self._values.extend(values)
         self._count += 1
         if self._count == self._chunk:

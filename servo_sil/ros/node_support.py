@@ -303,9 +303,9 @@ class CountedPublisher:
         self._counters = ledger.counters
         self._attempted = 2 * ledger.slot(self.topic)
         self._done = self._attempted + 1
-        #: The hot inputs of this process on the topic, and who to tell (set by the HotLoop).
-        self.route: list[Any] = []
-        self.mark: Callable[[list[Any]], None] = _nobody
+        #: ``(hot input, queue)`` of the process's inputs on the topic (set by the HotLoop): a
+        #: message published goes to each, whose loop takes it from its queue.
+        self.route: list[tuple[Any, list[Any]]] = []
         _PUBLISHERS.append(self)
 
     def publish(self, msg: Any) -> None:
@@ -329,14 +329,14 @@ class CountedPublisher:
             raise
         counters[self._done] += 1
         self.count += 1
-        if self.route:
-            self.mark(self.route)
+        for hot, queue in self.route:  # HotLoop.mark, inlined
+            queue.append(hot)
 
     def _sent(self) -> None:
         self._counters[self._done] += 1
         self.count += 1
-        if self.route:
-            self.mark(self.route)
+        for hot, queue in self.route:
+            queue.append(hot)
 
     def wrap_publish(self, wrap: Callable[[Callable[[Any], None]], Callable[[Any], None]]) -> None:
         """Replace the rcl publish calls by ``wrap(call)`` (a budget times them)."""
@@ -350,10 +350,6 @@ class CountedPublisher:
     def wait_for_all_acked(self, timeout_sec: float) -> bool:
         """Block until every reliable subscriber acknowledged every message (or the timeout)."""
         return self._publisher.wait_for_all_acked(Duration(seconds=timeout_sec))
-
-
-def _nobody(_route: list[Any]) -> None:
-    """No loop takes this publisher's in-process readers (yet)."""
 
 
 _PUBLISHERS: list[CountedPublisher] = []

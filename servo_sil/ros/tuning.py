@@ -10,6 +10,7 @@ cross rules, read-only) and show in ``/parameter_events`` and ``get_parameters``
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Iterable
 from typing import Any
 
@@ -69,7 +70,8 @@ class RuntimeChanges:
     def __init__(self, node: Node, control_period: float, names: Iterable[str]) -> None:
         self._node = node
         self.names = set(names)
-        self._pending: list[tuple[str, Any, str]] = []
+        #: Accepted changes waiting for the node's next sample.
+        self.pending: list[tuple[str, Any, str]] = []
         #: True while the node sets a scheduled change (its set_parameters callbacks run at once,
         #: in the loop's thread, as do those of a request served by the loop).
         self._scheduling = False
@@ -86,6 +88,8 @@ class RuntimeChanges:
         except ParameterError as error:
             raise NodeStartupError(f"{node.get_name()}: {error}") from None
         self._cursor = ScheduleCursor(schedule, control_period)
+        #: The step of the next scheduled change (``sys.maxsize``: none).
+        self.next_scheduled = self._next_scheduled()
         self._publisher = CountedPublisher(node, String, PARAMETER_CHANGES_TOPIC, CHANGES_QOS)
         #: Every change that took effect, in order.
         self.applied: list[AppliedChange] = []
@@ -95,19 +99,28 @@ class RuntimeChanges:
 
     def _after_set(self, parameters: list[Parameter]) -> None:
         source = SCHEDULED if self._scheduling else LIVE
-        self._pending.extend((p.name, p.value, source) for p in parameters if p.name in self.names)
+        self.pending.extend((p.name, p.value, source) for p in parameters if p.name in self.names)
 
     def due(self, step: int) -> list[tuple[str, Any, str]]:
         """Set the changes scheduled for ``step``, then hand out every accepted change that waits
         for this step: ``(name, value, source)`` in the order they were accepted."""
-        due = self._cursor.next_step
-        if due is not None and step >= due:
+        if step >= self.next_scheduled:
             for change in self._cursor.due(step):
                 self._set_scheduled(change.name, coerce(change.value), change.text)
-        if not self._pending:
+            self.next_scheduled = self._next_scheduled()
+        if not self.pending:
             return _NOTHING
-        pending, self._pending = self._pending, []
+        pending, self.pending = self.pending, []
         return pending
+
+    def waiting(self, step: int) -> bool:
+        """Whether :meth:`due` has anything for ``step`` (the node's loop inlines this test:
+        ``changes.pending or step >= changes.next_scheduled``)."""
+        return bool(self.pending) or step >= self.next_scheduled
+
+    def _next_scheduled(self) -> int:
+        step = self._cursor.next_step
+        return sys.maxsize if step is None else step
 
     def _set_scheduled(self, name: str, value: Any, text: str) -> None:
         self._scheduling = True

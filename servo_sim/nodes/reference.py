@@ -90,7 +90,7 @@ class ReferenceNode(GraphNode):
         """Publish when the loop runs its deferred tasks (HotLoop.defer: after the command is
         in): in one process a chunk computed and published first would delay the command."""
         self._defer = loop.defer
-        self._set_time = loop.set_time
+        self._set_time = loop.time.set
 
     def _on_clock(self, data: bytes) -> None:
         stamp = decode_clock(data)

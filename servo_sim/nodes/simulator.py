@@ -37,6 +37,7 @@ import json
 import math
 import time
 from array import array
+from collections.abc import Callable
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
@@ -60,6 +61,7 @@ from servo_sil.ros.messages import (
     STREAM_QOS,
     ChunkedStream,
     SampleClock,
+    effort_codec,
     effort_of_bytes,
     state_bytes,
 )
@@ -76,7 +78,7 @@ from servo_sil.ros.node_support import (
 from servo_sil.ros.stopping import is_stop, stopped_by
 from servo_sil.ros.tuning import RuntimeChanges
 from servo_sil.stats import summarize
-from servo_sim.multiplexer import WATCHDOG_SOURCE, CommandMultiplexer
+from servo_sim.multiplexer import WATCHDOG_SOURCE, CommandMultiplexer, Decision
 from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
@@ -158,6 +160,8 @@ class ServoSimulatorNode(GraphNode):
         )  # fmt: skip
 
         self.clock = SampleClock(self.settings.control_period)
+        self._period_ns = self.clock.period_ns
+        self._half_period_ns = self.clock.period_ns // 2  # SampleClock.step_of, inlined
         self.clock_pub = CountedPublisher(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
         self.state_pub = CountedPublisher(
             self, JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS
@@ -185,7 +189,7 @@ class ServoSimulatorNode(GraphNode):
                 JointState,
                 interfaces.command_topic(name),
                 STREAM_QOS,
-                lambda data, name=name: self._on_command(name, data),  # type: ignore[misc]
+                partial(self._on_command, name, effort_codec(name)[1]),
             )
             for name in self.controllers
         ]
@@ -267,10 +271,13 @@ class ServoSimulatorNode(GraphNode):
                 self.lockstep_timeout = p.value
 
     # -- commands -----------------------------------------------------------------------------
-    def _on_command(self, controller: str, data: bytes) -> None:
+    def _on_command(
+        self, controller: str, decode: Callable[[bytes], Any], data: bytes
+    ) -> None:
         now = time.perf_counter()
-        stamp, torque = effort_of_bytes(data, controller)
-        step = self.clock.step_of(stamp)
+        fast = decode(data)  # the controller's own layout: one unpack
+        stamp, torque = fast if fast is not None else effort_of_bytes(data, controller)
+        step = (stamp + self._half_period_ns) // self._period_ns
         offer = self.mux.offer(controller, step, torque)
         if not offer.accepted:
             self.get_logger().warn(
@@ -285,10 +292,8 @@ class ServoSimulatorNode(GraphNode):
                 if step > 0:  # step 0's wait is the start's handshake
                     self.latencies.append(now - self._published_at[slot])
 
-    def _torque_for(self, step: int) -> tuple[float, str, bool]:
-        """Torque over [t_k, t_k+1), who it came from, whether it answered this step (the
-        multiplexer's rules), logged."""
-        decision = self.mux.select(step)
+    def _log_decision(self, step: int, decision: Decision) -> None:
+        """Say when the watchdog takes over or commands resume (the multiplexer's rules)."""
         if decision.resumed:
             self.get_logger().info(f"commands from {self.mux.active} resumed at step {step}")
         if decision.watchdog_started:
@@ -296,7 +301,6 @@ class ServoSimulatorNode(GraphNode):
                 f"no fresh command from {self.mux.active} within"
                 f" {self.mux.command_timeout:g} s at step {step}: applying zero torque"
             )
-        return decision.torque, decision.source, decision.on_time
 
     def _apply_changes(self, step: int) -> None:
         """Put the changes accepted since the last step (and those scheduled for ``step``) in
@@ -419,17 +423,26 @@ class ServoSimulatorNode(GraphNode):
         loop.run_deferred_in_poll = False
         run_deferred = loop.run_deferred
         publish_clock = self.clock_pub.publish
-        set_time = loop.set_time
+        set_time = loop.time.set
         published_at, published_step = self._published_at, self._published_step
         perf_counter = time.perf_counter
+        isfinite = math.isfinite
         spin = self.tick_spin
         budget = loop.budget
         integrate = advance if budget is None else budget.wrap("plant", advance)
         if budget is not None:
             budget.start()
+        changes = self.changes
+        select = mux.select
+        has_command = mux.has_command
+        poll = loop.poll
+        clock_divider = self.clock_divider
+        substep = settings.substep
+        x, v = state
         for k in range(steps):
             self.step = k
-            self._apply_changes(k)
+            if changes.pending or k >= changes.next_scheduled:
+                self._apply_changes(k)
             stamp = k * period_ns
             if realtime:
                 deadline = wall_start + k * period
@@ -443,10 +456,10 @@ class ServoSimulatorNode(GraphNode):
             slot = k % PUBLISHED_RING
             published_step[slot] = k
             published_at[slot] = perf_counter()
-            publish_state(state_bytes(stamp, state.position, state.velocity, last_applied[0]))
+            publish_state(state_bytes(stamp, x, v, last_applied[0]))
             if k > 0:
-                add_applied(stamp - period_ns, last_applied[1], (last_applied[0],))
-            if k % self.clock_divider == 0:
+                add_applied(stamp - period_ns, last_applied[1], last_applied[:1])
+            if k % clock_divider == 0:
                 defer(partial(publish_clock, encode_clock(stamp)))
                 set_time(stamp)
             # How long to wait for the command of step k. Real time: until the next tick, but
@@ -461,20 +474,26 @@ class ServoSimulatorNode(GraphNode):
                 give_up = perf_counter() + mux.command_timeout
             else:
                 give_up = perf_counter() + self.lockstep_timeout
-            while not mux.has_command(k) and (remaining := give_up - perf_counter()) > 0.0:
-                loop.poll(remaining)
+            # The state of step k went out just now: no command can be in before a poll.
+            while (remaining := give_up - perf_counter()) > 0.0:
+                poll(remaining)
+                if has_command(k):
+                    break
             if realtime and k == 0:
                 wall_start = self.clock_started = perf_counter()
             run_deferred()
-            torque, source, fresh = self._torque_for(k)
+            decision = select(k)
+            torque, source = decision[0], decision[1]
+            if decision.resumed or decision.watchdog_started:
+                self._log_decision(k, decision)
+            t = sample_time(k, period)
             if trace is not None:
-                trace.append(sample_time(k, period), state.position, state.velocity, torque,
-                             source, fresh)  # fmt: skip
-            state = integrate(sample_time(k, period), state, torque, settings.substep, substeps,
-                              self.plant)  # fmt: skip
+                trace.append(t, x, v, torque, source, decision.on_time)
+            state = integrate(t, state, torque, substep, substeps, self.plant)
+            x, v = state
             last_applied = (torque, source)
             self.step = k + 1  # integrated
-            if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
+            if not (isfinite(x) and isfinite(v)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
                 self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
@@ -484,7 +503,7 @@ class ServoSimulatorNode(GraphNode):
             budget.stop(steps)
         # Publish the final state so subscribers see where the run ended.
         final_stamp = self.clock.stamp_ns(steps)
-        publish_state(state_bytes(final_stamp, state.position, state.velocity, last_applied[0]))
+        publish_state(state_bytes(final_stamp, x, v, last_applied[0]))
         loop.run_deferred()
         self.clock_pub.publish(encode_clock(final_stamp))
         add_applied(final_stamp - period_ns, last_applied[1], (last_applied[0],))

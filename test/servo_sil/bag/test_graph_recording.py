@@ -3,7 +3,6 @@ reproduces the recorded commands."""
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
 from pathlib import Path
@@ -18,6 +17,7 @@ from servo_sil.interfaces import (
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,
     command_topic,
+    read_publish_counts,
     run_topics,
 )
 
@@ -25,12 +25,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 def published_counts(run_dir: Path) -> dict[str, int]:
-    """What every node of a run says it published, per topic."""
-    counts: dict[str, int] = {}
-    for path in (run_dir / "published").glob("*.json"):
-        for topic, n in json.loads(path.read_text()).items():
-            counts[topic] = counts.get(topic, 0) + n
-    return counts
+    """What every node of a run says it published, per topic (their ledgers)."""
+    return read_publish_counts(run_dir / "published")
 
 
 def commands(bag: Path, controller: str) -> list[tuple[int, float]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import bag_fixtures
@@ -17,8 +18,25 @@ from servo_sil.interfaces import JOINT_STATE_TOPIC, JOINT_STATE_TYPE, REFERENCE_
 TICKS = 400
 
 
+#: ``cut_bytes`` of :func:`killed_bag` that cuts the file 40 bytes into its last chunk record.
+INTO_LAST_CHUNK = -1
+
+
+def into_last_chunk(data: bytes) -> int:
+    """Bytes to cut from the end of an unfinished MCAP file so that it ends 40 bytes into its
+    last chunk record (its message indexes and the chunk's tail gone)."""
+    offset, last = 8, 0
+    while offset + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        if opcode == 0x06:
+            last = offset
+        offset += 9 + length
+    return len(data) - (last + 40)
+
+
 def killed_bag(folder: Path, cut_bytes: int) -> tuple[dict[str, list[bytes]], int]:
-    """A bag as a killed recorder leaves it: flushed chunks, no summary, last ``cut_bytes`` cut.
+    """A bag as a killed recorder leaves it: flushed chunks, no summary, last ``cut_bytes`` cut
+    (:data:`INTO_LAST_CHUNK`: into the last chunk record).
 
     Returns the messages written per topic and the messages one chunk holds.
     """
@@ -45,16 +63,19 @@ def killed_bag(folder: Path, cut_bytes: int) -> tuple[dict[str, list[bytes]], in
             bag.write(ids[topic], 1_000_000 * k + 1, data)
             written[topic].append(data)
     bag.flush()
+    bag.sync()
     per_chunk = 2048 // (len(written[JOINT_STATE_TOPIC][0]) + 31)
     data = bag.mcap_path.read_bytes()
     bag._abandon()  # never finalised, like a SIGKILL
+    if cut_bytes == INTO_LAST_CHUNK:
+        cut_bytes = into_last_chunk(data)
     bag.mcap_path.write_bytes(data[: len(data) - cut_bytes])
     return written, per_chunk
 
 
 def test_repair_in_place_recovers_every_complete_chunk(tmp_path: Path) -> None:
     folder = tmp_path / "run"
-    written, per_chunk = killed_bag(folder, cut_bytes=200)  # inside the last chunk's index
+    written, per_chunk = killed_bag(folder, cut_bytes=INTO_LAST_CHUNK)
     report = repair_bag(folder)
     assert report.needed and "did not finish" in report.reason
     assert report.damaged_copy == folder / "run_0.mcap.damaged" and report.damaged_copy.exists()

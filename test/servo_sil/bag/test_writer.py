@@ -127,6 +127,7 @@ def test_complete_chunks_reach_the_file_before_close(tmp_path: Path) -> None:
         time.sleep(0.06)
         bag.write(topic, 20, bag_fixtures.cdr(CLOCK_TYPE, 20))  # due: this write flushes
         bag.write(topic, 21, bag_fixtures.cdr(CLOCK_TYPE, 21))  # stays in memory
+        bag.sync()  # the worker thread has written what was handed over
         with open(bag.mcap_path, "rb") as stream:
             reader = NonSeekingReader(stream)
             got = []

@@ -58,7 +58,7 @@ def test_effort_and_internals() -> None:
     assert messages.effort_of_bytes(serialize_message(effort), "asmc") == (3_000_000, -0.5)
     output = ControlOutput(1.0, 0.1, 2.0, 0.3, 1.0, -0.6)
     values = messages.internals_values(output)
-    assert values == [float(getattr(output, s)) for s in INTERNAL_SIGNALS]
+    assert list(values) == [float(getattr(output, s)) for s in INTERNAL_SIGNALS]
 
 
 def test_reference_round_trip() -> None:

@@ -183,7 +183,7 @@ def run(steps: int, recorder: str, chunk: int, budget_on: bool) -> dict[str, Any
     def receive(sub: Any, cls: type) -> bytes:
         while (got := take(sub, cls)) is None:
             wait(sub)
-        return got[0]  # type: ignore[no-any-return]
+        return got[0]
 
     references: dict[int, tuple[float, float, float]] = {}
     applied: list[float] = []
@@ -224,9 +224,9 @@ def run(steps: int, recorder: str, chunk: int, budget_on: bool) -> dict[str, Any
         stamp = k * PERIOD_NS
         publish["/ceiling/state"](encode_state(stamp, x, v, u))
         xs, vs, _us = decode_state(receive(state_sub, JointState))  # controller
-        out = control(xs, vs, references.pop(k))
-        publish["/ceiling/command"](encode_command(stamp, out[0]))
-        internals.extend(out[1:])
+        sample = control(xs, vs, references.pop(k))
+        publish["/ceiling/command"](encode_command(stamp, sample[0]))
+        internals.extend(sample[1:])
         u = decode_command(receive(command_sub, JointState))  # plant
         applied.append(u)
         if k % chunk == chunk - 1:

@@ -12,14 +12,9 @@ from servo_control.discrete import DiscreteSlidingModeController, DsmcParameters
 from servo_control.sliding_mode import SlidingModeController, SmcParameters
 from servo_sim.parameters import (
     ParameterError,
-    PlantParameters,
-    SimulationSettings,
     build,
     load_parameters,
-    load_plant,
-    specs_of,
 )
-from servo_sim.schedule import LoopParameters
 
 #: Units of the switching gain ``K`` a law publishes: an acceleration (the law applies
 #: ``J0 K sgn(s)``) or a torque.
@@ -111,31 +106,6 @@ def make_controller(
         kind.parameter_class, values, f"{name} parameters ({', '.join(kind.parameter_files)})"
     )
     return kind.factory(params, control_period)
-
-
-def loop_parameters(
-    case: str,
-    controllers: Sequence[str],
-    settings: SimulationSettings,
-    overrides: Mapping[str, Any] | None = None,
-    gains: Mapping[str, Mapping[str, Any]] | None = None,
-) -> LoopParameters:
-    """The parameter values a run starts with: plant of ``case``, ``settings``, and every law of
-    ``controllers`` (the first one active), each with its ``gains`` (a ``--params-file``) and then
-    the ``overrides`` that name its fields."""
-    overrides = dict(overrides or {})
-    plant_fields = {s.name for s in specs_of(PlantParameters)}
-    plant = load_plant(case, {k: v for k, v in overrides.items() if k in plant_fields})
-    laws: dict[str, Any] = {}
-    for name in controllers:
-        kind = controller_kind(name)
-        fields = {s.name for s in specs_of(kind.parameter_class)}
-        values = controller_parameter_values(
-            name,
-            {**(gains or {}).get(name, {}), **{k: v for k, v in overrides.items() if k in fields}},
-        )
-        laws[name] = build(kind.parameter_class, values, f"{name} parameters")
-    return LoopParameters(plant, settings, controllers[0], laws)
 
 
 def make_controllers(

@@ -50,6 +50,13 @@ class ParameterSpec:
         state kept); otherwise why changing it mid-run would be unsafe or meaningless.
     integer : bool
         The value is a whole number (a ROS ``INTEGER``: counts, sizes), else a double.
+    sweep_slot : int or None
+        A plant parameter the robustness sweep varies: its place in the order of the seeded draw
+        (a new parameter takes the next free slot, so that a seed draws the same values of the
+        older ones wherever the new field is declared). None: not varied.
+    sweep_scale : float
+        The magnitude the sweep's spread applies to when the nominal value is 0 (a nominal 0
+        would otherwise give a box of width 0): the box is then ``+-spread * sweep_scale``.
     """
 
     name: str
@@ -60,6 +67,8 @@ class ParameterSpec:
     exclusive_minimum: bool = False
     read_only_reason: str = ""
     integer: bool = False
+    sweep_slot: int | None = None
+    sweep_scale: float = 0.0
 
     @property
     def read_only(self) -> bool:
@@ -102,12 +111,15 @@ def spec(
     positive: bool = False,
     read_only: str = "",
     integer: bool = False,
+    sweep_slot: int | None = None,
+    sweep_scale: float = 0.0,
 ) -> dict[str, Any]:
     """Field metadata describing a parameter; ``positive`` means strictly greater than zero.
 
     ``read_only`` is empty for a value that may change while the graph runs, else the reason it
     may not (shown in the ROS parameter descriptor and in the refusal). ``integer``: a whole
-    number (the field is an ``int``), else a double.
+    number (the field is an ``int``), else a double. ``sweep_slot`` and ``sweep_scale``: how the
+    robustness sweep varies a plant parameter (:class:`ParameterSpec`).
     """
     return {
         "parameter": {
@@ -118,6 +130,8 @@ def spec(
             "exclusive_minimum": positive,
             "read_only_reason": read_only,
             "integer": integer,
+            "sweep_slot": sweep_slot,
+            "sweep_scale": sweep_scale,
         }
     }
 
@@ -131,8 +145,18 @@ def specs_of(parameter_class: type) -> tuple[ParameterSpec, ...]:
     )
 
 
+def field_defaults(parameter_class: type) -> dict[str, Any]:
+    """The defaults the dataclass gives its fields (a parameter that config/ need not list)."""
+    return {
+        f.name: f.default
+        for f in dataclasses.fields(parameter_class)
+        if f.default is not dataclasses.MISSING
+    }
+
+
 def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "parameters") -> T:
-    """Validate ``values`` against the specs of ``parameter_class`` and build an instance.
+    """Validate ``values`` against the specs of ``parameter_class`` and build an instance; a
+    field the values leave out takes the dataclass's default, if it has one.
 
     Raises
     ------
@@ -141,6 +165,7 @@ def build(parameter_class: type[T], values: Mapping[str, Any], source: str = "pa
         parameter and ``source``.
     """
     specs = {s.name: s for s in specs_of(parameter_class)}
+    values = {**field_defaults(parameter_class), **values}
     missing = sorted(set(specs) - set(values))
     if missing:
         raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
@@ -243,20 +268,33 @@ def load_parameters(*names: str, overrides: Mapping[str, Any] | None = None) -> 
 
 @dataclass(frozen=True)
 class PlantParameters:
-    """Servo actuator with friction, Eqs. (1)-(2); Tables 1 and 2."""
+    """Servo actuator with friction, Eqs. (1)-(2); Tables 1 and 2.
 
-    inertia: float = field(metadata=spec("J, moment of inertia", "kg m^2", positive=True))
-    stiction_torque: float = field(
-        metadata=spec("Fs, stiction friction torque", "N m", minimum=0.0)
+    A field is everything a plant parameter needs (docs/architecture.md, "Adding a plant
+    parameter"): its spec (description, unit, range, whether it may change while the graph runs)
+    and how the robustness sweep varies it (``sweep_slot``, the next free one; ``sweep_scale``
+    when its nominal value is 0). A new field goes last with a default, so that the parameter
+    files of ``config/`` need not list it.
+    """
+
+    inertia: float = field(
+        metadata=spec("J, moment of inertia", "kg m^2", positive=True, sweep_slot=0)
     )
-    coulomb_torque: float = field(metadata=spec("Fc, Coulomb friction torque", "N m", minimum=0.0))
+    stiction_torque: float = field(
+        metadata=spec("Fs, stiction friction torque", "N m", minimum=0.0, sweep_slot=1)
+    )
+    coulomb_torque: float = field(
+        metadata=spec("Fc, Coulomb friction torque", "N m", minimum=0.0, sweep_slot=2)
+    )
     stribeck_velocity: float = field(
-        metadata=spec("x_s', Stribeck velocity", "rad/s", positive=True)
+        metadata=spec("x_s', Stribeck velocity", "rad/s", positive=True, sweep_slot=3)
     )
     viscous_friction: float = field(
-        metadata=spec("sigma, viscous friction coefficient", "N m s/rad", minimum=0.0)
+        metadata=spec(
+            "sigma, viscous friction coefficient", "N m s/rad", minimum=0.0, sweep_slot=4
+        )
     )
-    load_torque: float = field(metadata=spec("T_L, load torque", "N m"))
+    load_torque: float = field(metadata=spec("T_L, load torque", "N m", sweep_slot=5))
 
 
 @dataclass(frozen=True)

@@ -19,17 +19,19 @@ from typing import Any
 import numpy as np
 
 from servo_control.base import Controller
-from servo_control.registry import make_controller
+from servo_control.registry import controller_kind
+from servo_sim.loop_spec import LoopSpec, resolve_loop
 from servo_sim.metrics import FIGURES_OF_MERIT, PaperClaims, load_band_width, load_claims
 from servo_sim.numerics import Samples
 from servo_sim.parameters import (
+    ParameterError,
+    ParameterSpec,
     PlantParameters,
     SimulationSettings,
     build,
     load_parameters,
-    load_plant,
-    load_simulation,
     spec,
+    specs_of,
     whole_number_problem,
 )
 from servo_sim.plant import ServoState, advance
@@ -76,26 +78,49 @@ def load_sweep_settings(overrides: Mapping[str, Any] | None = None) -> SweepSett
     return build(SweepSettings, load_parameters("sweep", overrides=overrides), "config/sweep")
 
 
+def swept_specs() -> list[ParameterSpec]:
+    """The plant parameters the sweep varies, in the order of the seeded draw (``sweep_slot``)."""
+    swept = [s for s in specs_of(PlantParameters) if s.sweep_slot is not None]
+    return sorted(swept, key=lambda s: int(s.sweep_slot or 0))
+
+
 def parameter_box(nominal: PlantParameters, spread: float) -> dict[str, tuple[float, float]]:
-    """``(low, high)`` of every plant parameter: nominal ``x (1 -+ spread)`` (ordered if < 0)."""
+    """``(low, high)`` of every swept plant parameter: nominal ``x (1 -+ spread)`` (ordered if
+    < 0), or ``+-spread * sweep_scale`` around a nominal 0 (a :class:`ParameterError` if the
+    field has no ``sweep_scale``: the sweep would never vary it)."""
     box = {}
-    for f in dataclasses.fields(PlantParameters):
-        value = float(getattr(nominal, f.name))
-        low, high = value * (1.0 - spread), value * (1.0 + spread)
-        box[f.name] = (min(low, high), max(low, high))
+    for spec_ in swept_specs():
+        value = float(getattr(nominal, spec_.name))
+        if value == 0.0:
+            if spec_.sweep_scale <= 0.0:
+                raise ParameterError(
+                    f"{spec_.name}: nominal 0 {spec_.unit} and no sweep_scale, so the sweep"
+                    " cannot vary it; give its field a sweep_scale (servo_sim/parameters.py)"
+                )
+            low, high = -spread * spec_.sweep_scale, spread * spec_.sweep_scale
+        else:
+            low, high = value * (1.0 - spread), value * (1.0 + spread)
+        box[spec_.name] = (min(low, high), max(low, high))
     return box
 
 
 def draw_plants(
     nominal: PlantParameters, samples: int, spread: float, seed: int
 ) -> PlantParameters:
-    """``samples`` plants uniform over the box, each field an array; reproducible for a seed."""
+    """``samples`` plants uniform over the box, each field an array; reproducible for a seed.
+
+    The swept fields are drawn in ``sweep_slot`` order from one seeded stream, so a field added
+    with the next slot leaves the plants an older seed draws as they were; a field the sweep does
+    not vary keeps its nominal value in every plant.
+    """
     rng = np.random.default_rng(seed)
     box = parameter_box(nominal, spread)
     # Each field an array: the model's functions are elementwise (servo_sim.numerics.Value).
     fields: dict[str, Any] = {
-        name: rng.uniform(low, high, samples) for name, (low, high) in box.items()
+        f.name: np.full(samples, float(getattr(nominal, f.name)))
+        for f in dataclasses.fields(PlantParameters)
     }
+    fields.update({name: rng.uniform(low, high, samples) for name, (low, high) in box.items()})
     return PlantParameters(**fields)
 
 
@@ -492,38 +517,45 @@ def run_sweep(
     spread: float | None = None,
     duration: float | None = None,
     late_fraction: float | None = None,
-    simulation: SimulationSettings | None = None,
     progress: ProgressFactory | None = None,
     chunk: int | None = None,
-    gains: Mapping[str, Mapping[str, Any]] | None = None,
+    loop: LoopSpec | None = None,
 ) -> SweepResult:
     """Draw the plants and run every controller over all of them, vectorised (benchmark entry).
 
-    Parameters left ``None`` come from ``config/sweep.yaml`` and ``config/simulation.yaml``; the
-    box is centred on Table 1 (``config/plant_nominal.yaml``). ``progress(name)`` may return a
-    callback that receives the completed fraction of controller ``name``'s run. ``gains[name]``
-    overrides parameters of controller ``name`` (a ``--params-file``). The plants are run
-    ``chunk`` at a time (``config/sweep.yaml``), so memory does not grow with their number beyond
+    Parameters left ``None`` come from ``config/sweep.yaml``; the box is centred on ``loop``'s
+    plant, the loop runs with its settings and each law with its parameters (``--set``,
+    ``--params-file``: :func:`servo_sim.loop_spec.resolve_loop`); without ``loop``, on Table 1
+    and the laws of ``config/``. ``progress(name)`` may return a callback that receives the
+    completed fraction of controller ``name``'s run. The plants are run ``chunk`` at a time
+    (``config/sweep.yaml``), so memory does not grow with their number beyond
     :func:`sweep_memory_bytes`.
     """
-    given = {"samples": samples, "seed": seed, "spread": spread, "late_fraction": late_fraction,
-             "chunk": chunk}  # fmt: skip
-    overrides = {k: v for k, v in given.items() if v is not None}
-    settings = load_sweep_settings(overrides)
-    if simulation is None:
-        simulation = load_simulation({} if duration is None else {"duration": duration})
+    given = {
+        "samples": samples,
+        "seed": seed,
+        "spread": spread,
+        "late_fraction": late_fraction,
+        "chunk": chunk,
+    }
+    settings = load_sweep_settings({k: v for k, v in given.items() if v is not None})
+    if loop is None:
+        loop = resolve_loop("nominal", controllers)
+    missing = [name for name in controllers if name not in loop.laws]
+    if missing:
+        laws = ", ".join(loop.laws)
+        raise ParameterError(f"{', '.join(missing)}: not a law of the loop ({laws})")
+    simulation = loop.settings
     run_duration = simulation.duration if duration is None else duration
-    nominal = load_plant("nominal")
+    nominal = loop.plant
     plants = draw_plants(nominal, int(settings.samples), settings.spread, int(settings.seed))
     runs = {}
     for name in controllers:
-        overrides_of = dict((gains or {}).get(name, {}))
-        make_controller(name, simulation.control_period, overrides_of)  # validate once, clearly
+        params = loop.laws[name]
+        factory = controller_kind(name).factory
         begin = time.perf_counter()
         metrics = sweep_figures(
-            lambda _start, _stop, name=name, values=overrides_of: make_controller(  # type: ignore[misc]
-                name, simulation.control_period, values
-            ),
+            lambda _start, _stop, p=params, make=factory: make(p, simulation.control_period),  # type: ignore[misc]
             plants,
             simulation,
             run_duration,

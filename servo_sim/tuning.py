@@ -34,15 +34,14 @@ from typing import Any
 
 import numpy as np
 
-from servo_control.registry import controller_kind, controller_parameter_values
+from servo_control.registry import controller_kind
+from servo_sim.loop_spec import LoopSpec, resolve_loop
 from servo_sim.parameters import (
     ParameterError,
     PlantParameters,
     SimulationSettings,
     build,
     load_parameters,
-    load_plant,
-    load_simulation,
     replaced,
     spec,
     specs_of,
@@ -365,12 +364,11 @@ def tune(
     controller: str,
     objective: str = "max",
     overrides: Mapping[str, Any] | None = None,
-    gains: Mapping[str, float] | None = None,
     searched: Sequence[str] | None = None,
     bounds: Mapping[str, tuple[float, float]] | None = None,
     duration: float | None = None,
     spread: float | None = None,
-    simulation: SimulationSettings | None = None,
+    loop: LoopSpec | None = None,
     chunk: int = 4096,
     progress: Callable[[dict[str, Any]], None] | None = None,
 ) -> TuneResult:
@@ -384,15 +382,16 @@ def tune(
         One of :data:`OBJECTIVES`.
     overrides : mapping, optional
         Overrides of ``config/tune.yaml`` (samples, seeds, limits, iterations, population).
-    gains : mapping, optional
-        The law's starting parameters over config/ (a ``--params-file``); the starting point of
-        the search and the "before" of the report.
     searched : sequence of str, optional
         The gains searched (default: the whole search box of the law).
     bounds : mapping, optional
         Search intervals that replace or add to the law's box in ``config/tune.yaml``.
     duration, spread : float, optional
-        Simulated time per plant (config/simulation.yaml) and box half width (config/sweep.yaml).
+        Simulated time per plant (default: the loop's) and box half width (config/sweep.yaml).
+    loop : LoopSpec, optional
+        The plant the box is centred on, the settings, and the law's starting parameters (a
+        ``--params-file``, ``--set``): the starting point of the search and the "before" of the
+        report (:func:`servo_sim.loop_spec.resolve_loop`; default: config/ and Table 1).
     progress : callable, optional
         Called after each generation with a dict (generation, best score, best objective, ...).
     """
@@ -403,11 +402,13 @@ def tune(
             f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}"
         )
     settings = load_tune_settings(overrides)
-    kind = controller_kind(controller)
-    start_values = controller_parameter_values(controller, gains)
-    base: Any = build(kind.parameter_class, start_values, f"{controller} parameters")
+    if loop is None:
+        loop = resolve_loop("nominal", [controller])
+    if controller not in loop.laws:
+        raise ParameterError(f"{controller}: not a law of the loop ({', '.join(loop.laws)})")
+    base: Any = loop.laws[controller]
     ranges = search_box(controller, searched, bounds)
-    simulation = simulation or load_simulation({} if duration is None else {"duration": duration})
+    simulation = loop.settings
     run_duration = simulation.duration if duration is None else duration
     spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread
     limits = Limits(settings.rms_torque_limit, settings.torque_variation_limit,
@@ -415,7 +416,7 @@ def tune(
     keep = 1.0 - settings.margin
     searched_limits = Limits(limits.rms_torque * keep, limits.torque_variation * keep,
                              limits.max_torque * keep)  # fmt: skip
-    nominal = load_plant("nominal")
+    nominal = loop.plant
     draws = {
         "tuning": draw_plants(nominal, int(settings.samples), spread, int(settings.seed)),
         "fresh": draw_plants(

@@ -63,6 +63,8 @@ from pathlib import Path
 
 import pytest
 
+from servo_sil.events import SimulationStarted, read_events
+
 REPO = Path(__file__).resolve().parents[1]
 if not (REPO / "README.md").is_file():  # e.g. the package's copy that colcon test runs
     pytest.skip("README.md is not beside this copy of the tests", allow_module_level=True)
@@ -498,12 +500,11 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         def wait_for_graph() -> None:
             nonlocal graph
             deadline = time.monotonic() + 120.0
-            logs = graph_dir / "runs" / "docs_live_graph" / "logs"
+            events = graph_dir / "runs" / "docs_live_graph" / "events"
             while time.monotonic() < deadline and graph_process.poll() is None:
                 text = graph_log.read_text(errors="replace")
                 url = re.search(r"live view: (ws://\S+)", text)
-                started = any("starting:" in p.read_text(errors="replace")
-                              for p in logs.glob("*.log"))  # fmt: skip
+                started = any(isinstance(e, SimulationStarted) for e in read_events(events))
                 if url and started:
                     graph = LiveGraph(domain, url.group(1))
                     break

@@ -37,6 +37,7 @@ LAYERS: dict[str, int] = {
     "servo_sim.multiplexer": 2,
     "servo_sim.run_statistics": 2,
     "servo_sim.simulation": 2,
+    "servo_sim.loop_spec": 2,
     "servo_sim.paper": 2,
     "servo_sim.sweep": 2,
     "servo_sim.tuning": 2,
@@ -47,6 +48,7 @@ LAYERS: dict[str, int] = {
     "servo_sil.network": 3,
     "servo_sil.graph.processes": 3,
     "servo_sil.graph.trace": 3,
+    "servo_sil.graph.versions": 3,
     "servo_sil.live.core": 3,
     # 4. nodes
     "servo_sim.nodes": 4,

@@ -27,6 +27,8 @@ from trajectory_msgs.msg import JointTrajectory
 from servo_control.base import INTERNAL_SIGNALS
 from servo_control.registry import controller_kind, controller_parameter_values
 from servo_sil import interfaces
+from servo_sil.events import FirstCommand, NodeReady, emit
+from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     STREAM_QOS,
@@ -71,9 +73,7 @@ class ControllerNode(Node):
             ", ".join(f"config/{f}.yaml" for f in kind.parameter_files),
         )
         self.name = name
-        graph = declare_graph_settings(
-            self, guard, "state_queue_depth", "stream_chunk", "lookahead", "chunk"
-        )
+        graph = declare_graph_settings(self, guard, *NODE_SETTINGS["controller"])
         depth: int = graph["state_queue_depth"]
         #: Depth 1 (real time): a controller that fell behind, or (re)started and waits for its
         #: reference, answers the newest state only, never a backlog of stale ones.
@@ -105,6 +105,7 @@ class ControllerNode(Node):
                      self._on_reference),
         ]  # fmt: skip
         self.get_logger().info(f"{kind.title} ready: {params}")
+        emit(NodeReady(self.get_name()))
         self._ready_at = time.monotonic()
         self._first_state_at: float | None = None
         self._first_state_step = self._newest_step = -1
@@ -158,12 +159,16 @@ class ControllerNode(Node):
         if self.last_step < 0:
             now = time.monotonic()
             first_state_at = self._first_state_at or now  # set by the state that got here
-            # servo_sil.graph.respawn reads this line (a restarted controller answers the newest
-            # state).
+            first = FirstCommand(
+                self.get_name(),
+                step=step,
+                newest_state_step=self._newest_step,
+                first_state_step=self._first_state_step,
+                after_first_state=now - first_state_at,
+            )
+            emit(first)  # servo_sil.graph.respawn: a restarted controller answers the newest state
             self.get_logger().info(
-                f"first command: step {step}, newest state received: step {self._newest_step},"
-                f" first state received: step {self._first_state_step};"
-                f" {1e3 * (now - first_state_at):.1f} ms after the first state received,"
+                f"first command: step {step}, newest state received: step {self._newest_step};"
                 f" {1e3 * (now - self._ready_at):.1f} ms after start-up"
             )
         self.last_step = step

@@ -24,6 +24,7 @@ from servo_control.base import INTERNAL_SIGNALS
 from servo_sil import interfaces
 from servo_sil.errors import SilError
 from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
+from servo_sim.loop_spec import Difference
 from servo_sim.multiplexer import WATCHDOG_SOURCE
 from servo_sim.parameters import CASES
 from servo_sim.schedule import AppliedChange
@@ -94,21 +95,41 @@ class LoadedRun:
     def setting(self, name: str) -> Any:
         """A run setting or parameter value stored with the run, None if it has none.
 
-        Looked up at the top level of the recorder's settings, then in their
-        ``parameters.overrides``, then in ``parameters.<controller>`` of the run's controllers,
-        then in any other ``parameters`` group.
+        Looked up at the top level of the recorder's settings, then in the run's spec: its
+        ``--set`` values, the laws of the run's controllers, the plant, the simulation settings,
+        the graph settings (a bag of an older version: its ``parameters`` groups).
         """
         if name in self.metadata:
             return self.metadata[name]
-        parameters = self.metadata.get("parameters")
-        if not isinstance(parameters, dict):
-            return None
-        order = ["overrides", *self.controllers, *parameters]
-        for group_name in order:
-            group = parameters.get(group_name)
-            if isinstance(group, dict) and name in group:
+        for group in self.parameter_groups():
+            if name in group:
                 return group[name]
         return None
+
+    def parameter_groups(self) -> list[dict[str, Any]]:
+        """The groups of parameter values the run recorded, in lookup order."""
+        spec = self.metadata.get("spec")
+        if isinstance(spec, dict):
+            loop = spec.get("loop", {})
+            laws = loop.get("laws", {})
+            groups = [spec.get("overrides", {}), *(laws.get(c, {}) for c in self.controllers)]
+            groups += [*laws.values(), loop.get("plant", {}), loop.get("simulation", {})]
+            return [g for g in [*groups, spec.get("graph", {})] if isinstance(g, dict)]
+        parameters = self.metadata.get("parameters")
+        if not isinstance(parameters, dict):
+            return []
+        order = ["overrides", *self.controllers, *parameters]
+        return [parameters[k] for k in order if isinstance(parameters.get(k), dict)]
+
+    @property
+    def differences(self) -> tuple[Difference, ...]:
+        """The values of the run that differ from its case in ``config/`` as it was when the
+        run started (recorded in its spec; none for an offline run or an older bag)."""
+        spec = self.metadata.get("spec")
+        if not isinstance(spec, dict):
+            return ()
+        found = spec.get("loop", {}).get("differences", [])
+        return tuple(Difference.from_json(d) for d in found if isinstance(d, dict))
 
     @property
     def incomplete_samples(self) -> int:
@@ -452,7 +473,7 @@ def _sample_grid(path: Path, settings: Mapping[str, Any], state: _Stream) -> _Gr
     except (TypeError, ValueError):
         period = math.nan
     if not (math.isfinite(period) and period > 0):
-        steps = np.diff(np.unique(state_ns))
+        steps = np.diff(np.unique(state_ns)).astype(np.float64)
         period = nice_period(float(np.median(steps)) * 1e-9)
     t0_ns = int(state_ns.min())
     n = round((int(state_ns.max()) - t0_ns) / (period * NANOSECONDS)) + 1

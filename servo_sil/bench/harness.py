@@ -126,7 +126,8 @@ def graph_run(
 
     Raises :class:`BenchError` naming the run and its log folder when the run fails.
     """
-    from servo_sil.graph.launch import GraphRun, launch
+    from servo_sil.graph.launch import launch
+    from servo_sil.graph.spec import GraphRun
 
     run = GraphRun(
         controller=controller or options.controller,

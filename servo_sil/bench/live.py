@@ -82,7 +82,7 @@ def _run(
     options: Any, name: str, clock_mode: str, duration: float, rate: float | None, say: Say
 ) -> dict[str, Any]:
     from servo_sil.bench.harness import graph_run
-    from servo_sil.graph.launch import LiveOptions
+    from servo_sil.graph.spec import LiveOptions
 
     if rate is None:
         return graph_run(options, name, clock_mode, duration, True, "composed", say)

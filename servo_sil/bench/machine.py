@@ -2,23 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import platform
 from datetime import datetime
 from pathlib import Path
 from typing import Any
-
-import numpy as np
-
-
-def _version(*distributions: str) -> str | None:
-    for name in distributions:
-        try:
-            return importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            continue
-    return None
 
 
 def cpu_model() -> str:
@@ -41,17 +29,18 @@ def load_average() -> list[float] | None:
 
 def machine_info() -> dict[str, Any]:
     """Cores, CPU, OS, Python, rclpy, numpy, RMW, git revision, load average, date."""
-    from servo_sil.graph.launch import git_revision
+    from servo_sil.graph.versions import run_versions
 
+    versions = run_versions()
     return {
         "cores": os.cpu_count(),
         "cpu": cpu_model(),
         "os": platform.platform(),
-        "python": platform.python_version(),
-        "rclpy": _version("ros-jazzy-rclpy", "ros-rclpy"),
-        "numpy": np.__version__,
-        "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
-        "git_revision": git_revision(),
+        "python": versions["python"],
+        "rclpy": versions["rclpy"],
+        "numpy": versions["numpy"],
+        "rmw": versions["rmw"],
+        "git_revision": versions["git_revision"],
         "load_average_at_start": load_average(),
         "date": datetime.now().isoformat(timespec="seconds"),
     }

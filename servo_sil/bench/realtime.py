@@ -19,7 +19,7 @@ from servo_sil.bench.harness import (
     stats_of,
 )
 from servo_sil.bench.options import BenchOptions, Say
-from servo_sil.graph.launch import published_counts
+from servo_sil.graph.collect import published_counts
 from servo_sil.graph.run_folder import RunFolder
 
 SAMPLES_TARGET = 100.0

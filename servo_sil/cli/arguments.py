@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import Any
 
 #: ROS 2 domain ids: 0-232 map to valid DDS port ranges (101 and up only on some systems).
 DOMAIN_ID_MAX = 232
@@ -93,3 +94,70 @@ def add_params_file_argument(parser: argparse.ArgumentParser) -> None:
         help="controller parameters over config/, in its format with one section per controller"
         " node (e.g. runs/tune/dsmc_tuned.yaml written by servo-sil tune)",
     )
+
+
+def add_loop_arguments(parser: argparse.ArgumentParser, *, changes: bool = True) -> None:
+    """The options every command that runs the closed loop takes for the same things (``run``,
+    ``simulate``, ``sweep``, ``tune``): the case, the simulated time, the sample period and
+    integration step, ``--set``, ``--params-file``; with ``changes`` also standby laws and the
+    scheduled changes (``--set-at``, ``--switch-at --to``)."""
+    from servo_control.registry import CONTROLLERS
+    from servo_sim.parameters import CASES
+
+    controllers = sorted(CONTROLLERS)
+    parser.add_argument("--case", choices=sorted(CASES), default="nominal")
+    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
+    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
+    parser.add_argument(
+        "--substep", type=positive_float, help="RK4 step h, s; Ts/h integer (default: Ts)"
+    )
+    add_set_argument(
+        parser, "set a parameter by name wherever it is declared, e.g. --set inertia=0.25"
+    )
+    add_params_file_argument(parser)
+    if changes:
+        parser.add_argument(
+            "--standby",
+            nargs="*",
+            default=[],
+            choices=controllers,
+            help="also run these controllers on every sample (hot standby, switchable)",
+        )
+        add_schedule_arguments(parser, controllers)
+
+
+def loop_values(args: argparse.Namespace) -> dict[str, Any]:
+    """Values by parameter name of ``--duration``, ``--control-period``, ``--substep`` (a
+    period alone sets the step too), then ``--set``, checked (:mod:`servo_sil.graph.overrides`)."""
+    from servo_sil.graph.overrides import parse_overrides
+
+    values: dict[str, Any] = {}
+    if args.duration is not None:
+        values["duration"] = args.duration
+    if args.control_period is not None:
+        values["control_period"] = values["substep"] = args.control_period
+    if args.substep is not None:
+        values["substep"] = args.substep
+    return {**values, **parse_overrides(args.set)}
+
+
+def loop_from_args(args: argparse.Namespace, controllers: list[str]):  # -> LoopSpec
+    """The checked closed loop of an offline command (``simulate``, ``sweep``, ``tune``): every
+    refusal of a bad value happens here, before any work starts. A ``--set`` of a graph setting
+    is refused: there is no graph offline."""
+    from servo_sil.errors import SilError
+    from servo_sil.graph.params_file import gains_for
+    from servo_sil.ros.graph_settings import graph_specs
+    from servo_sim.loop_spec import resolve_loop
+    from servo_sim.schedule import Schedule
+
+    values = loop_values(args)
+    graph_only = [name for name in values if name in graph_specs()]
+    if graph_only:
+        raise SilError(
+            f"--set {graph_only[0]}: a setting of the node graph; {args.command} runs no graph"
+            " (servo-sil run takes it)"
+        )
+    schedule = schedule_from_args(args) if hasattr(args, "set_at") else Schedule()
+    return resolve_loop(args.case, controllers, values, gains_for(args.params_file), schedule)
+

@@ -13,7 +13,9 @@ from servo_sil import interfaces
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import positive_float
 from servo_sil.cli.run import add_layout_argument, percentiles_ms, summary_table
-from servo_sil.graph.launch import GraphRun, RunOutcome, default_root, launch
+from servo_sil.graph.collect import RunOutcome
+from servo_sil.graph.launch import launch
+from servo_sil.graph.spec import GraphRun, default_root
 from servo_sim.parameters import CASES
 
 DEMO_NAME = "demo"

@@ -20,9 +20,9 @@ from servo_sil.cli.arguments import add_set_argument, positive_float
 from servo_sil.cli.arguments import domain_id as domain_id_type
 from servo_sil.cli.run import add_network_arguments
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import GraphRun, node_commands, run_settings, write_launch_parameters
 from servo_sil.graph.overrides import parse_overrides
-from servo_sil.graph.processes import ros_environment
+from servo_sil.graph.prepare import node_commands, run_environment, write_run_folder
+from servo_sil.graph.spec import GraphRun, resolve
 from servo_sim.parameters import CASES
 
 
@@ -110,18 +110,15 @@ def graph_run_for(args: argparse.Namespace) -> GraphRun:
 
 def run(args: argparse.Namespace) -> int:
     """Write the node's parameters, then become the node (exec), like ``ros2 run``."""
-    graph = graph_run_for(args)
-    assert graph.domain_id is not None
-    folder = graph.folder
-    folder.path.mkdir(parents=True, exist_ok=True)
-    settings = run_settings(graph, graph.domain_id)
-    params = write_launch_parameters(graph, settings, folder.launch_params)
-    command = node_commands(graph, params)[args.executable]
-    discovery = graph.discovery
-    env = ros_environment(graph.domain_id, folder.ros_log, discovery.range, peers=discovery.peers)
+    spec = resolve(graph_run_for(args))
+    assert spec.domain_id is not None
+    write_run_folder(spec, spec.domain_id)
+    command = node_commands(spec)[args.executable]
+    discovery = spec.discovery
+    env = run_environment(spec, spec.domain_id)
     print(
-        f"node {args.executable}: ROS_DOMAIN_ID={graph.domain_id}, {discovery.describe()},"
-        f" {graph.case} parameters, {graph.clock_mode}; parameters in {params}",
+        f"node {args.executable}: ROS_DOMAIN_ID={spec.domain_id}, {discovery.describe()},"
+        f" {spec.case} parameters, {spec.clock_mode}; parameters in {spec.folder.launch_params}",
         flush=True,
     )
     if (warning := discovery.warning()) is not None:

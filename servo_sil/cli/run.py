@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -10,19 +11,27 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
-    add_params_file_argument,
-    add_schedule_arguments,
-    add_set_argument,
+    add_loop_arguments,
     domain_id,
     port_number,
     positive_float,
     schedule_from_args,
 )
 from servo_sil.cli.live import add_bridge_options, live_defaults
-from servo_sil.graph.launch import GraphRun, LiveOptions, RunOutcome, launch
+from servo_sil.errors import SilError
+from servo_sil.graph.collect import RunOutcome
+from servo_sil.graph.launch import launch
 from servo_sil.graph.overrides import parse_overrides
+from servo_sil.graph.spec import (
+    GraphRun,
+    LiveOptions,
+    RunSpec,
+    read_spec_file,
+    recorded_spec,
+    resolve,
+    spec_from_json,
+)
 from servo_sil.network.dds import DISCOVERY_RANGES
-from servo_sim.parameters import CASES
 from servo_sim.run_statistics import TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER
 
@@ -30,49 +39,62 @@ from servo_sim.schedule import ACTIVE_CONTROLLER
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``run``."""
     parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
-    parser.add_argument("--case", choices=sorted(CASES), default="nominal")
-    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
+    add_loop_arguments(parser)
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
     parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
-    add_schedule_arguments(parser, sorted(CONTROLLERS))
-    parser.add_argument(
-        "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
-        help="also run these controllers (hot standby, switchable at runtime)",
-    )  # fmt: skip
-    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
-    parser.add_argument("--substep", type=positive_float, help="RK4 step h, s (default: Ts)")
     parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
     add_network_arguments(parser)
     parser.add_argument(
-        "--external", nargs="+", default=[], choices=sorted(CONTROLLERS), metavar="CONTROLLER",
+        "--external",
+        nargs="+",
+        default=[],
+        choices=sorted(CONTROLLERS),
+        metavar="CONTROLLER",
         help="do not start these controllers: they run elsewhere (servo-sil node"
         " CONTROLLER_controller); the run waits startup_timeout for them",
-    )  # fmt: skip
+    )
     add_layout_argument(parser)
     parser.add_argument(
-        "--respawn", action="store_true",
+        "--respawn",
+        action="store_true",
         help="restart a controller that dies (needs --layout separate)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--rt-priority", type=int, metavar="N",
+        "--rt-priority",
+        type=int,
+        metavar="N",
         help="real time: SCHED_FIFO priority of the graph's processes if the OS grants it"
         " (root or CAP_SYS_NICE; config/graph.yaml: 20); 0: normal priority",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--timeout", type=positive_float, help="give up after this many wall seconds"
     )
-    add_set_argument(
-        parser, "override a parameter in every node that declares it, e.g. --set inertia=0.25"
-    )
     parser.add_argument(
-        "--live", nargs="?", type=port_number, const=int(live_defaults()["port"]), metavar="PORT",
+        "--live",
+        nargs="?",
+        type=port_number,
+        const=int(live_defaults()["port"]),
+        metavar="PORT",
         help="serve the graph to the Foxglove app while it runs (Foxglove WebSocket on PORT,"
         f" default {live_defaults()['port']}; see servo-sil live)",
-    )  # fmt: skip
+    )
     add_bridge_options(parser, prefix="live-")
-    add_params_file_argument(parser)
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument(
+        "--spec",
+        type=Path,
+        metavar="FILE",
+        help="run a recorded run again exactly: its runs/<name>/spec.json (only --name, --bag,"
+        " --no-bag, --domain-id and --timeout may go with it)",
+    )
+    again.add_argument(
+        "--from-bag",
+        type=Path,
+        metavar="BAG",
+        help="run the run a bag recorded again exactly (its spec; options as with --spec)",
+    )
 
 
 def add_layout_argument(parser: argparse.ArgumentParser) -> None:
@@ -100,8 +122,8 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
-    """The GraphRun the options describe (checked: it fits in memory and on the disk)."""
-    run = GraphRun(
+    """What the options ask for (checked by :func:`servo_sil.graph.spec.resolve`)."""
+    return GraphRun(
         controller=args.controller,
         case=args.case,
         duration=args.duration,
@@ -122,13 +144,48 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         realtime_priority=args.rt_priority,
         timeout=args.timeout,
         overrides=parse_overrides(args.set),
-        live=None if args.live is None else LiveOptions(
-            args.live, args.live_address, args.live_max_rate
-        ),
+        live=None
+        if args.live is None
+        else LiveOptions(args.live, args.live_address, args.live_max_rate),
         params_file=None if args.params_file is None else Path(args.params_file),
-    )  # fmt: skip
-    run.check_resources()
-    return run
+    )
+
+
+#: Options that may go with ``--spec`` / ``--from-bag`` (where the rerun goes, not what it does).
+RERUN_OPTIONS = ("spec", "from_bag", "name", "bag", "no_bag", "domain_id", "timeout", "command")
+
+
+def option_defaults() -> dict[str, Any]:
+    """Every option of ``run`` with its default value."""
+    parser = argparse.ArgumentParser(allow_abbrev=False)
+    add_arguments(parser)
+    return vars(parser.parse_args([]))
+
+
+def spec_from_args(args: argparse.Namespace) -> RunSpec:
+    """The checked spec of the options, or of the recorded run ``--spec``/``--from-bag`` names."""
+    if args.spec is None and args.from_bag is None:
+        return resolve(graph_run_from_args(args))
+    parser_defaults = option_defaults()
+    given = [
+        name
+        for name, value in vars(args).items()
+        if name not in RERUN_OPTIONS and name in parser_defaults and value != parser_defaults[name]
+    ]
+    if given:
+        option = "--" + given[0].replace("_", "-")
+        raise SilError(
+            f"{option}: a rerun takes every setting from the recorded spec; leave {option} out"
+            " (only --name, --bag, --no-bag, --domain-id and --timeout go with --spec/--from-bag)"
+        )
+    data = read_spec_file(args.spec) if args.spec is not None else recorded_spec(args.from_bag)
+    spec = spec_from_json(data, name=args.name, bag=args.bag, domain_id=args.domain_id)
+    changes: dict[str, Any] = {}
+    if args.no_bag:
+        changes["record"] = False
+    if args.timeout is not None:
+        changes["timeout"] = args.timeout
+    return dataclasses.replace(spec, **changes) if changes else spec
 
 
 def percentiles_ms(summary: TimingSummary | None) -> str:
@@ -224,6 +281,6 @@ def report(outcome: RunOutcome, say: Any = print) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the graph once and report."""
-    outcome = launch(graph_run_from_args(args))
+    outcome = launch(spec_from_args(args))
     report(outcome)
     return outcome.status

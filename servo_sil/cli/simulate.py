@@ -7,37 +7,20 @@ import json
 import sys
 from pathlib import Path
 
-from servo_control.registry import CONTROLLERS, make_controller
+from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import markdown_table, progress_printer
 from servo_sil.analysis.report import changes_report, changes_table
-from servo_sil.cli.arguments import (
-    add_params_file_argument,
-    add_schedule_arguments,
-    positive_float,
-    schedule_from_args,
-)
-from servo_sil.graph.params_file import gains_for
+from servo_sil.cli.arguments import add_loop_arguments, loop_from_args
 from servo_sil.memory import require_memory
 from servo_sim.metrics import METRIC_UNITS, run_metrics
-from servo_sim.parameters import CASES, load_plant, load_simulation
-from servo_sim.schedule import LoopParameters, check_schedule
-from servo_sim.simulation import sample_count, simulate, write_csv
+from servo_sim.parameters import CASES, load_simulation
+from servo_sim.simulation import simulate, write_csv
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``simulate``."""
     parser.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
-    parser.add_argument("--case", choices=sorted(CASES), default="nominal")
-    parser.add_argument("--duration", type=positive_float, help="simulated time, s (config: 2 s)")
-    parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
-    parser.add_argument(
-        "--substep", type=positive_float, help="RK4 step h, s; Ts/h integer (default: Ts)"
-    )
-    parser.add_argument(
-        "--standby", nargs="*", default=[], choices=sorted(CONTROLLERS),
-        help="also run these controllers on every sample (hot standby, as in the graph)",
-    )  # fmt: skip
-    add_schedule_arguments(parser, sorted(CONTROLLERS))
+    add_loop_arguments(parser)
     parser.add_argument("--csv", metavar="PATH", help="write one row per control sample")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument(
@@ -47,20 +30,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " and print each claim of the paper beside what the model gives",
     )
     parser.add_argument("--out", metavar="DIR", help="with --paper: where the table and plots go")
-    add_params_file_argument(parser)
-
-
-def settings_from_args(args: argparse.Namespace):  # -> SimulationSettings
-    """Simulation settings of config/simulation.yaml with the command-line overrides."""
-    overrides: dict[str, float] = {}
-    if args.duration is not None:
-        overrides["duration"] = args.duration
-    if args.control_period is not None:
-        overrides["control_period"] = args.control_period
-        overrides.setdefault("substep", args.control_period)
-    if args.substep is not None:
-        overrides["substep"] = args.substep
-    return load_simulation(overrides)
 
 
 def check_log_memory(duration: float, control_period: float, runs: int = 1) -> None:
@@ -128,20 +97,13 @@ def run(args: argparse.Namespace) -> int:
     """Run one offline simulation (or the paper comparison) and report it."""
     if args.paper:
         return run_paper(args)
-    settings = settings_from_args(args)
+    loop = loop_from_args(args, [args.controller, *args.standby])
+    settings = loop.settings
     check_log_memory(settings.duration, settings.control_period)
-    schedule = schedule_from_args(args)
-    names = [args.controller, *args.standby, *schedule.switch_targets()]
-    gains = gains_for(args.params_file)
-    controllers = [
-        make_controller(name, settings.control_period, gains.get(name))
-        for name in dict.fromkeys(names)
-    ]
-    plant = load_plant(args.case)
-    loop = LoopParameters(plant, settings, args.controller, {c.name: c.params for c in controllers})
-    check_schedule(schedule, loop, sample_count(settings.duration, settings.control_period),
-                   settings.control_period)  # fmt: skip
-    log = simulate(controllers[0], plant, settings, schedule=schedule, standby=controllers[1:])
+    controllers = loop.make_controllers()
+    log = simulate(
+        controllers[0], loop.plant, settings, schedule=loop.schedule, standby=controllers[1:]
+    )
     if args.csv:
         write_csv(log, args.csv)
     metrics = run_metrics(log)
@@ -155,9 +117,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         title = f"{args.controller} on {args.case} parameters, Ts = {settings.control_period:g} s,"
         print(f"{title} h = {settings.substep:g} s, {log.duration:g} s simulated")
-        for name, values in gains.items():
-            given = ", ".join(f"{k} = {v:g}" for k, v in values.items())
-            print(f"{name} gains from {args.params_file}: {given}")
+        for difference in loop.differences:
+            print(f"differs from config/: {difference.label}")
         rows = [(k, v, METRIC_UNITS.get(k, "")) for k, v in metrics.items()]
         print(markdown_table(("metric", "value", "unit"), rows))
         if changes:

@@ -12,14 +12,13 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table, progress_printer
 from servo_sil.cli.arguments import (
-    add_params_file_argument,
+    add_loop_arguments,
     fraction,
+    loop_from_args,
     non_negative_int,
-    positive_float,
     positive_int,
     spread_fraction,
 )
-from servo_sil.graph.params_file import gains_for
 from servo_sil.memory import require_memory
 from servo_sim.metrics import METRIC_UNITS, load_claims
 from servo_sim.sweep import (
@@ -55,11 +54,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
     )
     parser.add_argument(
-        "--duration",
-        type=positive_float,
-        help="simulated time per plant, s (default: config/simulation.yaml)",
-    )
-    parser.add_argument(
         "--spread",
         type=spread_fraction,
         help="relative half width of the box around Table 1 (default: config/sweep.yaml)",
@@ -75,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         help="plants run at once; bounds the memory whatever N (default: config/sweep.yaml)",
     )
-    add_params_file_argument(parser)
+    add_loop_arguments(parser, changes=False)
     parser.add_argument("--out", metavar="DIR", help="write sweep.md, sweep.json and sweep.png")
 
 
@@ -182,18 +176,17 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep, print the table, and write the files when ``--out`` is given."""
     controllers = args.controller or list(CONTROLLERS)
     check_memory(args.samples, len(controllers))
-    gains = gains_for(args.params_file)
+    loop = loop_from_args(args, controllers)
     start = time.perf_counter()
     result = run_sweep(
         controllers,
         samples=args.samples,
         seed=args.seed,
         spread=args.spread,
-        duration=args.duration,
         late_fraction=args.late_fraction,
         progress=lambda name: progress_printer(f"sweep {name}"),
         chunk=args.chunk,
-        gains=gains,
+        loop=loop,
     )
     text = format_summary(result)
     print(text)

@@ -16,14 +16,15 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
-    add_params_file_argument,
+    add_loop_arguments,
+    loop_from_args,
     non_negative_int,
     positive_float,
     positive_int,
 )
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import default_root
-from servo_sil.graph.params_file import gains_for, write_params_file
+from servo_sil.graph.params_file import write_params_file
+from servo_sil.graph.spec import default_root
 from servo_sim.metrics import load_claims
 from servo_sim.parameters import ParameterError, config_dir
 from servo_sim.tuning import OBJECTIVES, TuneResult, tune
@@ -85,12 +86,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=LOW:HIGH",
         help="search interval of a gain, replacing config/tune.yaml's (repeat)",
     )
-    parser.add_argument("--duration", type=positive_float, help="simulated time per plant, s")
     parser.add_argument("--spread", type=positive_float, help="box half width (config: 0.25)")
     parser.add_argument(
         "--quick", action="store_true", help="a small run: 100 plants, 3 generations"
     )
-    add_params_file_argument(parser)
+    add_loop_arguments(parser, changes=False)
     parser.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune)")
 
 
@@ -287,17 +287,16 @@ def run(args: argparse.Namespace) -> int:
         raise SilError(f"--out {args.out!r}: not a usable folder ({error})") from None
     if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
-    start = gains_for(args.params_file).get(args.controller)
+    loop = loop_from_args(args, [args.controller])
     try:
         result = tune(
             args.controller,
             args.objective,
             overrides=tune_overrides(args),
-            gains=start,
             searched=args.gain,
             bounds=parse_box(args.box),
-            duration=args.duration,
             spread=args.spread,
+            loop=loop,
             progress=progress_line,
         )
     except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)

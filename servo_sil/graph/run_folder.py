@@ -4,7 +4,8 @@ fill, by name, in one place.
 ::
 
     runs/<name>/
-        settings.json          the run's settings (servo_sil.graph.launch.run_settings)
+        settings.json          what the run records (servo_sil.graph.prepare.run_settings)
+        spec.json              the run's spec: servo-sil run --spec FILE runs it again
         launch_params.yaml     every node's parameters
         params_file.yaml       a copy of --params-file, when given
         composed.json          the nodes of the composed process
@@ -12,6 +13,8 @@ fill, by name, in one place.
         simulator.ready        written by the simulator just before step 0 (its wall time)
         trace.npz              the simulator's per-step trace
         published/             messages each node process published, per topic (JSON)
+        events/                what each process reported, one JSON-lines file per pid
+                               (servo_sil.events)
         logs/                  one log per process (<process>.log)
         ros_log/               ROS_LOG_DIR of the nodes
         live.ready             the live bridge's address, once it listens
@@ -36,6 +39,14 @@ class RunFolder:
     @property
     def settings(self) -> Path:
         return self.path / "settings.json"
+
+    @property
+    def spec(self) -> Path:
+        return self.path / "spec.json"
+
+    @property
+    def events(self) -> Path:
+        return self.path / "events"
 
     @property
     def launch_params(self) -> Path:

@@ -112,6 +112,18 @@ class GraphSettings:
         return cross_problem(dataclasses.asdict(self))
 
 
+#: The graph settings each kind of node declares (``declare_graph_settings``), so the launcher
+#: gives each node the settings it uses and no others.
+NODE_SETTINGS: dict[str, tuple[str, ...]] = {
+    "simulator": (
+        "first_command_timeout", "clock_divider", "stream_chunk", "lockstep_timeout",
+        "startup_timeout", "realtime_priority", "tick_spin",
+    ),
+    "reference": ("lookahead", "chunk"),
+    "controller": ("state_queue_depth", "stream_chunk", "lookahead", "chunk"),
+}  # fmt: skip
+
+
 def cross_problem(values: Mapping[str, Any]) -> str | None:
     """Why the settings among ``values`` contradict each other (a reference message longer than
     the lead), or ``None``; rules whose settings are not all in ``values`` are skipped."""

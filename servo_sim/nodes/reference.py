@@ -21,6 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_sil import interfaces
 from servo_sil.ros.cdr import decode_clock
+from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
@@ -52,7 +53,7 @@ class ReferenceNode(Node):
         guard = ParameterGuard(self)
         self.control_period = declare_control_period(self, guard)
         duration = declare_simulation_setting(self, guard, "duration")
-        graph = declare_graph_settings(self, guard, "lookahead", "chunk")
+        graph = declare_graph_settings(self, guard, *NODE_SETTINGS["reference"])
         self.lookahead: int = graph["lookahead"]
         self.chunk: int = graph["chunk"]
         self.clock = SampleClock(self.control_period)

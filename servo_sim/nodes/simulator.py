@@ -51,8 +51,17 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.events import (
+    CommandsMissing,
+    CommandsResumed,
+    Progress,
+    SimulationFinished,
+    SimulationStarted,
+    emit,
+)
 from servo_sil.graph.trace import TraceWriter
 from servo_sil.ros.cdr import encode_clock
+from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
@@ -110,10 +119,7 @@ class ServoSimulatorNode(Node):
             ACTIVE_CONTROLLER, self.controllers[0], self.controllers,
             "controller whose commands are applied (switchable at runtime)", False,
         )  # fmt: skip
-        graph = declare_graph_settings(
-            self, self.guard, "first_command_timeout", "clock_divider", "stream_chunk",
-            "lockstep_timeout", "startup_timeout", "realtime_priority", "tick_spin",
-        )  # fmt: skip
+        graph = declare_graph_settings(self, self.guard, *NODE_SETTINGS["simulator"])
         self.first_command_timeout: float = graph["first_command_timeout"]
         self.clock_divider: int = graph["clock_divider"]
         self.stream_chunk: int = graph["stream_chunk"]
@@ -280,7 +286,9 @@ class ServoSimulatorNode(Node):
         decision = self.mux.select(step)
         if decision.resumed:
             self.get_logger().info(f"commands from {self.mux.active} resumed at step {step}")
+            emit(CommandsResumed(self.get_name(), controller=self.mux.active, step=step))
         if decision.watchdog_started:
+            emit(CommandsMissing(self.get_name(), controller=self.mux.active, step=step))
             self.get_logger().warn(
                 f"no fresh command from {self.mux.active} within"
                 f" {self.mux.command_timeout:g} s at step {step}: applying zero torque"
@@ -352,9 +360,15 @@ class ServoSimulatorNode(Node):
         settings = self.settings
         steps = sample_count(settings.duration, settings.control_period)
         state = initial_state(settings)
-        self.get_logger().info(
-            f"starting: {steps} steps of {settings.control_period * 1e3:g} ms, {self.clock_mode},"
-            f" active controller {self.mux.active}, layout {self.layout}"
+        emit(
+            SimulationStarted(
+                self.get_name(),
+                steps=steps,
+                control_period=settings.control_period,
+                clock_mode=self.clock_mode,
+                active_controller=self.mux.active,
+                layout=self.layout,
+            )
         )
         if self.ready_file:
             Path(self.ready_file).write_text(json.dumps({"wall_time": time.time()}))
@@ -457,7 +471,7 @@ class ServoSimulatorNode(Node):
             if not (math.isfinite(state.position) and math.isfinite(state.velocity)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
-                self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
+                emit(Progress(self.get_name(), step=k + 1, steps=steps))
         self.wall_seconds = perf_counter() - wall_start
         self.cpu_seconds = time.process_time() - self._cpu_start
         # Publish the final state so subscribers see where the run ended.
@@ -509,6 +523,16 @@ class ServoSimulatorNode(Node):
         if trace is not None:
             trace.close()
         stats = self.statistics(steps, wall, stopped)
+        emit(
+            SimulationFinished(
+                self.get_name(),
+                steps=steps,
+                real_time_factor=stats.real_time_factor,
+                commands_missing=stats.mux.commands_missing,
+                commands_late=stats.mux.commands_late,
+                stopped_by=stopped,
+            )
+        )
         if self.stats_file:
             Path(self.stats_file).parent.mkdir(parents=True, exist_ok=True)
             Path(self.stats_file).write_text(json.dumps(stats.to_json(), indent=2))

@@ -11,10 +11,9 @@ from servo_control.registry import (
     TORQUE_GAIN,
     controller_kind,
     controller_parameter_values,
-    loop_parameters,
     make_controller,
 )
-from servo_sim.parameters import ParameterError, load_parameters, load_simulation
+from servo_sim.parameters import ParameterError, load_parameters
 
 
 def test_every_law_is_complete() -> None:
@@ -48,12 +47,3 @@ def test_parameter_values_from_the_files_and_overrides() -> None:
         make_controller("asmc", 1e-3, {"gain_rate": -1.0})
 
 
-def test_loop_parameters_take_gains_then_overrides() -> None:
-    settings = load_simulation()
-    loop = loop_parameters(
-        "perturbed", ["dsmc", "smc"], settings, overrides={"inertia": 0.3, "gain_margin": 7.0},
-        gains={"smc": {"gain_margin": 5.0}},
-    )  # fmt: skip
-    assert loop.active == "dsmc" and set(loop.laws) == {"dsmc", "smc"}
-    assert loop.plant.inertia == 0.3
-    assert loop.laws["smc"].gain_margin == 7.0  # the override wins over the params file

@@ -22,17 +22,19 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import progress_at, wait_for_event
+
 
 def set_while_running(
-    processes: dict, run_dir: Path, calls: list[list[Any]], when: str, answers: list[Any]
+    processes: dict, run_dir: Path, calls: list[list[Any]], percent: int, answers: list[Any]
 ) -> None:
     """From a launch ``on_started`` hook: start this script against the run's graph at once (so
     its own start-up, seconds on a loaded machine, does not decide when the calls land), and make
-    the calls once the simulator's log shows ``when``; the answers are appended to ``answers``."""
+    the calls once the simulator reports ``percent`` progress; the answers are appended to
+    ``answers``."""
     domain = json.loads((run_dir / "settings.json").read_text())["ros_domain_id"]
     env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
-    # The simulator's own process, or the composed one it runs in.
-    log = (processes.get("servo_simulator") or processes["servo_graph"]).log_path
     trigger = run_dir / "set-parameters-now"
     client = subprocess.Popen(
         [sys.executable, __file__, str(trigger), json.dumps(calls)], env=env,
@@ -40,11 +42,7 @@ def set_while_running(
     )  # fmt: skip
 
     def worker() -> None:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and when not in (
-            log.read_text(errors="replace") if log.exists() else ""
-        ):
-            time.sleep(0.02)
+        wait_for_event(run_dir, progress_at(percent), timeout=60)
         trigger.touch()
         try:
             text, _ = client.communicate(timeout=60)

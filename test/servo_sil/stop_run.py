@@ -18,7 +18,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from servo_sil.graph.launch import RunOutcome, launch
+from servo_sil.graph.collect import RunOutcome
+from servo_sil.graph.launch import launch
 
 #: Exit status of a run stopped by the helper's SIGTERM.
 STOPPED_STATUS = 128 + signal.SIGTERM

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -17,9 +18,11 @@ import pytest
 from servo_control.registry import make_controller
 from servo_sil.cli import main
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import GraphRun, RunOutcome, launch
+from servo_sil.graph.collect import RunOutcome
+from servo_sil.graph.launch import launch
 from servo_sil.graph.params_file import read_params_file
 from servo_sil.graph.run_folder import RunFolder
+from servo_sil.graph.spec import GraphRun, resolve
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.plant import advance
 from servo_sim.reference import reference
@@ -33,6 +36,7 @@ from servo_sim.simulation import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import progress_at, wait_for_event
 from set_parameters import set_while_running
 from stop_run import STOPPED_STATUS, StopWhen
 
@@ -103,10 +107,10 @@ def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Pat
     default = simulate(make_controller("dsmc", settings.control_period), load_plant("nominal"),
                        settings)  # fmt: skip
     assert np.max(np.abs(default["u"] - offline["u"])) > 1.0
-    recorded = json.loads((outcome.run_dir / "settings.json").read_text())["parameters"]
+    recorded = json.loads((outcome.run_dir / "spec.json").read_text())
     gains = read_params_file(tuned)["dsmc"]
-    assert {k: recorded["dsmc"][k] for k in gains} == gains
-    assert recorded["params_file"] == str(tuned)
+    assert {k: recorded["loop"]["laws"]["dsmc"][k] for k in gains} == gains
+    assert recorded["gains"] == {"dsmc": gains} and recorded["params_file"] == str(tuned)
 
 
 def offline_switched(first: str, second: str, switch_at: float, case: str, duration: float
@@ -216,7 +220,7 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
 
     def switch_when_running(processes: dict) -> None:
         calls = [["servo_simulator", "active_controller", v] for v in ("pid", "smc")]
-        set_while_running(processes, run.run_dir, calls, "progress 20 %", answers)
+        set_while_running(processes, run.run_dir, calls, 20, answers)
 
     # The separate layout runs in real time (6 s, the time the calls need); the composed one
     # goes on at 10x and is stopped some thousand steps after the switch.
@@ -245,10 +249,10 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
 
 def test_bad_parameter_is_refused_with_its_name(tmp_path: Path) -> None:
     with pytest.raises(SilError, match=r"inertia must be > 0 kg m\^2, got -0.2"):
-        graph_run(tmp_path, overrides={"inertia": -0.2})  # refused before the graph starts
-    run = graph_run(tmp_path)
-    run.overrides = {"inertia": -0.2}  # past the launcher's check: the node refuses it too
-    outcome = launch(run, say=print)
+        resolve(graph_run(tmp_path, overrides={"inertia": -0.2}))  # before the graph starts
+    spec = resolve(graph_run(tmp_path))
+    plant = dataclasses.replace(spec.loop.plant, inertia=-0.2)  # past the check: the node's own
+    outcome = launch(dataclasses.replace(spec, loop=dataclasses.replace(spec.loop, plant=plant)))
     assert outcome.status != 0
     message = "\n".join(outcome.failures)
     assert "servo_simulator" in message and "inertia" in message
@@ -256,9 +260,10 @@ def test_bad_parameter_is_refused_with_its_name(tmp_path: Path) -> None:
 
 
 def test_nan_parameter_is_refused(tmp_path: Path) -> None:
-    run = graph_run(tmp_path)
-    run.overrides = {"filter_time_constant": float("nan")}  # the node's own check
-    outcome = launch(run, say=print)
+    spec = resolve(graph_run(tmp_path))
+    law = dataclasses.replace(spec.loop.laws["asmc"], filter_time_constant=float("nan"))
+    loop = dataclasses.replace(spec.loop, laws={"asmc": law})  # the node's own check
+    outcome = launch(dataclasses.replace(spec, loop=loop), say=print)
     assert outcome.status != 0
     assert "filter_time_constant" in "\n".join(outcome.failures)
 
@@ -269,16 +274,11 @@ def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
 
     def kill_controller_midway(processes: dict) -> None:
         controller = processes["smc_controller"]
-        log = processes["servo_simulator"].log_path
 
         def worker() -> None:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                if log.exists() and "progress 30 %" in log.read_text(errors="replace"):
-                    os.kill(controller.pid, signal.SIGKILL)
-                    killed["pid"] = controller.pid
-                    return
-                time.sleep(0.01)
+            if wait_for_event(run.run_dir, progress_at(30)) is not None:
+                os.kill(controller.pid, signal.SIGKILL)
+                killed["pid"] = controller.pid
 
         threading.Thread(target=worker, daemon=True).start()
 

@@ -23,6 +23,9 @@ from servo_sil.errors import SilError
 from servo_sil.graph.processes import domain_id_range, reserve_domain
 from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free, locked_by
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import events_of, progress_at
+
 
 def alive(pid: int) -> bool:
     try:
@@ -59,12 +62,9 @@ class Launcher:
         return json.loads(path.read_text()) if path.exists() else {}
 
     def wait_started(self, timeout: float = 60.0) -> None:
-        names = ("servo_simulator", "servo_graph")  # separate, composed
-        logs = [self.run_dir / "logs" / f"{name}.log" for name in names]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if any(log.exists() and "progress 10 %" in log.read_text(errors="replace")
-                   for log in logs):  # fmt: skip
+            if any(progress_at(10)(event) for event in events_of(self.run_dir)):
                 return
             assert self.popen.poll() is None, self.popen.communicate()[0]
             time.sleep(0.1)
@@ -249,7 +249,8 @@ def test_repair_refuses_a_bag_whose_recorder_is_alive(tmp_path: Path) -> None:
 @pytest.mark.timeout(120)
 def test_a_foreign_graph_on_the_domain_is_refused_before_t0(processes, ros_env, tmp_path) -> None:
     """A graph that no servo-sil run started (no domain lock): found by its endpoints."""
-    from servo_sil.graph.launch import GraphRun, launch
+    from servo_sil.graph.launch import launch
+    from servo_sil.graph.spec import GraphRun
 
     publisher = Path(__file__).with_name("topic_publisher.py")
     processes.start(
@@ -269,7 +270,7 @@ def test_a_foreign_graph_on_the_domain_is_refused_before_t0(processes, ros_env, 
 
 def test_more_recorded_than_published_is_an_error(tmp_path: Path) -> None:
     from servo_sil.cli.run import summary_table
-    from servo_sil.graph.launch import RunOutcome
+    from servo_sil.graph.collect import RunOutcome
 
     outcome = RunOutcome(
         0, {}, tmp_path, tmp_path, [], [],

@@ -30,6 +30,9 @@ from servo_sil.network.netns import (
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import events_of, progress_at
+
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 
 #: Columns a recorded run shares with the offline one.
@@ -173,8 +176,8 @@ def test_strict_loopback_binds_every_socket_to_loopback(
         if any(runs[name][1].poll() is not None for name in set(runs) - set(seen)):
             break  # a run ended before 10 %: its status and output are asserted below
         for name, (_host, _proc, run_dir) in runs.items():
-            log = run_dir / "logs" / "servo_simulator.log"
-            if name not in seen and log.exists() and "progress 10 %" in log.read_text():
+            reached = any(progress_at(10)(event) for event in events_of(run_dir))
+            if name not in seen and reached:
                 seen[name] = run_sockets(run_dir)
         time.sleep(0.05)
     for name, (_host, proc, _log) in runs.items():

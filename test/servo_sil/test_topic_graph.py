@@ -8,15 +8,15 @@ import re
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.graph.launch import GraphRun, main_process
+from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import started, wait_for_event
 from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
@@ -52,12 +52,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
                 results[key] = subprocess.CompletedProcess(COMMANDS[key], -1, "", f"{error}")
 
         def worker() -> None:
-            log = processes[main_process(run)].log_path
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "starting:" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.05)
+            wait_for_event(run.run_dir, started, timeout=60)
             one("hz")  # alone: the other two probes' start-up would load the cores it rates on
             others = [threading.Thread(target=one, args=(key,)) for key in ("list", "info")]
             for thread in others:

@@ -14,7 +14,8 @@ import pytest
 
 from servo_control.registry import make_controllers
 from servo_sil.analysis.runs import load_run
-from servo_sil.graph.launch import GraphRun, launch
+from servo_sil.graph.launch import launch
+from servo_sil.graph.spec import GraphRun
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.schedule import LIVE, SCHEDULED, Schedule, schedule_from_specs
 from servo_sim.simulation import simulate
@@ -115,7 +116,7 @@ def test_live_changes_take_effect_at_their_step_and_bad_ones_are_refused(
     answers: list = []
 
     def drive(processes: dict) -> None:
-        set_while_running(processes, run.run_dir, calls, "progress 20 %", answers)
+        set_while_running(processes, run.run_dir, calls, 20, answers)
 
     outcome = launch(run, say=print, on_started=drive)
     assert outcome.status == 0, outcome.failures

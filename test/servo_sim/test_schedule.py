@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from servo_control.registry import loop_parameters, make_controller, make_controllers
+from servo_control.registry import make_controller, make_controllers
+from servo_sim.loop_spec import resolve_loop
 from servo_sim.parameters import ParameterError, load_plant, load_simulation, replaced
 from servo_sim.plant import advance
 from servo_sim.reference import reference
@@ -33,7 +34,7 @@ TS = 1e-3
 
 
 def loop(*controllers: str, case: str = "nominal") -> LoopParameters:
-    return loop_parameters(case, list(controllers or ("asmc",)), load_simulation())
+    return resolve_loop(case, list(controllers or ("asmc",))).loop_parameters()
 
 
 def test_effect_step_is_the_first_sample_at_or_after_t() -> None:

@@ -12,8 +12,10 @@ import pytest
 
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
-from servo_sil.graph.launch import GraphRun, controller_module, launch
+from servo_sil.graph.launch import launch
+from servo_sil.graph.prepare import controller_module
 from servo_sil.graph.processes import node_command
+from servo_sil.graph.spec import GraphRun
 from servo_sil.interfaces import (
     JOINT_STATE_TOPIC,
     REFERENCE_TOPIC,

@@ -113,7 +113,8 @@ def stamp_of(topic: str, msg: object) -> int:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One short recorded run per clock mode (ASMC, 0.5 s)."""
-    from servo_sil.graph.launch import GraphRun, launch
+    from servo_sil.graph.launch import launch
+    from servo_sil.graph.spec import GraphRun
 
     root = tmp_path_factory.mktemp("timeline")
     bags = {}

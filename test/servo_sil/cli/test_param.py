@@ -7,14 +7,14 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
 
-from servo_sil.graph.launch import GraphRun, main_process
+from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from run_events import started, wait_for_event
 from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
@@ -39,12 +39,7 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def worker() -> None:
-            log = processes[main_process(run)].log_path
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "starting:" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.05)
+            wait_for_event(run.run_dir, started, timeout=60)
 
             def one(args: list[str]) -> None:
                 command = [sys.executable, "-m", "servo_sil", "param", *args]

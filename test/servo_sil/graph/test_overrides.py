@@ -6,11 +6,13 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from servo_sil.cli import main
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import GraphRun, run_settings, write_launch_parameters
 from servo_sil.graph.overrides import LAUNCHER_MANAGED, parse_overrides, settable_parameters
+from servo_sil.graph.prepare import run_settings, write_launch_parameters
+from servo_sil.graph.spec import GraphRun, resolve
 
 
 @pytest.mark.parametrize(
@@ -55,21 +57,26 @@ def test_the_run_command_refuses_before_starting(
 def test_settings_record_the_applied_values(tmp_path: Path) -> None:
     run = GraphRun(
         overrides={"inertia": 1, "control_period": 0.002, "substep": 0.001, "clock_divider": 5},
-        clock_mode="realtime", runs_root=tmp_path, bags_root=tmp_path,
-    )  # fmt: skip
-    settings = run_settings(run, 7)
-    groups = settings["parameters"]
-    assert groups["plant"]["inertia"] == 1.0
-    assert groups["simulation"]["control_period"] == settings["control_period"] == 0.002
-    assert groups["graph"]["clock_divider"] == 5
-    assert groups["graph"]["state_queue_depth"] == 1  # realtime runs answer the newest state
-    launch_params = write_launch_parameters(run, settings, tmp_path / "launch_params.yaml")
-    import yaml
-
-    common = yaml.safe_load(launch_params.read_text())["/**"]["ros__parameters"]
-    for name, value in common.items():
-        group = next(g for g in groups.values() if isinstance(g, dict) and name in g)
-        assert group[name] == value, name
+        clock_mode="realtime",
+        runs_root=tmp_path,
+        bags_root=tmp_path,
+    )
+    spec = resolve(run)
+    settings = run_settings(spec, 7)
+    recorded = settings["spec"]
+    assert recorded["loop"]["plant"]["inertia"] == 1.0
+    assert recorded["loop"]["simulation"]["control_period"] == settings["control_period"] == 0.002
+    assert recorded["graph"]["clock_divider"] == 5
+    assert recorded["graph"]["state_queue_depth"] == 1  # realtime runs answer the newest state
+    assert recorded["overrides"] == {"inertia": 1.0, "control_period": 0.002, "substep": 0.001,
+                                     "clock_divider": 5}  # fmt: skip
+    launch_params = write_launch_parameters(spec, settings, tmp_path / "launch_params.yaml")
+    sections = yaml.safe_load(launch_params.read_text())
+    assert sections["/servo_simulator"]["ros__parameters"]["inertia"] == 1.0
+    assert sections["/servo_simulator"]["ros__parameters"]["clock_divider"] == 5
+    controller = sections["/asmc_controller"]["ros__parameters"]
+    assert controller["control_period"] == 0.002 and controller["state_queue_depth"] == 1
+    assert "inertia" not in controller and "clock_divider" not in controller  # not its own
     assert json.loads(json.dumps(settings)) == settings
 
 

@@ -13,29 +13,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from servo_sil.graph.launch import GraphRun
+from servo_sil.events import CommandsMissing, CommandsResumed, Event, FirstCommand, NodeReady
 from servo_sil.graph.respawn import RespawnTiming, respawn_timing
+from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from run_events import started, wait_for_event
 from stop_run import StopWhen
 
-NODE_LOG = [
-    "[INFO] [100.500000000] [smc_controller]: classical SMC ready: SmcParameters(...)",
-    "[INFO] [101.250000000] [smc_controller]: first command: step 7626, newest state received:"
-    " step 7626, first state received: step 7625; 0.4 ms after the first state received,"
-    " 750.0 ms after start-up",
-]
-SIMULATOR_LOG = [
-    "[INFO] [90.000000000] [servo_simulator]: commands from smc resumed at step 3",
-    "[WARN] [99.000000000] [servo_simulator]: no fresh command from smc within 0.05 s at step"
-    " 2454: applying zero torque",
-    "[INFO] [101.251000000] [servo_simulator]: commands from asmc resumed at step 7620",
-    "[INFO] [101.252000000] [servo_simulator]: commands from smc resumed at step 7627",
+NODE_EVENTS = [
+    NodeReady("smc_controller", pid=9, wall_time=100.5),
+    FirstCommand("smc_controller", pid=9, wall_time=101.25, step=7626, newest_state_step=7626,
+                 first_state_step=7625, after_first_state=4e-4),
+]  # fmt: skip
+SIMULATOR_EVENTS = [
+    CommandsResumed("servo_simulator", pid=8, wall_time=90.0, controller="smc", step=3),
+    CommandsMissing("servo_simulator", pid=8, wall_time=99.0, controller="smc", step=2454),
+    CommandsResumed("servo_simulator", pid=8, wall_time=101.251, controller="asmc", step=7620),
+    CommandsResumed("servo_simulator", pid=8, wall_time=101.252, controller="smc", step=7627),
 ]
 
 
-def test_timing_from_the_logs() -> None:
-    timing = respawn_timing("smc_controller", 100.0, NODE_LOG, SIMULATOR_LOG)
+def test_timing_from_the_events() -> None:
+    timing = respawn_timing("smc_controller", 100.0, NODE_EVENTS, SIMULATOR_EVENTS)
     assert timing == RespawnTiming(
         "smc_controller", 100.0, ready_at=100.5, first_state_at=pytest.approx(101.2496),
         first_state_step=7625, first_command_at=101.25, first_command_step=7626,
@@ -49,7 +49,7 @@ def test_timing_from_the_logs() -> None:
 
 
 def test_timing_of_a_controller_that_never_answered() -> None:
-    timing = respawn_timing("smc_controller", 100.0, NODE_LOG[:1], SIMULATOR_LOG[:2])
+    timing = respawn_timing("smc_controller", 100.0, NODE_EVENTS[:1], SIMULATOR_EVENTS[:2])
     assert timing.first_command_step is None and timing.resumed_step is None
     assert timing.describe() == "respawned smc_controller: no command from it after the restart"
 
@@ -73,25 +73,23 @@ def test_respawned_controller_answers_the_newest_state(tmp_path: Path) -> None:
                    duration=60.0, clock_mode="realtime", layout="separate", respawn=True,
                    record=False, name="respawn")  # fmt: skip
     events: dict[str, float] = {}
-    resumed = "commands from smc resumed at step"
+
+    def smc_resumed(event: Event) -> bool:
+        return isinstance(event, CommandsResumed) and event.controller == "smc"
 
     def kill_then_stop(processes: dict) -> None:
         controller = processes["smc_controller"]
-        log = processes["servo_simulator"].log_path
-
-        def text() -> str:
-            return log.read_text(errors="replace") if log.exists() else ""
 
         def worker() -> None:
-            deadline = time.monotonic() + 180
-            while time.monotonic() < deadline and "starting:" not in text():
-                time.sleep(0.005)
+            wait_for_event(run.run_dir, started, timeout=180)
             time.sleep(0.5)  # its commands applied from step 0 (the clock starts on its answer)
-            before = text().count(resumed)
             os.kill(controller.pid, signal.SIGKILL)
             events["killed"] = time.time()
-            while time.monotonic() < deadline and text().count(resumed) == before:
-                time.sleep(0.01)
+            wait_for_event(
+                run.run_dir,
+                lambda e: smc_resumed(e) and e.wall_time > events["killed"],
+                timeout=180,
+            )
             events["resumed"] = time.time()
 
         threading.Thread(target=worker, daemon=True).start()

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from servo_sil.graph.launch import GraphRun, launch
+from servo_sil.graph.launch import launch
 from servo_sil.graph.run_folder import RunFolder
+from servo_sil.graph.spec import GraphRun
 
 
 def test_every_file_is_inside_the_folder(tmp_path: Path) -> None:

@@ -20,7 +20,8 @@ from numpy.testing import assert_allclose
 
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.schemas import message_definition, typestore
-from servo_sil.graph.launch import GraphRun, LiveOptions, launch
+from servo_sil.graph.launch import launch
+from servo_sil.graph.spec import GraphRun, LiveOptions
 from servo_sil.interfaces import (
     APPLIED_EFFORT_TOPIC,
     JOINT_STATE_TOPIC,

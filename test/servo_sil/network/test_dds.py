@@ -13,10 +13,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import yaml
 
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import GraphRun, launch
+from servo_sil.graph.launch import launch
 from servo_sil.graph.processes import ros_environment
+from servo_sil.graph.spec import GraphRun, resolve
 from servo_sil.network.dds import (
     PEERS_ENV,
     PROFILE_ENV,
@@ -32,7 +34,8 @@ from servo_sil.network.dds import (
 )
 
 REPO = Path(__file__).resolve().parents[3]
-
+sys.path.insert(0, str(REPO / "test" / "servo_sil"))
+from run_events import progress_at, wait_for_event  # noqa: E402
 
 # -- settings -------------------------------------------------------------------------------------
 
@@ -111,20 +114,12 @@ def non_loopback_interface() -> bool:
     return any(name != "lo" for name in os.listdir("/sys/class/net"))
 
 
-def at_progress(processes: dict, text: str, action: Callable[[], None]) -> None:
-    """Run ``action`` in a thread once the simulator's log shows ``text`` (within 90 s)."""
-    from servo_sil.interfaces import COMPOSED_PROCESS, SIMULATOR_NODE
-
-    # The simulator's log: its own process (separate layout) or the composed one.
-    log = (processes.get(SIMULATOR_NODE) or processes[COMPOSED_PROCESS]).log_path
+def at_progress(run_dir: Path, percent: int, action: Callable[[], None]) -> None:
+    """Run ``action`` in a thread once the simulator reports ``percent`` progress (within 90 s)."""
 
     def worker() -> None:
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            if log.exists() and text in log.read_text(errors="replace"):
-                action()
-                return
-            time.sleep(0.01)
+        if wait_for_event(run_dir, progress_at(percent), timeout=90) is not None:
+            action()
 
     threading.Thread(target=worker, daemon=True).start()
 
@@ -144,7 +139,7 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
             for name, proc in processes.items():
                 seen[name] = process_sockets(proc.pid)
 
-        at_progress(processes, "progress 30 %", read)
+        at_progress(run.run_dir, 30, read)
 
     outcome = launch(run, say=print, on_started=read_sockets)
     assert outcome.status == 0, outcome.failures
@@ -216,7 +211,7 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
 
         def kill_midway(processes: dict) -> None:
             # Late in the run: in lockstep each step without it waits command_timeout (50 ms).
-            at_progress(processes, "progress 90 %", lambda: os.kill(node.pid, signal.SIGKILL))
+            at_progress(run.run_dir, 90, lambda: os.kill(node.pid, signal.SIGKILL))
 
         outcome = launch(run, say=print, on_started=kill_midway)
     finally:
@@ -249,7 +244,7 @@ def test_missing_external_controller_is_named(tmp_path: Path) -> None:
 
 def test_external_must_be_a_controller_of_the_run(tmp_path: Path) -> None:
     with pytest.raises(SilError, match="not a controller of this run"):
-        GraphRun(runs_root=tmp_path, external=("smc",))
+        resolve(GraphRun(runs_root=tmp_path, external=("smc",)))
 
 
 @pytest.mark.ros
@@ -286,6 +281,8 @@ def test_node_dry_run_prints_the_run_parameters(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     out = result.stdout.splitlines()
     assert out[1].startswith("WARNING: the graph is reachable from other hosts")
-    assert "servo_control.nodes.dsmc" in out[2] and "dsmc.yaml" in out[2]
-    params = next(tmp_path.glob("node_dsmc_controller_*/launch_params.yaml")).read_text()
-    assert "state_queue_depth: 1" in params  # what `run --clock realtime` gives a controller
+    assert "servo_control.nodes.dsmc" in out[2] and "launch_params.yaml" in out[2]
+    path = next(tmp_path.glob("node_dsmc_controller_*/launch_params.yaml"))
+    params = yaml.safe_load(path.read_text())["/dsmc_controller"]["ros__parameters"]
+    assert params["state_queue_depth"] == 1  # what `run --clock realtime` gives a controller
+    assert params["surface_slope"] == 10.0 and params["control_period"] == 1e-3  # its whole law

@@ -45,6 +45,14 @@ SIMULATION = "simulation"
 PLANT = "plant"
 
 
+def _short(value: Scalar) -> str:
+    return (
+        f"{value:g}"
+        if isinstance(value, (int, float)) and not isinstance(value, bool)
+        else str(value)
+    )
+
+
 @dataclass(frozen=True)
 class Difference:
     """A value of the run that is not the one its case has in ``config/``."""
@@ -57,9 +65,10 @@ class Difference:
 
     @property
     def label(self) -> str:
-        """``inertia 0.2 -> 0.25 kg m^2`` (``asmc: gain_rate ...`` for a law's)."""
-        where = "" if self.group in (PLANT, SIMULATION) else f"{self.group}: "
-        return f"{where}{self.name} {self.case_value:g} -> {self.value:g} {self.unit}".rstrip()
+        """``inertia 0.2 -> 0.25 kg m^2``; a law's with the law: ``gain_rate 9300 -> 5000 N m/rad
+        (asmc)``."""
+        text = f"{self.name} {_short(self.case_value)} -> {_short(self.value)} {self.unit}".rstrip()
+        return text if self.group in (PLANT, SIMULATION) else f"{text} ({self.group})"
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

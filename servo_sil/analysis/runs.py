@@ -148,6 +148,11 @@ class LoadedRun:
         the run is complete)."""
         n = len(self.log)
         lines = [f"{self.label}: warning: {text}" for text in self.metadata.get("damage", [])]
+        if self.kind == "bag" and not isinstance(self.metadata.get("spec"), dict):
+            lines.append(
+                f"{self.label}: recorded before runs kept their spec: a value the bag does not"
+                " hold (J0, lambda) is taken from today's config/"
+            )
         if self.metadata.get("undecodable_messages"):
             lines.append(
                 f"{self.label}: warning: {self.metadata['undecodable_messages']} message(s)"
@@ -615,3 +620,28 @@ def _assemble(
         missing=missing,
         label_given=label is not None,
     )
+
+
+def recorded_run(settings: Mapping[str, Any] | None) -> list[str]:
+    """What a bag says about the run that recorded it (its spec, the versions): a line for what
+    ran, one per value that differs from its case, one for the versions; empty for a bag that
+    holds no spec (an older version)."""
+    spec = (settings or {}).get("spec")
+    if not isinstance(spec, dict):
+        return []
+    loop = spec.get("loop", {})
+    simulation = loop.get("simulation", {})
+    duration, period = simulation.get("duration", 0.0), simulation.get("control_period", 0.0)
+    lines = [
+        f"recorded run {spec.get('name')}: {'+'.join(loop.get('controllers', []))} on"
+        f" {loop.get('case')} parameters, {spec.get('clock_mode')}, {spec.get('layout')} layout,"
+        f" {duration:g} s at Ts = {period:g} s"
+    ]
+    lines += [
+        f"  differs from config/: {Difference.from_json(d).label}"
+        for d in loop.get("differences", [])
+    ]
+    versions = (settings or {}).get("versions") or {}
+    if versions:
+        lines.append("  ran on " + ", ".join(f"{k} {v}" for k, v in versions.items()))
+    return lines

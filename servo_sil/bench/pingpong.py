@@ -70,7 +70,7 @@ def measure(loop: HotLoop, raw: bool, count: int, warmup: int, timeout: float) -
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``echo``, ``ping`` or ``one``."""
-    parser = argparse.ArgumentParser(prog="python -m servo_sil.bench.pingpong")
+    parser = argparse.ArgumentParser(prog="python -m servo_sil.bench.pingpong", allow_abbrev=False)
     parser.add_argument("role", choices=("echo", "ping", "one"))
     parser.add_argument("--raw", action="store_true", help="raw CDR bytes, not message objects")
     parser.add_argument("--count", type=int, default=2000)

@@ -12,6 +12,7 @@ import importlib.util
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from servo_sil.errors import SilError
 from servo_sim.parameters import ParameterError
@@ -56,6 +57,15 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser that takes no option by abbreviation (``--set`` is never read as
+    ``--set-at``); the sub-command parsers it makes are of this class too."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 def examples_epilog(name: str) -> str | None:
     """The ``examples:`` part of a command's help (None: it has none)."""
     lines = EXAMPLES.get(name)
@@ -77,7 +87,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     are listed with their summary): importing every command (numpy, the laws, the demo) took
     6.8 s of a ``servo-sil param get`` on this machine, and over 40 s with six at once.
     """
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="servo-sil", description="Servo actuator software-in-the-loop (ROS 2 Jazzy)."
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

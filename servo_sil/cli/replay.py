@@ -64,7 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay the bag and print what was published and how close to schedule."""
     from servo_sil.analysis.progress import format_value, markdown_table
+    from servo_sil.analysis.runs import recorded_run
     from servo_sil.bag.player_node import PlayOptions, play_bag
+    from servo_sil.bag.reader import locate_bag, read_settings
     from servo_sil.interfaces import CLOCK_TOPIC
 
     if args.domain_id is not None:
@@ -90,6 +92,9 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"  replaying: {100 * fraction:5.1f} %  {messages} messages{end}")
         sys.stderr.flush()
 
+    if not args.quiet:
+        for line in recorded_run(read_settings(locate_bag(args.bag))):
+            say(line)
     report = play_bag(args.bag, options, say=say, progress=None if args.quiet else progress)
     how = "interrupted after" if report.interrupted else "replayed"
     loops = f", {report.loops} loops" if args.loop else ""

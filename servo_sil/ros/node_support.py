@@ -44,6 +44,7 @@ from servo_sim.parameters import (
     ParameterSpec,
     SimulationSettings,
     build,
+    field_defaults,
     load_parameters,
     specs_of,
 )
@@ -147,6 +148,7 @@ def declare_parameter_set(
     specs = specs_of(parameter_class)
     guard.add_specs(specs)
     label = f"{node.get_name()} ({source})"
+    defaults = {**field_defaults(parameter_class), **defaults}  # a field config/ need not list
 
     def consistent(after: dict[str, Any]) -> str | None:
         """The whole set after a runtime change, validated as at start-up (cross rules too)."""

@@ -16,6 +16,7 @@ from servo_sim.parameters import (
     PlantParameters,
     build,
     config_dir,
+    field_defaults,
     load_parameter_file,
     load_plant,
     load_simulation,
@@ -63,7 +64,9 @@ def test_every_config_file_is_a_ros2_parameter_file() -> None:
 def test_plant_loads_the_file_values(case: str) -> None:
     params = load_plant(case)
     file_values = ros_parameters(f"plant_{case}")
-    assert {s.name for s in specs_of(PlantParameters)} == set(file_values)
+    names = {s.name for s in specs_of(PlantParameters)}
+    assert set(file_values) <= names  # and a field the file leaves out has a default:
+    assert names - set(file_values) <= set(field_defaults(PlantParameters))
     for name, value in file_values.items():
         assert getattr(params, name) == value
 

@@ -226,3 +226,17 @@ def test_sweep_refuses_bad_options_without_traceback(
     assert status == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_every_plant_parameter_says_how_the_sweep_varies_it() -> None:
+    """A slot each, 0 to n - 1 (the order of the seeded draw), and a scale where the nominal is
+    0 in a case (the box would have no width)."""
+    from servo_sim.parameters import PlantParameters, load_plant, specs_of
+    from servo_sim.sweep import parameter_box
+
+    slots = sorted(s.sweep_slot for s in specs_of(PlantParameters) if s.sweep_slot is not None)
+    assert slots == list(range(len(specs_of(PlantParameters))))
+    for case in ("nominal", "perturbed"):
+        box = parameter_box(load_plant(case), 0.25)
+        assert all(high > low for low, high in box.values()), case
+

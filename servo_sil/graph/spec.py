@@ -507,6 +507,8 @@ def simulator_parameters(spec: RunSpec) -> dict[str, Any]:
         **dataclasses.asdict(spec.loop.plant),
         **dataclasses.asdict(spec.settings),
         **_graph_values(spec, "simulator"),
+        "publish_rate": 0.0,  # the joint states every control period
+        "use_sim_time": False,  # the simulator makes the simulation time
         "clock_mode": spec.clock_mode,
         "active_controller": spec.controller,
         "controllers": spec.controllers,
@@ -521,15 +523,13 @@ def simulator_parameters(spec: RunSpec) -> dict[str, Any]:
 def controller_parameters(spec: RunSpec, name: str) -> dict[str, Any]:
     """Controller ``name``'s part: its law, the sample period, its graph settings, schedule."""
     node = interfaces.controller_node_name(name)
-    values = {
+    return {
         **dataclasses.asdict(spec.loop.laws[name]),
         "control_period": spec.settings.control_period,
         **_graph_values(spec, "controller"),
         "use_sim_time": True,
+        "schedule": spec.schedule.for_node(node).to_json(),
     }
-    if spec.schedule.for_node(node):
-        values["schedule"] = spec.schedule.for_node(node).to_json()
-    return values
 
 
 def reference_parameters(spec: RunSpec) -> dict[str, Any]:

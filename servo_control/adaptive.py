@@ -24,11 +24,13 @@ class AsmcParameters:
     )
     initial_gain: float = field(
         metadata=spec(
-            "K(0), initial switching gain", "N m", positive=True,
+            "K(0), initial switching gain",
+            "N m",
+            positive=True,
             read_only="K(0) is the adaptation's initial state, used at start-up only; while the"
             " graph runs K evolves from its current value (set gain_rate, gain_floor instead)",
         )
-    )  # fmt: skip
+    )
     gain_rate: float = field(
         metadata=spec("alpha, dK/dt = alpha |s| outside the band", "N m/rad", positive=True)
     )

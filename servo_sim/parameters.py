@@ -290,9 +290,7 @@ class PlantParameters:
         metadata=spec("x_s', Stribeck velocity", "rad/s", positive=True, sweep_slot=3)
     )
     viscous_friction: float = field(
-        metadata=spec(
-            "sigma, viscous friction coefficient", "N m s/rad", minimum=0.0, sweep_slot=4
-        )
+        metadata=spec("sigma, viscous friction coefficient", "N m s/rad", minimum=0.0, sweep_slot=4)
     )
     load_torque: float = field(metadata=spec("T_L, load torque", "N m", sweep_slot=5))
 
@@ -303,29 +301,39 @@ class SimulationSettings:
 
     control_period: float = field(
         metadata=spec(
-            "Ts, controller sample period", "s", positive=True, maximum=1.0,
+            "Ts, controller sample period",
+            "s",
+            positive=True,
+            maximum=1.0,
             read_only="the sample grid of every node (stamps, reference, lockstep) and the laws'"
             " discretisation (filter pole, estimator) are built for it at start-up",
         )
-    )  # fmt: skip
+    )
     substep: float = field(
         metadata=spec(
-            "h, fixed RK4 step of the plant (Ts/h integer)", "s", positive=True,
+            "h, fixed RK4 step of the plant (Ts/h integer)",
+            "s",
+            positive=True,
             read_only="the integrator's fixed step, a whole fraction of Ts, is set at start-up",
         )
-    )  # fmt: skip
+    )
     paper_step: float = field(
         metadata=spec(
-            "fine step of the paper comparison", "s", positive=True, maximum=1.0,
+            "fine step of the paper comparison",
+            "s",
+            positive=True,
+            maximum=1.0,
             read_only="used only by the offline paper comparison",
         )
-    )  # fmt: skip
+    )
     duration: float = field(
         metadata=spec(
-            "simulated duration", "s", positive=True,
+            "simulated duration",
+            "s",
+            positive=True,
             read_only="the run's length (steps, trace size, schedule) is fixed at start-up",
         )
-    )  # fmt: skip
+    )
     initial_position_error: float = field(
         metadata=spec("e1(0)", "rad", read_only="an initial condition, used only at t = 0")
     )

@@ -223,9 +223,14 @@ class AppliedChange:
     def from_dict(cls, data: Mapping[str, Any]) -> AppliedChange:
         """Inverse of :meth:`to_dict`."""
         return cls(
-            int(data["step"]), float(data["t"]), str(data["node"]), str(data["name"]),
-            data["old"], data["new"], str(data.get("source", SCHEDULED)),
-        )  # fmt: skip
+            int(data["step"]),
+            float(data["t"]),
+            str(data["node"]),
+            str(data["name"]),
+            data["old"],
+            data["new"],
+            str(data.get("source", SCHEDULED)),
+        )
 
     @property
     def label(self) -> str:

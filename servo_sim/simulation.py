@@ -146,10 +146,21 @@ def simulate(
             law.compute(state, ref)
         torque, _ = saturate(out.torque, settings.max_torque)
         rows[k] = (
-            t, state.position, state.velocity, ref.position, ref.velocity, ref.acceleration,
-            state.position - ref.position, state.velocity - ref.velocity, out.sliding, torque,
-            out.gain, out.eta, out.in_band, out.equivalent_control,
-        )  # fmt: skip
+            t,
+            state.position,
+            state.velocity,
+            ref.position,
+            ref.velocity,
+            ref.acceleration,
+            state.position - ref.position,
+            state.velocity - ref.velocity,
+            out.sliding,
+            torque,
+            out.gain,
+            out.eta,
+            out.in_band,
+            out.equivalent_control,
+        )
         state = advance(t, state, torque, settings.substep, substeps, plant)
         for law in everyone:
             law.observe_applied_torque(torque)

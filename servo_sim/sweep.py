@@ -60,10 +60,12 @@ class SweepSettings:
     )
     late_fraction: float = field(
         metadata=spec(
-            "probability per tick that the plant applies the previous command", "1",
-            minimum=0.0, maximum=1.0,
+            "probability per tick that the plant applies the previous command",
+            "1",
+            minimum=0.0,
+            maximum=1.0,
         )
-    )  # fmt: skip
+    )
     chunk: float = field(
         metadata=spec("plants run at once (bounds the memory of a sweep)", "1", minimum=1.0)
     )
@@ -415,8 +417,15 @@ def sweep_figures(
                 reported = work
                 progress(work / total)
 
-        closed_loop(make(start, stop), plant_slice(plants, start, stop), settings, steps,
-                    stream.add, late, tick)  # fmt: skip
+        closed_loop(
+            make(start, stop),
+            plant_slice(plants, start, stop),
+            settings,
+            steps,
+            stream.add,
+            late,
+            tick,
+        )
         for name, values in stream.figures().items():
             if name not in results:
                 results[name] = np.empty(n, dtype=values.dtype)

@@ -87,15 +87,19 @@ class TuneSettings:
     margin: float = field(
         metadata=spec(
             "the search keeps every limit x (1 - margin), so that plants it never saw keep the"
-            " limits too", "1", minimum=0.0, maximum=0.5,
+            " limits too",
+            "1",
+            minimum=0.0,
+            maximum=0.5,
         )
-    )  # fmt: skip
+    )
     tolerance: float = field(
         metadata=spec(
-            "an improvement of the best score (log10 rad) smaller than this is none", "1",
+            "an improvement of the best score (log10 rad) smaller than this is none",
+            "1",
             positive=True,
         )
-    )  # fmt: skip
+    )
     patience: float = field(
         metadata=spec("stop after this many generations without improvement", "1", minimum=1.0)
     )
@@ -209,15 +213,19 @@ def draw_figures(figures: Mapping[str, np.ndarray], limits: Limits) -> dict[str,
     broken = [
         text
         for text, failed in (
-            (f"rms torque > {limits.rms_torque:g} N m",
-             (worst("rms_torque") or 0.0) > limits.rms_torque),
-            (f"torque variation > {limits.torque_variation:g} N m/s",
-             (worst("torque_variation") or 0.0) > limits.torque_variation),
+            (
+                f"rms torque > {limits.rms_torque:g} N m",
+                (worst("rms_torque") or 0.0) > limits.rms_torque,
+            ),
+            (
+                f"torque variation > {limits.torque_variation:g} N m/s",
+                (worst("torque_variation") or 0.0) > limits.torque_variation,
+            ),
             ("clamped", clamped > 0),
             ("diverged", bool(diverged.any())),
         )
         if failed
-    ]  # fmt: skip
+    ]
     return {
         "constraints_broken": broken,
         "plants": len(error),
@@ -301,8 +309,9 @@ class Evaluator:
     def __call__(self, coordinates: np.ndarray) -> np.ndarray:
         """Scores of a generation: ``coordinates`` is (gains, candidates), SciPy's layout."""
         gains = self.gains_of(coordinates)
-        score, _ = scores(self.figures(gains), len(next(iter(gains.values()))), self.objective,
-                          self.limits)  # fmt: skip
+        score, _ = scores(
+            self.figures(gains), len(next(iter(gains.values()))), self.objective, self.limits
+        )
         return score
 
 
@@ -411,11 +420,13 @@ def tune(
     simulation = loop.settings
     run_duration = simulation.duration if duration is None else duration
     spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread
-    limits = Limits(settings.rms_torque_limit, settings.torque_variation_limit,
-                    simulation.max_torque)  # fmt: skip
+    limits = Limits(
+        settings.rms_torque_limit, settings.torque_variation_limit, simulation.max_torque
+    )
     keep = 1.0 - settings.margin
-    searched_limits = Limits(limits.rms_torque * keep, limits.torque_variation * keep,
-                             limits.max_torque * keep)  # fmt: skip
+    searched_limits = Limits(
+        limits.rms_torque * keep, limits.torque_variation * keep, limits.max_torque * keep
+    )
     nominal = loop.plant
     draws = {
         "tuning": draw_plants(nominal, int(settings.samples), spread, int(settings.seed)),
@@ -423,8 +434,17 @@ def tune(
             nominal, int(settings.check_samples), spread, int(settings.check_seed)
         ),
     }
-    evaluator = Evaluator(controller, ranges, base, draws["tuning"], simulation, objective,
-                          searched_limits, run_duration, chunk)  # fmt: skip
+    evaluator = Evaluator(
+        controller,
+        ranges,
+        base,
+        draws["tuning"],
+        simulation,
+        objective,
+        searched_limits,
+        run_duration,
+        chunk,
+    )
     before = {r.name: float(getattr(base, r.name)) for r in ranges}
     x0 = [min(max(r.to_unit(before[r.name]), r.bounds[0]), r.bounds[1]) for r in ranges]
     begin = time.perf_counter()
@@ -484,7 +504,21 @@ def tune(
         else f"{generation} generations, the maximum"
     )
     return TuneResult(
-        controller, objective, limits, ranges, settings, simulation, run_duration, spread,
-        before, after, figures, per_plant, evaluator.history, evaluator.evaluations,
-        time.perf_counter() - begin, stalled, message,
-    )  # fmt: skip
+        controller,
+        objective,
+        limits,
+        ranges,
+        settings,
+        simulation,
+        run_duration,
+        spread,
+        before,
+        after,
+        figures,
+        per_plant,
+        evaluator.history,
+        evaluator.evaluations,
+        time.perf_counter() - begin,
+        stalled,
+        message,
+    )

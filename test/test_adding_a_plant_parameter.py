@@ -29,8 +29,14 @@ def extended_plant() -> type:
     """``PlantParameters`` plus one field, declared as a newcomer would: last, with a default,
     its unit and range, the next sweep slot and a scale for its nominal 0."""
     slot = 1 + max(int(s.sweep_slot or 0) for s in parameters.specs_of(PlantParameters))
-    metadata = spec("T_d, constant disturbance torque", "N m", minimum=-50.0, maximum=50.0,
-                    sweep_slot=slot, sweep_scale=2.0)  # fmt: skip
+    metadata = spec(
+        "T_d, constant disturbance torque",
+        "N m",
+        minimum=-50.0,
+        maximum=50.0,
+        sweep_slot=slot,
+        sweep_scale=2.0,
+    )
     return dataclasses.make_dataclass(
         "PlantParameters",
         [(NAME, float, dataclasses.field(default=0.0, metadata=metadata))],
@@ -95,9 +101,15 @@ def test_run_gives_it_to_the_simulator_and_records_it(plant_class: type, tmp_pat
     assert getattr(again.loop.plant, NAME) == 1.5
     loaded = LoadedRun(
         log=None,  # type: ignore[arg-type]  # the differences need no samples
-        label="ASMC nominal", controller="asmc", controllers=("asmc",), case="nominal",
-        source=tmp_path, kind="bag", active=np.array([]), metadata=recorded,
-    )  # fmt: skip
+        label="ASMC nominal",
+        controller="asmc",
+        controllers=("asmc",),
+        case="nominal",
+        source=tmp_path,
+        kind="bag",
+        active=np.array([]),
+        metadata=recorded,
+    )
     assert [d.label for d in loaded.differences] == [f"{NAME} 0 -> 1.5 N m"]
     ctx = FigureContext((PlotRun(loaded, "ASMC", "tab:blue", "-"),), 0.03, 10.0, 0.5, 2.5e-4, 1.0)
     assert difference_lines(ctx) == [f"ASMC: {NAME} 0 -> 1.5 N m"]  # the figure's title line

@@ -341,10 +341,14 @@ class Runner:
                 raise RuntimeError("the test is stopping: no more commands")
         with open(log, "wb") as out:
             popen = subprocess.Popen(
-                ["bash", "-c", shlex.join(words)], cwd=cwd, env=self.env,
-                stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                ["bash", "-c", shlex.join(words)],
+                cwd=cwd,
+                env=self.env,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
                 start_new_session=True,
-            )  # fmt: skip
+            )
         with self.lock:
             self.popens.append(popen)
         return popen
@@ -401,8 +405,10 @@ def repository_copy(target: Path) -> Path:
     """A fresh copy of the repository's files (tracked and new, not ignored) in ``target``."""
     listed = subprocess.run(
         ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO, capture_output=True, check=True,
-    ).stdout.decode()  # fmt: skip
+        cwd=REPO,
+        capture_output=True,
+        check=True,
+    ).stdout.decode()
     for name in filter(None, listed.split("\0")):
         source = REPO / name
         if source.is_file():
@@ -490,10 +496,28 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         graph_dir = base / "live_graph"
         graph_dir.mkdir()
         graph_words = [
-            "servo-sil", "run", "--controller", "asmc", "--standby", "smc", "--clock",
-            "realtime", "--control-period", "0.01", "--rt-priority", "0", "--duration", "400",
-            "--no-bag", "--live", "0", "--domain-id", str(domain), "--name", "docs_live_graph",
-        ]  # fmt: skip
+            "servo-sil",
+            "run",
+            "--controller",
+            "asmc",
+            "--standby",
+            "smc",
+            "--clock",
+            "realtime",
+            "--control-period",
+            "0.01",
+            "--rt-priority",
+            "0",
+            "--duration",
+            "400",
+            "--no-bag",
+            "--live",
+            "0",
+            "--domain-id",
+            str(domain),
+            "--name",
+            "docs_live_graph",
+        ]
         graph_log = graph_dir / "graph.log"
         graph_process = runner.start(graph_words, graph_dir, log=graph_log)
 
@@ -522,8 +546,9 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
                     graph_ready.wait()
                     current = graph
                     if current is None:
-                        found[key(command)] = Result([], None, "the live graph did not start:\n"
-                                                       + graph_log.read_text(), 0.0)  # fmt: skip
+                        found[key(command)] = Result(
+                            [], None, "the live graph did not start:\n" + graph_log.read_text(), 0.0
+                        )
                         continue
                 words = substitute(command, current, bag)
                 serving = SERVING if serves_until_stopped(command) else None
@@ -563,8 +588,10 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
         with contextlib.suppress(subprocess.TimeoutExpired):
             graph_process.wait(timeout=30.0)
         cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
-        lines = [f"{r.seconds:7.1f} s  {shlex.join(r.words)}"
-                 for r in sorted(found.values(), key=lambda r: -r.seconds)]  # fmt: skip
+        lines = [
+            f"{r.seconds:7.1f} s  {shlex.join(r.words)}"
+            for r in sorted(found.values(), key=lambda r: -r.seconds)
+        ]
         lines.append(
             f"{time.monotonic() - started:7.1f} s  wall, all commands;"
             f" CPU of the commands and the live graph:"

@@ -116,8 +116,9 @@ def violations() -> list[str]:
             theirs = layer_of(imported)
             if theirs > mine:
                 where = path.relative_to(REPO)
-                found.append(f"{where}:{line}: {module} (layer {mine}) imports {imported}"
-                             f" (layer {theirs})")  # fmt: skip
+                found.append(
+                    f"{where}:{line}: {module} (layer {mine}) imports {imported} (layer {theirs})"
+                )
     return found
 
 

@@ -103,10 +103,21 @@ COLCON_TESTS = (
 def collected(paths: tuple[str, ...]) -> int:
     """How many tests pytest collects from ``paths`` under ``-m "not ros and not slow"``."""
     done = subprocess.run(
-        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "not ros and not slow",
-         *paths],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--collect-only",
+            "-q",
+            "-m",
+            "not ros and not slow",
+            *paths,
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     tail = [line for line in done.stdout.splitlines() if " selected" in line or "collected" in line]
     return int(tail[-1].split("/")[0].split()[0])
@@ -119,20 +130,39 @@ def test_colcon_test_passes(colcon_install: Path) -> None:
     :data:`COLCON_TESTS`) and reports every one of them as passed."""
     workspace = colcon_install.parents[1]
     source = workspace / "src" / PACKAGE
-    shutil.copytree(REPO / "test", source / "test",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))  # fmt: skip
+    shutil.copytree(
+        REPO / "test", source / "test", ignore=shutil.ignore_patterns("__pycache__", "*.pyc")
+    )
     shutil.copy2(REPO / "pyproject.toml", source / "pyproject.toml")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
     done = subprocess.run(
-        [str(COLCON), "test", "--base-paths", "src", "--return-code-on-test-failure",
-         "--pytest-args", "-m", "not ros and not slow", "-q", *COLCON_TESTS],
-        cwd=workspace, env=env, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            str(COLCON),
+            "test",
+            "--base-paths",
+            "src",
+            "--return-code-on-test-failure",
+            "--pytest-args",
+            "-m",
+            "not ros and not slow",
+            "-q",
+            *COLCON_TESTS,
+        ],
+        cwd=workspace,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     results = subprocess.run(
         [str(COLCON), "test-result", "--test-result-base", "build", "--all"],
-        cwd=workspace, env=env, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        cwd=workspace,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     summary = results.stdout.strip().splitlines()[-1]
     assert "0 errors, 0 failures" in summary, results.stdout
     tests = int(summary.split("Summary:")[1].split("tests")[0])

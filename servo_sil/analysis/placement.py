@@ -153,9 +153,16 @@ def place_note(inset: Axes, note: str) -> None:
         corners, key=lambda c: covered(grid, [*corners[c], width, height], margin=0.0)
     )
     inset.text(
-        x, y, note, transform=inset.transAxes, fontsize=7, ha=ha, va=va, zorder=10,
+        x,
+        y,
+        note,
+        transform=inset.transAxes,
+        fontsize=7,
+        ha=ha,
+        va=va,
+        zorder=10,
         bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.0},
-    )  # fmt: skip
+    )
 
 
 def legend_place(ax: Axes, taken: str | None, entries: int) -> str:

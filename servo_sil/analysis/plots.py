@@ -94,9 +94,15 @@ def mark_switches(ax: Axes, ctx: FigureContext) -> None:
         for t, name in switch_times(pr.run):
             ax.axvline(t, color=pr.color, linestyle=":", linewidth=1.0)
             ax.text(
-                t, 0.01, f" to {name.upper()}", transform=ax.get_xaxis_transform(),
-                color=pr.color, fontsize=7, ha="left", va="bottom",
-            )  # fmt: skip
+                t,
+                0.01,
+                f" to {name.upper()}",
+                transform=ax.get_xaxis_transform(),
+                color=pr.color,
+                fontsize=7,
+                ha="left",
+                va="bottom",
+            )
 
 
 def mark_changes(ax: Axes, ctx: FigureContext) -> None:
@@ -104,9 +110,15 @@ def mark_changes(ax: Axes, ctx: FigureContext) -> None:
     for i, (t, text, colour) in enumerate(change_marks(ctx)):
         ax.axvline(t, color=colour, linestyle="-.", linewidth=1.0, alpha=0.8)
         ax.text(
-            t, 0.99 - 0.05 * (i % 4), f" {text}", transform=ax.get_xaxis_transform(),
-            color=colour, fontsize=7, ha="left", va="top",
-        )  # fmt: skip
+            t,
+            0.99 - 0.05 * (i % 4),
+            f" {text}",
+            transform=ax.get_xaxis_transform(),
+            color=colour,
+            fontsize=7,
+            ha="left",
+            va="top",
+        )
 
 
 def finish(
@@ -224,9 +236,12 @@ def draw_velocity(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
         window = (0.0, ctx.t_end)
         limits = padded_limits(window_values(ctx, "e2", window))
         placed = add_inset(
-            ax, window, limits, note="velocity error $e_2 = \\dot x - \\dot x_d$ (rad/s)",
+            ax,
+            window,
+            limits,
+            note="velocity error $e_2 = \\dot x - \\dot x_d$ (rad/s)",
             zoom=False,
-        )  # fmt: skip
+        )
         sub = placed.axes
         sub.axhline(0.0, color="0.5", linewidth=0.6)
         _draw_window(sub, ctx, "e2", window)
@@ -308,9 +323,12 @@ def draw_torque(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
         samples = round(width / pr.log.control_period)
         trace(ax, t, u, label=f"{pr.name}, every sample", **pr.style(scale=0.45, alpha=0.3))
         trace(
-            ax, t, moving_average(u, samples), label=f"{pr.name}, mean over {width * 1e3:g} ms",
+            ax,
+            t,
+            moving_average(u, samples),
+            label=f"{pr.name}, mean over {width * 1e3:g} ms",
             **pr.style(scale=1.1),
-        )  # fmt: skip
+        )
     ax.set_xlim(0.0, ctx.t_end)
     ax.set_ylim(*padded_limits([pr.log["u"] for pr in ctx.runs]))
     placed: Inset | None = None
@@ -318,9 +336,11 @@ def draw_torque(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
         window = torque_zoom_window(ctx)
         span = (window[1] - window[0]) * 1e3
         placed = add_inset(
-            ax, window, padded_limits(window_values(ctx, "u", window)),
+            ax,
+            window,
+            padded_limits(window_values(ctx, "u", window)),
             note=f"{span:g} ms, every sample (held over Ts)",
-        )  # fmt: skip
+        )
         sub = placed.axes
         _draw_window(sub, ctx, "u", window, steps=True)
     finish(ax, "control torque u (N m)", inset=placed, fontsize=7, ctx=ctx)
@@ -338,8 +358,14 @@ def draw_phase(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
     xlim, ylim = padded_limits(e1_all), padded_limits(e2_all)
     line = np.linspace(*xlim, 50)
     ax.plot(line, -lam * line, color="0.3", linewidth=0.8, label="$s = 0$")
-    ax.fill_between(line, -lam * line - eps, -lam * line + eps, color="0.85", alpha=0.6,
-                    label="band $|s| \\leq \\epsilon$")  # fmt: skip
+    ax.fill_between(
+        line,
+        -lam * line - eps,
+        -lam * line + eps,
+        color="0.85",
+        alpha=0.6,
+        label="band $|s| \\leq \\epsilon$",
+    )
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     placed: Inset | None = None

@@ -33,15 +33,27 @@ def changes_table(records: Sequence[dict[str, Any]], with_label: bool = False) -
     """Changes and how the loop met each, as a Markdown table ("never": not back in bound)."""
     keys = list(CHANGE_METRIC_UNITS)
     header = [
-        *(["run"] if with_label else []), "t (s)", "step", "change", "source",
+        *(["run"] if with_label else []),
+        "t (s)",
+        "step",
+        "change",
+        "source",
         *(f"{k} ({CHANGE_METRIC_UNITS[k]})" for k in keys),
-    ]  # fmt: skip
+    ]
     rows = [
-        [*([r["label"]] if with_label else []), r["t"], r["step"],
-         f"{r['node']}:{r['name']} {r['old']} -> {r['new']}", r["source"],
-         *(r[k] if r[k] is not None else "never" if k == "recovery_time" else None for k in keys)]
+        [
+            *([r["label"]] if with_label else []),
+            r["t"],
+            r["step"],
+            f"{r['node']}:{r['name']} {r['old']} -> {r['new']}",
+            r["source"],
+            *(
+                r[k] if r[k] is not None else "never" if k == "recovery_time" else None
+                for k in keys
+            ),
+        ]
         for r in records
-    ]  # fmt: skip
+    ]
     return markdown_table(header, rows)
 
 
@@ -54,9 +66,14 @@ def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
     eps = run.setting("band_width")
     band = float(eps) if isinstance(eps, (int, float)) and eps > 0 else None
     return compute_metrics(
-        log["t"][mask], log["e1"][mask], log["s"][mask], log["u"][mask], log["K"][mask],
-        log.control_period, band,
-    )  # fmt: skip
+        log["t"][mask],
+        log["e1"][mask],
+        log["s"][mask],
+        log["u"][mask],
+        log["K"][mask],
+        log.control_period,
+        band,
+    )
 
 
 def run_changes_of(run: LoadedRun) -> list[dict[str, Any]]:
@@ -83,11 +100,13 @@ def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
                 "case": run.case,
                 "control_period": run.log.control_period,
                 "incomplete_samples": run.incomplete_samples,
-                **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                   for k, v in metrics.items()},
+                **{
+                    k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                    for k, v in metrics.items()
+                },
                 **({"changes": changes} if changes else {}),
             }
-        )  # fmt: skip
+        )
     return records
 
 

@@ -389,9 +389,8 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
             streams = {key: _Stream() for key in wanted.values()}
             changes: list[AppliedChange] = []
             present = [
-                t for t in reader.topics
-                if t in wanted or t == interfaces.PARAMETER_CHANGES_TOPIC
-            ]  # fmt: skip
+                t for t in reader.topics if t in wanted or t == interfaces.PARAMETER_CHANGES_TOPIC
+            ]
             for raw in reader.messages(present, on_damage=damage.append):
                 try:
                     message = reader.deserialize(raw)

@@ -353,10 +353,15 @@ class RecorderNode(Node):
             topic, msgtype, offered_qos_profiles=[offered_profile(o) for o in offers]
         )
         if self.hot_loop is not None:
-            self._subscriptions_by_topic[topic] = self.hot_loop.add(HotInput(
-                self, message_class(msgtype), topic, subscription_qos(offers, self._depth),
-                self._callback(topic, msgtype, topic_id),
-            ))  # fmt: skip
+            self._subscriptions_by_topic[topic] = self.hot_loop.add(
+                HotInput(
+                    self,
+                    message_class(msgtype),
+                    topic,
+                    subscription_qos(offers, self._depth),
+                    self._callback(topic, msgtype, topic_id),
+                )
+            )
             return
         self._subscriptions_by_topic[topic] = self.create_subscription(
             message_class(msgtype),

@@ -230,12 +230,19 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
         if opcode not in KNOWN_OPCODES or end > size:
             nxt = _resync(data, pos, size)
             if nxt >= size and opcode == CHUNK:  # the last chunk, cut off: an unfinished file
-                yield ScanEnd(False, f"chunk {chunk_number + 1} is cut off at byte {size} (the"
-                              " recording did not finish)", pos)  # fmt: skip
+                yield ScanEnd(
+                    False,
+                    f"chunk {chunk_number + 1} is cut off at byte {size} (the"
+                    " recording did not finish)",
+                    pos,
+                )
                 return
             if nxt >= size and opcode in KNOWN_OPCODES:  # the last record, cut off
-                yield ScanEnd(False, f"the file ends inside a record at byte {size} (the"
-                              " recording did not finish)", pos)  # fmt: skip
+                yield ScanEnd(
+                    False,
+                    f"the file ends inside a record at byte {size} (the recording did not finish)",
+                    pos,
+                )
                 return
             why = (
                 f"unknown record type 0x{opcode:02x}"

@@ -93,10 +93,12 @@ def figure(
         "median": value if len(data) > 1 else None,
         "max": high,
         "target": target if judge == "value" or target is None else f"{target} in every run",
-        "meets": None if meets is None or value is None else bool(meets(
-            value if judge == "value" else (min(data) if judge == "min" else max(data))
-        )),
-    }  # fmt: skip
+        "meets": None
+        if meets is None or value is None
+        else bool(
+            meets(value if judge == "value" else (min(data) if judge == "min" else max(data)))
+        ),
+    }
 
 
 def in_ms(summary: Mapping[str, Any] | None, key: str) -> float | None:

@@ -33,14 +33,16 @@ def timed_command(arguments: Sequence[str], log: Path) -> tuple[float, float]:
     log.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with log.open("w") as out:
-        child = subprocess.Popen([sys.executable, "-m", "servo_sil", *arguments], stdout=out,
-                                 stderr=subprocess.STDOUT)  # fmt: skip
+        child = subprocess.Popen(
+            [sys.executable, "-m", "servo_sil", *arguments], stdout=out, stderr=subprocess.STDOUT
+        )
         _, status, usage = os.wait4(child.pid, 0)
     child.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - start
     if child.returncode != 0:
-        raise BenchError(f"servo-sil {' '.join(arguments)} failed (status {child.returncode}):"
-                         f" see {log}")  # fmt: skip
+        raise BenchError(
+            f"servo-sil {' '.join(arguments)} failed (status {child.returncode}): see {log}"
+        )
     return wall, usage.ru_maxrss / 1024.0  # Linux: kB
 
 

@@ -125,8 +125,9 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
     realtime: dict[str, dict[str, Any]] = {}
     for tag, rate in (("off", None), ("live", 100.0)):
         say(f"  real time {options.realtime_duration:g} s: {'--live' if rate else 'no live view'}")
-        run = _run(options, f"live_realtime_{tag}", "realtime", options.realtime_duration, rate,
-                   say)  # fmt: skip
+        run = _run(
+            options, f"live_realtime_{tag}", "realtime", options.realtime_duration, rate, say
+        )
         runs.append(run)
         realtime[tag] = run["stats"]
         s = run["stats"]
@@ -175,9 +176,10 @@ def measure_live(options: Any, say: Say = print) -> dict[str, Any]:
         s = realtime[tag]
         what = f"real time {options.realtime_duration:g} s, {label}"
         figures[f"live.realtime_{tag}.commands_on_time_share"] = figure(
-            f"{what}: commands applied before the next tick", "%",
+            f"{what}: commands applied before the next tick",
+            "%",
             [100.0 * int(s["commands_on_time"]) / int(s["steps"])],
-        )  # fmt: skip
+        )
         figures[f"live.realtime_{tag}.command_latency_p99"] = figure(
             f"{what}: command latency p99", "ms", [in_ms(s.get("command_latency_s"), "p99")]
         )

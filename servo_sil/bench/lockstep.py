@@ -44,8 +44,16 @@ def measure_lockstep(
             if i > 0 and not record:
                 continue  # the figures without recording have no target: measured once
             say(f"  lockstep {i + 1}/{n}: {tag.replace('.', ', ').replace('_', ' ')}")
-            run = graph_run(options, f"lockstep_{tag.replace('.', '_')}_{i + 1}", "lockstep",
-                            duration, record, layout, say, recorder_joins=joins)  # fmt: skip
+            run = graph_run(
+                options,
+                f"lockstep_{tag.replace('.', '_')}_{i + 1}",
+                "lockstep",
+                duration,
+                record,
+                layout,
+                say,
+                recorder_joins=joins,
+            )
             say(f"    {describe(run)}")
             runs.append(run)
             s = stats_of(run)
@@ -76,9 +84,10 @@ def measure_lockstep(
             f"{what}, {name}: wall time per step", "us", step_us[tag]
         )
         figures[f"{key}.cpu_us_{suffix}"] = figure(
-            f"{what}, {name}: CPU time per step of the simulator's process", "us",
+            f"{what}, {name}: CPU time per step of the simulator's process",
+            "us",
             cpu_us.get(tag, []),
-        )  # fmt: skip
+        )
         if floor:
             figures[f"{key}.step_over_round_trip_{suffix}"] = figure(
                 f"{name}: step / bare round trip p50 ({floor_key.replace('_', ', ')},"
@@ -88,11 +97,17 @@ def measure_lockstep(
             )
     stats = [stats_of(r) for r in runs]
     figures["lockstep.watchdog_steps"] = figure(
-        "lockstep steps without a command in time (all runs)", "steps",
-        [sum(s.mux.watchdog_steps for s in stats)], "0", lambda v: v == 0,
-    )  # fmt: skip
+        "lockstep steps without a command in time (all runs)",
+        "steps",
+        [sum(s.mux.watchdog_steps for s in stats)],
+        "0",
+        lambda v: v == 0,
+    )
     figures["lockstep.commands_missing"] = figure(
-        "lockstep commands missing (all runs)", "commands",
-        [sum(s.mux.commands_missing for s in stats)], "0", lambda v: v == 0,
-    )  # fmt: skip
+        "lockstep commands missing (all runs)",
+        "commands",
+        [sum(s.mux.commands_missing for s in stats)],
+        "0",
+        lambda v: v == 0,
+    )
     return {"figures": figures, "runs": runs}

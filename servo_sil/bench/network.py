@@ -51,8 +51,9 @@ def _lockstep_exact(run: Any, duration: float) -> bool:
     from servo_sim.simulation import simulate
 
     settings = load_simulation({"duration": duration})
-    offline = simulate(make_controller(CONTROLLER, settings.control_period),
-                       load_plant("nominal"), settings)  # fmt: skip
+    offline = simulate(
+        make_controller(CONTROLLER, settings.control_period), load_plant("nominal"), settings
+    )
     trace = run.trace()
     return all(np.array_equal(trace[name], offline[name]) for name in ("x", "v", "u"))
 
@@ -80,29 +81,34 @@ def link_figures(
 
     figures = {
         f"network.{key}.commands_on_time_share": figure(
-            f"{what}: commands applied before the next tick", "%",
+            f"{what}: commands applied before the next tick",
+            "%",
             each(lambda r: 100.0 * int(r["stats"]["commands_on_time"]) / int(r["stats"]["steps"])),
-            f">= {target:g}", lambda v: v >= target,
+            f">= {target:g}",
+            lambda v: v >= target,
         ),
         f"network.{key}.commands_late": figure(
             f"{what}: commands late", "commands", each(lambda r: int(r["stats"]["commands_late"]))
         ),
         f"network.{key}.commands_missing": figure(
-            f"{what}: commands missing", "commands",
+            f"{what}: commands missing",
+            "commands",
             each(lambda r: int(r["stats"]["commands_missing"])),
         ),
         f"network.{key}.command_latency_p50": figure(
-            f"{what}: command latency p50", "ms",
+            f"{what}: command latency p50",
+            "ms",
             each(lambda r: in_ms(r["stats"].get("command_latency_s"), "p50")),
         ),
         f"network.{key}.command_latency_p99": figure(
-            f"{what}: command latency p99", "ms",
+            f"{what}: command latency p99",
+            "ms",
             each(lambda r: in_ms(r["stats"].get("command_latency_s"), "p99")),
         ),
         f"network.{key}.e1_max": figure(
             f"{what}: DSMC max|e1|", "rad", each(lambda r: r["e1_max"])
         ),
-    }  # fmt: skip
+    }
     if all("link_dropped" in run for run in runs):
         figures[f"network.{key}.link_dropped"] = figure(
             f"{what}: frames dropped by the link", "frames", each(lambda r: r["link_dropped"])
@@ -110,9 +116,10 @@ def link_figures(
     if all(run.get("udp_rtt") for run in runs):
         for q in ("p50", "p99"):
             figures[f"network.{key}.udp_rtt_{q}"] = figure(
-                f"{what}: UDP round trip of the link {q} (no DDS)", "ms",
+                f"{what}: UDP round trip of the link {q} (no DDS)",
+                "ms",
                 each(lambda r, q=q: 1e3 * r["udp_rtt"][q]),  # type: ignore[misc]
-            )  # fmt: skip
+            )
     return figures
 
 
@@ -139,8 +146,10 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
     what: dict[str, str] = {"loopback": f"one host, real time {duration:g} s"}
     delays: tuple[float | None, ...] = (None, 0.0, *LINK_DELAYS_MS)
     for rep in range(options.repetitions):
-        say(f"  repetition {rep + 1}/{options.repetitions}: one host (loopback), {CONTROLLER}"
-            f" real time {duration:g} s")  # fmt: skip
+        say(
+            f"  repetition {rep + 1}/{options.repetitions}: one host (loopback), {CONTROLLER}"
+            f" real time {duration:g} s"
+        )
         dsmc = dataclasses.replace(options, controller=CONTROLLER)
         local = graph_run(dsmc, f"network_loopback_{rep}", "realtime", duration, True, say=say)
         local["e1_max"] = _e1_max(local["bag"])
@@ -153,25 +162,41 @@ def measure_network(options: Any, say: Say = print) -> dict[str, Any]:
                 key = "veth" if delay is None else f"delay_{delay:g}ms"
                 what[key] = f"two hosts, {pair.link}, real time {duration:g} s"
                 name = f"network_{key}_{rep}"
-                remote = remote_controller_run(pair, work, name, controller=CONTROLLER,
-                                               clock="realtime", duration=duration,
-                                               domain_id=domain_id)  # fmt: skip
+                remote = remote_controller_run(
+                    pair,
+                    work,
+                    name,
+                    controller=CONTROLLER,
+                    clock="realtime",
+                    duration=duration,
+                    domain_id=domain_id,
+                )
                 stats = remote.stats
                 if stats is None:
-                    raise _bench_error(f"two-host run {name} failed (status {remote.status})",
-                                       remote.output)  # fmt: skip
+                    raise _bench_error(
+                        f"two-host run {name} failed (status {remote.status})", remote.output
+                    )
                 for line in remote.output.splitlines():
                     if line.startswith(("FAILED:", "note:")):
                         say(f"    {line}")  # a measured outcome (the watchdog), not a bench error
-                run: dict[str, Any] = {"name": name, "clock_mode": "realtime", "stats": stats,
-                       "run_dir": str(remote.run_dir), "bag": str(remote.bag), "link": pair.link,
-                       "e1_max": _e1_max(remote.bag), "udp_rtt": summarize(rtt),
-                       "link_dropped": remote.link_dropped}  # fmt: skip
+                run: dict[str, Any] = {
+                    "name": name,
+                    "clock_mode": "realtime",
+                    "stats": stats,
+                    "run_dir": str(remote.run_dir),
+                    "bag": str(remote.bag),
+                    "link": pair.link,
+                    "e1_max": _e1_max(remote.bag),
+                    "udp_rtt": summarize(rtt),
+                    "link_dropped": remote.link_dropped,
+                }
                 by_link.setdefault(key, []).append(run)
                 rtt_p50 = None if run["udp_rtt"] is None else 1e3 * run["udp_rtt"]["p50"]
-                say(f"    {pair.link}: UDP round trip p50 {format_value(rtt_p50)} ms;"
+                say(
+                    f"    {pair.link}: UDP round trip p50 {format_value(rtt_p50)} ms;"
                     f" {stats['commands_on_time']}/{stats['steps']} commands on time, max|e1|"
-                    f" {format_value(run['e1_max'])} rad")  # fmt: skip
+                    f" {format_value(run['e1_max'])} rad"
+                )
                 if delay is None and rep == 0:
                     figures.update(_lockstep_figures(pair, work, name, domain_id, figure))
     for key, runs in by_link.items():
@@ -185,20 +210,25 @@ def _lockstep_figures(
     """A lockstep run across the veth: exact against ``servo-sil simulate``, and its speed."""
     from servo_sil.network.netns import remote_controller_run
 
-    lock = remote_controller_run(pair, work, f"{name}_lock", controller=CONTROLLER,
-                                 duration=2.0, domain_id=domain_id)  # fmt: skip
+    lock = remote_controller_run(
+        pair, work, f"{name}_lock", controller=CONTROLLER, duration=2.0, domain_id=domain_id
+    )
     if lock.status != 0 or lock.stats is None:
         raise _bench_error("two-host lockstep run failed", lock.output)
     return {
         "network.veth.lockstep_exact": figure(
             "two hosts, veth, lockstep 2 s: trajectory equals servo-sil simulate bit for bit",
-            "1 = yes", [int(_lockstep_exact(lock, 2.0))], "1", lambda v: v == 1,
+            "1 = yes",
+            [int(_lockstep_exact(lock, 2.0))],
+            "1",
+            lambda v: v == 1,
         ),
         "network.veth.lockstep_rtf": figure(
-            "two hosts, veth, lockstep 2 s: real-time factor", "x",
+            "two hosts, veth, lockstep 2 s: real-time factor",
+            "x",
             [lock.stats["real_time_factor"]],
         ),
-    }  # fmt: skip
+    }
 
 
 def _bench_error(message: str, output: str) -> Exception:

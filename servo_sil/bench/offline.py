@@ -99,8 +99,9 @@ def measure_sweep(options: BenchOptions, say: Say = print) -> Figures:
 def measure_sweep_large(options: BenchOptions, say: Say = print) -> Figures:
     """``servo-sil sweep`` of the DSMC over 100,000 plants (quick: 5,000): time, peak memory."""
     n = 5000 if options.quick else LARGE_SWEEP_SAMPLES
-    wall, peak = timed_command(["sweep", "--controller", "dsmc", "--samples", str(n)],
-                               options.work_dir / "sweep_large.log")  # fmt: skip
+    wall, peak = timed_command(
+        ["sweep", "--controller", "dsmc", "--samples", str(n)], options.work_dir / "sweep_large.log"
+    )
     say(f"  sweep dsmc: {n} plants in {wall:.1f} s, peak memory {peak:.0f} MB")
     label = f"servo-sil sweep --controller dsmc --samples {n} (2 s at 1 ms, chunks of plants)"
     return {
@@ -128,13 +129,17 @@ def measure_tune(options: BenchOptions, say: Say = print) -> Figures:
     label = f"servo-sil tune --controller dsmc, {n} plants, {data['evaluations']} candidates"
     return {
         "tune.dsmc_wall_s": figure(
-            f"{label}: wall time (optimiser, judging, report)", "s", [wall],
+            f"{label}: wall time (optimiser, judging, report)",
+            "s",
+            [wall],
             None if options.quick else f"<= {TUNE_TARGET_S:g} (about 5 min)",
             None if options.quick else (lambda v: v <= TUNE_TARGET_S),
         ),
         "tune.dsmc_peak_memory_mb": figure(f"{label}: peak resident memory", "MB", [peak]),
         "tune.dsmc_worst_fresh_rad": figure(
             f"tuned dsmc: worst max|e1| after 0.5 s, fresh draw of"
-            f" {int(data['settings']['check_samples'])} plants", "rad", [worst],
+            f" {int(data['settings']['check_samples'])} plants",
+            "rad",
+            [worst],
         ),
-    }  # fmt: skip
+    }

@@ -46,8 +46,16 @@ def measure(loop: HotLoop, raw: bool, count: int, warmup: int, timeout: float) -
     answers = [0]
     publisher = node.create_publisher(JointState, PING_TOPIC, STREAM_QOS)
     loop.executor.add_node(node)
-    loop.add(HotInput(node, JointState, PONG_TOPIC, STREAM_QOS,
-                      lambda _m: answers.__setitem__(0, answers[0] + 1), raw=raw))  # fmt: skip
+    loop.add(
+        HotInput(
+            node,
+            JointState,
+            PONG_TOPIC,
+            STREAM_QOS,
+            lambda _m: answers.__setitem__(0, answers[0] + 1),
+            raw=raw,
+        )
+    )
     deadline = time.monotonic() + timeout
     while publisher.get_subscription_count() < 1 or node.count_publishers(PONG_TOPIC) < 1:
         if time.monotonic() > deadline:

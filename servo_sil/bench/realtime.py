@@ -150,16 +150,24 @@ def quality_figures(
         what = f"real time, {load}, {layout}, {law.upper()} {case}"
         bound = f" and <= {DSMC_BOUND_RAD:g}" if law == "dsmc" else ""
         figures[f"{key}.max_e1"] = figure(
-            f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})", "rad", errors,
+            f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})",
+            "rad",
+            errors,
             f"<= {limit:g} x lockstep{bound}",
-            lambda v, r=reference, x=limit, law=law: v <= x * r  # type: ignore[misc]
-            and (law != "dsmc" or v <= DSMC_BOUND_RAD),
+            lambda v, r=reference, x=limit, law=law: (
+                v <= x * r  # type: ignore[misc]
+                and (law != "dsmc" or v <= DSMC_BOUND_RAD)
+            ),
             "max",
-        )  # fmt: skip
+        )
         figures[f"{key}.over_lockstep"] = figure(
-            f"{what}: max |e1| / lockstep", "x", [e / reference for e in errors],
-            f"<= {limit:g}", lambda v, x=limit: v <= x, "max",  # type: ignore[misc]
-        )  # fmt: skip
+            f"{what}: max |e1| / lockstep",
+            "x",
+            [e / reference for e in errors],
+            f"<= {limit:g}",
+            lambda v, x=limit: v <= x,
+            "max",  # type: ignore[misc]
+        )
     return figures
 
 
@@ -184,10 +192,21 @@ def measure_realtime(options: BenchOptions, loaded: bool, say: Say = print) -> G
                 for layout in options.layouts:
                     index += 1
                     name = f"realtime_{load}_{layout}_{law}_{case}_{repeat + 1}"
-                    say(f"  real time {duration:g} s, {load} ({index}/{total}): {layout},"
-                        f" {law} {case}")  # fmt: skip
-                    run = graph_run(options, name, "realtime", duration, True, layout, say,
-                                    controller=law, case=case)  # fmt: skip
+                    say(
+                        f"  real time {duration:g} s, {load} ({index}/{total}): {layout},"
+                        f" {law} {case}"
+                    )
+                    run = graph_run(
+                        options,
+                        name,
+                        "realtime",
+                        duration,
+                        True,
+                        layout,
+                        say,
+                        controller=law,
+                        case=case,
+                    )
                     s = stats_of(run)
                     say(
                         f"    {s.mux.commands_on_time}/{s.steps} commands on time, max |e1|"

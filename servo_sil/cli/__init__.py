@@ -105,9 +105,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
                 continue
             raise
         command = sub.add_parser(
-            name, help=summary, description=summary, epilog=examples_epilog(name),
+            name,
+            help=summary,
+            description=summary,
+            epilog=examples_epilog(name),
             formatter_class=argparse.RawDescriptionHelpFormatter,
-        )  # fmt: skip
+        )
         module.add_arguments(command)
         command.set_defaults(handler=module.run)
     return parser
@@ -134,8 +137,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
     except MemoryError:
-        print(f"{command}: error: out of memory; ask for less work (shorter --duration,"
-              " fewer samples)", file=sys.stderr)  # fmt: skip
+        print(
+            f"{command}: error: out of memory; ask for less work (shorter --duration,"
+            " fewer samples)",
+            file=sys.stderr,
+        )
         return 2
     except OSError as error:
         print(f"{command}: error: {error}", file=sys.stderr)

@@ -48,16 +48,27 @@ port_number = _number(int, lambda v: 0 <= v <= 65535, "a TCP port in [0, 65535]"
 def add_schedule_arguments(parser: argparse.ArgumentParser, controllers: list[str]) -> None:
     """``--set-at T NODE:NAME=VALUE`` (repeatable) and its special case ``--switch-at T --to C``."""
     parser.add_argument(
-        "--set-at", nargs=2, action="append", default=[], metavar=("T", "NODE:NAME=VALUE"),
+        "--set-at",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("T", "NODE:NAME=VALUE"),
         help="at simulation time T (s) set a parameter, exactly at the first sample t >= T, e.g."
         " --set-at 1.0 servo_simulator:load_torque=4.0 --set-at 0.5"
         " asmc_controller:gain_rate=5000 (repeatable)",
-    )  # fmt: skip
-    parser.add_argument("--switch-at", type=non_negative_float, metavar="T",
-                        help="switch controller at T s (= --set-at T"
-                        " servo_simulator:active_controller=C)")  # fmt: skip
-    parser.add_argument("--to", choices=controllers, metavar="CONTROLLER",
-                        help="controller to switch to at --switch-at")  # fmt: skip
+    )
+    parser.add_argument(
+        "--switch-at",
+        type=non_negative_float,
+        metavar="T",
+        help="switch controller at T s (= --set-at T servo_simulator:active_controller=C)",
+    )
+    parser.add_argument(
+        "--to",
+        choices=controllers,
+        metavar="CONTROLLER",
+        help="controller to switch to at --switch-at",
+    )
 
 
 def schedule_from_args(args: argparse.Namespace):  # -> servo_sim.schedule.Schedule
@@ -160,4 +171,3 @@ def loop_from_args(args: argparse.Namespace, controllers: list[str]):  # -> Loop
         )
     schedule = schedule_from_args(args) if hasattr(args, "set_at") else Schedule()
     return resolve_loop(args.case, controllers, values, gains_for(args.params_file), schedule)
-

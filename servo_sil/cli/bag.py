@@ -153,8 +153,9 @@ def run_info(args: argparse.Namespace) -> int:
     lines.append(label("Integrity:") + verdict)
     lines += [label("") + text for text in damage]
     if damage:
-        lines.append(label("") + f"`servo-sil bag repair --out DIR {args.bag}` keeps every intact"
-                     " chunk")  # fmt: skip
+        lines.append(
+            label("") + f"`servo-sil bag repair --out DIR {args.bag}` keeps every intact chunk"
+        )
     print("\n".join(lines))
     return 0
 

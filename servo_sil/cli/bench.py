@@ -25,47 +25,59 @@ SECTIONS = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bench``."""
     parser.add_argument(
-        "--quick", action="store_true",
+        "--quick",
+        action="store_true",
         help="short runs (100 plants, 0.5 s lockstep, 1 s real time, one repetition): a smoke"
         " test of the benchmark, not figures to quote",
-    )  # fmt: skip
+    )
     parser.add_argument("--json", type=Path, metavar="PATH", help="write every figure as JSON")
     parser.add_argument("--md", type=Path, metavar="PATH", help="write the Markdown table")
     parser.add_argument(
-        "--repeat", type=positive_int, metavar="N",
+        "--repeat",
+        type=positive_int,
+        metavar="N",
         help="repetitions of the core, lockstep and startup figures (default 3, --quick 1)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--layout", nargs="+", choices=LAYOUTS,
+        "--layout",
+        nargs="+",
+        choices=LAYOUTS,
         help="process layouts to measure (default: both)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--quality-repeat", type=positive_int, metavar="N",
+        "--quality-repeat",
+        type=positive_int,
+        metavar="N",
         help="real-time runs of each law, case and layout (default 1; 3 for the three-run"
         " evidence of the control-quality targets, about three times as long)",
-    )  # fmt: skip
+    )
     add_set_argument(
         parser,
         "parameter override of every graph run, as in servo-sil run --set (e.g. to measure"
         " the graph with clock_divider=10)",
     )
     parser.add_argument(
-        "--network", action="store_true",
+        "--network",
+        action="store_true",
         help="add the two-host section: controller and graph in two network namespaces, link"
         " delays 0.1/0.3/0.5 ms (needs root; servo_sil.bench.network)",
-    )  # fmt: skip
-    parser.add_argument("--network-only", action="store_true",
-                        help="only the two-host section")  # fmt: skip
+    )
+    parser.add_argument("--network-only", action="store_true", help="only the two-host section")
     parser.add_argument(
-        "--only", nargs="+", choices=SECTIONS, metavar="SECTION",
+        "--only",
+        nargs="+",
+        choices=SECTIONS,
+        metavar="SECTION",
         help="measure only these sections (" + ", ".join(SECTIONS) + "; recorder and replay"
         " use the runs of lockstep and real time); default: all but network",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--work-dir", type=Path, metavar="DIR",
+        "--work-dir",
+        type=Path,
+        metavar="DIR",
         help="keep the runs, bags and logs here (default: a temporary folder, deleted after a"
         " successful benchmark)",
-    )  # fmt: skip
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,8 +88,12 @@ def run(args: argparse.Namespace) -> int:
     if args.network_only:
         # The two-host section always measures DSMC with the default parameters (its links are
         # compared with one another); options of the other sections would be silently ignored.
-        given = (("--set", args.set), ("--layout", args.layout),
-                 ("--quality-repeat", args.quality_repeat), ("--only", args.only))  # fmt: skip
+        given = (
+            ("--set", args.set),
+            ("--layout", args.layout),
+            ("--quality-repeat", args.quality_repeat),
+            ("--only", args.only),
+        )
         ignored = [name for name, value in given if value]
         if ignored:
             raise BenchError(
@@ -99,12 +115,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         work = Path(tempfile.mkdtemp(prefix="servo-sil-bench-"))
     options = BenchOptions(
-        quick=args.quick, repeat=args.repeat, work_dir=work, overrides=overrides,
+        quick=args.quick,
+        repeat=args.repeat,
+        work_dir=work,
+        overrides=overrides,
         layouts=tuple(dict.fromkeys(args.layout or LAYOUTS)),
         quality_repeat=args.quality_repeat or 1,
         network=args.network or args.network_only or "network" in (args.only or ()),
         only=tuple(dict.fromkeys(args.only or ())),
-    )  # fmt: skip
+    )
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -23,16 +23,22 @@ DEMO_NAME = "demo"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``demo``."""
-    parser.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                        default=list(CONTROLLERS), help="controllers (default: all)")  # fmt: skip
+    parser.add_argument(
+        "--controllers",
+        nargs="+",
+        choices=sorted(CONTROLLERS),
+        default=list(CONTROLLERS),
+        help="controllers (default: all)",
+    )
     parser.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
     parser.add_argument(
         "--duration", type=positive_float, help="simulated time per run, s (config: 2 s)"
     )
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     add_layout_argument(parser)
-    parser.add_argument("--name", default=DEMO_NAME,
-                        help="bags go to bags/NAME/, figures and logs to runs/NAME/")  # fmt: skip
+    parser.add_argument(
+        "--name", default=DEMO_NAME, help="bags go to bags/NAME/, figures and logs to runs/NAME/"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,10 +54,15 @@ def run(args: argparse.Namespace) -> int:
         for controller in args.controllers:
             print(f"\n== {controller} on {case} parameters ==")
             run_spec = GraphRun(
-                controller=controller, case=case, duration=args.duration,
-                clock_mode=args.clock, name=f"{controller}_{case}", layout=args.layout,
-                runs_root=runs_root, bags_root=bags,
-            )  # fmt: skip
+                controller=controller,
+                case=case,
+                duration=args.duration,
+                clock_mode=args.clock,
+                name=f"{controller}_{case}",
+                layout=args.layout,
+                runs_root=runs_root,
+                bags_root=bags,
+            )
             outcome = launch(run_spec)
             print(summary_table(outcome))
             for failure in outcome.failures:
@@ -92,18 +103,32 @@ def demo_table(
         stats = outcome.statistics
         m = metrics.get(outcome.bag, {}) if outcome.bag is not None else {}
         share = None if stats is None else stats.on_time_share
-        rows.append((
-            controller, case, "ok" if outcome.status == 0 else f"status {outcome.status}",
-            None if stats is None else stats.real_time_factor,
-            None if share is None else f"{100.0 * share:.1f} %",
-            percentiles_ms(None if stats is None else stats.command_latency),
-            outcome.messages_lost,
-            m.get("max_abs_position_error"), m.get("rms_torque"), m.get("torque_variation"),
-            m.get("time_to_band"),
-        ))  # fmt: skip
+        rows.append(
+            (
+                controller,
+                case,
+                "ok" if outcome.status == 0 else f"status {outcome.status}",
+                None if stats is None else stats.real_time_factor,
+                None if share is None else f"{100.0 * share:.1f} %",
+                percentiles_ms(None if stats is None else stats.command_latency),
+                outcome.messages_lost,
+                m.get("max_abs_position_error"),
+                m.get("rms_torque"),
+                m.get("torque_variation"),
+                m.get("time_to_band"),
+            )
+        )
     header = (
-        "controller", "case", "run", "RTF (x)", "commands on time", "latency p50/p99/max (ms)",
-        "msgs lost", "max abs e1 (rad)", "rms torque (N m)", "torque variation (N m/s)",
+        "controller",
+        "case",
+        "run",
+        "RTF (x)",
+        "commands on time",
+        "latency p50/p99/max (ms)",
+        "msgs lost",
+        "max abs e1 (rad)",
+        "rms torque (N m)",
+        "torque variation (N m/s)",
         "time to band (s)",
-    )  # fmt: skip
+    )
     return markdown_table(header, [[format_value(v) for v in row] for row in rows])

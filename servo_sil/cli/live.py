@@ -25,15 +25,19 @@ def add_bridge_options(parser: argparse.ArgumentParser, prefix: str = "") -> Non
     """``--address`` and ``--max-rate`` (``--live-address``, ... with ``prefix="live-"``)."""
     defaults = live_defaults()
     parser.add_argument(
-        f"--{prefix}address", metavar="ADDR", default=str(defaults["address"]),
+        f"--{prefix}address",
+        metavar="ADDR",
+        default=str(defaults["address"]),
         help=f"bind address (default {defaults['address']}: this machine only; another address"
         " is served with a warning: anyone reaching it sees the graph and can set parameters)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        f"--{prefix}max-rate", type=non_negative_float, metavar="HZ",
+        f"--{prefix}max-rate",
+        type=non_negative_float,
+        metavar="HZ",
         default=float(defaults["max_rate"]),
         help=f"at most HZ messages per topic and second (default {defaults['max_rate']:g}; 0: all)",
-    )  # fmt: skip
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,25 +45,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = live_defaults()
     verbs = parser.add_subparsers(dest="verb", metavar="[probe]")
     probe = verbs.add_parser(
-        "probe", help="watch a live view as the Foxglove app would, without the app",
+        "probe",
+        help="watch a live view as the Foxglove app would, without the app",
         description="Connect to a live view, subscribe for a while, print what arrived per topic"
         " (--plot: draw it).",
-    )  # fmt: skip
-    probe.add_argument("--url", default=f"ws://127.0.0.1:{defaults['port']}",
-                       help="the live view (default %(default)s)")  # fmt: skip
+    )
+    probe.add_argument(
+        "--url",
+        default=f"ws://127.0.0.1:{defaults['port']}",
+        help="the live view (default %(default)s)",
+    )
     probe.add_argument(
         "--topics",
         nargs="+",
         metavar="TOPIC",
         help="topics to subscribe (default: the state, reference, applied torque)",
     )
-    probe.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
-                       help="how long to watch, wall seconds (default 5)")  # fmt: skip
+    probe.add_argument(
+        "--duration",
+        type=positive_float,
+        default=5.0,
+        metavar="S",
+        help="how long to watch, wall seconds (default 5)",
+    )
     probe.add_argument("--plot", type=Path, metavar="PNG", help="draw what arrived")
     parser.add_argument(
-        "--port", type=port_number, default=int(defaults["port"]),
+        "--port",
+        type=port_number,
+        default=int(defaults["port"]),
         help=f"TCP port (default {defaults['port']}; 0: a free one, printed at start)",
-    )  # fmt: skip
+    )
     add_bridge_options(parser)
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
 

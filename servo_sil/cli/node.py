@@ -59,9 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
     parser.add_argument(
-        "--domain-id", type=domain_id_type,
+        "--domain-id",
+        type=domain_id_type,
         help="ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)",
-    )  # fmt: skip
+    )
     add_network_arguments(parser)
     parser.add_argument("--name", help="folder under runs/ for its parameter file and ROS logs")
     add_set_argument(

@@ -27,14 +27,18 @@ def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
     works like ``param --domain-id 3 set N P V`` (a verb's default must not undo the other)."""
     default: dict[str, Any] = {"default": argparse.SUPPRESS} if suppress else {}
     parser.add_argument(
-        "--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: the environment's)",
+        "--domain-id",
+        type=domain_id,
+        help="ROS_DOMAIN_ID (default: the environment's)",
         **default,
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--timeout", type=positive_float, metavar="S",
+        "--timeout",
+        type=positive_float,
+        metavar="S",
         help="wait this long for the node's parameter services (default 10)",
         **(default or {"default": 10.0}),
-    )  # fmt: skip
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,19 +98,24 @@ def run(args: argparse.Namespace) -> int:
 
     with GraphSession(args.domain_id) as session:
         if args.verb == "list":
-            response = call(session, args.node, "list_parameters", ListParameters.Request(),
-                            args.timeout)  # fmt: skip
+            response = call(
+                session, args.node, "list_parameters", ListParameters.Request(), args.timeout
+            )
             for name in sorted(response.result.names):
                 print(f"  {name}")
             return 0
         if args.verb == "get":
-            response = call(session, args.node, "get_parameters",
-                            GetParameters.Request(names=[args.name]), args.timeout)  # fmt: skip
+            response = call(
+                session,
+                args.node,
+                "get_parameters",
+                GetParameters.Request(names=[args.name]),
+                args.timeout,
+            )
             value = response.values[0] if response.values else None
             if value is None or value.type == 0:
                 raise SilError(f"node {args.node} has no parameter {args.name}")
-            print(f"{TYPE_NAMES.get(value.type, '?').capitalize()} value is: "
-                  f"{python_value(value)}")  # fmt: skip
+            print(f"{TYPE_NAMES.get(value.type, '?').capitalize()} value is: {python_value(value)}")
             return 0
         if args.verb == "describe":
             request = DescribeParameters.Request(names=[args.name])

@@ -100,25 +100,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_layout_argument(parser: argparse.ArgumentParser) -> None:
     """``--layout {composed,separate}`` (run, demo, bench)."""
     parser.add_argument(
-        "--layout", choices=interfaces.LAYOUTS, default=None,
+        "--layout",
+        choices=interfaces.LAYOUTS,
+        default=None,
         help="composed: simulator, reference and controllers in one process (fast, the"
         " default); separate: one process per node (fault isolation, --respawn; the default"
         " with --respawn)",
-    )  # fmt: skip
+    )
 
 
 def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     """``--discovery-range`` and ``--peer`` (run and node)."""
     parser.add_argument(
-        "--discovery-range", choices=DISCOVERY_RANGES, default=None,
+        "--discovery-range",
+        choices=DISCOVERY_RANGES,
+        default=None,
         help="open discovery beyond loopback: SUBNET (multicast on every interface) or"
         " SYSTEM_DEFAULT (Fast DDS defaults); default: loopback only, every socket on 127.0.0.1",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--peer", action="append", default=[], metavar="HOST",
+        "--peer",
+        action="append",
+        default=[],
+        metavar="HOST",
         help="discover HOST by unicast (ROS_STATIC_PEERS; for networks without multicast);"
         " repeat for more hosts. Alone it implies --discovery-range SUBNET",
-    )  # fmt: skip
+    )
 
 
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
@@ -200,8 +207,13 @@ def summary_table(outcome: RunOutcome) -> str:
     s = outcome.statistics
     rows: list[tuple[str, Any, str]] = []
     if s is not None and s.stopped_at is not None:
-        rows.append(("stopped early", f"stopped at t = {s.stopped_at:.3f} s"
-                     f" ({s.stopped_by}): figures up to there", "s"))  # fmt: skip
+        rows.append(
+            (
+                "stopped early",
+                f"stopped at t = {s.stopped_at:.3f} s ({s.stopped_by}): figures up to there",
+                "s",
+            )
+        )
     if s is not None:
         m = s.mux
         rows += [
@@ -223,22 +235,26 @@ def summary_table(outcome: RunOutcome) -> str:
             ("zero-torque (watchdog) steps", m.watchdog_steps, "1"),
             ("command latency p50 / p99 / max", percentiles_ms(s.command_latency), "ms"),
             ("publish lateness p50 / p99 / max", percentiles_ms(s.publish_lateness), "ms"),
-        ]  # fmt: skip
+        ]
     if outcome.recording is not None:
         recorded = sum(r for _, r in outcome.recording.values())
         rows.append(("messages recorded", recorded, "1"))
         rows.append(("messages lost (published - recorded)", outcome.messages_lost, "1"))
         if outcome.messages_foreign:
-            rows.append(("messages recorded but not published: ERROR", outcome.messages_foreign,
-                         "1"))  # fmt: skip
+            rows.append(
+                ("messages recorded but not published: ERROR", outcome.messages_foreign, "1")
+            )
     for switch in s.mux.switches if s is not None else []:
         rows.append((f"switch to {switch.to}", f"t = {switch.t:.3f} ({switch.reason})", "s"))
     for change in outcome.changes:
         if change.name != ACTIVE_CONTROLLER:
-            rows.append((
-                f"{change.node}:{change.name} {change.old} -> {change.new}",
-                f"t = {change.t:.3f}, step {change.step} ({change.source})", "s",
-            ))  # fmt: skip
+            rows.append(
+                (
+                    f"{change.node}:{change.name} {change.old} -> {change.new}",
+                    f"t = {change.t:.3f}, step {change.step} ({change.source})",
+                    "s",
+                )
+            )
     for refused in s.changes_refused if s is not None else []:
         rows.append(("scheduled change refused", refused, ""))
     return markdown_table(

@@ -55,14 +55,25 @@ def run_paper(args: argparse.Namespace) -> int:
         write_paper_outputs,
     )
 
-    ignored = [opt for opt, value in (("--control-period", args.control_period),
-               ("--substep", args.substep), ("--csv", args.csv),
-               ("--set-at", args.set_at or None), ("--switch-at", args.switch_at),
-               ("--standby", args.standby or None),
-               ("--params-file", args.params_file)) if value is not None]  # fmt: skip
+    ignored = [
+        opt
+        for opt, value in (
+            ("--control-period", args.control_period),
+            ("--substep", args.substep),
+            ("--csv", args.csv),
+            ("--set-at", args.set_at or None),
+            ("--switch-at", args.switch_at),
+            ("--standby", args.standby or None),
+            ("--params-file", args.params_file),
+        )
+        if value is not None
+    ]
     if ignored:
-        print(f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
-              " config/simulation.yaml)", file=sys.stderr)  # fmt: skip
+        print(
+            f"simulate --paper: {', '.join(ignored)} ignored (the paper mode runs both rates of"
+            " config/simulation.yaml)",
+            file=sys.stderr,
+        )
     fine = load_simulation().paper_step
     check_log_memory(
         args.duration or load_simulation().duration, fine, runs=len(CASES) * len(CONTROLLERS)

@@ -131,8 +131,10 @@ def figure_rows(result: TuneResult) -> list[list[Any]]:
 
     rows: list[list[Any]] = []
     for stat in OBJECTIVES:
-        rows.append([f"max abs e1 {stat} (rad)"] + [cell(*c, "max_abs_position_error", stat)
-                                                    for c in columns])  # fmt: skip
+        rows.append(
+            [f"max abs e1 {stat} (rad)"]
+            + [cell(*c, "max_abs_position_error", stat) for c in columns]
+        )
     bound = load_claims().position_error_bound
     labels = {
         "plants_within_bound": f"plants with max abs e1 <= {bound:g} rad",
@@ -244,8 +246,14 @@ def write_plot(result: TuneResult, path: Path) -> None:
                 values = np.asarray(result.per_plant[name][draw][metric], dtype=float)
                 values = np.sort(values[np.isfinite(values)])
                 fraction = np.arange(1, len(values) + 1) / max(1, len(values))
-                ax.step(values, fraction, where="post", color=colour, linestyle=style,
-                        label=f"{name}, {draw} draw")  # fmt: skip
+                ax.step(
+                    values,
+                    fraction,
+                    where="post",
+                    color=colour,
+                    linestyle=style,
+                    label=f"{name}, {draw} draw",
+                )
         value, text = limits[metric]
         ax.axvline(value, color="k", linestyle=":", linewidth=1.0, label=f"{text} {value:g}")
         if log_scale:

@@ -41,8 +41,12 @@ LAUNCHER_MANAGED: dict[str, str] = {
     "schedule": "--set-at T NODE:NAME=VALUE",
 }
 
-TYPE_WORDS = {float: "a number (double)", int: "a whole number (integer)", bool: "true or false",
-              str: "a string"}  # fmt: skip
+TYPE_WORDS = {
+    float: "a number (double)",
+    int: "a whole number (integer)",
+    bool: "true or false",
+    str: "a string",
+}
 
 
 @dataclass(frozen=True)

@@ -84,8 +84,11 @@ def _write_member(
 ) -> None:
     """One ``.npy`` member of ``count`` items written block by block (bounded memory)."""
     with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-        header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
-                  "shape": (count,)}  # fmt: skip
+        header = {
+            "descr": np.lib.format.dtype_to_descr(dtype),
+            "fortran_order": False,
+            "shape": (count,),
+        }
         np.lib.format.write_array_header_2_0(member, header)
         for chunk in blocks:
             member.write(np.ascontiguousarray(chunk, dtype=dtype).tobytes())

@@ -114,8 +114,10 @@ def wait_for_bridge(ready_file: Path, timeout: float, process: Any = None) -> di
             pass
         if popen is not None and popen.poll() is not None:
             tail = process.log_tail() if hasattr(process, "log_tail") else ""
-            raise SilError(f"live bridge exited (status {popen.returncode}) before it listened"
-                           + (f":\n{tail}" if tail else ""))  # fmt: skip
+            raise SilError(
+                f"live bridge exited (status {popen.returncode}) before it listened"
+                + (f":\n{tail}" if tail else "")
+            )
         if time.monotonic() > deadline:
             raise SilError(f"live bridge not listening after {timeout:g} s (no {ready_file})")
         time.sleep(0.02)
@@ -409,9 +411,12 @@ class LiveBridge(Node):
                 clients.add(client)
                 if topic not in self._live_subscriptions and topic in self._live_types:
                     self._live_subscriptions[topic] = self.create_subscription(
-                        message_class(self._live_types[topic]), topic, self._forwarder(topic),
-                        LIVE_QOS, raw=True,
-                    )  # fmt: skip
+                        message_class(self._live_types[topic]),
+                        topic,
+                        self._forwarder(topic),
+                        LIVE_QOS,
+                        raw=True,
+                    )
             else:
                 clients.discard(client)
                 if not clients and topic in self._live_subscriptions:

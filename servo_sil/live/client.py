@@ -52,11 +52,13 @@ class LiveClient:
         self._stack = contextlib.ExitStack()
         self.ws = self._stack.enter_context(
             connect(
-                url, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], open_timeout=timeout,
+                url,
+                subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS],
+                open_timeout=timeout,
                 max_size=None,
                 proxy=None,
             )
-        )  # fmt: skip
+        )
         self.server_info: dict[str, Any] | None = None
         self.channels: dict[int, dict[str, Any]] = {}
         self.messages: list[Received] = []

@@ -63,8 +63,10 @@ def probe(
         client.wait_for(lambda: set(topics) <= set(client.topics()), 10.0)
         advertised = client.topics()
         result.channels = {t: c["schemaName"] for t, c in sorted(advertised.items())}
-        say(f"{url}: {len(advertised)} channels, capabilities"
-            f" {', '.join((client.server_info or {}).get('capabilities', []))}")  # fmt: skip
+        say(
+            f"{url}: {len(advertised)} channels, capabilities"
+            f" {', '.join((client.server_info or {}).get('capabilities', []))}"
+        )
         wanted = [t for t in topics if t in advertised]
         missing = sorted(set(topics) - set(wanted))
         if missing:
@@ -111,8 +113,13 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
     paired = [(s / NS, x[i] - reference[s]) for i, (s, _) in enumerate(states) if s in reference]
     if reference:
         ref_t = np.array(sorted(reference)) / NS
-        axes[0].plot(ref_t, [reference[s] for s in sorted(reference)], "-", lw=1,
-                     label="reference x_d (/servo/reference)")  # fmt: skip
+        axes[0].plot(
+            ref_t,
+            [reference[s] for s in sorted(reference)],
+            "-",
+            lw=1,
+            label="reference x_d (/servo/reference)",
+        )
     axes[0].set_ylabel("rad")
     axes[0].legend(loc="upper right", fontsize=8)
     if paired:
@@ -120,9 +127,10 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
     axes[1].set_ylabel("e1 = x - x_d (rad)")
     axes[1].axhline(0.0, color="k", lw=0.5)
     applied = [
-        sample for _, m in result.messages.get(APPLIED_EFFORT_TOPIC, [])
+        sample
+        for _, m in result.messages.get(APPLIED_EFFORT_TOPIC, [])
         for sample in applied_samples(m)
-    ]  # fmt: skip
+    ]
     sources = sorted({source for _, _, source in applied})
     for i, source in enumerate(sources):
         points = [(s / NS, u) for s, u, who in applied if who == source]
@@ -132,8 +140,9 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
     axes[2].set_ylabel("torque (N m)")
     axes[2].set_xlabel("simulation time (s): message log time as received")
     rates = ", ".join(f"{topic} {n} msgs" for topic, _t, n, _r, _s in result.rows())
-    axes[0].set_title(f"What a live-view client received in {result.seconds:.1f} s: {rates}",
-                      fontsize=9)  # fmt: skip
+    axes[0].set_title(
+        f"What a live-view client received in {result.seconds:.1f} s: {rates}", fontsize=9
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -186,8 +186,11 @@ class Discovery:
 
     def settings(self) -> dict[str, object]:
         """What the run's settings record."""
-        return {"discovery_range": self.range, "static_peers": list(self.peers),
-                "loopback_only": self.loopback_only}  # fmt: skip
+        return {
+            "discovery_range": self.range,
+            "static_peers": list(self.peers),
+            "loopback_only": self.loopback_only,
+        }
 
 
 def ensure_loopback(env: MutableMapping[str, str] | None = None) -> None:
@@ -226,8 +229,9 @@ class SocketInfo:
 def _address(hex_address: str) -> str:
     """An address of ``/proc/net/{udp,tcp}[6]`` (host byte order words) as text."""
     raw = bytes.fromhex(hex_address)
-    words = b"".join(struct.pack("<I", struct.unpack(">I", raw[i : i + 4])[0]) for i in
-                     range(0, len(raw), 4))  # fmt: skip
+    words = b"".join(
+        struct.pack("<I", struct.unpack(">I", raw[i : i + 4])[0]) for i in range(0, len(raw), 4)
+    )
     family = socket.AF_INET if len(raw) == 4 else socket.AF_INET6
     return socket.inet_ntop(family, words)
 

@@ -74,10 +74,23 @@ def netem_unavailable_reason(pair: NamespacePair) -> str | None:
         return "the `tc` command (iproute2) is not installed"
     for host in (pair.a, pair.b):
         tried = subprocess.run(
-            ["tc", "-n", host.namespace, "qdisc", "replace", "dev", host.interface, "root",
-             "netem", "delay", "0ms"],
-            capture_output=True, text=True, timeout=30,
-        )  # fmt: skip
+            [
+                "tc",
+                "-n",
+                host.namespace,
+                "qdisc",
+                "replace",
+                "dev",
+                host.interface,
+                "root",
+                "netem",
+                "delay",
+                "0ms",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
         if tried.returncode != 0:
             return f"tc netem: {tried.stderr.strip() or 'failed'}"
     return None
@@ -131,8 +144,10 @@ class NamespacePair:
                 else:
                     _ip("-n", self.a.namespace, "link", "del", self.a.interface)
                     self._tap_line(self.delay_ms)
-                    self.link = (f"user-space delay line (servo_sil.network.delayline),"
-                                 f" {self.delay_ms:g} ms each way")  # fmt: skip
+                    self.link = (
+                        f"user-space delay line (servo_sil.network.delayline),"
+                        f" {self.delay_ms:g} ms each way"
+                    )
             for host in (self.a, self.b):
                 _ip(
                     "-n", host.namespace, "addr", "add", f"{host.address}/30", "dev", host.interface
@@ -154,18 +169,45 @@ class NamespacePair:
     def _netem(self, delay_ms: float) -> None:
         for host in (self.a, self.b):
             subprocess.run(
-                ["tc", "-n", host.namespace, "qdisc", "replace", "dev", host.interface, "root",
-                 "netem", "delay", f"{delay_ms:g}ms"],
-                capture_output=True, text=True, timeout=30, check=True,
-            )  # fmt: skip
+                [
+                    "tc",
+                    "-n",
+                    host.namespace,
+                    "qdisc",
+                    "replace",
+                    "dev",
+                    host.interface,
+                    "root",
+                    "netem",
+                    "delay",
+                    f"{delay_ms:g}ms",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=30,
+                check=True,
+            )
 
     def _tap_line(self, delay_ms: float) -> None:
         self._line = subprocess.Popen(
-            ["timeout", "-k", "5", f"{self.line_seconds:g}", sys.executable, "-m",
-             "servo_sil.network.delayline", self.a.interface, self.b.interface, f"{delay_ms:g}",
-             f"{self.line_seconds:g}"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
-        )  # fmt: skip
+            [
+                "timeout",
+                "-k",
+                "5",
+                f"{self.line_seconds:g}",
+                sys.executable,
+                "-m",
+                "servo_sil.network.delayline",
+                self.a.interface,
+                self.b.interface,
+                f"{delay_ms:g}",
+                f"{self.line_seconds:g}",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
         assert self._line.stdout is not None
         first = self._line.stdout.readline().strip()
         if first != "ready":
@@ -207,16 +249,33 @@ class NamespacePair:
     def set_multicast(self, enabled: bool) -> None:
         """Multicast on the veth (off: only unicast discovery, e.g. static peers, can work)."""
         for host in (self.a, self.b):
-            _ip("-n", host.namespace, "link", "set", "dev", host.interface,
-                "multicast", "on" if enabled else "off")  # fmt: skip
+            _ip(
+                "-n",
+                host.namespace,
+                "link",
+                "set",
+                "dev",
+                host.interface,
+                "multicast",
+                "on" if enabled else "off",
+            )
 
     def counter(self, host: Host, name: str) -> int:
         """One statistics counter of ``host``'s end of the link (tx_bytes, rx_dropped, ...)."""
         out = subprocess.run(
-            ["ip", "netns", "exec", host.namespace, "cat",
-             f"/sys/class/net/{host.interface}/statistics/{name}"],
-            capture_output=True, text=True, timeout=30, check=True,
-        )  # fmt: skip
+            [
+                "ip",
+                "netns",
+                "exec",
+                host.namespace,
+                "cat",
+                f"/sys/class/net/{host.interface}/statistics/{name}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+        )
         return int(out.stdout.strip())
 
     def tx_bytes(self, host: Host) -> int:
@@ -225,8 +284,11 @@ class NamespacePair:
 
     def dropped(self) -> int:
         """Frames dropped at either end of the link so far (both directions)."""
-        return sum(self.counter(host, f"{way}_dropped") for host in (self.a, self.b)
-                   for way in ("rx", "tx"))  # fmt: skip
+        return sum(
+            self.counter(host, f"{way}_dropped")
+            for host in (self.a, self.b)
+            for way in ("rx", "tx")
+        )
 
     # -- processes ----------------------------------------------------------------------------
     def start(
@@ -242,10 +304,22 @@ class NamespacePair:
         out = open(log, "w")  # noqa: SIM115 - closed in close()
         self._logs.append(out)
         proc = subprocess.Popen(
-            ["ip", "netns", "exec", host.namespace, "timeout", "-k", "10", f"{seconds:g}",
-             *command],
-            env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-        )  # fmt: skip
+            [
+                "ip",
+                "netns",
+                "exec",
+                host.namespace,
+                "timeout",
+                "-k",
+                "10",
+                f"{seconds:g}",
+                *command,
+            ],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
         self.processes.append(proc)
         return proc
 
@@ -293,17 +367,39 @@ def udp_round_trip(pair: NamespacePair, count: int = 500, port: int = 9999) -> l
     """Round-trip times (s) of ``count`` 1-byte UDP datagrams from ``a`` to ``b`` and back: what
     the link itself costs, without DDS (lost ones are left out)."""
     echo = subprocess.Popen(
-        ["ip", "netns", "exec", pair.b.namespace, "timeout", "120", sys.executable, "-c",
-         _ECHO.replace("PORT", str(port))],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        [
+            "ip",
+            "netns",
+            "exec",
+            pair.b.namespace,
+            "timeout",
+            "120",
+            sys.executable,
+            "-c",
+            _ECHO.replace("PORT", str(port)),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         time.sleep(0.5)
         ping = subprocess.run(
-            ["ip", "netns", "exec", pair.a.namespace, "timeout", "120", sys.executable, "-c",
-             _PING.replace("PORT", str(port)).replace("COUNT", str(count)), pair.b.address],
-            capture_output=True, text=True, timeout=150,
-        )  # fmt: skip
+            [
+                "ip",
+                "netns",
+                "exec",
+                pair.a.namespace,
+                "timeout",
+                "120",
+                sys.executable,
+                "-c",
+                _PING.replace("PORT", str(port)).replace("COUNT", str(count)),
+                pair.b.address,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=150,
+        )
     finally:
         stop_process(echo, grace=2.0)
     if ping.returncode != 0:
@@ -355,11 +451,13 @@ def remote_controller_run(
     pair.set_multicast(way == "multicast")
     node = f"{controller}_controller"
     env = dict(os.environ)
-    env.update({
-        "ROS_DOMAIN_ID": str(domain_id),
-        "SERVO_SIL_RUNS_ROOT": str(root / "runs"),
-        "SERVO_SIL_BAGS_ROOT": str(root / "bags"),
-    })  # fmt: skip
+    env.update(
+        {
+            "ROS_DOMAIN_ID": str(domain_id),
+            "SERVO_SIL_RUNS_ROOT": str(root / "runs"),
+            "SERVO_SIL_BAGS_ROOT": str(root / "bags"),
+        }
+    )
     # Separate hosts share no memory, but the namespaces share /dev/shm: the controller's host
     # uses UDP only, so every sample to or from it crosses the link, while the graph's own host
     # keeps shared memory between its nodes, as on a real workstation.
@@ -372,16 +470,33 @@ def remote_controller_run(
 
     sent_before, dropped_before = pair.tx_bytes(pair.a), pair.dropped()
     controller_proc = pair.start(
-        pair.a, [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
-        timeout + 30, node_env, root / f"{name}_node.log",
-    )  # fmt: skip
+        pair.a,
+        [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
+        timeout + 30,
+        node_env,
+        root / f"{name}_node.log",
+    )
     run_log = root / f"{name}_run.log"
     graph = pair.start(
         pair.b,
-        [*cli, "run", "--controller", controller, "--external", controller, "--name", name,
-         "--duration", f"{duration:g}", *common, *discovery(pair.a)],
-        timeout, env, run_log,
-    )  # fmt: skip
+        [
+            *cli,
+            "run",
+            "--controller",
+            controller,
+            "--external",
+            controller,
+            "--name",
+            name,
+            "--duration",
+            f"{duration:g}",
+            *common,
+            *discovery(pair.a),
+        ],
+        timeout,
+        env,
+        run_log,
+    )
     status: int | None
     try:
         status = graph.wait(timeout=timeout + 20)

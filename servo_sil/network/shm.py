@@ -89,8 +89,9 @@ def _remove_if_dead(base: str, extras: Iterable[str], folder: Path) -> bool:
 
 def clean(segments: Iterable[str], domain_id: int | None, folder: Path = SHM_DIR) -> list[str]:
     """Remove the dead ones of ``segments`` and the dead port segments of ``domain_id``."""
-    removed = [s for s in sorted(set(segments)) if PARTICIPANT.match(s) and
-               _remove_if_dead(s, (), folder)]  # fmt: skip
+    removed = [
+        s for s in sorted(set(segments)) if PARTICIPANT.match(s) and _remove_if_dead(s, (), folder)
+    ]
     if domain_id is not None:
         ports = domain_ports(domain_id)
         with contextlib.suppress(OSError):

@@ -348,8 +348,9 @@ class TrajectoryData(NamedTuple):
     stamp_ns: int
     frame_id: str
     joint_names: tuple[str, ...]
-    points: tuple[tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
-                        tuple[float, ...]], ...]  # fmt: skip
+    points: tuple[
+        tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...
+    ]
 
 
 def decode_trajectory(data: bytes | memoryview) -> TrajectoryData:

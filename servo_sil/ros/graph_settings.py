@@ -44,68 +44,91 @@ class GraphSettings:
 
     clock_divider: int = field(
         metadata=spec(
-            "publish /clock every N control periods (1: every period)", "periods", minimum=1,
-            integer=True, read_only="the /clock grid of the run is set at start-up",
+            "publish /clock every N control periods (1: every period)",
+            "periods",
+            minimum=1,
+            integer=True,
+            read_only="the /clock grid of the run is set at start-up",
         )
-    )  # fmt: skip
+    )
     chunk: int = field(
         metadata=spec(
-            "reference samples per /servo/reference message", "samples", minimum=1, integer=True,
+            "reference samples per /servo/reference message",
+            "samples",
+            minimum=1,
+            integer=True,
             read_only="the reference's messages and the controllers' reference queue are sized"
             " for it at start-up",
         )
-    )  # fmt: skip
+    )
     stream_chunk: int = field(
         metadata=spec(
             "samples per message of /servo/applied_effort and of the controllers' internals",
-            "samples", minimum=1, integer=True,
+            "samples",
+            minimum=1,
+            integer=True,
             read_only="the chunked streams are built at start-up",
         )
-    )  # fmt: skip
+    )
     lookahead: int = field(
         metadata=spec(
-            "reference samples published ahead of /clock", "samples", minimum=1,
-            maximum=MAX_LOOKAHEAD, integer=True,
+            "reference samples published ahead of /clock",
+            "samples",
+            minimum=1,
+            maximum=MAX_LOOKAHEAD,
+            integer=True,
             read_only="the reference's lead and the controllers' reference queue are sized for"
             " it at start-up",
         )
-    )  # fmt: skip
+    )
     state_queue_depth: int = field(
         metadata=spec(
-            "states a controller queues (1: the newest only)", "states", minimum=1, integer=True,
-            read_only="the depth of the controller's /joint_states subscription, made at"
-            " start-up",
+            "states a controller queues (1: the newest only)",
+            "states",
+            minimum=1,
+            integer=True,
+            read_only="the depth of the controller's /joint_states subscription, made at start-up",
         )
-    )  # fmt: skip
+    )
     first_command_timeout: float = field(
         metadata=spec(
-            "wall-time wait for the command of step 0 (start-up, both clock modes)", "s",
+            "wall-time wait for the command of step 0 (start-up, both clock modes)",
+            "s",
             minimum=0.0,
         )
-    )  # fmt: skip
+    )
     lockstep_timeout: float = field(
         metadata=spec("lockstep: wall-time wait for each later command", "s", minimum=0.0)
     )
     startup_timeout: float = field(
         metadata=spec(
-            "wait for the expected graph before t = 0", "s", minimum=0.0,
+            "wait for the expected graph before t = 0",
+            "s",
+            minimum=0.0,
             read_only="used once, before t = 0",
         )
-    )  # fmt: skip
+    )
     tick_spin: float = field(
         metadata=spec(
             "real time: the last part of each wait for a tick is spent polling, not asleep (a"
-            " vCPU woken from sleep can be late; 0: sleep to the tick)", "s", minimum=0.0,
-            maximum=1e-3, read_only="the loop's schedule is set at start-up",
+            " vCPU woken from sleep can be late; 0: sleep to the tick)",
+            "s",
+            minimum=0.0,
+            maximum=1e-3,
+            read_only="the loop's schedule is set at start-up",
         )
-    )  # fmt: skip
+    )
     realtime_priority: int = field(
         metadata=spec(
             "real time: SCHED_FIFO priority the launcher gives the graph's processes when the OS"
-            " grants it (0: normal priority)", "1", minimum=0, maximum=MAX_REALTIME_PRIORITY,
-            integer=True, read_only="the launcher sets it when it starts the processes",
+            " grants it (0: normal priority)",
+            "1",
+            minimum=0,
+            maximum=MAX_REALTIME_PRIORITY,
+            integer=True,
+            read_only="the launcher sets it when it starts the processes",
         )
-    )  # fmt: skip
+    )
 
     def consistency_problem(self) -> str | None:
         """Why the settings contradict each other, or ``None``."""

@@ -207,9 +207,13 @@ def effort_of_bytes(data: bytes, source: str) -> tuple[int, float]:
 
 @lru_cache(maxsize=256)
 def chunk_layout(
-    frame_id: str, names: tuple[str, ...], points: int, period_ns: int, positions: int,
+    frame_id: str,
+    names: tuple[str, ...],
+    points: int,
+    period_ns: int,
+    positions: int,
     efforts: int,
-) -> TrajectoryLayout:  # fmt: skip
+) -> TrajectoryLayout:
     """The layout of a chunk of ``points`` consecutive samples."""
     offsets = [i * period_ns for i in range(points)]
     return TrajectoryLayout(frame_id, names, offsets, positions=positions, efforts=efforts)
@@ -284,9 +288,13 @@ class ChunkedStream:
             return
         width = self._width
         layout = chunk_layout(
-            self._frame_id, self._names, self._count, self._period_ns,
-            width if self._positions else 0, 0 if self._positions else width,
-        )  # fmt: skip
+            self._frame_id,
+            self._names,
+            self._count,
+            self._period_ns,
+            width if self._positions else 0,
+            0 if self._positions else width,
+        )
         data = layout.encode(self._start, self._values)
         if defer is None:
             self._publish(data)

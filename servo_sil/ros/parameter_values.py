@@ -39,10 +39,16 @@ def parameter_value(value: Any) -> Any:
 def python_value(value: Any) -> Any:
     """The Python value of an ``rcl_interfaces/ParameterValue``."""
     field = {
-        1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value",
-        5: "byte_array_value", 6: "bool_array_value", 7: "integer_array_value",
-        8: "double_array_value", 9: "string_array_value",
-    }.get(value.type)  # fmt: skip
+        1: "bool_value",
+        2: "integer_value",
+        3: "double_value",
+        4: "string_value",
+        5: "byte_array_value",
+        6: "bool_array_value",
+        7: "integer_array_value",
+        8: "double_array_value",
+        9: "string_array_value",
+    }.get(value.type)
     return None if field is None else getattr(value, field)
 
 

@@ -78,18 +78,24 @@ def match_offers(
         use_reliable = reliability == "reliable"
     else:
         use_reliable = _agreed(
-            [o.reliable for o in offers], without_offers.reliable, "RELIABLE", "BEST_EFFORT",
+            [o.reliable for o in offers],
+            without_offers.reliable,
+            "RELIABLE",
+            "BEST_EFFORT",
             warnings,
-        )  # fmt: skip
+        )
     if durability is not None:
         use_latched = durability == "transient_local"
     elif not allow_transient_local:
         use_latched = False
     else:
         use_latched = _agreed(
-            [o.latched for o in offers], without_offers.latched, "TRANSIENT_LOCAL", "VOLATILE",
+            [o.latched for o in offers],
+            without_offers.latched,
+            "TRANSIENT_LOCAL",
+            "VOLATILE",
             warnings,
-        )  # fmt: skip
+        )
     return Match(use_reliable, use_latched, tuple(warnings))
 
 

@@ -75,13 +75,15 @@ class RuntimeChanges:
         self._lock = threading.Lock()
         self._scheduling = threading.local()  # set while this thread sets a scheduled change
         text = node.declare_parameter(
-            SCHEDULE_PARAMETER, "",
+            SCHEDULE_PARAMETER,
+            "",
             ParameterDescriptor(
                 description="scheduled changes of this node: JSON list of {time, node, name,"
-                " value} (servo-sil run --set-at)", read_only=True,
+                " value} (servo-sil run --set-at)",
+                read_only=True,
                 additional_constraints="read-only: the schedule is fixed at start-up",
             ),
-        ).value  # fmt: skip
+        ).value
         try:
             schedule = Schedule.from_json(text).for_node(node.get_name())
         except ParameterError as error:

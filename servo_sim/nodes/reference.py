@@ -88,8 +88,9 @@ class ReferenceNode(Node):
         self._defer = loop.defer
 
     def _on_clock(self, data: bytes) -> None:
-        self._defer(partial(self.publish_until, self.clock.step_of(decode_clock(data))
-                            + self.lookahead))  # fmt: skip
+        self._defer(
+            partial(self.publish_until, self.clock.step_of(decode_clock(data)) + self.lookahead)
+        )
 
 
 def main(args: list[str] | None = None) -> int:

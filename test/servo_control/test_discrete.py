@@ -106,8 +106,9 @@ def test_estimator_gain_filters_the_measured_disturbance() -> None:
 def test_unreported_torque_offset_biases_the_estimate_and_a_report_removes_it() -> None:
     offset, inertia = 3.0, load_parameters("plant_nominal")["inertia"]
     _, _, blind = double_integrator_run(dsmc(), 5.0, 0.0, 5, applied_offset=offset)
-    _, _, told = double_integrator_run(dsmc(), 5.0, 0.0, 5, applied_offset=offset,
-                                       report_applied=True)  # fmt: skip
+    _, _, told = double_integrator_run(
+        dsmc(), 5.0, 0.0, 5, applied_offset=offset, report_applied=True
+    )
     assert_allclose(blind[1:], 5.0 + offset / inertia, rtol=1e-9)
     assert_allclose(told[1:], 5.0, rtol=1e-9)
 

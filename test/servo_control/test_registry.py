@@ -45,5 +45,3 @@ def test_parameter_values_from_the_files_and_overrides() -> None:
     assert controller_parameter_values("asmc", {"gain_rate": 1.0})["gain_rate"] == 1.0
     with pytest.raises(ParameterError):
         make_controller("asmc", 1e-3, {"gain_rate": -1.0})
-
-

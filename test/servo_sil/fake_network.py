@@ -78,8 +78,13 @@ def install(
     def graph_run(options: Any, name: str, clock_mode: str, *_args: Any, **_kwargs: Any) -> dict:
         names.append(name)
         where = str(options.work_dir / name)
-        return {"name": name, "clock_mode": clock_mode, "stats": dict(FAKE_STATS),
-                "bag": where, "run_dir": where}  # fmt: skip
+        return {
+            "name": name,
+            "clock_mode": clock_mode,
+            "stats": dict(FAKE_STATS),
+            "bag": where,
+            "run_dir": where,
+        }
 
     def remote_controller_run(_pair: Any, root: Path, name: str, **_kwargs: Any) -> FakeRemoteRun:
         names.append(name)

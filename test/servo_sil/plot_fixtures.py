@@ -80,9 +80,12 @@ def _joint_state(
 
 
 def _chunk(
-    ns: int, names: Sequence[str], frame_id: str, positions: Sequence[float] = (),
+    ns: int,
+    names: Sequence[str],
+    frame_id: str,
+    positions: Sequence[float] = (),
     effort: Sequence[float] = (),
-) -> Any:  # fmt: skip
+) -> Any:
     """A one-sample chunk of a secondary stream (internals, applied effort)."""
     types = TYPESTORE.types
     point = types["trajectory_msgs/msg/JointTrajectoryPoint"](
@@ -224,9 +227,12 @@ def write_run_bag(
             write(interfaces.CLOCK_TOPIC, k, ns, clock)
             previous_u = float(log["u"][k - 1]) if k > 0 else 0.0
             state = _joint_state(
-                ns, [interfaces.JOINT_NAME], [float(log["x"][k])],
-                velocity=[float(log["v"][k])], effort=[previous_u],
-            )  # fmt: skip
+                ns,
+                [interfaces.JOINT_NAME],
+                [float(log["x"][k])],
+                velocity=[float(log["v"][k])],
+                effort=[previous_u],
+            )
             write(interfaces.JOINT_STATE_TOPIC, k, ns, state)
             true_values = [float(log[SIGNAL_COLUMNS[name]][k]) for name in signals]
             for name in controllers:

@@ -37,9 +37,12 @@ def set_while_running(
     env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
     trigger = run_dir / "set-parameters-now"
     client = subprocess.Popen(
-        [sys.executable, __file__, str(trigger), json.dumps(calls)], env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [sys.executable, __file__, str(trigger), json.dumps(calls)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
     def worker() -> None:
         wait_for_event(run_dir, progress_at(percent), timeout=60)

@@ -28,8 +28,9 @@ STOPPED_STATUS = 128 + signal.SIGTERM
 class StopWhen:
     """Launch a run and stop it once ``condition()`` is true (polled every 10 ms)."""
 
-    def __init__(self, condition: Callable[[], bool], settle: float = 0.3,
-                 limit: float = 240.0) -> None:  # fmt: skip
+    def __init__(
+        self, condition: Callable[[], bool], settle: float = 0.3, limit: float = 240.0
+    ) -> None:
         self.condition = condition
         self.settle = settle
         self.limit = limit

@@ -76,8 +76,9 @@ def test_lockstep_equals_offline(tmp_path: Path, controller: str, layout: str) -
     assert_clean(outcome)
     graph = trace(outcome)
     settings = load_simulation({"duration": 0.3})
-    offline = simulate(make_controller(controller, settings.control_period),
-                       load_plant("perturbed"), settings)  # fmt: skip
+    offline = simulate(
+        make_controller(controller, settings.control_period), load_plant("perturbed"), settings
+    )
     assert len(graph["t"]) == len(offline) == 300
     np.testing.assert_allclose(graph["x"], offline["x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(graph["v"], offline["v"], rtol=0, atol=1e-12)
@@ -89,23 +90,55 @@ def test_lockstep_equals_offline(tmp_path: Path, controller: str, layout: str) -
 
 def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Path) -> None:
     out = tmp_path / "tune"
-    assert main(["tune", "--controller", "dsmc", "--quick", "--samples", "10", "--check-samples",
-                 "10", "--duration", "0.6", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "tune",
+                "--controller",
+                "dsmc",
+                "--quick",
+                "--samples",
+                "10",
+                "--check-samples",
+                "10",
+                "--duration",
+                "0.6",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     tuned = out / "dsmc_tuned.yaml"
     outcome = launch(graph_run(tmp_path, controller="dsmc", params_file=tuned), say=print)
     assert_clean(outcome)
     graph = trace(outcome)
     csv = tmp_path / "simulate.csv"
-    assert main(["simulate", "--controller", "dsmc", "--duration", "0.3", "--params-file",
-                 str(tuned), "--csv", str(csv)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--controller",
+                "dsmc",
+                "--duration",
+                "0.3",
+                "--params-file",
+                str(tuned),
+                "--csv",
+                str(csv),
+            ]
+        )
+        == 0
+    )
     offline = read_csv(str(csv))
     assert len(graph["t"]) == len(offline) == 300
     np.testing.assert_allclose(graph["x"], offline["x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(graph["u"], offline["u"], rtol=0, atol=1e-9)
     # The file did change the law: the config gains give another trajectory.
     settings = load_simulation({"duration": 0.3})
-    default = simulate(make_controller("dsmc", settings.control_period), load_plant("nominal"),
-                       settings)  # fmt: skip
+    default = simulate(
+        make_controller("dsmc", settings.control_period), load_plant("nominal"), settings
+    )
     assert np.max(np.abs(default["u"] - offline["u"])) > 1.0
     recorded = json.loads((outcome.run_dir / "spec.json").read_text())
     gains = read_params_file(tuned)["dsmc"]
@@ -113,8 +146,9 @@ def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Pat
     assert recorded["gains"] == {"dsmc": gains} and recorded["params_file"] == str(tuned)
 
 
-def offline_switched(first: str, second: str, switch_at: float, case: str, duration: float
-                     ) -> dict[str, np.ndarray]:  # fmt: skip
+def offline_switched(
+    first: str, second: str, switch_at: float, case: str, duration: float
+) -> dict[str, np.ndarray]:
     """The offline loop with both controllers on the measured state (hot standby), applying
     ``first`` before ``switch_at`` and ``second`` from the first step with t >= switch_at."""
     settings = load_simulation({"duration": duration})
@@ -145,9 +179,15 @@ def test_layouts_equal_each_other_and_offline_with_a_switch(
     traces = {}
     for layout in ("separate", "composed"):
         run = graph_run(
-            tmp_path, name=layout, controller=first, switch_at=0.12, switch_to=second,
-            case="perturbed", duration=0.25, layout=layout,
-        )  # fmt: skip
+            tmp_path,
+            name=layout,
+            controller=first,
+            switch_at=0.12,
+            switch_to=second,
+            case="perturbed",
+            duration=0.25,
+            layout=layout,
+        )
         outcome = launch(run, say=print)
         assert_clean(outcome)
         assert outcome.statistics is not None and outcome.statistics.layout == layout
@@ -165,12 +205,21 @@ def test_layouts_equal_each_other_and_offline_with_a_switch(
 def test_realtime_run_on_time_equals_lockstep(tmp_path: Path) -> None:
     """Real time with every command on time is the lockstep run, bit for bit: checked over
     every step up to the first command that was not on time (all of them on a quiet machine)."""
-    lockstep = trace(launch(graph_run(tmp_path, name="lock", controller="dsmc", duration=0.5),
-                            say=print))  # fmt: skip
+    lockstep = trace(
+        launch(graph_run(tmp_path, name="lock", controller="dsmc", duration=0.5), say=print)
+    )
     best = 0
     for attempt in range(3):
-        outcome = launch(graph_run(tmp_path, name=f"rt{attempt}", controller="dsmc",
-                                   duration=0.5, clock_mode="realtime"), say=print)  # fmt: skip
+        outcome = launch(
+            graph_run(
+                tmp_path,
+                name=f"rt{attempt}",
+                controller="dsmc",
+                duration=0.5,
+                clock_mode="realtime",
+            ),
+            say=print,
+        )
         assert_clean(outcome)
         data = trace(outcome)
         late = np.flatnonzero(data["on_time"] == 0)
@@ -213,8 +262,7 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
     stopped by SIGTERM (the launcher's stop in order) a moment after both answers are in.
     """
     duration = 6.0 if layout == "separate" else 90.0
-    run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration,
-                    layout=layout)  # fmt: skip
+    run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration, layout=layout)
 
     answers: list = []
 
@@ -303,8 +351,9 @@ def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
 @pytest.mark.parametrize("tick_spin", [0.0, 5e-4])
 def test_realtime_publishes_every_sample(tmp_path: Path, tick_spin: float) -> None:
     """Sleeping to each tick, and polling the last 0.5 ms of each wait (``tick_spin``)."""
-    run = graph_run(tmp_path, clock_mode="realtime", duration=1.0,
-                    overrides={"tick_spin": tick_spin})  # fmt: skip
+    run = graph_run(
+        tmp_path, clock_mode="realtime", duration=1.0, overrides={"tick_spin": tick_spin}
+    )
     outcome = launch(run, say=print)
     assert_clean(outcome)
     stats = outcome.stats
@@ -316,11 +365,23 @@ def test_realtime_publishes_every_sample(tmp_path: Path, tick_spin: float) -> No
 
 def test_sigterm_stops_everything(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    command = [sys.executable, "-m", "servo_sil", "run", "--no-bag", "--duration", "60",
-               "--name", "term", "--clock", "realtime"]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "servo_sil",
+        "run",
+        "--no-bag",
+        "--duration",
+        "60",
+        "--name",
+        "term",
+        "--clock",
+        "realtime",
+    ]
     env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(runs)}
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     try:
         folder = RunFolder(runs / "term")
         deadline = time.monotonic() + 60
@@ -342,9 +403,12 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
 
 
 def simulate_with_stand_in(
-    tmp_path: Path, processes: object, behaviour: list[str], duration: float,
+    tmp_path: Path,
+    processes: object,
+    behaviour: list[str],
+    duration: float,
     clock_mode: str = "lockstep",
-) -> tuple[dict, Path]:  # fmt: skip
+) -> tuple[dict, Path]:
     """The simulator alone against ``bad_controller.py BEHAVIOUR`` as "smc": its statistics and
     the path of its trace."""
     stats_file, trace_file = tmp_path / "stats.json", tmp_path / "trace.npz"
@@ -354,13 +418,21 @@ def simulate_with_stand_in(
         f"    active_controller: smc\n    clock_mode: {clock_mode}\n    duration: {duration}\n"
         f"    stats_file: '{stats_file}'\n    trace_file: '{trace_file}'\n"
     )
-    processes.start("bad_controller", [sys.executable, str(Path(__file__).with_name(
-        "bad_controller.py")), *behaviour])  # fmt: skip
+    processes.start(
+        "bad_controller",
+        [sys.executable, str(Path(__file__).with_name("bad_controller.py")), *behaviour],
+    )
     simulator = processes.start(
         "servo_simulator",
-        [sys.executable, "-m", "servo_sim.nodes.simulator", "--ros-args", "--params-file",
-         str(params)],
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sim.nodes.simulator",
+            "--ros-args",
+            "--params-file",
+            str(params),
+        ],
+    )
     assert simulator.popen.wait(timeout=120) == 0, simulator.log_tail()
     return json.loads(stats_file.read_text()), trace_file
 

@@ -48,8 +48,14 @@ def test_stamps_round_trip(ns: int) -> None:
 
 
 def test_names_are_distinct() -> None:
-    nodes = [interfaces.SIMULATOR_NODE, interfaces.REFERENCE_NODE, interfaces.RECORDER_NODE,
-             interfaces.PLAYER_NODE, interfaces.LIVE_NODE, interfaces.COMPOSED_PROCESS]  # fmt: skip
+    nodes = [
+        interfaces.SIMULATOR_NODE,
+        interfaces.REFERENCE_NODE,
+        interfaces.RECORDER_NODE,
+        interfaces.PLAYER_NODE,
+        interfaces.LIVE_NODE,
+        interfaces.COMPOSED_PROCESS,
+    ]
     assert len(set(nodes)) == len(nodes)
     assert set(interfaces.CLOCK_MODES) == {"lockstep", "realtime"}
     assert set(interfaces.LAYOUTS) == {"composed", "separate"}

@@ -51,11 +51,23 @@ class Launcher:
         }
         self.popen = subprocess.Popen(
             # One process per node: every node's own death is what these tests watch.
-            [sys.executable, "-m", "servo_sil", "run", "--name", name, "--layout", "separate",
-             *args],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            [
+                sys.executable,
+                "-m",
+                "servo_sil",
+                "run",
+                "--name",
+                name,
+                "--layout",
+                "separate",
+                *args,
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
             start_new_session=True,
-        )  # fmt: skip
+        )
 
     def node_pids(self) -> dict[str, int]:
         path = self.run_dir / "pids.json"
@@ -162,8 +174,9 @@ def test_a_recorder_that_falls_behind_loses_nothing(launcher, layout: str) -> No
     recorder drains its queues. (A composed lockstep run records in the composed process, so the
     composed case runs in real time, where the recorder has a process of its own.)"""
     clock = "realtime" if layout == "composed" else "lockstep"
-    run = launcher("starved", "--duration", "3", "--controller", "dsmc", "--layout", layout,
-                   "--clock", clock)  # fmt: skip
+    run = launcher(
+        "starved", "--duration", "3", "--controller", "dsmc", "--layout", layout, "--clock", clock
+    )
     run.wait_started()
     recorder = run.node_pids()["bag_recorder"]
     os.kill(recorder, signal.SIGSTOP)
@@ -258,9 +271,12 @@ def test_a_foreign_graph_on_the_domain_is_refused_before_t0(processes, ros_env, 
     )
     domain = int(ros_env["ROS_DOMAIN_ID"])
     run = GraphRun(
-        duration=0.5, record=False, domain_id=domain,
-        runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        duration=0.5,
+        record=False,
+        domain_id=domain,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     outcome = launch(run, say=print)
     assert outcome.status != 0 and outcome.stats is None
     text = "\n".join(outcome.failures)
@@ -273,9 +289,14 @@ def test_more_recorded_than_published_is_an_error(tmp_path: Path) -> None:
     from servo_sil.graph.collect import RunOutcome
 
     outcome = RunOutcome(
-        0, {}, tmp_path, tmp_path, [], [],
+        0,
+        {},
+        tmp_path,
+        tmp_path,
+        [],
+        [],
         recording={"/joint_states": (2001, 4002), "/clock": (201, 201)},
-    )  # fmt: skip
+    )
     assert outcome.messages_lost == 0 and outcome.messages_foreign == 2001
     assert "| messages recorded but not published: ERROR | 2001" in summary_table(outcome)
 
@@ -287,9 +308,13 @@ def test_shared_memory_cleanup_spares_live_and_foreign_segments(tmp_path: Path) 
 
     folder = tmp_path / "shm"
     folder.mkdir()
-    for name in ("fastrtps_00000000000000aa", "fastrtps_00000000000000bb",
-                 "fastrtps_00000000000000cc", f"fastrtps_port{shm.domain_ports(3)[11]}",
-                 f"fastrtps_port{shm.domain_ports(4)[11]}"):  # fmt: skip
+    for name in (
+        "fastrtps_00000000000000aa",
+        "fastrtps_00000000000000bb",
+        "fastrtps_00000000000000cc",
+        f"fastrtps_port{shm.domain_ports(3)[11]}",
+        f"fastrtps_port{shm.domain_ports(4)[11]}",
+    ):
         (folder / name).write_bytes(b"x")
         (folder / f"{name}_el").write_bytes(b"")
     live = os.open(folder / "fastrtps_00000000000000bb_el", os.O_RDWR)

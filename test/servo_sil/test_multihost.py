@@ -59,20 +59,24 @@ def domain_id() -> int:
 
 @pytest.mark.parametrize("way", ["multicast", "peers"])
 def test_controller_on_another_host(pair: NamespacePair, tmp_path: Path, way: str) -> None:
-    lockstep = remote_controller_run(pair, tmp_path, f"lockstep_{way}", duration=2.0, way=way,
-                                     domain_id=domain_id())  # fmt: skip
+    lockstep = remote_controller_run(
+        pair, tmp_path, f"lockstep_{way}", duration=2.0, way=way, domain_id=domain_id()
+    )
     print(lockstep.output)
     assert lockstep.status == 0, lockstep.output + lockstep.node_output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.node_output
-    assert any(line.startswith("| asmc_controller ") and "| external" in line
-               for line in lockstep.output.splitlines())  # fmt: skip
+    assert any(
+        line.startswith("| asmc_controller ") and "| external" in line
+        for line in lockstep.output.splitlines()
+    )
     # Every command crossed the veth (no shared memory between the namespaces).
     assert lockstep.veth_bytes > 2000 * 80, lockstep.veth_bytes
 
     settings = load_simulation({"duration": 2.0})
-    offline = simulate(make_controller("asmc", settings.control_period), load_plant("nominal"),
-                       settings)  # fmt: skip
+    offline = simulate(
+        make_controller("asmc", settings.control_period), load_plant("nominal"), settings
+    )
     trace = lockstep.trace()
     assert len(trace["t"]) == len(offline) == 2000
     for name in ("x", "v", "u"):
@@ -83,8 +87,15 @@ def test_controller_on_another_host(pair: NamespacePair, tmp_path: Path, way: st
     for name in COMPARED:
         np.testing.assert_array_equal(recorded.log[name], offline[name], err_msg=name)
 
-    realtime = remote_controller_run(pair, tmp_path, f"realtime_{way}", clock="realtime",
-                                     duration=5.0, way=way, domain_id=domain_id())  # fmt: skip
+    realtime = remote_controller_run(
+        pair,
+        tmp_path,
+        f"realtime_{way}",
+        clock="realtime",
+        duration=5.0,
+        way=way,
+        domain_id=domain_id(),
+    )
     print(realtime.output)
     assert realtime.status == 0, realtime.output + realtime.node_output
     stats = realtime.stats
@@ -105,18 +116,39 @@ def test_nothing_joins_without_discovery_beyond_loopback(
     pair: NamespacePair, tmp_path: Path
 ) -> None:
     """The default stays on loopback even between namespaces: the external never joins."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()),
-               SERVO_SIL_RUNS_ROOT=str(tmp_path / "runs"),
-               FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # fmt: skip
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(domain_id()),
+        SERVO_SIL_RUNS_ROOT=str(tmp_path / "runs"),
+        FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
+    )
     cli = [sys.executable, "-m", "servo_sil"]
-    node = pair.start(pair.a, [*cli, "node", "asmc_controller", "--domain-id", str(domain_id())],
-                      120, env, tmp_path / "node.log")  # fmt: skip
+    node = pair.start(
+        pair.a,
+        [*cli, "node", "asmc_controller", "--domain-id", str(domain_id())],
+        120,
+        env,
+        tmp_path / "node.log",
+    )
     run = pair.start(
         pair.b,
-        [*cli, "run", "--external", "asmc", "--no-bag", "--domain-id", str(domain_id()),
-         "--duration", "0.5", "--set", "startup_timeout=4.0"],
-        120, env, tmp_path / "run.log",
-    )  # fmt: skip
+        [
+            *cli,
+            "run",
+            "--external",
+            "asmc",
+            "--no-bag",
+            "--domain-id",
+            str(domain_id()),
+            "--duration",
+            "0.5",
+            "--set",
+            "startup_timeout=4.0",
+        ],
+        120,
+        env,
+        tmp_path / "run.log",
+    )
     try:
         status = run.wait(timeout=150)
     except subprocess.TimeoutExpired:
@@ -158,16 +190,33 @@ def test_strict_loopback_binds_every_socket_to_loopback(
     run at the same time in the other namespace, shows what it removes: rmw_fastrtps's own UDPv4
     transport's sockets on 0.0.0.0 and on the veth's address (docs/network.md)."""
     runs: dict[str, tuple[Host, subprocess.Popen[bytes], Path]] = {}  # host, launcher, run
-    for name, host, extra in (("strict", pair.a, {STRICT_LOOPBACK_ENV: "1"}),
-                              ("default", pair.b, {})):  # fmt: skip
-        env = dict(os.environ, **extra,
-                   SERVO_SIL_RUNS_ROOT=str(tmp_path / name / "runs"),
-                   SERVO_SIL_BAGS_ROOT=str(tmp_path / name / "bags"))  # fmt: skip
+    for name, host, extra in (
+        ("strict", pair.a, {STRICT_LOOPBACK_ENV: "1"}),
+        ("default", pair.b, {}),
+    ):
+        env = dict(
+            os.environ,
+            **extra,
+            SERVO_SIL_RUNS_ROOT=str(tmp_path / name / "runs"),
+            SERVO_SIL_BAGS_ROOT=str(tmp_path / name / "bags"),
+        )
         if not extra:
             env.pop(STRICT_LOOPBACK_ENV, None)
         # A free domain each (the per-domain lock is machine-wide, namespaces or not).
-        command = [sys.executable, "-m", "servo_sil", "run", "--clock", "realtime",
-                   "--duration", "10", "--layout", "separate", "--name", name]  # fmt: skip
+        command = [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "run",
+            "--clock",
+            "realtime",
+            "--duration",
+            "10",
+            "--layout",
+            "separate",
+            "--name",
+            name,
+        ]
         proc = pair.start(host, command, 180, env, tmp_path / f"{name}.log")
         runs[name] = (host, proc, tmp_path / name / "runs" / name)
     seen: dict[str, dict[str, list[SocketInfo]]] = {}
@@ -190,8 +239,7 @@ def test_strict_loopback_binds_every_socket_to_loopback(
     for node, sockets in seen["strict"].items():
         assert any(s.protocol == "udp" for s in sockets), f"{node}: no DDS socket read"
         assert [str(s) for s in sockets if not s.loopback] == [], node
-    beyond = {s.address for sockets in seen["default"].values() for s in sockets
-              if not s.loopback}  # fmt: skip
+    beyond = {s.address for sockets in seen["default"].values() for s in sockets if not s.loopback}
     assert beyond == {"0.0.0.0", pair.b.address}, beyond
     output = (tmp_path / "strict.log").read_text()
     assert "WARNING" not in output and "all on loopback" in output

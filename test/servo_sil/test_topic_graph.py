@@ -33,9 +33,15 @@ COMMANDS = {
 def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the commands on a loaded machine (300 s) and is stopped in
     order once every command has ended."""
-    run = GraphRun(controller="asmc", duration=300.0, clock_mode="realtime", record=False,
-                   layout=layout, runs_root=tmp_path / "runs",
-                   bags_root=tmp_path / "bags")  # fmt: skip
+    run = GraphRun(
+        controller="asmc",
+        duration=300.0,
+        clock_mode="realtime",
+        record=False,
+        layout=layout,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     results: dict[str, subprocess.CompletedProcess[str]] = {}
 
     def inspect(processes: dict) -> None:

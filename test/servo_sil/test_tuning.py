@@ -55,9 +55,14 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
     runs = []
     for name, record in (("first", True), ("second", False)):
         run = GraphRun(
-            controller="asmc", duration=0.3, schedule=schedule, name=name, record=record,
-            runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-        )  # fmt: skip
+            controller="asmc",
+            duration=0.3,
+            schedule=schedule,
+            name=name,
+            record=record,
+            runs_root=tmp_path / "runs",
+            bags_root=tmp_path / "bags",
+        )
         outcome = launch(run, say=print)
         assert outcome.status == 0, outcome.failures
         runs.append(outcome)
@@ -83,12 +88,19 @@ def test_scheduled_changes_are_exact_deterministic_and_equal_offline(tmp_path: P
     ]
     settings = json.loads((runs[0].run_dir / "settings.json").read_text())
     assert [(c["time"], c["node"], c["name"], c["step"]) for c in settings["schedule"]][1] == (
-        0.1, "servo_simulator", "load_torque", 100,
-    )  # fmt: skip
+        0.1,
+        "servo_simulator",
+        "load_torque",
+        100,
+    )
     stats = runs[0].stats
     assert [c["name"] for c in stats["changes"]] == [
-        "max_torque", "load_torque", "active_controller", "inertia", "active_controller",
-    ]  # fmt: skip
+        "max_torque",
+        "load_torque",
+        "active_controller",
+        "inertia",
+        "active_controller",
+    ]
     assert stats["switches"][0]["step"] == 200 and stats["changes_refused"] == []
 
 
@@ -101,9 +113,13 @@ def test_live_changes_take_effect_at_their_step_and_bad_ones_are_refused(
     it reports, so an offline run with those steps scheduled equals the graph bit for bit, and
     the refused values leave no trace."""
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=3.0, name="live",
-        runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        controller="asmc",
+        standby=("smc",),
+        duration=3.0,
+        name="live",
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     calls = [
         ["asmc_controller", "gain_rate", 5000.0],
         ["asmc_controller", "gain_rate", -5.0],
@@ -164,13 +180,19 @@ BAD_SPECS = [
 
 @pytest.mark.parametrize("command", ["run", "simulate"])
 def test_bad_set_at_specs_fail_with_a_clear_message(tmp_path: Path, command: str) -> None:
-    env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(tmp_path / "runs"),
-                        "SERVO_SIL_BAGS_ROOT": str(tmp_path / "bags")}  # fmt: skip
+    env = os.environ | {
+        "SERVO_SIL_RUNS_ROOT": str(tmp_path / "runs"),
+        "SERVO_SIL_BAGS_ROOT": str(tmp_path / "bags"),
+    }
     for args, message in BAD_SPECS:
         done = subprocess.run(
             [sys.executable, "-m", "servo_sil", command, "--controller", "asmc", *args],
-            cwd=REPO, env=env, capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         text = done.stdout + done.stderr
         assert done.returncode == 2, (args, text)
         assert "Traceback" not in text, text

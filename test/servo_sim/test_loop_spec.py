@@ -17,10 +17,15 @@ def test_values_reach_every_set_that_has_the_name() -> None:
     loop = resolve_loop(
         "perturbed",
         ["dsmc", "smc"],
-        {"inertia": 0.3, "surface_slope": 20.0, "duration": 0.5, "control_period": 2e-3,
-         "substep": 1e-3},
+        {
+            "inertia": 0.3,
+            "surface_slope": 20.0,
+            "duration": 0.5,
+            "control_period": 2e-3,
+            "substep": 1e-3,
+        },
         gains={"smc": {"gain_margin": 5.0, "surface_slope": 12.0}},
-    )  # fmt: skip
+    )
     assert loop.active == "dsmc" and loop.controllers == ("dsmc", "smc")
     assert loop.plant.inertia == 0.3 and loop.plant == load_plant("perturbed", {"inertia": 0.3})
     assert loop.settings.duration == 0.5 and loop.settings.substeps_per_sample == 2
@@ -69,8 +74,9 @@ def test_unknown_case_and_law_are_refused() -> None:
 
 def test_the_json_form_round_trips_and_is_checked() -> None:
     switch = ParameterChange(0.1, "servo_simulator", "active_controller", "smc")
-    loop = resolve_loop("nominal", ["asmc"], {"inertia": 0.25, "duration": 0.2},
-                        schedule=Schedule((switch,)))  # fmt: skip
+    loop = resolve_loop(
+        "nominal", ["asmc"], {"inertia": 0.25, "duration": 0.2}, schedule=Schedule((switch,))
+    )
     data = json.loads(json.dumps(loop.to_json()))
     assert LoopSpec.from_json(data) == loop
     data["laws"]["asmc"]["gain_rate"] = -1.0

@@ -18,9 +18,13 @@ TS = 1e-3
 
 def mux(hold_late: bool = False, **options: object) -> CommandMultiplexer:
     values: dict[str, object] = dict(
-        controllers=("asmc", "smc"), active="asmc", max_torque=200.0, command_timeout=0.005,
-        control_period=TS, hold_late=hold_late,
-    )  # fmt: skip
+        controllers=("asmc", "smc"),
+        active="asmc",
+        max_torque=200.0,
+        command_timeout=0.005,
+        control_period=TS,
+        hold_late=hold_late,
+    )
     values.update(options)
     return CommandMultiplexer(**values)  # type: ignore[arg-type]
 
@@ -35,8 +39,10 @@ def step(m: CommandMultiplexer, k: int, *commands: tuple[str, float]) -> tuple[f
 def test_on_time_commands_are_applied_and_counted() -> None:
     m = mux()
     assert [step(m, k, ("asmc", float(k))) for k in range(3)] == [
-        (0.0, "asmc"), (1.0, "asmc"), (2.0, "asmc")
-    ]  # fmt: skip
+        (0.0, "asmc"),
+        (1.0, "asmc"),
+        (2.0, "asmc"),
+    ]
     stats = m.finish()
     assert stats.commands_on_time == 3 == stats.commands_received
     assert stats.commands_late == stats.commands_missing == stats.watchdog_steps == 0

@@ -192,9 +192,14 @@ def test_what_may_change_while_running() -> None:
     ]
     fixed = {s.name for cls in classes for s in specs_of(cls) if s.read_only}
     assert fixed == {
-        "control_period", "substep", "paper_step", "duration", "initial_position_error",
-        "initial_velocity_error", "initial_gain",
-    }  # fmt: skip
+        "control_period",
+        "substep",
+        "paper_step",
+        "duration",
+        "initial_position_error",
+        "initial_velocity_error",
+        "initial_gain",
+    }
     for cls in classes:
         for s in specs_of(cls):
             assert not s.read_only or len(s.read_only_reason) > 20, s

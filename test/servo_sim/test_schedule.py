@@ -65,9 +65,12 @@ def test_parse_change_types_and_errors() -> None:
 
 def test_schedule_orders_by_time_keeps_ties_and_round_trips() -> None:
     schedule = schedule_from_specs(
-        [("0.5", "a_controller:x=1"), ("0.2", "servo_simulator:load_torque=3"),
-         ("0.5", "a_controller:x=2")]
-    )  # fmt: skip
+        [
+            ("0.5", "a_controller:x=1"),
+            ("0.2", "servo_simulator:load_torque=3"),
+            ("0.5", "a_controller:x=2"),
+        ]
+    )
     assert [c.time for c in schedule] == [0.2, 0.5, 0.5]
     assert [c.value for c in schedule][1:] == [1, 2]
     assert Schedule.from_json(schedule.to_json()) == schedule
@@ -130,8 +133,9 @@ def test_dsmc_reaching_factor_cross_rule_is_checked_as_at_start_up() -> None:
 
 def test_check_schedule_names_the_change_and_refuses_times_outside_the_run() -> None:
     state = loop("asmc")
-    ok = schedule_from_specs([("1.0", "servo_simulator:load_torque=4"),
-                              ("1.999", "asmc_controller:gain_rate=5000")])  # fmt: skip
+    ok = schedule_from_specs(
+        [("1.0", "servo_simulator:load_torque=4"), ("1.999", "asmc_controller:gain_rate=5000")]
+    )
     applied = check_schedule(ok, state, 2000, TS)
     assert [c.step for c in applied] == [1000, 1999]
     assert state.plant.load_torque == 2.0  # checked on a copy
@@ -152,8 +156,9 @@ def test_update_parameters_keeps_the_law_state(name: str) -> None:
     for k in range(50):
         law.compute(state, reference(k * TS))
         law.observe_applied_torque(1.0)
-    kept = {k: v for k, v in vars(law).items() if k not in ("params", "_filter_pole",
-                                                            "input_effect")}  # fmt: skip
+    kept = {
+        k: v for k, v in vars(law).items() if k not in ("params", "_filter_pole", "input_effect")
+    }
     new = replaced(law.params, {"surface_slope": 12.0})
     law.update_parameters(new)
     assert law.params is new
@@ -185,8 +190,9 @@ def manual_run(name: str, steps: int, at: int, plant_change: dict, law_change: d
         torque = min(max(out.torque, -settings.max_torque), settings.max_torque)
         xs.append(state.position)
         us.append(torque)
-        state = advance(k * TS, state, torque, settings.substep, settings.substeps_per_sample,
-                        plant)  # fmt: skip
+        state = advance(
+            k * TS, state, torque, settings.substep, settings.substeps_per_sample, plant
+        )
         law.observe_applied_torque(torque)
     return np.array(xs), np.array(us)
 
@@ -241,8 +247,9 @@ def test_offline_switch_with_hot_standby() -> None:
 
 def test_offline_schedule_is_deterministic() -> None:
     settings = load_simulation({"duration": 0.3})
-    schedule = schedule_from_specs([("0.1", "servo_simulator:inertia=0.3"),
-                                    ("0.2", "asmc_controller:band_width=0.05")])  # fmt: skip
+    schedule = schedule_from_specs(
+        [("0.1", "servo_simulator:inertia=0.3"), ("0.2", "asmc_controller:band_width=0.05")]
+    )
     runs = [
         simulate(make_controller("asmc", TS), load_plant("nominal"), settings, schedule=schedule)
         for _ in range(2)

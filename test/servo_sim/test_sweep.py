@@ -64,8 +64,9 @@ def test_draw_is_reproducible_for_a_seed() -> None:
 def test_vectorised_run_equals_scalar_simulate_runs(controller: str) -> None:
     settings = load_simulation()
     plants = draw_plants(load_plant("nominal"), 3, 0.25, 2)
-    batch = simulate_batch(make_controller(controller, settings.control_period), plants, settings,
-                           duration=0.4)  # fmt: skip
+    batch = simulate_batch(
+        make_controller(controller, settings.control_period), plants, settings, duration=0.4
+    )
     metrics = batch_metrics(batch)
     for i in range(3):
         log = simulate(
@@ -88,8 +89,13 @@ def test_every_tick_late_is_a_one_period_delay_of_the_commands() -> None:
     settings = load_simulation()
     plant = load_plant("perturbed")
     plants = PlantParameters(**{name: np.array([getattr(plant, name)]) for name in FIELDS})
-    batch = simulate_batch(make_controller("smc", settings.control_period), plants, settings,
-                           duration=0.05, late_fraction=1.0)  # fmt: skip
+    batch = simulate_batch(
+        make_controller("smc", settings.control_period),
+        plants,
+        settings,
+        duration=0.05,
+        late_fraction=1.0,
+    )
     # The same loop by hand: the plant always applies the previous command (0 before the first).
     law = make_controller("smc", settings.control_period)
     state, previous, applied = initial_state(settings), 0.0, []
@@ -132,9 +138,22 @@ def test_run_sweep_reports_every_controller_and_is_json_ready() -> None:
 def test_sweep_command_writes_table_json_and_plot(tmp_path: Path, capsys) -> None:
     out = tmp_path / "sweep"
     status = main(
-        ["sweep", "--controller", "dsmc", "--controller", "asmc", "--samples", "3",
-         "--duration", "0.2", "--seed", "1", "--out", str(out)]
-    )  # fmt: skip
+        [
+            "sweep",
+            "--controller",
+            "dsmc",
+            "--controller",
+            "asmc",
+            "--samples",
+            "3",
+            "--duration",
+            "0.2",
+            "--seed",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert status == 0
     printed = capsys.readouterr().out
     assert "dsmc p95" in printed and "asmc max" in printed
@@ -177,15 +196,18 @@ def test_chunked_sweep_equals_the_unchunked_run(late_fraction: float) -> None:
     def make(_start: int, _stop: int):
         return make_controller("dsmc", settings.control_period)
 
-    whole = sweep_figures(make, plants, settings, 0.6, chunk=7, late_fraction=late_fraction,
-                          seed=(3, 1))  # fmt: skip
-    chunked = sweep_figures(make, plants, settings, 0.6, chunk=3, late_fraction=late_fraction,
-                            seed=(3, 1))  # fmt: skip
+    whole = sweep_figures(
+        make, plants, settings, 0.6, chunk=7, late_fraction=late_fraction, seed=(3, 1)
+    )
+    chunked = sweep_figures(
+        make, plants, settings, 0.6, chunk=3, late_fraction=late_fraction, seed=(3, 1)
+    )
     for name in (*SWEEP_METRICS, "diverged"):
         assert_array_equal(chunked[name], whole[name], err_msg=name)
     # And both equal the run that keeps every trace (same lateness draws, per plant).
-    log = simulate_batch(make(0, 7), plants, settings, 0.6, late_fraction=late_fraction,
-                         seed=(3, 1))  # fmt: skip
+    log = simulate_batch(
+        make(0, 7), plants, settings, 0.6, late_fraction=late_fraction, seed=(3, 1)
+    )
     traced = batch_metrics(log)
     for name in SWEEP_METRICS:
         assert_allclose(whole[name], traced[name], rtol=1e-12, err_msg=name)
@@ -198,8 +220,14 @@ def test_sweep_progress_reaches_one_and_grows(capsys) -> None:
     fractions: list[float] = []
     settings = load_simulation()
     plants = draw_plants(load_plant("nominal"), 5, 0.25, 1)
-    sweep_figures(lambda a, b: make_controller("smc", settings.control_period), plants, settings,
-                  0.1, chunk=2, progress=fractions.append)  # fmt: skip
+    sweep_figures(
+        lambda a, b: make_controller("smc", settings.control_period),
+        plants,
+        settings,
+        0.1,
+        chunk=2,
+        progress=fractions.append,
+    )
     assert fractions[-1] == 1.0 and len(fractions) >= 10
     assert all(b > a for a, b in itertools.pairwise(fractions))
 
@@ -239,4 +267,3 @@ def test_every_plant_parameter_says_how_the_sweep_varies_it() -> None:
     for case in ("nominal", "perturbed"):
         box = parameter_box(load_plant(case), 0.25)
         assert all(high > low for low, high in box.values()), case
-

@@ -64,8 +64,11 @@ def test_box_problems_are_parameter_errors(tmp_path: Path, monkeypatch) -> None:
         search_box("dsmc", ["nominal_inertia"])
     bad = tmp_path / "config"
     shutil.copytree(config_dir(), bad)
-    text = (bad / "tune.yaml").read_text().replace("switching_gain: [50.0, 3000.0]",
-                                                   "switching_gain: [-1.0, 3000.0]")  # fmt: skip
+    text = (
+        (bad / "tune.yaml")
+        .read_text()
+        .replace("switching_gain: [50.0, 3000.0]", "switching_gain: [-1.0, 3000.0]")
+    )
     (bad / "tune.yaml").write_text(text)
     monkeypatch.setenv(CONFIG_DIR_ENV, str(bad))
     with pytest.raises(ParameterError, match="switching_gain must be > 0"):
@@ -117,8 +120,10 @@ def test_a_generation_in_one_array_equals_each_candidate_run_alone() -> None:
         values = {k: float(v[c]) for k, v in gains.items()}
         alone = sweep_figures(
             lambda a, b, values=values: make_controller("dsmc", simulation.control_period, values),
-            plants, simulation, 0.6,
-        )  # fmt: skip
+            plants,
+            simulation,
+            0.6,
+        )
         for name in SWEEP_METRICS:
             assert_array_equal(together[name][3 * c : 3 * c + 3], alone[name], err_msg=name)
     coordinates = np.array([[r.to_unit(float(gains[r.name][c])) for c in range(2)] for r in ranges])
@@ -128,9 +133,16 @@ def test_a_generation_in_one_array_equals_each_candidate_run_alone() -> None:
 def test_candidates_outside_the_specification_are_refused() -> None:
     simulation = load_simulation()
     base = make_controller("dsmc", simulation.control_period).params
-    evaluator = Evaluator("dsmc", search_box("dsmc"), base,
-                          draw_plants(load_plant("nominal"), 2, 0.25, 1), simulation, "max",
-                          Limits(25.0, 2000.0, 200.0), 0.1)  # fmt: skip
+    evaluator = Evaluator(
+        "dsmc",
+        search_box("dsmc"),
+        base,
+        draw_plants(load_plant("nominal"), 2, 0.25, 1),
+        simulation,
+        "max",
+        Limits(25.0, 2000.0, 200.0),
+        0.1,
+    )
     with pytest.raises(ParameterError, match="reaching_factor"):
         evaluator.figures({"reaching_factor": np.array([1.0])})
 
@@ -162,7 +174,8 @@ def test_unknown_objective_is_refused() -> None:
 
 
 def test_search_stops_after_patience_generations_without_improvement() -> None:
-    result = tune("dsmc", overrides=SMALL | {"iterations": 50, "patience": 2, "tolerance": 5.0},
-                  duration=0.6)  # fmt: skip
+    result = tune(
+        "dsmc", overrides=SMALL | {"iterations": 50, "patience": 2, "tolerance": 5.0}, duration=0.6
+    )
     assert [h["generation"] for h in result.history] == [1, 2, 3]
     assert result.stalled and "no improvement over the last 2" in result.message

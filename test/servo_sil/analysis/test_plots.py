@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.analysis.plots import (
-    FIGURES,
+from servo_sil.analysis.plot_data import (
     envelope,
     gain_torque,
     group_by_case,
     moving_average,
     plot_runs_of,
 )
+from servo_sil.analysis.plots import FIGURES
 from servo_sil.analysis.report import metrics_records
 from servo_sil.analysis.runs import load_run
 from servo_sil.cli import main
@@ -197,7 +197,8 @@ def test_moving_average() -> None:
 def test_parameter_changes_are_marked_and_reported(tmp_path: Path) -> None:
     """A scheduled load step: its mark on every panel, the recovery figure, metrics split."""
     from servo_control.registry import make_controller
-    from servo_sil.analysis.plots import change_marks, context_of, plot_runs
+    from servo_sil.analysis.plot_data import change_marks, context_of
+    from servo_sil.analysis.plots import plot_runs
     from servo_sil.analysis.report import write_metrics
     from servo_sil.analysis.runs import loaded_from_log
     from servo_sim.parameters import load_plant, load_simulation
@@ -205,8 +206,9 @@ def test_parameter_changes_are_marked_and_reported(tmp_path: Path) -> None:
     from servo_sim.simulation import simulate
 
     settings = load_simulation({"duration": DURATION})
-    schedule = schedule_from_specs([("0.3", "servo_simulator:load_torque=4.0"),
-                                    ("0.4", "dsmc_controller:switching_gain=250")])  # fmt: skip
+    schedule = schedule_from_specs(
+        [("0.3", "servo_simulator:load_torque=4.0"), ("0.4", "dsmc_controller:switching_gain=250")]
+    )
     runs = []
     for name in ("asmc", "dsmc"):
         own = schedule if name == "dsmc" else Schedule(schedule.changes[:1])  # no DSMC to tune
@@ -215,8 +217,9 @@ def test_parameter_changes_are_marked_and_reported(tmp_path: Path) -> None:
         runs.append(loaded_from_log(log, name, "nominal", tmp_path / f"{name}.csv"))
     marks = change_marks(context_of(runs))
     assert [(t, text) for t, text, _ in marks] == [
-        (0.3, "load_torque 2 -> 4"), (0.4, "DSMC: switching_gain 300 -> 250"),
-    ]  # fmt: skip
+        (0.3, "load_torque 2 -> 4"),
+        (0.4, "DSMC: switching_gain 300 -> 250"),
+    ]
     assert marks[0][2] == "black"  # shared by both runs
     written = plot_runs(runs, tmp_path / "out")
     assert tmp_path / "out" / "nominal_changes.png" in written

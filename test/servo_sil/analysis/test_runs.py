@@ -49,8 +49,11 @@ def test_bag_round_trip_equals_the_run(
     assert_same_log(run.log, asmc_log)
     assert run.kind == "bag"
     assert (run.label, run.controller, run.controllers, run.case) == (
-        "ASMC nominal", "asmc", ("asmc",), "nominal",
-    )  # fmt: skip
+        "ASMC nominal",
+        "asmc",
+        ("asmc",),
+        "nominal",
+    )
     assert run.incomplete_samples == 0
     assert not any(run.missing.values())
     assert run.metadata["clock_mode"] == "lockstep"
@@ -127,8 +130,11 @@ def test_csv_round_trip_equals_the_run(tmp_path: Path, smc_log: RunLog) -> None:
     assert_same_log(run.log, smc_log, RUN_COLUMNS[:11])
     assert np.isnan(run.log["eta"]).all()  # not in the CSV contract
     assert (run.kind, run.controller, run.case, run.label) == (
-        "csv", "smc", "perturbed", "SMC perturbed",
-    )  # fmt: skip
+        "csv",
+        "smc",
+        "perturbed",
+        "SMC perturbed",
+    )
     assert load_run(path, label="mine").label == "mine"
 
 

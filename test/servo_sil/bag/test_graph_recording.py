@@ -47,9 +47,13 @@ def commands(bag: Path, controller: str) -> list[tuple[int, float]]:
 def record_run(tmp_path: Path, clock_mode: str, controller: str = "smc", duration: float = 0.5):
     """Launch one recorded run; returns its outcome."""
     run = GraphRun(
-        controller=controller, clock_mode=clock_mode, duration=duration, name=f"rec_{clock_mode}",
-        runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        controller=controller,
+        clock_mode=clock_mode,
+        duration=duration,
+        name=f"rec_{clock_mode}",
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     outcome = launch(run, say=print)
     assert outcome.status == 0, outcome.failures
     return outcome
@@ -81,9 +85,21 @@ def test_replay_into_fresh_controller_reproduces_commands(tmp_path: Path, proces
     wait_for_recorder(ready, timeout=30, process=recorder)
     player = processes.start(
         "player",
-        [sys.executable, "-m", "servo_sil", "replay", str(outcome.bag), "--topics",
-         JOINT_STATE_TOPIC, REFERENCE_TOPIC, "--wait-for-subscribers", "--delay", "0.3", "-q"],
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "replay",
+            str(outcome.bag),
+            "--topics",
+            JOINT_STATE_TOPIC,
+            REFERENCE_TOPIC,
+            "--wait-for-subscribers",
+            "--delay",
+            "0.3",
+            "-q",
+        ],
+    )
     assert player.popen.wait(timeout=60) == 0, player.log_tail()
     recorder.popen.send_signal(signal.SIGINT)
     assert recorder.popen.wait(timeout=20) == 0

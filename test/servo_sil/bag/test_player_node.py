@@ -22,8 +22,18 @@ NS = 1_000_000_000
 
 
 def replay_command(bag: Path, *options: str) -> list[str]:
-    return [sys.executable, "-m", "servo_sil", "replay", str(bag), "--wait-for-subscribers",
-            "--delay", "0.3", "-q", *options]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "servo_sil",
+        "replay",
+        str(bag),
+        "--wait-for-subscribers",
+        "--delay",
+        "0.3",
+        "-q",
+        *options,
+    ]
 
 
 def record(processes, tmp_path: Path, name: str, topics: list[str]):
@@ -32,9 +42,13 @@ def record(processes, tmp_path: Path, name: str, topics: list[str]):
     ready = tmp_path / f"{name}.ready"
     proc = processes.start(
         f"recorder_{name}",
-        recorder_command(tmp_path / name, ready_file=ready, topics=topics,
-                         extra={"ready_delay": 0.0, "timeline": "wall_clock"}),
-    )  # fmt: skip
+        recorder_command(
+            tmp_path / name,
+            ready_file=ready,
+            topics=topics,
+            extra={"ready_delay": 0.0, "timeline": "wall_clock"},
+        ),
+    )
     return proc, ready
 
 
@@ -96,9 +110,20 @@ def test_rate_topics_offset_and_generated_clock(processes, tmp_path: Path) -> No
     recorder, ready = record(processes, tmp_path, "fast", [JOINT_STATE_TOPIC, CLOCK_TOPIC])
     player = processes.start(
         "player",
-        replay_command(source, "--rate", "2", "--topics", JOINT_STATE_TOPIC, "--exclude",
-                       CLOCK_TOPIC, "--start-offset", "0.2", "--clock", "50"),
-    )  # fmt: skip
+        replay_command(
+            source,
+            "--rate",
+            "2",
+            "--topics",
+            JOINT_STATE_TOPIC,
+            "--exclude",
+            CLOCK_TOPIC,
+            "--start-offset",
+            "0.2",
+            "--clock",
+            "50",
+        ),
+    )
     wait_for_recorder(ready, timeout=30, process=recorder)
     assert player.popen.wait(timeout=60) == 0, player.log_tail()
     stop(recorder)
@@ -160,9 +185,13 @@ def test_play_bag_loops(ros_env, processes, tmp_path: Path, monkeypatch) -> None
     content = bag_fixtures.write_small_bag(source, ticks=100)
     recorder, ready = record(processes, tmp_path, "loops", [CLOCK_TOPIC])
     options = PlayOptions(
-        rate=4.0, loop=True, max_loops=3, topics=[CLOCK_TOPIC], wait_for_subscribers=True,
+        rate=4.0,
+        loop=True,
+        max_loops=3,
+        topics=[CLOCK_TOPIC],
+        wait_for_subscribers=True,
         delay=0.3,
-    )  # fmt: skip
+    )
     report = play_bag(source, options)
     wait_for_recorder(ready, timeout=5, process=recorder)
     stop(recorder)

@@ -25,9 +25,16 @@ SETTINGS = {"clock_mode": "lockstep", "note": "a 'quoted', {braced}: value", "ga
 
 def publisher_command(report: Path, count: int, controllers: list[str], *extra: str) -> list[str]:
     return [
-        sys.executable, str(bag_fixtures.GRAPH_PUBLISHER), "--count", str(count),
-        "--controllers", *controllers, "--report", str(report), *extra,
-    ]  # fmt: skip
+        sys.executable,
+        str(bag_fixtures.GRAPH_PUBLISHER),
+        "--count",
+        str(count),
+        "--controllers",
+        *controllers,
+        "--report",
+        str(report),
+        *extra,
+    ]
 
 
 def tick_of(topic: str, msg) -> int:
@@ -57,8 +64,9 @@ def start_recorder(processes, tmp_path: Path, **kwargs):
 
 def test_records_every_message_and_the_settings(processes, tmp_path: Path) -> None:
     controllers = ["smc", "asmc"]
-    recorder, ready = start_recorder(processes, tmp_path, settings=SETTINGS,
-                                     controllers=controllers)  # fmt: skip
+    recorder, ready = start_recorder(
+        processes, tmp_path, settings=SETTINGS, controllers=controllers
+    )
     publisher = processes.start(
         "publisher", publisher_command(tmp_path / "report.json", 1500, controllers)
     )
@@ -129,9 +137,10 @@ def test_a_stalled_recorder_catches_up_without_loss(processes, tmp_path: Path) -
     recorder, ready = start_recorder(processes, tmp_path, controllers=["smc"])
     publisher = processes.start(
         "publisher",
-        publisher_command(tmp_path / "report.json", 3500, ["smc"], "--depth", "10000",
-                          "--wait-acked", "5"),
-    )  # fmt: skip
+        publisher_command(
+            tmp_path / "report.json", 3500, ["smc"], "--depth", "10000", "--wait-acked", "5"
+        ),
+    )
     wait_for_recorder(ready, timeout=30, process=recorder)
     time.sleep(1.0)
     recorder.popen.send_signal(signal.SIGSTOP)

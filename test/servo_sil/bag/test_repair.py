@@ -39,8 +39,10 @@ def killed_bag(folder: Path, cut_bytes: int) -> tuple[dict[str, list[bytes]], in
         ),
     }
     for k in range(TICKS):
-        for topic, msgtype in ((JOINT_STATE_TOPIC, JOINT_STATE_TYPE),
-                               (REFERENCE_TOPIC, bag_fixtures.REFERENCE_TYPE)):  # fmt: skip
+        for topic, msgtype in (
+            (JOINT_STATE_TOPIC, JOINT_STATE_TYPE),
+            (REFERENCE_TOPIC, bag_fixtures.REFERENCE_TYPE),
+        ):
             data = bag_fixtures.cdr(msgtype, k)
             bag.write(ids[topic], 1_000_000 * k + 1, data)
             written[topic].append(data)

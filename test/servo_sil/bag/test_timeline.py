@@ -120,9 +120,13 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     bags = {}
     for mode in ("lockstep", "realtime"):
         run = GraphRun(
-            controller="asmc", clock_mode=mode, duration=0.5, name=f"tl_{mode}",
-            runs_root=root / "runs", bags_root=root / "bags",
-        )  # fmt: skip
+            controller="asmc",
+            clock_mode=mode,
+            duration=0.5,
+            name=f"tl_{mode}",
+            runs_root=root / "runs",
+            bags_root=root / "bags",
+        )
         outcome = launch(run, say=print)
         assert outcome.status == 0, outcome.failures
         assert outcome.messages_lost == 0
@@ -218,14 +222,20 @@ def test_older_bags_still_open_in_plot_replay_and_info(
     for bag, expected in ((new, "simulation time"), (old, "wall clock")):
         out = subprocess.run(
             [sys.executable, "-m", "servo_sil", "bag", "info", str(bag), "--json"],
-            capture_output=True, text=True, timeout=60, check=True,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        )
         info = json.loads(out.stdout)
         assert info["timeline"] == ("simulation" if bag == new else "wall_clock")
         text = subprocess.run(
             [sys.executable, "-m", "servo_sil", "bag", "info", str(bag)],
-            capture_output=True, text=True, timeout=60, check=True,
-        ).stdout  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        ).stdout
         assert expected in text
     # replay: the new bag is paced at simulation time, the old one as recorded.
     said: list[str] = []

@@ -176,10 +176,18 @@ def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """``servo-sil bench --quick`` once for the module: its JSON, Markdown and stdout."""
     folder = tmp_path_factory.mktemp("bench")
     command = [
-        sys.executable, "-m", "servo_sil", "bench", "--quick",
-        "--json", str(folder / "bench.json"), "--md", str(folder / "bench.md"),
-        "--work-dir", str(folder / "work"),
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "servo_sil",
+        "bench",
+        "--quick",
+        "--json",
+        str(folder / "bench.json"),
+        "--md",
+        str(folder / "bench.md"),
+        "--work-dir",
+        str(folder / "work"),
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return {

@@ -78,8 +78,9 @@ def test_network_only_without_namespaces(
     assert "two hosts: not measured (needs root)" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("option", [["--set", "inertia=0.3"], ["--layout", "separate"],
-                                    ["--quality-repeat", "3"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "option", [["--set", "inertia=0.3"], ["--layout", "separate"], ["--quality-repeat", "3"]]
+)
 def test_network_only_refuses_options_it_would_ignore(
     option: list[str], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -45,9 +45,16 @@ def no_real_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[No
     import servo_sil.cli.tune as tune
     import servo_sim.paper as paper
 
-    for module, name in ((run, "launch"), (demo, "launch"), (simulate, "simulate"),
-                         (sweep, "run_sweep"), (tune, "tune"), (paper, "paper_comparison"),
-                         (bench, "run_benchmark"), (player, "play_bag")):  # fmt: skip
+    for module, name in (
+        (run, "launch"),
+        (demo, "launch"),
+        (simulate, "simulate"),
+        (sweep, "run_sweep"),
+        (tune, "tune"),
+        (paper, "paper_comparison"),
+        (bench, "run_benchmark"),
+        (player, "play_bag"),
+    ):
         monkeypatch.setattr(module, name, would_run)
     fake_network.install(monkeypatch)
     monkeypatch.setenv("SERVO_SIL_RUNS_ROOT", str(tmp_path / "runs"))
@@ -73,9 +80,37 @@ def options_of(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentPa
 
 
 PARSERS = options_of(cli.build_parser())
-NASTY = ["-5", "0", "-0", "1", "2.5", "10", "1e9", "1e-9", "1e308", "1e999", "nan", "inf",
-         "-inf", "abc", "", " 3", "0x10", "1_0", "true", "[1, 2]", "=", "smc", "asmc", "dsmc",
-         "nominal", "lockstep", "/joint_states", "-1e-300", "4294967296"]  # fmt: skip
+NASTY = [
+    "-5",
+    "0",
+    "-0",
+    "1",
+    "2.5",
+    "10",
+    "1e9",
+    "1e-9",
+    "1e308",
+    "1e999",
+    "nan",
+    "inf",
+    "-inf",
+    "abc",
+    "",
+    " 3",
+    "0x10",
+    "1_0",
+    "true",
+    "[1, 2]",
+    "=",
+    "smc",
+    "asmc",
+    "dsmc",
+    "nominal",
+    "lockstep",
+    "/joint_states",
+    "-1e-300",
+    "4294967296",
+]
 PARAMETERS = sorted(settable_parameters())
 
 

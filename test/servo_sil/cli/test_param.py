@@ -29,9 +29,15 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the calls on a loaded machine (300 s) and is stopped by SIGTERM
     (the launcher's stop in order) once the last answer is in, so it takes what the calls take."""
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=300.0, clock_mode="realtime",
-        record=False, layout=layout, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        controller="asmc",
+        standby=("smc",),
+        duration=300.0,
+        clock_mode="realtime",
+        record=False,
+        layout=layout,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
 
     def drive(processes: dict) -> None:
@@ -44,8 +50,9 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
             def one(args: list[str]) -> None:
                 command = [sys.executable, "-m", "servo_sil", "param", *args]
                 try:
-                    result = subprocess.run(command, env=env, capture_output=True, text=True,
-                                            timeout=120)  # fmt: skip
+                    result = subprocess.run(
+                        command, env=env, capture_output=True, text=True, timeout=120
+                    )
                 except subprocess.TimeoutExpired as error:
                     result = subprocess.CompletedProcess(command, -1, "", f"timed out: {error}")
                 results.append((args, result))

@@ -14,10 +14,32 @@ from servo_sim.parameters import config_dir
 
 def test_tune_writes_a_params_file_report_json_and_plot(tmp_path: Path, capsys) -> None:
     out = tmp_path / "tune"
-    status = main(["tune", "--controller", "dsmc", "--quick", "--samples", "8", "--check-samples",
-                   "6", "--check-seed", "11", "--duration", "0.7", "--max-torque-variation",
-                   "5000", "--box", "surface_slope=20:200", "--gain", "surface_slope", "--gain",
-                   "switching_gain", "--out", str(out)])  # fmt: skip
+    status = main(
+        [
+            "tune",
+            "--controller",
+            "dsmc",
+            "--quick",
+            "--samples",
+            "8",
+            "--check-samples",
+            "6",
+            "--check-seed",
+            "11",
+            "--duration",
+            "0.7",
+            "--max-torque-variation",
+            "5000",
+            "--box",
+            "surface_slope=20:200",
+            "--gain",
+            "surface_slope",
+            "--gain",
+            "switching_gain",
+            "--out",
+            str(out),
+        ]
+    )
     assert status == 0
     captured = capsys.readouterr()
     assert "generation 1/3" in captured.err
@@ -59,8 +81,9 @@ def test_tune_refuses_bad_options_without_traceback(
     options = [str(config_dir()) if o == "CONFIG" else o for o in options]
     out = [] if "--out" in options else ["--out", str(tmp_path / "tune")]
     try:
-        status = main(["tune", "--controller", "dsmc", "--quick", "--duration", "0.1", *out,
-                       *options])  # fmt: skip
+        status = main(
+            ["tune", "--controller", "dsmc", "--quick", "--duration", "0.1", *out, *options]
+        )
     except SystemExit as exit_:  # argparse refuses it
         status = exit_.code
     assert status == 2

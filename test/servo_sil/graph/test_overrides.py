@@ -68,8 +68,12 @@ def test_settings_record_the_applied_values(tmp_path: Path) -> None:
     assert recorded["loop"]["simulation"]["control_period"] == settings["control_period"] == 0.002
     assert recorded["graph"]["clock_divider"] == 5
     assert recorded["graph"]["state_queue_depth"] == 1  # realtime runs answer the newest state
-    assert recorded["overrides"] == {"inertia": 1.0, "control_period": 0.002, "substep": 0.001,
-                                     "clock_divider": 5}  # fmt: skip
+    assert recorded["overrides"] == {
+        "inertia": 1.0,
+        "control_period": 0.002,
+        "substep": 0.001,
+        "clock_divider": 5,
+    }
     launch_params = write_launch_parameters(spec, settings, tmp_path / "launch_params.yaml")
     sections = yaml.safe_load(launch_params.read_text())
     assert sections["/servo_simulator"]["ros__parameters"]["inertia"] == 1.0

@@ -81,8 +81,15 @@ class FakeGroup:
 def spec_of(tmp_path: Path, **options: object) -> RunSpec:
     options.setdefault("record", False)
     options.setdefault("layout", "separate")
-    return resolve(GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-                            name="phases", duration=0.3, **options))  # fmt: skip
+    return resolve(
+        GraphRun(
+            runs_root=tmp_path / "runs",
+            bags_root=tmp_path / "bags",
+            name="phases",
+            duration=0.3,
+            **options,
+        )
+    )
 
 
 @pytest.fixture

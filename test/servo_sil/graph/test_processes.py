@@ -47,8 +47,13 @@ def test_ros_environment(tmp_path: Path) -> None:
 def test_node_command() -> None:
     assert processes.node_command("m") == [sys.executable, "-m", "m"]
     assert processes.node_command("m", ["-p", "a:=1"], python="py") == [
-        "py", "-m", "m", "--ros-args", "-p", "a:=1",
-    ]  # fmt: skip
+        "py",
+        "-m",
+        "m",
+        "--ros-args",
+        "-p",
+        "a:=1",
+    ]
 
 
 def test_describe_owner() -> None:

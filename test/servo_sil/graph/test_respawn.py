@@ -37,10 +37,16 @@ SIMULATOR_EVENTS = [
 def test_timing_from_the_events() -> None:
     timing = respawn_timing("smc_controller", 100.0, NODE_EVENTS, SIMULATOR_EVENTS)
     assert timing == RespawnTiming(
-        "smc_controller", 100.0, ready_at=100.5, first_state_at=pytest.approx(101.2496),
-        first_state_step=7625, first_command_at=101.25, first_command_step=7626,
-        newest_state_step=7626, resumed_step=7627,
-    )  # fmt: skip
+        "smc_controller",
+        100.0,
+        ready_at=100.5,
+        first_state_at=pytest.approx(101.2496),
+        first_state_step=7625,
+        first_command_at=101.25,
+        first_command_step=7626,
+        newest_state_step=7626,
+        resumed_step=7627,
+    )
     text = timing.describe()
     assert "ready (first state received) 1.25 s after the restart" in text
     assert "node constructed after 0.50 s" in text
@@ -69,9 +75,17 @@ def test_respawned_controller_answers_the_newest_state(tmp_path: Path) -> None:
     and is stopped by SIGTERM (the launcher's own stop in order) once the restarted controller
     has taken over.
     """
-    run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", controller="smc",
-                   duration=60.0, clock_mode="realtime", layout="separate", respawn=True,
-                   record=False, name="respawn")  # fmt: skip
+    run = GraphRun(
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        controller="smc",
+        duration=60.0,
+        clock_mode="realtime",
+        layout="separate",
+        respawn=True,
+        record=False,
+        name="respawn",
+    )
     events: dict[str, float] = {}
 
     def smc_resumed(event: Event) -> bool:

@@ -15,10 +15,24 @@ from servo_sil.graph.spec import GraphRun
 
 def test_every_file_is_inside_the_folder(tmp_path: Path) -> None:
     folder = RunFolder(tmp_path / "runs" / "x")
-    files = [getattr(folder, name) for name in (
-        "settings", "launch_params", "params_file", "composed", "stats", "ready", "trace",
-        "published", "logs", "ros_log", "live_ready", "pids", "shm",
-    )]  # fmt: skip
+    files = [
+        getattr(folder, name)
+        for name in (
+            "settings",
+            "launch_params",
+            "params_file",
+            "composed",
+            "stats",
+            "ready",
+            "trace",
+            "published",
+            "logs",
+            "ros_log",
+            "live_ready",
+            "pids",
+            "shm",
+        )
+    ]
     assert all(path.parent == folder.path for path in files)
     assert len(set(files)) == len(files)
     assert folder.log("servo_simulator") == folder.logs / "servo_simulator.log"
@@ -43,9 +57,13 @@ def test_a_graph_run_is_a_run_folder(tmp_path: Path) -> None:
 def test_the_simulator_signals_its_start(tmp_path: Path, layout: str) -> None:
     """The launcher takes the start from the ready file, which a stale one cannot fake."""
     run = GraphRun(
-        duration=0.2, record=False, layout=layout, name="start",
-        runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        duration=0.2,
+        record=False,
+        layout=layout,
+        name="start",
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     run.folder.path.mkdir(parents=True)
     run.folder.ready.write_text(json.dumps({"wall_time": 0.0}))  # left by an earlier run
     before = time.time()

@@ -18,12 +18,14 @@ def test_parameter_names_round_trip_as_foxglove_bridge_writes_them() -> None:
         "/servo_simulator.active_controller"
     )
     assert split_parameter_name("/servo_simulator.active_controller") == (
-        "/servo_simulator", "active_controller",
-    )  # fmt: skip
+        "/servo_simulator",
+        "active_controller",
+    )
     # Parameter names may hold dots, node names do not.
     assert split_parameter_name("/bag_recorder.qos_overrides./clock.depth") == (
-        "/bag_recorder", "qos_overrides./clock.depth",
-    )  # fmt: skip
+        "/bag_recorder",
+        "qos_overrides./clock.depth",
+    )
     for bad in ("active_controller", "/node.", ".x", "/.x", ""):
         with pytest.raises(ValueError, match=r"/node\.parameter"):
             split_parameter_name(bad)

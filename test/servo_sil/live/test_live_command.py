@@ -36,8 +36,9 @@ def serve(processes, *args: str):
 
 
 def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes, tmp_path: Path) -> None:
-    processes.start("publisher", [sys.executable, str(PUBLISHER), "--rate", "50",
-                                  "--duration", "60"])  # fmt: skip
+    processes.start(
+        "publisher", [sys.executable, str(PUBLISHER), "--rate", "50", "--duration", "60"]
+    )
     live, port = serve(processes, "--port", "0", "--max-rate", "0")
     with LiveClient(f"ws://127.0.0.1:{port}") as client:
         wanted = {"/joint_states", "/servo/reference"}
@@ -60,10 +61,25 @@ def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes, tmp_path:
     # live probe: the same from the command line, as a table and a plot.
     png = tmp_path / "probe.png"
     out = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "live", "probe", "--url", f"ws://127.0.0.1:{port}",
-         "--topics", "/joint_states", "--duration", "1", "--plot", str(png)],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "live",
+            "probe",
+            "--url",
+            f"ws://127.0.0.1:{port}",
+            "--topics",
+            "/joint_states",
+            "--duration",
+            "1",
+            "--plot",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     row = next(line for line in out.stdout.splitlines() if line.startswith("| /joint_states"))
     assert int(row.split("|")[3]) >= 20
@@ -78,8 +94,10 @@ def test_no_server_is_a_clear_error_for_probe() -> None:
         port = free.getsockname()[1]
     out = subprocess.run(
         [sys.executable, "-m", "servo_sil", "live", "probe", "--url", f"ws://127.0.0.1:{port}"],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2
     assert f"cannot connect to ws://127.0.0.1:{port}" in out.stderr
     assert "Traceback" not in out.stderr
@@ -92,8 +110,10 @@ def test_a_busy_port_is_a_clear_error() -> None:
         port = taken.getsockname()[1]
         out = subprocess.run(
             [sys.executable, "-m", "servo_sil", "live", "--port", str(port)],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert out.returncode == 2
     assert f"cannot serve on 127.0.0.1:{port}" in out.stderr
     assert "Traceback" not in out.stderr

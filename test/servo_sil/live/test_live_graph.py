@@ -58,10 +58,22 @@ def wait_for_file(path: Path, timeout: float) -> dict[str, Any]:
 def param_set_output(domain: int, node: str, name: str, value: str) -> str:
     """What `servo-sil param set` prints for the same request."""
     out = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "param", "--domain-id", str(domain), "set", node,
-         name, value],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "param",
+            "--domain-id",
+            str(domain),
+            "set",
+            node,
+            name,
+            value,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     return out.stdout.strip()
 
 
@@ -99,9 +111,15 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # Separate processes and 30 s: long enough in wall time for every client action below
     # (the composed layout runs lockstep several times faster).
     run = GraphRun(
-        controller="smc", standby=("dsmc",), duration=30.0, name="live", layout="separate",
-        runs_root=root / "runs", bags_root=root / "bags", live=LiveOptions(port=0),
-    )  # fmt: skip
+        controller="smc",
+        standby=("dsmc",),
+        duration=30.0,
+        name="live",
+        layout="separate",
+        runs_root=root / "runs",
+        bags_root=root / "bags",
+        live=LiveOptions(port=0),
+    )
     result: dict[str, Any] = {}
     runner = threading.Thread(target=lambda: result.update(outcome=launch(run)), daemon=True)
     runner.start()
@@ -189,8 +207,9 @@ def test_received_cdr_decodes_to_the_bag(session) -> None:
         assert_allclose(
             [decoded.position[0], decoded.velocity[0], decoded.effort[0]],
             [in_bag.position[0], in_bag.velocity[0], in_bag.effort[0]],
-            rtol=0, atol=0,
-        )  # fmt: skip
+            rtol=0,
+            atol=0,
+        )
     stamps = [m.log_time_ns for m in received]
     assert stamps == sorted(stamps)
     # Thinned to at most 100 messages per second of wall time.

@@ -130,8 +130,13 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
     """Under LOCALHOST (these machines' rule) rmw_fastrtps adds one UDPv4 transport with no
     allow-list: one socket on 0.0.0.0 and at most one on an external address per process; the
     profile keeps every other socket on loopback (SIL_STRICT_LOOPBACK=1 removes those two)."""
-    run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=3.0,
-                   clock_mode="realtime", name="lo")  # fmt: skip
+    run = GraphRun(
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        duration=3.0,
+        clock_mode="realtime",
+        name="lo",
+    )
     seen: dict[str, list[SocketInfo]] = {}
 
     def read_sockets(processes: dict) -> None:
@@ -182,8 +187,16 @@ def test_plain_localhost_range_would_not_be_enough(tmp_path: Path) -> None:
 
 def node_process(tmp_path: Path, domain_id: int, *options: str) -> subprocess.Popen[str]:
     """``servo-sil node asmc_controller`` on this host (loopback), output to a log file."""
-    command = [sys.executable, "-m", "servo_sil", "node", "asmc_controller",
-               "--domain-id", str(domain_id), *options]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "servo_sil",
+        "node",
+        "asmc_controller",
+        "--domain-id",
+        str(domain_id),
+        *options,
+    ]
     env = ros_environment(domain_id) | {"SERVO_SIL_RUNS_ROOT": str(tmp_path / "node_runs")}
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115 - closed with the process
     return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
@@ -206,8 +219,14 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
     domain_id = int(os.environ["ROS_DOMAIN_ID"])
     node = node_process(tmp_path, domain_id)
     try:
-        run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=2.0,
-                       name="ext", external=("asmc",), domain_id=domain_id)  # fmt: skip
+        run = GraphRun(
+            runs_root=tmp_path / "runs",
+            bags_root=tmp_path / "bags",
+            duration=2.0,
+            name="ext",
+            external=("asmc",),
+            domain_id=domain_id,
+        )
 
         def kill_midway(processes: dict) -> None:
             # Late in the run: in lockstep each step without it waits command_timeout (50 ms).
@@ -218,8 +237,11 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
         stop(node)
     assert "asmc_controller" not in json.loads((outcome.run_dir / "pids.json").read_text())
     assert outcome.nodes["asmc_controller"].startswith("external")
-    assert all(place.startswith("this host") for node, place in outcome.nodes.items()
-               if node != "asmc_controller")  # fmt: skip
+    assert all(
+        place.startswith("this host")
+        for node, place in outcome.nodes.items()
+        if node != "asmc_controller"
+    )
     stats = outcome.stats
     assert stats is not None and stats["steps"] == 2000  # the run went on: the watchdog
     assert stats["watchdog_steps"] > 0 and stats["commands_on_time"] >= 1000
@@ -234,9 +256,14 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
 @pytest.mark.ros
 @pytest.mark.timeout(120)
 def test_missing_external_controller_is_named(tmp_path: Path) -> None:
-    run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=0.5,
-                   external=("asmc",), overrides={"startup_timeout": 2.0},
-                   record=False)  # fmt: skip
+    run = GraphRun(
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        duration=0.5,
+        external=("asmc",),
+        overrides={"startup_timeout": 2.0},
+        record=False,
+    )
     outcome = launch(run, say=print)
     assert outcome.status != 0 and outcome.stats is None
     assert outcome.failures[0].startswith("external node asmc_controller did not join")
@@ -266,18 +293,38 @@ def test_node_command_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
 def test_node_command_without_domain_is_an_error(tmp_path: Path) -> None:
     env = os.environ.copy()
     env.pop("ROS_DOMAIN_ID", None)
-    result = subprocess.run([sys.executable, "-m", "servo_sil", "node", "asmc_controller"],
-                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "servo_sil", "node", "asmc_controller"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "--domain-id" in result.stderr
 
 
 def test_node_dry_run_prints_the_run_parameters(tmp_path: Path) -> None:
     env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(tmp_path)}
     result = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "node", "dsmc_controller", "--domain-id", "7",
-         "--clock", "realtime", "--peer", "198.18.0.1", "--dry-run"],
-        env=env, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "node",
+            "dsmc_controller",
+            "--domain-id",
+            "7",
+            "--clock",
+            "realtime",
+            "--peer",
+            "198.18.0.1",
+            "--dry-run",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     out = result.stdout.splitlines()
     assert out[1].startswith("WARNING: the graph is reachable from other hosts")

@@ -51,8 +51,9 @@ def random_fields(rng: random.Random) -> dict:
 
 
 def rclpy_msg(f: dict) -> JointState:
-    msg = JointState(name=f["name"], position=f["position"], velocity=f["velocity"],
-                     effort=f["effort"])  # fmt: skip
+    msg = JointState(
+        name=f["name"], position=f["position"], velocity=f["velocity"], effort=f["effort"]
+    )
     msg.header.stamp = Time(sec=f["stamp_ns"] // NS, nanosec=f["stamp_ns"] % NS)
     msg.header.frame_id = f["frame_id"]
     return msg
@@ -62,15 +63,16 @@ def rosbags_bytes(f: dict) -> bytes:
     t = TYPES.types
     msg = t["sensor_msgs/msg/JointState"](
         header=t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=f["stamp_ns"] // NS,
-                                                   nanosec=f["stamp_ns"] % NS),
+            stamp=t["builtin_interfaces/msg/Time"](
+                sec=f["stamp_ns"] // NS, nanosec=f["stamp_ns"] % NS
+            ),
             frame_id=f["frame_id"],
         ),
         name=f["name"],
         position=np.array(f["position"], dtype=float),
         velocity=np.array(f["velocity"], dtype=float),
         effort=np.array(f["effort"], dtype=float),
-    )  # fmt: skip
+    )
     return bytes(TYPES.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
@@ -142,11 +144,14 @@ def test_clock() -> None:
     msg = Clock(clock=Time(sec=12, nanosec=345))
     assert deserialize_message(data, Clock) == msg
     assert serialize_message(msg)[: len(data)] == data
-    assert data == bytes(TYPES.serialize_cdr(
-        TYPES.types["rosgraph_msgs/msg/Clock"](
-            clock=TYPES.types["builtin_interfaces/msg/Time"](sec=12, nanosec=345)),
-        "rosgraph_msgs/msg/Clock",
-    ))  # fmt: skip
+    assert data == bytes(
+        TYPES.serialize_cdr(
+            TYPES.types["rosgraph_msgs/msg/Clock"](
+                clock=TYPES.types["builtin_interfaces/msg/Time"](sec=12, nanosec=345)
+            ),
+            "rosgraph_msgs/msg/Clock",
+        )
+    )
     assert decode_clock(data) == stamp == stamp_of(serialize_message(msg))
 
 
@@ -163,12 +168,14 @@ def random_trajectory(rng: random.Random) -> dict:
     return dict(
         stamp_ns=rng.randrange(0, 2**31) * NS + rng.randrange(0, NS),
         frame_id="".join(rng.choice("xyz_") for _ in range(rng.randrange(0, 6))),
-        names=["".join(rng.choice("abc") for _ in range(rng.randrange(0, 7)))
-               for _ in range(rng.randrange(0, 4))],
+        names=[
+            "".join(rng.choice("abc") for _ in range(rng.randrange(0, 7)))
+            for _ in range(rng.randrange(0, 4))
+        ],
         offsets=[rng.randrange(0, 10 * NS) for _ in range(points)],
         counts=counts,
         values=[rng.uniform(-1e3, 1e3) for _ in range(points * sum(counts))],
-    )  # fmt: skip
+    )
 
 
 def trajectory_arrays(f: dict) -> list[list[list[float]]]:
@@ -184,14 +191,20 @@ def test_trajectory_layout_matches_rclpy_and_rosbags() -> None:
         f = random_trajectory(rng)
         positions, velocities, accelerations, efforts = f["counts"]
         layout = TrajectoryLayout(
-            f["frame_id"], f["names"], f["offsets"], positions=positions,
-            velocities=velocities, accelerations=accelerations, efforts=efforts,
-        )  # fmt: skip
+            f["frame_id"],
+            f["names"],
+            f["offsets"],
+            positions=positions,
+            velocities=velocities,
+            accelerations=accelerations,
+            efforts=efforts,
+        )
         ours = layout.encode(f["stamp_ns"], f["values"])
         assert len(ours) == layout.size
         arrays = trajectory_arrays(f)
-        stamp = t["builtin_interfaces/msg/Time"](sec=f["stamp_ns"] // NS,
-                                                 nanosec=f["stamp_ns"] % NS)  # fmt: skip
+        stamp = t["builtin_interfaces/msg/Time"](
+            sec=f["stamp_ns"] // NS, nanosec=f["stamp_ns"] % NS
+        )
         points = [
             t["trajectory_msgs/msg/JointTrajectoryPoint"](
                 *(np.array(a, dtype=float) for a in point),
@@ -201,8 +214,9 @@ def test_trajectory_layout_matches_rclpy_and_rosbags() -> None:
         ]
         msg = t["trajectory_msgs/msg/JointTrajectory"](
             header=t["std_msgs/msg/Header"](stamp=stamp, frame_id=f["frame_id"]),
-            joint_names=f["names"], points=points,
-        )  # fmt: skip
+            joint_names=f["names"],
+            points=points,
+        )
         # rosbags writes exact sizes and zero padding: identical bytes.
         assert ours == bytes(TYPES.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory"))
         # rclpy reads every field back.
@@ -213,14 +227,17 @@ def test_trajectory_layout_matches_rclpy_and_rosbags() -> None:
             [list(p.positions), list(p.velocities), list(p.accelerations), list(p.effort)]
             for p in decoded.points
         ] == arrays
-        assert [p.time_from_start.sec * NS + p.time_from_start.nanosec
-                for p in decoded.points] == f["offsets"]  # fmt: skip
+        assert [
+            p.time_from_start.sec * NS + p.time_from_start.nanosec for p in decoded.points
+        ] == f["offsets"]
         # Our decoder, on our bytes and on rclpy's (unset padding, trailing bytes).
         for data in (ours, serialize_message(decoded)):
             back = decode_trajectory(data)
             assert (back.stamp_ns, back.frame_id, list(back.joint_names)) == (
-                f["stamp_ns"], f["frame_id"], f["names"]
-            )  # fmt: skip
+                f["stamp_ns"],
+                f["frame_id"],
+                f["names"],
+            )
             assert [list(map(list, p[1:])) for p in back.points] == arrays
             assert [p[0] for p in back.points] == f["offsets"]
 

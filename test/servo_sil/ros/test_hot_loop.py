@@ -48,8 +48,9 @@ rclpy.shutdown()
 
 
 def test_malformed_message_is_dropped_and_counted(ros_env: dict[str, str]) -> None:
-    done = subprocess.run([sys.executable, "-c", SCRIPT], env=ros_env, capture_output=True,
-                          text=True, timeout=60)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT], env=ros_env, capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[0] == "2 1 [(0, 1.0, 2.0, 3.0)]"
     assert "dropped a malformed message on /probe/reference (IndexError" in done.stderr

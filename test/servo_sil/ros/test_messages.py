@@ -28,9 +28,14 @@ def test_time_messages() -> None:
 
 def fields(msg: object) -> tuple:
     return (
-        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, list(msg.name),
-        list(msg.position), list(msg.velocity), list(msg.effort),
-    )  # fmt: skip
+        msg.header.stamp.sec,
+        msg.header.stamp.nanosec,
+        msg.header.frame_id,
+        list(msg.name),
+        list(msg.position),
+        list(msg.velocity),
+        list(msg.effort),
+    )
 
 
 def test_state_bytes_decode_to_the_message() -> None:

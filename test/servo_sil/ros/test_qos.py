@@ -34,8 +34,10 @@ def test_every_offer_must_agree() -> None:
 def test_no_offer_takes_the_callers_choice(without: Offer) -> None:
     match = match_offers([], without)
     assert (match.reliable, match.latched, match.warnings) == (
-        without.reliable, without.latched, (),
-    )  # fmt: skip
+        without.reliable,
+        without.latched,
+        (),
+    )
 
 
 def test_overrides_and_volatile_only() -> None:

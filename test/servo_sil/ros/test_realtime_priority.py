@@ -17,8 +17,9 @@ def probe(value: str | None) -> list[str]:
     env = {"PATH": "/usr/bin:/bin"}
     if value is not None:
         env["SERVO_SIL_REALTIME_PRIORITY"] = value
-    done = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
-                          text=True, timeout=60)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stderr
     return done.stdout.splitlines()
 

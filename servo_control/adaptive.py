@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Generic
 
-from servo_control.base import ControlOutput, sliding_variable, tracking_errors
+from servo_control.base import SURFACE_SLOPE, ControlOutput, sliding_variable, tracking_errors
 from servo_sim.numerics import Condition, Value, absolute, exp, select, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -16,9 +16,7 @@ from servo_sim.reference import ReferenceSample
 class AsmcParameters:
     """ASMC constants of Sec. 5: lambda, eps, K(0), alpha, gamma, tau."""
 
-    surface_slope: float = field(
-        metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
-    )
+    surface_slope: float = field(metadata=SURFACE_SLOPE)
     band_width: float = field(
         metadata=spec("epsilon, half width of the band |s| <= eps", "rad/s", positive=True)
     )

@@ -6,8 +6,14 @@ import sys
 from typing import Any, Generic, Protocol
 
 from servo_sim.numerics import Value
+from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
 from servo_sim.reference import ReferenceSample
+
+#: The spec of lambda, shared by every law's sliding surface s = e2 + lambda e1.
+SURFACE_SLOPE = spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
+#: The spec of J0, the inertia a law's model assumes.
+NOMINAL_INERTIA = spec("J0, nominal inertia of the model", "kg m^2", positive=True)
 
 if sys.version_info >= (3, 11):
     from typing import NamedTuple

@@ -11,7 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Generic
 
-from servo_control.base import ControlOutput, sliding_variable, tracking_errors
+from servo_control.base import (
+    NOMINAL_INERTIA,
+    SURFACE_SLOPE,
+    ControlOutput,
+    sliding_variable,
+    tracking_errors,
+)
 from servo_sim.numerics import Value, absolute, select
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -22,12 +28,8 @@ from servo_sim.reference import ReferenceSample
 class DsmcParameters:
     """Discrete-time SMC: lambda, J0, implicit switching gain K, reaching factor, estimator gain."""
 
-    surface_slope: float = field(
-        metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
-    )
-    nominal_inertia: float = field(
-        metadata=spec("J0, nominal inertia of the model", "kg m^2", positive=True)
-    )
+    surface_slope: float = field(metadata=SURFACE_SLOPE)
+    nominal_inertia: float = field(metadata=NOMINAL_INERTIA)
     switching_gain: float = field(
         metadata=spec(
             "K, gain of the implicit switching term -K sgn(s[k+1])", "rad/s^2", positive=True

@@ -5,7 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Generic
 
-from servo_control.base import ControlOutput, sliding_variable, tracking_errors
+from servo_control.base import (
+    NOMINAL_INERTIA,
+    SURFACE_SLOPE,
+    ControlOutput,
+    sliding_variable,
+    tracking_errors,
+)
 from servo_sim.numerics import Value, absolute, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -16,12 +22,8 @@ from servo_sim.reference import ReferenceSample
 class SmcParameters:
     """Classical SMC: lambda, the nominal inertia J0, k0 and the Table A.1 uncertainty box."""
 
-    surface_slope: float = field(
-        metadata=spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
-    )
-    nominal_inertia: float = field(
-        metadata=spec("J0, nominal inertia of the model", "kg m^2", positive=True)
-    )
+    surface_slope: float = field(metadata=SURFACE_SLOPE)
+    nominal_inertia: float = field(metadata=NOMINAL_INERTIA)
     gain_margin: float = field(
         metadata=spec("k0, margin added to the gain (A.16)", "rad/s^2", positive=True)
     )

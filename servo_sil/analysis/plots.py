@@ -178,14 +178,21 @@ def _draw_window(
 # --------------------------------------------------------------------------- panels
 
 
+def draw_with_reference(
+    ax: Axes, ctx: FigureContext, column: str, reference: str, label: str
+) -> None:
+    """Every run's ``column`` over the whole run, with the ``reference`` column dashed."""
+    first = ctx.runs[0].log
+    trace(ax, first["t"], first[reference], label=label, **REFERENCE_STYLE)
+    for pr in ctx.runs:
+        trace(ax, pr.log["t"], pr.log[column], label=pr.name, **pr.style())
+    ax.set_xlim(0.0, ctx.t_end)
+    ax.set_ylim(*padded_limits([first[reference], *(pr.log[column] for pr in ctx.runs)]))
+
+
 def draw_angle(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
     """Angle x(t) of every run with the reference x_d(t) (Figs. 2, 9); inset: the first 35 ms."""
-    first = ctx.runs[0].log
-    trace(ax, first["t"], first["x_ref"], label="reference $x_d$", **REFERENCE_STYLE)
-    for pr in ctx.runs:
-        trace(ax, pr.log["t"], pr.log["x"], label=pr.name, **pr.style())
-    ax.set_xlim(0.0, ctx.t_end)
-    ax.set_ylim(*padded_limits([first["x_ref"], *(pr.log["x"] for pr in ctx.runs)]))
+    draw_with_reference(ax, ctx, "x", "x_ref", "reference $x_d$")
     placed: Inset | None = None
     if inset:
         window = (0.0, min(0.035, ctx.t_end))
@@ -224,12 +231,7 @@ def draw_position_error(ax: Axes, ctx: FigureContext, inset: bool = True) -> Non
 
 def draw_velocity(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
     """Velocity x' with the reference x_d' (Figs. 4, 11); inset: the velocity error e2."""
-    first = ctx.runs[0].log
-    trace(ax, first["t"], first["v_ref"], label="reference $\\dot x_d$", **REFERENCE_STYLE)
-    for pr in ctx.runs:
-        trace(ax, pr.log["t"], pr.log["v"], label=pr.name, **pr.style())
-    ax.set_xlim(0.0, ctx.t_end)
-    ax.set_ylim(*padded_limits([first["v_ref"], *(pr.log["v"] for pr in ctx.runs)]))
+    draw_with_reference(ax, ctx, "v", "v_ref", "reference $\\dot x_d$")
     placed: Inset | None = None
     if inset:
         # x' and x_d' overlap at this scale: the inset shows their difference instead.

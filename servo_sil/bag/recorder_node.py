@@ -87,7 +87,7 @@ from servo_sil.bag.writer import (
     BagWriter,
     qos_profile,
 )
-from servo_sil.errors import SilError
+from servo_sil.graph.processes import node_command, wait_for_file
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
     RECORDER_DRAIN_LIMIT,
@@ -143,7 +143,6 @@ def recorder_arguments(
 
 def recorder_command(output: str | os.PathLike[str], **kwargs: Any) -> list[str]:
     """Full command line of a recorder process (see :func:`recorder_arguments`)."""
-    from servo_sil.graph.processes import node_command
 
     return node_command(MODULE, recorder_arguments(output, **kwargs))
 
@@ -159,28 +158,19 @@ def wait_for_recorder(
     ``process`` (a ``ManagedProcess`` or ``Popen``) is checked so that a recorder that died
     raises at once. Raises :class:`SilError` on timeout or early exit, with the log tail.
     """
-    path = Path(ready_file)
-    popen = getattr(process, "popen", process)
-    deadline = time.monotonic() + timeout
-    while True:
-        if path.exists():
-            try:
-                return list(json.loads(path.read_text())["topics"])
-            except (OSError, ValueError, KeyError):
-                pass  # being replaced: try again
-        if popen is not None and popen.poll() is not None:
-            tail = process.log_tail() if hasattr(process, "log_tail") else ""
-            raise SilError(
-                f"bag recorder exited (status {popen.returncode}) before it was ready"
-                + (f":\n{tail}" if tail else "")
-            )
-        if time.monotonic() > deadline:
-            tail = process.log_tail() if hasattr(process, "log_tail") else ""
-            raise SilError(
-                f"bag recorder not ready after {timeout:g} s (no {path}): are the graph's"
-                " publishers running in the same ROS_DOMAIN_ID?" + (f"\n{tail}" if tail else "")
-            )
-        time.sleep(poll)
+    late = (
+        f"bag recorder not ready after {timeout:g} s (no {ready_file}): are the graph's"
+        " publishers running in the same ROS_DOMAIN_ID?"
+    )
+    return wait_for_file(
+        ready_file,
+        lambda text: list(json.loads(text)["topics"]),
+        timeout,
+        process,
+        "bag recorder",
+        late,
+        poll,
+    )
 
 
 # -- QoS ---------------------------------------------------------------------------------------

@@ -165,8 +165,8 @@ def quality_figures(
             "x",
             [e / reference for e in errors],
             f"<= {limit:g}",
-            lambda v, x=limit: v <= x,
-            "max",  # type: ignore[misc]
+            lambda v, x=limit: v <= x,  # type: ignore[misc]
+            "max",
         )
     return figures
 

@@ -13,11 +13,13 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any, TypeVar
 
 from servo_sil.errors import SilError
 from servo_sil.locks import DomainInUseError, DomainLock, domain_is_free
 from servo_sil.network.dds import Discovery
+
+T = TypeVar("T")
 
 #: Domain ids 1..101 map to distinct DDS port ranges on Linux (0 is the shared default).
 DOMAIN_ID_RANGE = (1, 101)
@@ -232,6 +234,39 @@ def ros_environment(
         env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+def wait_for_file(
+    path: str | os.PathLike[str],
+    parse: Callable[[str], T],
+    timeout: float,
+    process: Any,
+    what: str,
+    late: str,
+    poll: float = 0.02,
+) -> T:
+    """Block until ``path`` holds what ``parse`` reads (an ``OSError``, ``ValueError`` or
+    ``KeyError`` of it means: not yet); a :class:`SilError` once ``process`` (a
+    ``ManagedProcess`` or ``Popen``) exits, "``what`` exited (status N) before it was ready",
+    or after ``timeout`` s, ``late``; both with the tail of its log where it has one."""
+    popen = getattr(process, "popen", process)
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return parse(Path(path).read_text())
+        except (OSError, ValueError, KeyError):
+            pass  # not written yet, or being replaced
+        tail = getattr(process, "log_tail", lambda: "")
+        if popen is not None and popen.poll() is not None:
+            text = tail()
+            raise SilError(
+                f"{what} exited (status {popen.returncode}) before it was ready"
+                + (f":\n{text}" if text else "")
+            )
+        if time.monotonic() > deadline:
+            text = tail()
+            raise SilError(late + (f"\n{text}" if text else ""))
+        time.sleep(poll)
 
 
 def node_command(module: str, ros_args: Sequence[str] = (), python: str | None = None) -> list[str]:

@@ -84,8 +84,34 @@ class LiveOptions:
     max_rate: float = 100.0
 
 
+class Placement:
+    """Where a run goes: its folder under ``runs_root``, its bag (``bag``, else under
+    ``bags_root``; none without ``record``)."""
+
+    name: str | None
+    record: bool
+    bag: Path | None
+    runs_root: Path
+    bags_root: Path
+
+    @property
+    def run_dir(self) -> Path:
+        return self.runs_root / str(self.name)
+
+    @property
+    def folder(self) -> RunFolder:
+        """The run folder's files (:class:`servo_sil.graph.run_folder.RunFolder`)."""
+        return RunFolder(self.run_dir)
+
+    @property
+    def bag_dir(self) -> Path | None:
+        if not self.record:
+            return None
+        return self.bag if self.bag is not None else self.bags_root / str(self.name)
+
+
 @dataclass
-class GraphRun:
+class GraphRun(Placement):
     """What was asked for one SIL run (the ``servo-sil run`` options); :func:`resolve` checks it
     and makes the :class:`RunSpec` the launcher runs."""
 
@@ -130,27 +156,13 @@ class GraphRun:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
 
-    @property
-    def run_dir(self) -> Path:
-        return self.runs_root / str(self.name)
-
-    @property
-    def folder(self) -> RunFolder:
-        return RunFolder(self.run_dir)
-
-    @property
-    def bag_dir(self) -> Path | None:
-        if not self.record:
-            return None
-        return self.bag if self.bag is not None else self.bags_root / str(self.name)
-
     def spec(self) -> RunSpec:
         """The checked spec of this run (:func:`resolve`)."""
         return resolve(self)
 
 
 @dataclass(frozen=True)
-class RunSpec:
+class RunSpec(Placement):
     """Everything that defines one SIL run, resolved and checked (see the module docstring).
 
     ``overrides`` keeps the ``--set`` values as given (their effect is in ``loop`` and
@@ -222,22 +234,6 @@ class RunSpec:
         """The process whose exit ends the run: the simulator's own, or the composed one."""
         composed = self.layout == "composed"
         return interfaces.COMPOSED_PROCESS if composed else interfaces.SIMULATOR_NODE
-
-    # -- where it goes -----------------------------------------------------------------------
-    @property
-    def run_dir(self) -> Path:
-        return self.runs_root / self.name
-
-    @property
-    def folder(self) -> RunFolder:
-        """The run folder's files (:class:`servo_sil.graph.run_folder.RunFolder`)."""
-        return RunFolder(self.run_dir)
-
-    @property
-    def bag_dir(self) -> Path | None:
-        if not self.record:
-            return None
-        return self.bag if self.bag is not None else self.bags_root / self.name
 
     # -- the JSON form -----------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:

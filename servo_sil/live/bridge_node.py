@@ -67,6 +67,7 @@ from servo_sil.bag.errors import BagError
 from servo_sil.bag.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, message_class
 from servo_sil.bag.schemas import message_definition as schema_of
 from servo_sil.bag.timeline import SimTimeline
+from servo_sil.graph.processes import wait_for_file
 from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, LIVE_NODE
 from servo_sil.live.core import (
     RateLimiter,
@@ -103,24 +104,10 @@ def bridge_arguments(
 
 def wait_for_bridge(ready_file: Path, timeout: float, process: Any = None) -> dict[str, Any]:
     """Block until the bridge listens; returns ``{"port": P, "address": A}``."""
-    from servo_sil.errors import SilError
-
-    popen = getattr(process, "popen", process)
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return dict(json.loads(Path(ready_file).read_text()))
-        except (OSError, ValueError):
-            pass
-        if popen is not None and popen.poll() is not None:
-            tail = process.log_tail() if hasattr(process, "log_tail") else ""
-            raise SilError(
-                f"live bridge exited (status {popen.returncode}) before it listened"
-                + (f":\n{tail}" if tail else "")
-            )
-        if time.monotonic() > deadline:
-            raise SilError(f"live bridge not listening after {timeout:g} s (no {ready_file})")
-        time.sleep(0.02)
+    late = f"live bridge not listening after {timeout:g} s (no {ready_file})"
+    return wait_for_file(
+        ready_file, lambda text: dict(json.loads(text)), timeout, process, "live bridge", late
+    )
 
 
 class ParameterBroker:

@@ -68,29 +68,18 @@ class Host:
     address: str
 
 
+def netem_command(host: Host, delay_ms: float) -> list[str]:
+    """``tc`` that gives the host's side of the veth a one-way delay of ``delay_ms``."""
+    qdisc = ["qdisc", "replace", "dev", host.interface, "root", "netem", "delay"]
+    return ["tc", "-n", host.namespace, *qdisc, f"{delay_ms:g}ms"]
+
+
 def netem_unavailable_reason(pair: NamespacePair) -> str | None:
     """Why ``tc netem`` cannot delay the pair's veth (None: it can); tried on the link itself."""
     if shutil.which("tc") is None:
         return "the `tc` command (iproute2) is not installed"
     for host in (pair.a, pair.b):
-        tried = subprocess.run(
-            [
-                "tc",
-                "-n",
-                host.namespace,
-                "qdisc",
-                "replace",
-                "dev",
-                host.interface,
-                "root",
-                "netem",
-                "delay",
-                "0ms",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
+        tried = subprocess.run(netem_command(host, 0.0), capture_output=True, text=True, timeout=30)
         if tried.returncode != 0:
             return f"tc netem: {tried.stderr.strip() or 'failed'}"
     return None
@@ -169,19 +158,7 @@ class NamespacePair:
     def _netem(self, delay_ms: float) -> None:
         for host in (self.a, self.b):
             subprocess.run(
-                [
-                    "tc",
-                    "-n",
-                    host.namespace,
-                    "qdisc",
-                    "replace",
-                    "dev",
-                    host.interface,
-                    "root",
-                    "netem",
-                    "delay",
-                    f"{delay_ms:g}ms",
-                ],
+                netem_command(host, delay_ms),
                 capture_output=True,
                 text=True,
                 timeout=30,

@@ -23,6 +23,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_node import shut_down
 from run_events import progress_at, wait_for_event
 
 
@@ -84,8 +85,7 @@ def main(trigger: str, calls_json: str) -> int:
             print(json.dumps([target, name, result.successful, result.reason]), flush=True)
         return 0
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
 
 
 if __name__ == "__main__":

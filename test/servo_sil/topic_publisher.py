@@ -17,6 +17,10 @@ import os
 import signal
 import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_node import shut_down
 
 NODE_NAME = "topic_test_publisher"
 STATE_TOPIC = "/joint_states"
@@ -94,8 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return 0
 
 

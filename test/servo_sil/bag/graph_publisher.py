@@ -33,6 +33,9 @@ from servo_sil.interfaces import (
     graph_topics,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_node import shut_down
+
 NS = 1_000_000_000
 
 
@@ -136,8 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         while time.monotonic() < end_linger:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return 0
 
 

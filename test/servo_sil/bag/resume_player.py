@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from servo_sil.interfaces import PLAYER_NODE
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_node import shut_down
 
 
 def main(delay: str) -> int:
@@ -35,8 +39,7 @@ def main(delay: str) -> int:
         print(sent, flush=True)
         return 0
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
 
 
 if __name__ == "__main__":

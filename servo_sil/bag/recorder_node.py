@@ -75,7 +75,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from servo_sil.bag.errors import BagError
@@ -213,13 +212,6 @@ def graph_topic_type(topic: str) -> str | None:
 
 
 # -- the node ------------------------------------------------------------------------------------
-def publisher_count(subscription: Subscription | HotInput) -> int:
-    """Publishers matched with a subscription of either kind."""
-    if isinstance(subscription, HotInput):
-        return subscription.handle.get_publisher_count()
-    return subscription.get_publisher_count()
-
-
 class RecorderNode(Node):
     """Subscribes (raw) to the graph's topics and writes each message to a :class:`BagWriter`."""
 
@@ -259,9 +251,8 @@ class RecorderNode(Node):
             self.writer.open()
         except BagError as error:
             raise NodeStartupError(str(error)) from None
-        self._subscriptions_by_topic: dict[str, Subscription | HotInput] = {}
-        #: Set by the composed layout: subscribe through the process's HotLoop (taken in the
-        #: loop's thread, no executor) instead of executor callbacks.
+        self._subscriptions_by_topic: dict[str, HotInput] = {}
+        #: The process's HotLoop (``bind_loop``): every topic is taken in its thread.
         self.hot_loop: HotLoop | None = None
         self._skipped: set[str] = set()
         self._ready_since: float | None = None
@@ -269,17 +260,13 @@ class RecorderNode(Node):
         self._cpu_at_ready = 0.0
         self._started = time.monotonic()
         self._discovering = True
-        self._discovery = self.create_timer(DISCOVERY_PERIOD, self.discover)
-        self._flusher = self.create_timer(flush_interval / 2, self.writer.flush_if_due)
         self.get_logger().info(f"recording to {output}")
 
     def bind_loop(self, loop: HotLoop) -> None:
-        """In a process served by a HotLoop (the composed layout): subscribe through it, and
-        discover and flush in the loop's thread (the executor's thread must not touch the bag
-        while the loop writes to it)."""
+        """Subscribe through the process's HotLoop (``run_nodes`` binds it, in either layout),
+        and discover and flush in the loop's thread: the executor's thread never touches the bag
+        while the loop writes to it."""
         self.hot_loop = loop
-        self._discovery.cancel()
-        self._flusher.cancel()
         loop.every(DISCOVERY_PERIOD, self._discover_while_discovering)
         loop.every(self.writer.flush_interval / 2, self.writer.flush_if_due)
 
@@ -342,23 +329,12 @@ class RecorderNode(Node):
         topic_id = self.writer.add_topic(
             topic, msgtype, offered_qos_profiles=[offered_profile(o) for o in offers]
         )
-        if self.hot_loop is not None:
-            self._subscriptions_by_topic[topic] = self.hot_loop.add(
-                HotInput(
-                    self,
-                    message_class(msgtype),
-                    topic,
-                    subscription_qos(offers, self._depth),
-                    self._callback(topic, msgtype, topic_id),
-                )
-            )
-            return
-        self._subscriptions_by_topic[topic] = self.create_subscription(
-            message_class(msgtype),
-            topic,
-            self._callback(topic, msgtype, topic_id),
-            subscription_qos(offers, self._depth),
-            raw=True,
+        if self.hot_loop is None:
+            raise NodeStartupError("the recorder takes its topics through a HotLoop (run_nodes)")
+        qos = subscription_qos(offers, self._depth)
+        callback = self._callback(topic, msgtype, topic_id)
+        self._subscriptions_by_topic[topic] = self.hot_loop.add(
+            HotInput(self, message_class(msgtype), topic, qos, callback)
         )
 
     def _callback(self, topic: str, msgtype: str, topic_id: int) -> Callable[[bytes], None]:
@@ -385,7 +361,7 @@ class RecorderNode(Node):
     def _check_ready(self) -> None:
         subscriptions = self._subscriptions_by_topic
         matched = all(
-            topic in subscriptions and publisher_count(subscriptions[topic]) > 0
+            topic in subscriptions and subscriptions[topic].handle.get_publisher_count() > 0
             for topic in self._expected
         )
         if not matched:
@@ -419,7 +395,6 @@ class RecorderNode(Node):
     def stop_discovery(self) -> None:
         """No new subscriptions from now on (used while draining)."""
         self._discovering = False
-        self._discovery.cancel()
 
     def close(self) -> None:
         """Finalise the bag and log what was recorded (called by ``run_nodes`` at exit)."""

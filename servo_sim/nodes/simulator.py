@@ -89,12 +89,17 @@ from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
     load_parameters,
-    replaced,
     substep_problem,
 )
 from servo_sim.plant import advance
 from servo_sim.run_statistics import RunStatistics, TimingSummary
-from servo_sim.schedule import ACTIVE_CONTROLLER, SCHEDULED, AppliedChange, writable_specs
+from servo_sim.schedule import (
+    ACTIVE_CONTROLLER,
+    SCHEDULED,
+    LoopParameters,
+    ParameterChange,
+    writable_specs,
+)
 from servo_sim.simulation import initial_state, sample_count, sample_time
 
 
@@ -303,29 +308,21 @@ class ServoSimulatorNode(Node):
         if not pending:
             return
         t = sample_time(step, self.settings.control_period)
+        loop = LoopParameters(self.plant, self.settings, self.mux.active,
+                              dict.fromkeys(self.controllers))  # fmt: skip
         for name, value, source in pending:
+            change = ParameterChange(t, self.get_name(), name, value)
+            applied = loop.apply(change, step, t, source)  # the offline runner's rule
             if name == ACTIVE_CONTROLLER:
-                old: Any = self.mux.active
                 reason = f"scheduled at {t:g} s" if source == SCHEDULED else source
-                record = self.mux.switch(step, str(value), reason)
-                new = self.mux.active
-                if record is not None:
+                if self.mux.switch(step, str(value), reason) is not None:
                     self.get_logger().info(
-                        f"active controller -> {new} at t = {t:.6f} s ({reason})"
+                        f"active controller -> {value} at t = {t:.6f} s ({reason})"
                     )
-            elif name in writable_specs(PlantParameters):
-                old = getattr(self.plant, name)
-                self.plant = replaced(self.plant, {name: value}, self.get_name())
-                new = getattr(self.plant, name)
-            else:
-                old = getattr(self.settings, name)
-                self.settings = replaced(self.settings, {name: value}, self.get_name())
-                new = getattr(self.settings, name)
-                self.mux.max_torque = self.settings.max_torque
-                self.mux.command_timeout = self.settings.command_timeout
-            self.changes.took_effect(
-                AppliedChange(step, t, self.get_name(), name, old, new, source)
-            )
+            self.changes.took_effect(applied)
+        self.plant, self.settings = loop.plant, loop.settings
+        self.mux.max_torque = self.settings.max_torque
+        self.mux.command_timeout = self.settings.command_timeout
 
     # -- main loop ----------------------------------------------------------------------------
     def wait_for_graph(self, loop: HotLoop) -> None:

@@ -46,14 +46,11 @@ def _e1_max(bag: str | Path) -> float | None:
 
 
 def _lockstep_exact(run: Any, duration: float) -> bool:
-    from servo_control.registry import make_controller
-    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.loop_spec import resolve_loop
     from servo_sim.simulation import simulate
 
-    settings = load_simulation({"duration": duration})
-    offline = simulate(
-        make_controller(CONTROLLER, settings.control_period), load_plant("nominal"), settings
-    )
+    loop = resolve_loop("nominal", [CONTROLLER], {"duration": duration})  # as the run's spec
+    offline = simulate(loop.controller(CONTROLLER), loop.plant, loop.settings)
     trace = run.trace()
     return all(np.array_equal(trace[name], offline[name]) for name in ("x", "v", "u"))
 

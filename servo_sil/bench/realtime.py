@@ -33,14 +33,13 @@ DSMC_BOUND_RAD = 5e-4
 def lockstep_errors(matrix: Sequence[tuple[str, str]], duration: float) -> dict[str, float]:
     """max |e1| after 0.5 s of each (law, case) in lockstep: the offline run, which equals the
     lockstep graph bit for bit (test/servo_sil/test_graph.py)."""
-    from servo_control.registry import make_controller
-    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.loop_spec import resolve_loop
     from servo_sim.simulation import simulate
 
-    settings = load_simulation({"duration": duration})
     errors = {}
     for law, case in dict.fromkeys(matrix):
-        log = simulate(make_controller(law, settings.control_period), load_plant(case), settings)
+        loop = resolve_loop(case, [law], {"duration": duration})  # as the graph run's spec
+        log = simulate(loop.controller(law), loop.plant, loop.settings)
         errors[f"{law}.{case}"] = max_error_after(log["t"], log["x"])
     return errors
 

@@ -65,6 +65,7 @@ def run_paper(args: argparse.Namespace) -> int:
             ("--switch-at", args.switch_at),
             ("--standby", args.standby or None),
             ("--params-file", args.params_file),
+            ("--set", args.set or None),
         )
         if value is not None
     ]

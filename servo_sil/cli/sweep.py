@@ -20,6 +20,7 @@ from servo_sil.cli.arguments import (
     spread_fraction,
 )
 from servo_sil.memory import require_memory
+from servo_sim.loop_spec import PLANT, LoopSpec
 from servo_sim.metrics import METRIC_UNITS, load_claims
 from servo_sim.sweep import (
     STATISTICS,
@@ -96,14 +97,22 @@ def undefined_lines(result: SweepResult) -> list[str]:
     ]
 
 
-def format_summary(result: SweepResult) -> str:
-    """Heading lines and the Markdown table of a sweep."""
+def box_centre(loop: LoopSpec) -> str:
+    """What the box is centred on: ``Table 1`` (nominal), ``Table 2`` (perturbed), with the
+    plant values that ``--set`` changed."""
+    table = {"nominal": "Table 1", "perturbed": "Table 2"}.get(loop.case, loop.case)
+    changed = [d.label for d in loop.differences if d.group == PLANT]
+    return table + (f" with {', '.join(changed)}" if changed else "")
+
+
+def format_summary(result: SweepResult, centre: str = "Table 1") -> str:
+    """Heading lines and the Markdown table of a sweep (its box centred on ``centre``)."""
     names = list(result.runs)
     header = ["metric", "unit"] + [f"{n} {s}" for n in names for s in STATISTICS]
     sim = result.simulation
     lines = [
         f"Sweep of {plant_count(result.plants)} plants (seed {int(result.settings.seed)},"
-        f" every parameter within +-{100 * result.settings.spread:g} % of Table 1),"
+        f" every parameter within +-{100 * result.settings.spread:g} % of {centre}),"
         f" Ts = {sim.control_period:g} s, h = {sim.substep:g} s, {result.duration:g} s each,"
         f" late-command fraction {result.settings.late_fraction:g}.",
         "",
@@ -124,7 +133,7 @@ def format_summary(result: SweepResult) -> str:
     return "\n".join(lines)
 
 
-def write_plot(result: SweepResult, path: Path) -> None:
+def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None:
     """Empirical distribution over the plants of max|e1|, rms torque and torque variation."""
     import matplotlib
 
@@ -153,7 +162,7 @@ def write_plot(result: SweepResult, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle(
         f"{plant_count(result.plants)} plants within"
-        f" +-{100 * result.settings.spread:g} % of Table 1,"
+        f" +-{100 * result.settings.spread:g} % of {centre},"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
     fig.tight_layout()
@@ -188,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         chunk=args.chunk,
         loop=loop,
     )
-    text = format_summary(result)
+    text = format_summary(result, box_centre(loop))
     print(text)
     print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
     if args.out:
@@ -196,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
         (out / "sweep.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
-        write_plot(result, out / "sweep.png")
+        write_plot(result, out / "sweep.png", box_centre(loop))
         print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
     sys.stdout.flush()
     return 0

@@ -165,15 +165,16 @@ def verdict(result: TuneResult) -> str:
     )
 
 
-def report_text(result: TuneResult, params_path: Path) -> str:
-    """The Markdown report: objective, constraints, search box, gains, figures, verdict."""
+def report_text(result: TuneResult, params_path: Path, centre: str = "Table 1") -> str:
+    """The Markdown report: objective, constraints, search box, gains, figures, verdict (the
+    box of plants centred on ``centre``)."""
     s = result.settings
     lim = result.limits
     tuning, fresh = result.figures["after"]["tuning"], result.figures["after"]["fresh"]
     sim = result.simulation
     lines = [
         f"{result.controller} tuned over the Table A.1 box (every plant parameter within"
-        f" +-{100 * result.spread:g} % of Table 1), Ts = {sim.control_period:g} s,"
+        f" +-{100 * result.spread:g} % of {centre}), Ts = {sim.control_period:g} s,"
         f" h = {sim.substep:g} s, {result.duration:g} s per plant.",
         "",
         f"- Objective: minimise the **{result.objective}** over the plants of max|e1| for"
@@ -312,7 +313,9 @@ def run(args: argparse.Namespace) -> int:
             raise
         raise SilError(f"the optimiser refused the settings: {error}") from None
     params_path = out / f"{args.controller}_tuned.yaml"
-    text = report_text(result, params_path)
+    from servo_sil.cli.sweep import box_centre
+
+    text = report_text(result, params_path, box_centre(loop))
     worst = result.figures["after"]["fresh"]["max_abs_position_error"]["max"]
     header = (
         f"Tuned by servo-sil tune --controller {args.controller} --objective {args.objective}:"

@@ -25,6 +25,18 @@ def recorded(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
     return dict(found)
 
 
+def mcap_settings(bag: Path) -> dict:
+    """The settings of the bag's MCAP metadata record (what survives without metadata.yaml)."""
+    from mcap.reader import make_reader
+
+    from servo_sil.bag.writer import SETTINGS_RECORD
+
+    (path,) = bag.glob("*.mcap")
+    with path.open("rb") as stream:
+        records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    return json.loads(records[SETTINGS_RECORD]["settings"])
+
+
 def first_run(tmp_path: Path) -> GraphRun:
     """A run whose spec has every kind of value: --set, a scheduled change, a switch, standby."""
     return GraphRun(
@@ -89,6 +101,7 @@ def test_a_rerun_records_the_same_bag_bit_for_bit(
     assert settings is not None
     assert settings["spec"] == read_spec_file(outcome.run_dir / "spec.json")
     assert settings["versions"]["python"] and settings["versions"]["numpy"]
+    assert mcap_settings(outcome.bag)["spec"] == settings["spec"]  # the MCAP record holds it too
     spec_file = outcome.run_dir / "spec.json"
     assert main(["run", "--spec", str(spec_file), "--name", "again"]) == 0
     assert main(["run", "--from-bag", str(outcome.bag), "--name", "from_bag"]) == 0

@@ -34,15 +34,14 @@ from typing import Any
 
 import numpy as np
 
-from servo_control.registry import controller_kind, controller_parameter_values
+from servo_control.registry import controller_kind
+from servo_sim.loop_spec import LoopSpec, resolve_loop
 from servo_sim.parameters import (
     ParameterError,
     PlantParameters,
     SimulationSettings,
     build,
     load_parameters,
-    load_plant,
-    load_simulation,
     replaced,
     spec,
     specs_of,
@@ -88,15 +87,19 @@ class TuneSettings:
     margin: float = field(
         metadata=spec(
             "the search keeps every limit x (1 - margin), so that plants it never saw keep the"
-            " limits too", "1", minimum=0.0, maximum=0.5,
+            " limits too",
+            "1",
+            minimum=0.0,
+            maximum=0.5,
         )
-    )  # fmt: skip
+    )
     tolerance: float = field(
         metadata=spec(
-            "an improvement of the best score (log10 rad) smaller than this is none", "1",
+            "an improvement of the best score (log10 rad) smaller than this is none",
+            "1",
             positive=True,
         )
-    )  # fmt: skip
+    )
     patience: float = field(
         metadata=spec("stop after this many generations without improvement", "1", minimum=1.0)
     )
@@ -210,15 +213,19 @@ def draw_figures(figures: Mapping[str, np.ndarray], limits: Limits) -> dict[str,
     broken = [
         text
         for text, failed in (
-            (f"rms torque > {limits.rms_torque:g} N m",
-             (worst("rms_torque") or 0.0) > limits.rms_torque),
-            (f"torque variation > {limits.torque_variation:g} N m/s",
-             (worst("torque_variation") or 0.0) > limits.torque_variation),
+            (
+                f"rms torque > {limits.rms_torque:g} N m",
+                (worst("rms_torque") or 0.0) > limits.rms_torque,
+            ),
+            (
+                f"torque variation > {limits.torque_variation:g} N m/s",
+                (worst("torque_variation") or 0.0) > limits.torque_variation,
+            ),
             ("clamped", clamped > 0),
             ("diverged", bool(diverged.any())),
         )
         if failed
-    ]  # fmt: skip
+    ]
     return {
         "constraints_broken": broken,
         "plants": len(error),
@@ -302,8 +309,9 @@ class Evaluator:
     def __call__(self, coordinates: np.ndarray) -> np.ndarray:
         """Scores of a generation: ``coordinates`` is (gains, candidates), SciPy's layout."""
         gains = self.gains_of(coordinates)
-        score, _ = scores(self.figures(gains), len(next(iter(gains.values()))), self.objective,
-                          self.limits)  # fmt: skip
+        score, _ = scores(
+            self.figures(gains), len(next(iter(gains.values()))), self.objective, self.limits
+        )
         return score
 
 
@@ -365,12 +373,11 @@ def tune(
     controller: str,
     objective: str = "max",
     overrides: Mapping[str, Any] | None = None,
-    gains: Mapping[str, float] | None = None,
     searched: Sequence[str] | None = None,
     bounds: Mapping[str, tuple[float, float]] | None = None,
     duration: float | None = None,
     spread: float | None = None,
-    simulation: SimulationSettings | None = None,
+    loop: LoopSpec | None = None,
     chunk: int = 4096,
     progress: Callable[[dict[str, Any]], None] | None = None,
 ) -> TuneResult:
@@ -384,15 +391,16 @@ def tune(
         One of :data:`OBJECTIVES`.
     overrides : mapping, optional
         Overrides of ``config/tune.yaml`` (samples, seeds, limits, iterations, population).
-    gains : mapping, optional
-        The law's starting parameters over config/ (a ``--params-file``); the starting point of
-        the search and the "before" of the report.
     searched : sequence of str, optional
         The gains searched (default: the whole search box of the law).
     bounds : mapping, optional
         Search intervals that replace or add to the law's box in ``config/tune.yaml``.
     duration, spread : float, optional
-        Simulated time per plant (config/simulation.yaml) and box half width (config/sweep.yaml).
+        Simulated time per plant (default: the loop's) and box half width (config/sweep.yaml).
+    loop : LoopSpec, optional
+        The plant the box is centred on, the settings, and the law's starting parameters (a
+        ``--params-file``, ``--set``): the starting point of the search and the "before" of the
+        report (:func:`servo_sim.loop_spec.resolve_loop`; default: config/ and Table 1).
     progress : callable, optional
         Called after each generation with a dict (generation, best score, best objective, ...).
     """
@@ -403,27 +411,40 @@ def tune(
             f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}"
         )
     settings = load_tune_settings(overrides)
-    kind = controller_kind(controller)
-    start_values = controller_parameter_values(controller, gains)
-    base: Any = build(kind.parameter_class, start_values, f"{controller} parameters")
+    if loop is None:
+        loop = resolve_loop("nominal", [controller])
+    if controller not in loop.laws:
+        raise ParameterError(f"{controller}: not a law of the loop ({', '.join(loop.laws)})")
+    base: Any = loop.laws[controller]
     ranges = search_box(controller, searched, bounds)
-    simulation = simulation or load_simulation({} if duration is None else {"duration": duration})
+    simulation = loop.settings
     run_duration = simulation.duration if duration is None else duration
     spread = load_sweep_settings({} if spread is None else {"spread": spread}).spread
-    limits = Limits(settings.rms_torque_limit, settings.torque_variation_limit,
-                    simulation.max_torque)  # fmt: skip
+    limits = Limits(
+        settings.rms_torque_limit, settings.torque_variation_limit, simulation.max_torque
+    )
     keep = 1.0 - settings.margin
-    searched_limits = Limits(limits.rms_torque * keep, limits.torque_variation * keep,
-                             limits.max_torque * keep)  # fmt: skip
-    nominal = load_plant("nominal")
+    searched_limits = Limits(
+        limits.rms_torque * keep, limits.torque_variation * keep, limits.max_torque * keep
+    )
+    nominal = loop.plant
     draws = {
         "tuning": draw_plants(nominal, int(settings.samples), spread, int(settings.seed)),
         "fresh": draw_plants(
             nominal, int(settings.check_samples), spread, int(settings.check_seed)
         ),
     }
-    evaluator = Evaluator(controller, ranges, base, draws["tuning"], simulation, objective,
-                          searched_limits, run_duration, chunk)  # fmt: skip
+    evaluator = Evaluator(
+        controller,
+        ranges,
+        base,
+        draws["tuning"],
+        simulation,
+        objective,
+        searched_limits,
+        run_duration,
+        chunk,
+    )
     before = {r.name: float(getattr(base, r.name)) for r in ranges}
     x0 = [min(max(r.to_unit(before[r.name]), r.bounds[0]), r.bounds[1]) for r in ranges]
     begin = time.perf_counter()
@@ -483,7 +504,21 @@ def tune(
         else f"{generation} generations, the maximum"
     )
     return TuneResult(
-        controller, objective, limits, ranges, settings, simulation, run_duration, spread,
-        before, after, figures, per_plant, evaluator.history, evaluator.evaluations,
-        time.perf_counter() - begin, stalled, message,
-    )  # fmt: skip
+        controller,
+        objective,
+        limits,
+        ranges,
+        settings,
+        simulation,
+        run_duration,
+        spread,
+        before,
+        after,
+        figures,
+        per_plant,
+        evaluator.history,
+        evaluator.evaluations,
+        time.perf_counter() - begin,
+        stalled,
+        message,
+    )

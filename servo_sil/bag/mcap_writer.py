@@ -121,7 +121,9 @@ class ChunkWorker:
     def _run(self) -> None:
         assert self._queue is not None
         while (job := self._queue.get()) is not None:
-            if self.error is None:
+            if job[0] == "event":  # a sync: answered after an error too
+                job[1].set()
+            elif self.error is None:
                 try:
                     self._do(*job)
                 except BaseException as error:  # handed to the writer's thread

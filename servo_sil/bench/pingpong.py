@@ -46,8 +46,16 @@ def measure(loop: HotLoop, raw: bool, count: int, warmup: int, timeout: float) -
     answers = [0]
     publisher = node.create_publisher(JointState, PING_TOPIC, STREAM_QOS)
     loop.executor.add_node(node)
-    loop.add(HotInput(node, JointState, PONG_TOPIC, STREAM_QOS,
-                      lambda _m: answers.__setitem__(0, answers[0] + 1), raw=raw))  # fmt: skip
+    loop.add(
+        HotInput(
+            node,
+            JointState,
+            PONG_TOPIC,
+            STREAM_QOS,
+            lambda _m: answers.__setitem__(0, answers[0] + 1),
+            raw=raw,
+        )
+    )
     deadline = time.monotonic() + timeout
     while publisher.get_subscription_count() < 1 or node.count_publishers(PONG_TOPIC) < 1:
         if time.monotonic() > deadline:
@@ -70,7 +78,7 @@ def measure(loop: HotLoop, raw: bool, count: int, warmup: int, timeout: float) -
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``echo``, ``ping`` or ``one``."""
-    parser = argparse.ArgumentParser(prog="python -m servo_sil.bench.pingpong")
+    parser = argparse.ArgumentParser(prog="python -m servo_sil.bench.pingpong", allow_abbrev=False)
     parser.add_argument("role", choices=("echo", "ping", "one"))
     parser.add_argument("--raw", action="store_true", help="raw CDR bytes, not message objects")
     parser.add_argument("--count", type=int, default=2000)

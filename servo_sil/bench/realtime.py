@@ -19,7 +19,7 @@ from servo_sil.bench.harness import (
     stats_of,
 )
 from servo_sil.bench.options import BenchOptions, Say
-from servo_sil.graph.launch import published_counts
+from servo_sil.graph.collect import published_counts
 from servo_sil.graph.run_folder import RunFolder
 
 SAMPLES_TARGET = 100.0
@@ -33,14 +33,13 @@ DSMC_BOUND_RAD = 5e-4
 def lockstep_errors(matrix: Sequence[tuple[str, str]], duration: float) -> dict[str, float]:
     """max |e1| after 0.5 s of each (law, case) in lockstep: the offline run, which equals the
     lockstep graph bit for bit (test/servo_sil/test_graph.py)."""
-    from servo_control.registry import make_controller
-    from servo_sim.parameters import load_plant, load_simulation
+    from servo_sim.loop_spec import resolve_loop
     from servo_sim.simulation import simulate
 
-    settings = load_simulation({"duration": duration})
     errors = {}
     for law, case in dict.fromkeys(matrix):
-        log = simulate(make_controller(law, settings.control_period), load_plant(case), settings)
+        loop = resolve_loop(case, [law], {"duration": duration})  # as the graph run's spec
+        log = simulate(loop.controller(law), loop.plant, loop.settings)
         errors[f"{law}.{case}"] = max_error_after(log["t"], log["x"])
     return errors
 
@@ -150,16 +149,24 @@ def quality_figures(
         what = f"real time, {load}, {layout}, {law.upper()} {case}"
         bound = f" and <= {DSMC_BOUND_RAD:g}" if law == "dsmc" else ""
         figures[f"{key}.max_e1"] = figure(
-            f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})", "rad", errors,
+            f"{what}: max |e1| after 0.5 s (lockstep {reference:.3g})",
+            "rad",
+            errors,
             f"<= {limit:g} x lockstep{bound}",
-            lambda v, r=reference, x=limit, law=law: v <= x * r  # type: ignore[misc]
-            and (law != "dsmc" or v <= DSMC_BOUND_RAD),
+            lambda v, r=reference, x=limit, law=law: (
+                v <= x * r  # type: ignore[misc]
+                and (law != "dsmc" or v <= DSMC_BOUND_RAD)
+            ),
             "max",
-        )  # fmt: skip
+        )
         figures[f"{key}.over_lockstep"] = figure(
-            f"{what}: max |e1| / lockstep", "x", [e / reference for e in errors],
-            f"<= {limit:g}", lambda v, x=limit: v <= x, "max",  # type: ignore[misc]
-        )  # fmt: skip
+            f"{what}: max |e1| / lockstep",
+            "x",
+            [e / reference for e in errors],
+            f"<= {limit:g}",
+            lambda v, x=limit: v <= x,  # type: ignore[misc]
+            "max",
+        )
     return figures
 
 
@@ -184,10 +191,21 @@ def measure_realtime(options: BenchOptions, loaded: bool, say: Say = print) -> G
                 for layout in options.layouts:
                     index += 1
                     name = f"realtime_{load}_{layout}_{law}_{case}_{repeat + 1}"
-                    say(f"  real time {duration:g} s, {load} ({index}/{total}): {layout},"
-                        f" {law} {case}")  # fmt: skip
-                    run = graph_run(options, name, "realtime", duration, True, layout, say,
-                                    controller=law, case=case)  # fmt: skip
+                    say(
+                        f"  real time {duration:g} s, {load} ({index}/{total}): {layout},"
+                        f" {law} {case}"
+                    )
+                    run = graph_run(
+                        options,
+                        name,
+                        "realtime",
+                        duration,
+                        True,
+                        layout,
+                        say,
+                        controller=law,
+                        case=case,
+                    )
                     s = stats_of(run)
                     say(
                         f"    {s.mux.commands_on_time}/{s.steps} commands on time, max |e1|"

@@ -12,15 +12,15 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table, progress_printer
 from servo_sil.cli.arguments import (
-    add_params_file_argument,
+    add_loop_arguments,
     fraction,
+    loop_from_args,
     non_negative_int,
-    positive_float,
     positive_int,
     spread_fraction,
 )
-from servo_sil.graph.params_file import gains_for
 from servo_sil.memory import require_memory
+from servo_sim.loop_spec import PLANT, LoopSpec
 from servo_sim.metrics import METRIC_UNITS, load_claims
 from servo_sim.sweep import (
     STATISTICS,
@@ -55,11 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
     )
     parser.add_argument(
-        "--duration",
-        type=positive_float,
-        help="simulated time per plant, s (default: config/simulation.yaml)",
-    )
-    parser.add_argument(
         "--spread",
         type=spread_fraction,
         help="relative half width of the box around Table 1 (default: config/sweep.yaml)",
@@ -75,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         help="plants run at once; bounds the memory whatever N (default: config/sweep.yaml)",
     )
-    add_params_file_argument(parser)
+    add_loop_arguments(parser, changes=False)
     parser.add_argument("--out", metavar="DIR", help="write sweep.md, sweep.json and sweep.png")
 
 
@@ -102,14 +97,22 @@ def undefined_lines(result: SweepResult) -> list[str]:
     ]
 
 
-def format_summary(result: SweepResult) -> str:
-    """Heading lines and the Markdown table of a sweep."""
+def box_centre(loop: LoopSpec) -> str:
+    """What the box is centred on: ``Table 1`` (nominal), ``Table 2`` (perturbed), with the
+    plant values that ``--set`` changed."""
+    table = {"nominal": "Table 1", "perturbed": "Table 2"}.get(loop.case, loop.case)
+    changed = [d.label for d in loop.differences if d.group == PLANT]
+    return table + (f" with {', '.join(changed)}" if changed else "")
+
+
+def format_summary(result: SweepResult, centre: str = "Table 1") -> str:
+    """Heading lines and the Markdown table of a sweep (its box centred on ``centre``)."""
     names = list(result.runs)
     header = ["metric", "unit"] + [f"{n} {s}" for n in names for s in STATISTICS]
     sim = result.simulation
     lines = [
         f"Sweep of {plant_count(result.plants)} plants (seed {int(result.settings.seed)},"
-        f" every parameter within +-{100 * result.settings.spread:g} % of Table 1),"
+        f" every parameter within +-{100 * result.settings.spread:g} % of {centre}),"
         f" Ts = {sim.control_period:g} s, h = {sim.substep:g} s, {result.duration:g} s each,"
         f" late-command fraction {result.settings.late_fraction:g}.",
         "",
@@ -130,7 +133,7 @@ def format_summary(result: SweepResult) -> str:
     return "\n".join(lines)
 
 
-def write_plot(result: SweepResult, path: Path) -> None:
+def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None:
     """Empirical distribution over the plants of max|e1|, rms torque and torque variation."""
     import matplotlib
 
@@ -159,7 +162,7 @@ def write_plot(result: SweepResult, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle(
         f"{plant_count(result.plants)} plants within"
-        f" +-{100 * result.settings.spread:g} % of Table 1,"
+        f" +-{100 * result.settings.spread:g} % of {centre},"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
     fig.tight_layout()
@@ -182,20 +185,19 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep, print the table, and write the files when ``--out`` is given."""
     controllers = args.controller or list(CONTROLLERS)
     check_memory(args.samples, len(controllers))
-    gains = gains_for(args.params_file)
+    loop = loop_from_args(args, controllers)
     start = time.perf_counter()
     result = run_sweep(
         controllers,
         samples=args.samples,
         seed=args.seed,
         spread=args.spread,
-        duration=args.duration,
         late_fraction=args.late_fraction,
         progress=lambda name: progress_printer(f"sweep {name}"),
         chunk=args.chunk,
-        gains=gains,
+        loop=loop,
     )
-    text = format_summary(result)
+    text = format_summary(result, box_centre(loop))
     print(text)
     print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
     if args.out:
@@ -203,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
         (out / "sweep.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
-        write_plot(result, out / "sweep.png")
+        write_plot(result, out / "sweep.png", box_centre(loop))
         print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
     sys.stdout.flush()
     return 0

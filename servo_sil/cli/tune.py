@@ -16,14 +16,15 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
-    add_params_file_argument,
+    add_loop_arguments,
+    loop_from_args,
     non_negative_int,
     positive_float,
     positive_int,
 )
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import default_root
-from servo_sil.graph.params_file import gains_for, write_params_file
+from servo_sil.graph.params_file import write_params_file
+from servo_sil.graph.spec import default_root
 from servo_sim.metrics import load_claims
 from servo_sim.parameters import ParameterError, config_dir
 from servo_sim.tuning import OBJECTIVES, TuneResult, tune
@@ -85,12 +86,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=LOW:HIGH",
         help="search interval of a gain, replacing config/tune.yaml's (repeat)",
     )
-    parser.add_argument("--duration", type=positive_float, help="simulated time per plant, s")
     parser.add_argument("--spread", type=positive_float, help="box half width (config: 0.25)")
     parser.add_argument(
         "--quick", action="store_true", help="a small run: 100 plants, 3 generations"
     )
-    add_params_file_argument(parser)
+    add_loop_arguments(parser, changes=False)
     parser.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune)")
 
 
@@ -131,8 +131,10 @@ def figure_rows(result: TuneResult) -> list[list[Any]]:
 
     rows: list[list[Any]] = []
     for stat in OBJECTIVES:
-        rows.append([f"max abs e1 {stat} (rad)"] + [cell(*c, "max_abs_position_error", stat)
-                                                    for c in columns])  # fmt: skip
+        rows.append(
+            [f"max abs e1 {stat} (rad)"]
+            + [cell(*c, "max_abs_position_error", stat) for c in columns]
+        )
     bound = load_claims().position_error_bound
     labels = {
         "plants_within_bound": f"plants with max abs e1 <= {bound:g} rad",
@@ -163,15 +165,16 @@ def verdict(result: TuneResult) -> str:
     )
 
 
-def report_text(result: TuneResult, params_path: Path) -> str:
-    """The Markdown report: objective, constraints, search box, gains, figures, verdict."""
+def report_text(result: TuneResult, params_path: Path, centre: str = "Table 1") -> str:
+    """The Markdown report: objective, constraints, search box, gains, figures, verdict (the
+    box of plants centred on ``centre``)."""
     s = result.settings
     lim = result.limits
     tuning, fresh = result.figures["after"]["tuning"], result.figures["after"]["fresh"]
     sim = result.simulation
     lines = [
         f"{result.controller} tuned over the Table A.1 box (every plant parameter within"
-        f" +-{100 * result.spread:g} % of Table 1), Ts = {sim.control_period:g} s,"
+        f" +-{100 * result.spread:g} % of {centre}), Ts = {sim.control_period:g} s,"
         f" h = {sim.substep:g} s, {result.duration:g} s per plant.",
         "",
         f"- Objective: minimise the **{result.objective}** over the plants of max|e1| for"
@@ -244,8 +247,14 @@ def write_plot(result: TuneResult, path: Path) -> None:
                 values = np.asarray(result.per_plant[name][draw][metric], dtype=float)
                 values = np.sort(values[np.isfinite(values)])
                 fraction = np.arange(1, len(values) + 1) / max(1, len(values))
-                ax.step(values, fraction, where="post", color=colour, linestyle=style,
-                        label=f"{name}, {draw} draw")  # fmt: skip
+                ax.step(
+                    values,
+                    fraction,
+                    where="post",
+                    color=colour,
+                    linestyle=style,
+                    label=f"{name}, {draw} draw",
+                )
         value, text = limits[metric]
         ax.axvline(value, color="k", linestyle=":", linewidth=1.0, label=f"{text} {value:g}")
         if log_scale:
@@ -287,17 +296,16 @@ def run(args: argparse.Namespace) -> int:
         raise SilError(f"--out {args.out!r}: not a usable folder ({error})") from None
     if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
-    start = gains_for(args.params_file).get(args.controller)
+    loop = loop_from_args(args, [args.controller])
     try:
         result = tune(
             args.controller,
             args.objective,
             overrides=tune_overrides(args),
-            gains=start,
             searched=args.gain,
             bounds=parse_box(args.box),
-            duration=args.duration,
             spread=args.spread,
+            loop=loop,
             progress=progress_line,
         )
     except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)
@@ -305,7 +313,9 @@ def run(args: argparse.Namespace) -> int:
             raise
         raise SilError(f"the optimiser refused the settings: {error}") from None
     params_path = out / f"{args.controller}_tuned.yaml"
-    text = report_text(result, params_path)
+    from servo_sil.cli.sweep import box_centre
+
+    text = report_text(result, params_path, box_centre(loop))
     worst = result.figures["after"]["fresh"]["max_abs_position_error"]["max"]
     header = (
         f"Tuned by servo-sil tune --controller {args.controller} --objective {args.objective}:"

@@ -52,9 +52,18 @@ from trajectory_msgs.msg import JointTrajectory
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.events import (
+    CommandsMissing,
+    CommandsResumed,
+    Progress,
+    SimulationFinished,
+    SimulationStarted,
+    emit,
+)
 from servo_sil.graph.trace import TraceWriter
 from servo_sil.ros.cdr import encode_clock
 from servo_sil.ros.graph_node import GraphNode
+from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
@@ -83,12 +92,17 @@ from servo_sim.parameters import (
     PlantParameters,
     SimulationSettings,
     load_parameters,
-    replaced,
     substep_problem,
 )
 from servo_sim.plant import advance
 from servo_sim.run_statistics import RunStatistics, TimingSummary
-from servo_sim.schedule import ACTIVE_CONTROLLER, SCHEDULED, AppliedChange, writable_specs
+from servo_sim.schedule import (
+    ACTIVE_CONTROLLER,
+    SCHEDULED,
+    LoopParameters,
+    ParameterChange,
+    writable_specs,
+)
 from servo_sim.simulation import initial_state, sample_count, sample_time
 
 #: Steps whose publish times are kept for the command latency (a command answering a step
@@ -117,10 +131,7 @@ class ServoSimulatorNode(GraphNode):
             ACTIVE_CONTROLLER, self.controllers[0], self.controllers,
             "controller whose commands are applied (switchable at runtime)", False,
         )  # fmt: skip
-        graph = declare_graph_settings(
-            self, self.guard, "first_command_timeout", "clock_divider", "stream_chunk",
-            "lockstep_timeout", "startup_timeout", "realtime_priority", "tick_spin",
-        )  # fmt: skip
+        graph = declare_graph_settings(self, self.guard, *NODE_SETTINGS["simulator"])
         self.first_command_timeout: float = graph["first_command_timeout"]
         self.clock_divider: int = graph["clock_divider"]
         self.stream_chunk: int = graph["stream_chunk"]
@@ -296,7 +307,9 @@ class ServoSimulatorNode(GraphNode):
         """Say when the watchdog takes over or commands resume (the multiplexer's rules)."""
         if decision.resumed:
             self.get_logger().info(f"commands from {self.mux.active} resumed at step {step}")
+            emit(CommandsResumed(self.get_name(), controller=self.mux.active, step=step))
         if decision.watchdog_started:
+            emit(CommandsMissing(self.get_name(), controller=self.mux.active, step=step))
             self.get_logger().warn(
                 f"no fresh command from {self.mux.active} within"
                 f" {self.mux.command_timeout:g} s at step {step}: applying zero torque"
@@ -310,29 +323,21 @@ class ServoSimulatorNode(GraphNode):
         if not pending:
             return
         t = sample_time(step, self.settings.control_period)
+        loop = LoopParameters(self.plant, self.settings, self.mux.active,
+                              dict.fromkeys(self.controllers))  # fmt: skip
         for name, value, source in pending:
+            change = ParameterChange(t, self.get_name(), name, value)
+            applied = loop.apply(change, step, t, source)  # the offline runner's rule
             if name == ACTIVE_CONTROLLER:
-                old: Any = self.mux.active
                 reason = f"scheduled at {t:g} s" if source == SCHEDULED else source
-                record = self.mux.switch(step, str(value), reason)
-                new = self.mux.active
-                if record is not None:
+                if self.mux.switch(step, str(value), reason) is not None:
                     self.get_logger().info(
-                        f"active controller -> {new} at t = {t:.6f} s ({reason})"
+                        f"active controller -> {value} at t = {t:.6f} s ({reason})"
                     )
-            elif name in writable_specs(PlantParameters):
-                old = getattr(self.plant, name)
-                self.plant = replaced(self.plant, {name: value}, self.get_name())
-                new = getattr(self.plant, name)
-            else:
-                old = getattr(self.settings, name)
-                self.settings = replaced(self.settings, {name: value}, self.get_name())
-                new = getattr(self.settings, name)
-                self.mux.max_torque = self.settings.max_torque
-                self.mux.command_timeout = self.settings.command_timeout
-            self.changes.took_effect(
-                AppliedChange(step, t, self.get_name(), name, old, new, source)
-            )
+            self.changes.took_effect(applied)
+        self.plant, self.settings = loop.plant, loop.settings
+        self.mux.max_torque = self.settings.max_torque
+        self.mux.command_timeout = self.settings.command_timeout
 
     # -- main loop ----------------------------------------------------------------------------
     def wait_for_graph(self, loop: HotLoop) -> None:
@@ -367,9 +372,15 @@ class ServoSimulatorNode(GraphNode):
         settings = self.settings
         steps = sample_count(settings.duration, settings.control_period)
         state = initial_state(settings)
-        self.get_logger().info(
-            f"starting: {steps} steps of {settings.control_period * 1e3:g} ms, {self.clock_mode},"
-            f" active controller {self.mux.active}, layout {self.layout}"
+        emit(
+            SimulationStarted(
+                self.get_name(),
+                steps=steps,
+                control_period=settings.control_period,
+                clock_mode=self.clock_mode,
+                active_controller=self.mux.active,
+                layout=self.layout,
+            )
         )
         if self.ready_file:
             Path(self.ready_file).write_text(json.dumps({"wall_time": time.time()}))
@@ -496,7 +507,7 @@ class ServoSimulatorNode(GraphNode):
             if not (isfinite(x) and isfinite(v)):
                 raise NodeStartupError(f"the plant state diverged at step {k}")
             if (k + 1) % report_every == 0:
-                self.get_logger().info(f"progress {100 * (k + 1) // steps} % (step {k + 1})")
+                emit(Progress(self.get_name(), step=k + 1, steps=steps))
         self.wall_seconds = perf_counter() - wall_start
         self.cpu_seconds = time.process_time() - self._cpu_start
         if budget is not None:
@@ -550,6 +561,16 @@ class ServoSimulatorNode(GraphNode):
         if trace is not None:
             trace.close()
         stats = self.statistics(steps, wall, stopped)
+        emit(
+            SimulationFinished(
+                self.get_name(),
+                steps=steps,
+                real_time_factor=stats.real_time_factor,
+                commands_missing=stats.mux.commands_missing,
+                commands_late=stats.mux.commands_late,
+                stopped_by=stopped,
+            )
+        )
         if self.stats_file:
             Path(self.stats_file).parent.mkdir(parents=True, exist_ok=True)
             Path(self.stats_file).write_text(json.dumps(stats.to_json(), indent=2))

@@ -8,15 +8,15 @@ import re
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.graph.launch import GraphRun, main_process
+from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_events import started, wait_for_event
 from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
@@ -33,9 +33,15 @@ COMMANDS = {
 def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the commands on a loaded machine (300 s) and is stopped in
     order once every command has ended."""
-    run = GraphRun(controller="asmc", duration=300.0, clock_mode="realtime", record=False,
-                   layout=layout, runs_root=tmp_path / "runs",
-                   bags_root=tmp_path / "bags")  # fmt: skip
+    run = GraphRun(
+        controller="asmc",
+        duration=300.0,
+        clock_mode="realtime",
+        record=False,
+        layout=layout,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     results: dict[str, subprocess.CompletedProcess[str]] = {}
 
     def inspect(processes: dict) -> None:
@@ -52,12 +58,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
                 results[key] = subprocess.CompletedProcess(COMMANDS[key], -1, "", f"{error}")
 
         def worker() -> None:
-            log = processes[main_process(run)].log_path
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "starting:" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.05)
+            wait_for_event(run.run_dir, started, timeout=60)
             one("hz")  # alone: the other two probes' start-up would load the cores it rates on
             others = [threading.Thread(target=one, args=(key,)) for key in ("list", "info")]
             for thread in others:

@@ -7,14 +7,14 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
 
-from servo_sil.graph.launch import GraphRun, main_process
+from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from run_events import started, wait_for_event
 from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
@@ -29,9 +29,15 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the calls on a loaded machine (300 s) and is stopped by SIGTERM
     (the launcher's stop in order) once the last answer is in, so it takes what the calls take."""
     run = GraphRun(
-        controller="asmc", standby=("smc",), duration=300.0, clock_mode="realtime",
-        record=False, layout=layout, runs_root=tmp_path / "runs", bags_root=tmp_path / "bags",
-    )  # fmt: skip
+        controller="asmc",
+        standby=("smc",),
+        duration=300.0,
+        clock_mode="realtime",
+        record=False,
+        layout=layout,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+    )
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
 
     def drive(processes: dict) -> None:
@@ -39,18 +45,14 @@ def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def worker() -> None:
-            log = processes[main_process(run)].log_path
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and "starting:" not in (
-                log.read_text(errors="replace") if log.exists() else ""
-            ):
-                time.sleep(0.05)
+            wait_for_event(run.run_dir, started, timeout=60)
 
             def one(args: list[str]) -> None:
                 command = [sys.executable, "-m", "servo_sil", "param", *args]
                 try:
-                    result = subprocess.run(command, env=env, capture_output=True, text=True,
-                                            timeout=120)  # fmt: skip
+                    result = subprocess.run(
+                        command, env=env, capture_output=True, text=True, timeout=120
+                    )
                 except subprocess.TimeoutExpired as error:
                     result = subprocess.CompletedProcess(command, -1, "", f"timed out: {error}")
                 results.append((args, result))

@@ -13,10 +13,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import yaml
 
 from servo_sil.errors import SilError
-from servo_sil.graph.launch import GraphRun, launch
+from servo_sil.graph.launch import launch
 from servo_sil.graph.processes import ros_environment
+from servo_sil.graph.spec import GraphRun, resolve
 from servo_sil.network.dds import (
     PEERS_ENV,
     PROFILE_ENV,
@@ -32,7 +34,8 @@ from servo_sil.network.dds import (
 )
 
 REPO = Path(__file__).resolve().parents[3]
-
+sys.path.insert(0, str(REPO / "test" / "servo_sil"))
+from run_events import progress_at, wait_for_event  # noqa: E402
 
 # -- settings -------------------------------------------------------------------------------------
 
@@ -111,20 +114,12 @@ def non_loopback_interface() -> bool:
     return any(name != "lo" for name in os.listdir("/sys/class/net"))
 
 
-def at_progress(processes: dict, text: str, action: Callable[[], None]) -> None:
-    """Run ``action`` in a thread once the simulator's log shows ``text`` (within 90 s)."""
-    from servo_sil.interfaces import COMPOSED_PROCESS, SIMULATOR_NODE
-
-    # The simulator's log: its own process (separate layout) or the composed one.
-    log = (processes.get(SIMULATOR_NODE) or processes[COMPOSED_PROCESS]).log_path
+def at_progress(run_dir: Path, percent: int, action: Callable[[], None]) -> None:
+    """Run ``action`` in a thread once the simulator reports ``percent`` progress (within 90 s)."""
 
     def worker() -> None:
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            if log.exists() and text in log.read_text(errors="replace"):
-                action()
-                return
-            time.sleep(0.01)
+        if wait_for_event(run_dir, progress_at(percent), timeout=90) is not None:
+            action()
 
     threading.Thread(target=worker, daemon=True).start()
 
@@ -135,8 +130,13 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
     """Under LOCALHOST (these machines' rule) rmw_fastrtps adds one UDPv4 transport with no
     allow-list: one socket on 0.0.0.0 and at most one on an external address per process; the
     profile keeps every other socket on loopback (SIL_STRICT_LOOPBACK=1 removes those two)."""
-    run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=3.0,
-                   clock_mode="realtime", name="lo")  # fmt: skip
+    run = GraphRun(
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        duration=3.0,
+        clock_mode="realtime",
+        name="lo",
+    )
     seen: dict[str, list[SocketInfo]] = {}
 
     def read_sockets(processes: dict) -> None:
@@ -144,7 +144,7 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
             for name, proc in processes.items():
                 seen[name] = process_sockets(proc.pid)
 
-        at_progress(processes, "progress 30 %", read)
+        at_progress(run.run_dir, 30, read)
 
     outcome = launch(run, say=print, on_started=read_sockets)
     assert outcome.status == 0, outcome.failures
@@ -187,8 +187,16 @@ def test_plain_localhost_range_would_not_be_enough(tmp_path: Path) -> None:
 
 def node_process(tmp_path: Path, domain_id: int, *options: str) -> subprocess.Popen[str]:
     """``servo-sil node asmc_controller`` on this host (loopback), output to a log file."""
-    command = [sys.executable, "-m", "servo_sil", "node", "asmc_controller",
-               "--domain-id", str(domain_id), *options]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "servo_sil",
+        "node",
+        "asmc_controller",
+        "--domain-id",
+        str(domain_id),
+        *options,
+    ]
     env = ros_environment(domain_id) | {"SERVO_SIL_RUNS_ROOT": str(tmp_path / "node_runs")}
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115 - closed with the process
     return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
@@ -211,20 +219,29 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
     domain_id = int(os.environ["ROS_DOMAIN_ID"])
     node = node_process(tmp_path, domain_id)
     try:
-        run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=2.0,
-                       name="ext", external=("asmc",), domain_id=domain_id)  # fmt: skip
+        run = GraphRun(
+            runs_root=tmp_path / "runs",
+            bags_root=tmp_path / "bags",
+            duration=2.0,
+            name="ext",
+            external=("asmc",),
+            domain_id=domain_id,
+        )
 
         def kill_midway(processes: dict) -> None:
             # Late in the run: in lockstep each step without it waits command_timeout (50 ms).
-            at_progress(processes, "progress 90 %", lambda: os.kill(node.pid, signal.SIGKILL))
+            at_progress(run.run_dir, 90, lambda: os.kill(node.pid, signal.SIGKILL))
 
         outcome = launch(run, say=print, on_started=kill_midway)
     finally:
         stop(node)
     assert "asmc_controller" not in json.loads((outcome.run_dir / "pids.json").read_text())
     assert outcome.nodes["asmc_controller"].startswith("external")
-    assert all(place.startswith("this host") for node, place in outcome.nodes.items()
-               if node != "asmc_controller")  # fmt: skip
+    assert all(
+        place.startswith("this host")
+        for node, place in outcome.nodes.items()
+        if node != "asmc_controller"
+    )
     stats = outcome.stats
     assert stats is not None and stats["steps"] == 2000  # the run went on: the watchdog
     assert stats["watchdog_steps"] > 0 and stats["commands_on_time"] >= 1000
@@ -239,9 +256,14 @@ def test_external_controller_joins_and_its_death_is_reported(tmp_path: Path) -> 
 @pytest.mark.ros
 @pytest.mark.timeout(120)
 def test_missing_external_controller_is_named(tmp_path: Path) -> None:
-    run = GraphRun(runs_root=tmp_path / "runs", bags_root=tmp_path / "bags", duration=0.5,
-                   external=("asmc",), overrides={"startup_timeout": 2.0},
-                   record=False)  # fmt: skip
+    run = GraphRun(
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        duration=0.5,
+        external=("asmc",),
+        overrides={"startup_timeout": 2.0},
+        record=False,
+    )
     outcome = launch(run, say=print)
     assert outcome.status != 0 and outcome.stats is None
     assert outcome.failures[0].startswith("external node asmc_controller did not join")
@@ -249,7 +271,7 @@ def test_missing_external_controller_is_named(tmp_path: Path) -> None:
 
 def test_external_must_be_a_controller_of_the_run(tmp_path: Path) -> None:
     with pytest.raises(SilError, match="not a controller of this run"):
-        GraphRun(runs_root=tmp_path, external=("smc",))
+        resolve(GraphRun(runs_root=tmp_path, external=("smc",)))
 
 
 @pytest.mark.ros
@@ -271,21 +293,43 @@ def test_node_command_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
 def test_node_command_without_domain_is_an_error(tmp_path: Path) -> None:
     env = os.environ.copy()
     env.pop("ROS_DOMAIN_ID", None)
-    result = subprocess.run([sys.executable, "-m", "servo_sil", "node", "asmc_controller"],
-                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "servo_sil", "node", "asmc_controller"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "--domain-id" in result.stderr
 
 
 def test_node_dry_run_prints_the_run_parameters(tmp_path: Path) -> None:
     env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(tmp_path)}
     result = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "node", "dsmc_controller", "--domain-id", "7",
-         "--clock", "realtime", "--peer", "198.18.0.1", "--dry-run"],
-        env=env, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "servo_sil",
+            "node",
+            "dsmc_controller",
+            "--domain-id",
+            "7",
+            "--clock",
+            "realtime",
+            "--peer",
+            "198.18.0.1",
+            "--dry-run",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     out = result.stdout.splitlines()
     assert out[1].startswith("WARNING: the graph is reachable from other hosts")
-    assert "servo_control.nodes.dsmc" in out[2] and "dsmc.yaml" in out[2]
-    params = next(tmp_path.glob("node_dsmc_controller_*/launch_params.yaml")).read_text()
-    assert "state_queue_depth: 1" in params  # what `run --clock realtime` gives a controller
+    assert "servo_control.nodes.dsmc" in out[2] and "launch_params.yaml" in out[2]
+    path = next(tmp_path.glob("node_dsmc_controller_*/launch_params.yaml"))
+    params = yaml.safe_load(path.read_text())["/dsmc_controller"]["ros__parameters"]
+    assert params["state_queue_depth"] == 1  # what `run --clock realtime` gives a controller
+    assert params["surface_slope"] == 10.0 and params["control_period"] == 1e-3  # its whole law

@@ -452,7 +452,7 @@ def _sample_grid(path: Path, settings: Mapping[str, Any], state: _Stream) -> _Gr
     except (TypeError, ValueError):
         period = math.nan
     if not (math.isfinite(period) and period > 0):
-        steps = np.diff(np.unique(state_ns))
+        steps = np.diff(np.unique(state_ns)).astype(np.float64)  # numpy types an int median oddly
         period = nice_period(float(np.median(steps)) * 1e-9)
     t0_ns = int(state_ns.min())
     n = round((int(state_ns.max()) - t0_ns) / (period * NANOSECONDS)) + 1

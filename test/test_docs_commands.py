@@ -458,9 +458,9 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Resu
     base = tmp_path_factory.mktemp("docs_commands")
     prefix = Path(sys.prefix)
     stamp = prefix / ".servo-sil-installed"
-    requirements = [REPO / n for n in ("requirements.txt", "requirements-dev.txt", "setup.py")]
+    requirements = [REPO / n for n in ("requirements.lock", "pyproject.toml", "setup.py")]
     if any(not stamp.exists() or r.stat().st_mtime > stamp.stat().st_mtime for r in requirements):
-        pytest.fail(f"{prefix} is older than the requirements: run ./sil once (it updates it)")
+        pytest.fail(f"{prefix} is older than requirements.lock: run ./sil once (it updates it)")
     graph_domain = fresh_domain_id()
     env = ros_environment(log_dir=base / "ros_log")
     for _ in range(100):  # replay and the like stay off the live graph's domain

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import configparser
 import os
 import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+import zipfile
+from email import message_from_string
+from importlib.metadata import version
 from pathlib import Path
 
 import pytest
+import tomllib
+from packaging.requirements import Requirement
+
+from servo_sil.commands.node import executables
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "servo_sil"
-PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg")
+PACKAGE_FILES = ("package.xml", "pyproject.toml", "setup.py", "setup.cfg")
 PACKAGE_DIRS = ("resource", "config", "servo_sim", "servo_control", "servo_sil")
 NODE_EXECUTABLES = ("servo_simulator", "smc_controller", "asmc_controller", "reference_generator")
 COLCON = Path(sys.executable).with_name("colcon")
@@ -29,18 +37,23 @@ def test_package_xml_is_format_3_ament_python() -> None:
     assert (REPO / "resource" / PACKAGE).is_file()
 
 
-@pytest.fixture(scope="module")
-def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``colcon build`` of a copy of the package files; the install prefix of the package."""
-    assert COLCON.is_file(), f"colcon is not installed next to {sys.executable} (requirements-dev)"
-    workspace = tmp_path_factory.mktemp("colcon_ws")
-    source = workspace / "src" / PACKAGE
+def package_copy(source: Path) -> Path:
+    """The package's files (what colcon and pip build from) copied to ``source``."""
     source.mkdir(parents=True)
     for name in PACKAGE_FILES:
         shutil.copy2(REPO / name, source / name)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     for name in PACKAGE_DIRS:
         shutil.copytree(REPO / name, source / name, ignore=ignore)
+    return source
+
+
+@pytest.fixture(scope="module")
+def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``colcon build`` of a copy of the package files; the install prefix of the package."""
+    assert COLCON.is_file(), f"colcon is not installed next to {sys.executable} (requirements-dev)"
+    workspace = tmp_path_factory.mktemp("colcon_ws")
+    package_copy(workspace / "src" / PACKAGE)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
     done = subprocess.run(
         [str(COLCON), "build", "--base-paths", "src"],
@@ -89,6 +102,43 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
+def test_the_wheel_holds_the_code_the_config_every_executable_and_the_dependencies(
+    tmp_path: Path,
+) -> None:
+    """What ``pip install .`` installs: a run from any folder finds its config under the prefix."""
+    source = package_copy(tmp_path / "src")
+    done = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+         "--wheel-dir", str(tmp_path / "dist"), str(source)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    (wheel,) = (tmp_path / "dist").glob("servo_sil-*.whl")
+    with zipfile.ZipFile(wheel) as archive:
+        names = set(archive.namelist())
+        (entry_points,) = (n for n in names if n.endswith(".dist-info/entry_points.txt"))
+        scripts = configparser.ConfigParser()
+        scripts.read_string(archive.read(entry_points).decode())
+        (metadata,) = (n for n in names if n.endswith(".dist-info/METADATA"))
+        requires = message_from_string(archive.read(metadata).decode()).get_all("Requires-Dist")
+    data = f"servo_sil-{version('servo_sil')}.data/data/"
+    share = data + f"share/{PACKAGE}/"
+    assert {
+        share + "package.xml",
+        data + f"share/ament_index/resource_index/packages/{PACKAGE}",
+    } <= names
+    config = {share + f"config/{p.name}" for p in (REPO / "config").iterdir()}
+    assert config <= names
+    assert {"servo_sil/cli.py", "servo_sim/plant.py", "servo_control/base.py"} <= names
+    assert {"servo-sil", "live_bridge", *executables()} == set(scripts["console_scripts"])
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    in_extras = [f'{r}; extra == "{e}"' for e, names in extras.items() for r in names]
+    normal = [str(Requirement(r)) for r in [*project["dependencies"], *in_extras]]
+    assert sorted(str(Requirement(r)) for r in requires) == sorted(normal)
+
+
 #: What ``colcon test`` runs: one pure test file of each part (the physics, a law, the CLI's
 #: parameter checks, the CDR codec). The point is that ``colcon test`` finds, runs and reports
 #: the package's tests, not to run the suite a second time (``./sil test`` runs all of them).
@@ -121,7 +171,6 @@ def test_colcon_test_passes(colcon_install: Path) -> None:
     source = workspace / "src" / PACKAGE
     shutil.copytree(REPO / "test", source / "test",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))  # fmt: skip
-    shutil.copy2(REPO / "pyproject.toml", source / "pyproject.toml")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
     done = subprocess.run(
         [str(COLCON), "test", "--base-paths", "src", "--return-code-on-test-failure",

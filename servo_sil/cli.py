@@ -7,11 +7,14 @@ Each sub-command lives in ``servo_sil.commands.<name>`` with ``add_arguments(par
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import importlib.util
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from servo_sil.errors import SilError
 from servo_sim.parameters import ParameterError
@@ -20,11 +23,13 @@ COMMANDS: dict[str, str] = {
     "demo": "the main job: SIL runs of every controller on both parameter sets, recorded, plotted",
     "simulate": "offline closed-loop run of the pure core (--paper: the paper comparison)",
     "run": "start the SIL node graph (simulator, reference, controllers, recorder)",
-    "node": "start one node of the graph (like ros2 run), e.g. a controller on another host",
+    "exec": "start one node of the graph (like ros2 run), e.g. a controller on another host",
     "replay": "republish a recorded bag with its original timing",
     "bag": "bag tools: info, repair",
     "plot": "plot one or more runs (bags or CSV files) like the paper's figures",
+    "node": "the nodes of a live graph: list, info (like ros2 node)",
     "topic": "inspect a live graph: list, info, echo, hz",
+    "service": "the services of a live graph: list, type (like ros2 service)",
     "param": "a live node's parameters: list, get, describe, set (like ros2 param)",
     "live": "serve a running graph to the Foxglove app over the Foxglove WebSocket protocol",
     "bench": "measure speed and timing of the core and the graph",
@@ -53,7 +58,78 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
         "servo-sil param set servo_simulator active_controller smc --domain-id N",
         "servo-sil param list servo_simulator --domain-id N",
     ),
+    "node": (
+        "servo-sil node list --domain-id N",
+        "servo-sil node info /servo_simulator --domain-id N",
+    ),
+    "service": ("servo-sil service list -t --domain-id N",),
 }
+
+#: ``servo-sil node EXECUTABLE`` was ``exec`` before ``node`` inspected nodes; it still works in
+#: this release, with a warning.
+DEPRECATED_NODE_FORM = (
+    "servo-sil node EXECUTABLE is deprecated and goes in the next release: use"
+    " servo-sil exec EXECUTABLE (servo-sil node now lists and inspects nodes, like ros2 node)"
+)
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser that suggests the nearest choice for a mistyped one.
+
+    Sub-commands and their verbs are choices too (argparse makes their parsers of this class).
+    """
+
+    def _check_value(self, action: argparse.Action, value: object) -> None:
+        try:
+            super()._check_value(action, value)
+        except argparse.ArgumentError as error:
+            choices = [str(c) for c in action.choices or ()]
+            nearest = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.6)
+            if not nearest:
+                raise
+            message = f"{error.message}; did you mean '{nearest[0]}'?"
+            raise argparse.ArgumentError(action, message) from None
+
+
+class VersionAction(argparse.Action):
+    """``--version``: the package's version and, from a checkout, its git revision."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object) -> None:
+        print(version_text())
+        parser.exit()
+
+
+def version_text() -> str:
+    """``servo-sil 0.1.0``, with ``(git <describe>)`` when the source is a git checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        text = f"servo-sil {version('servo_sil')}"
+    except PackageNotFoundError:
+        text = "servo-sil (not installed: version unknown)"
+    source = Path(__file__).resolve().parents[1]
+    if (source / "package.xml").is_file():  # a source tree, not an installed copy
+        from servo_sil.launch import git_revision
+
+        if (revision := git_revision()) is not None:
+            text += f" (git {revision})"
+    return text
+
+
+def without_deprecated_forms(argv: list[str]) -> list[str]:
+    """``argv`` with ``node EXECUTABLE`` spelt ``exec EXECUTABLE`` (and a warning on stderr)."""
+    positional = [i for i, arg in enumerate(argv) if not arg.startswith("-")]
+    if len(positional) < 2 or argv[positional[0]] != "node":
+        return argv
+    from servo_sil.commands.exec import executables
+
+    if argv[positional[1]] not in executables():
+        return argv
+    print(f"servo-sil node: warning: {DEPRECATED_NODE_FORM}", file=sys.stderr)
+    return [*argv[: positional[0]], "exec", *argv[positional[0] + 1 :]]
 
 
 def examples_epilog(name: str) -> str | None:
@@ -77,8 +153,11 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     are listed with their summary): importing every command (numpy, the laws, the demo) took
     6.8 s of a ``servo-sil param get`` on this machine, and over 40 s with six at once.
     """
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="servo-sil", description="Servo actuator software-in-the-loop (ROS 2 Jazzy)."
+    )
+    parser.add_argument(
+        "--version", action=VersionAction, help="the package version (and git revision) and exit"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -112,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     command = "servo-sil"
     try:
-        argv = sys.argv[1:] if argv is None else list(argv)
+        argv = without_deprecated_forms(sys.argv[1:] if argv is None else list(argv))
         parser = build_parser(chosen_command(argv))
         args = parser.parse_args(argv)
         command = f"servo-sil {args.command}"

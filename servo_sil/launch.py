@@ -201,7 +201,7 @@ class GraphRun:
 
     @property
     def external_nodes(self) -> list[str]:
-        """Node names of the controllers that run elsewhere (started by ``servo-sil node``)."""
+        """Node names of the controllers that run elsewhere (started by ``servo-sil exec``)."""
         return [interfaces.controller_node_name(name) for name in self.external]
 
     def check_resources(self) -> None:
@@ -514,7 +514,7 @@ def node_commands(run: GraphRun, launch_params: Path) -> dict[str, list[str]]:
     nodes = {
         name: value
         for name, value in node_arguments(run, launch_params).items()
-        if name not in run.external_nodes  # started elsewhere (servo-sil node), in any layout
+        if name not in run.external_nodes  # started elsewhere (servo-sil exec), in any layout
     }
     commands: dict[str, list[str]] = {}
     if run.live is not None:  # first: listening before the graph starts
@@ -767,8 +767,8 @@ def without_external_topics(
 
 
 def node_command_line(run: GraphRun, node: str, domain_id: int) -> str:
-    """The ``servo-sil node`` command that starts ``node`` of this run on another host."""
-    words = ["servo-sil", "node", node, "--domain-id", str(domain_id), "--case", run.case,
+    """The ``servo-sil exec`` command that starts ``node`` of this run on another host."""
+    words = ["servo-sil", "exec", node, "--domain-id", str(domain_id), "--case", run.case,
              "--clock", run.clock_mode]  # fmt: skip
     if run.control_period is not None:
         words += ["--control-period", f"{run.control_period:g}"]
@@ -835,7 +835,7 @@ def node_places(run: GraphRun, group: ProcessGroup) -> dict[str, str]:
         places[node] = (f"{places[node]}, {proc.pid}" if node in places
                         else f"this host ({host}), pid {proc.pid}")  # fmt: skip
     for node in run.external_nodes:
-        places[node] = "external (servo-sil node on its own host; not started by this run)"
+        places[node] = "external (servo-sil exec on its own host; not started by this run)"
     return places
 
 

@@ -347,7 +347,7 @@ def remote_controller_run(
     domain_id: int = 1,
     timeout: float = 240.0,
 ) -> RemoteRun:
-    """The controller in namespace ``a`` (``servo-sil node``), the rest of the graph in ``b``
+    """The controller in namespace ``a`` (``servo-sil exec``), the rest of the graph in ``b``
     (``servo-sil run --external``), discovering each other by ``way``: ``multicast`` (SUBNET on
     the veth) or ``peers`` (``--peer``, with multicast switched off on the veth)."""
     if way not in DISCOVERY_WAYS:
@@ -372,7 +372,7 @@ def remote_controller_run(
 
     sent_before, dropped_before = pair.tx_bytes(pair.a), pair.dropped()
     controller_proc = pair.start(
-        pair.a, [*cli, "node", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
+        pair.a, [*cli, "exec", node, "--name", f"{name}_node", *common, *discovery(pair.b)],
         timeout + 30, node_env, root / f"{name}_node.log",
     )  # fmt: skip
     run_log = root / f"{name}_run.log"

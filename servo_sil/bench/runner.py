@@ -21,6 +21,7 @@ from servo_sil.bench.startup import measure_startup
 
 def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     """Every measurement, in one go; returns machine, settings, figures and the graph runs."""
+    from servo_sil.live import live_extra_problem
     from servo_sil.live.bench import measure_live
 
     started = time.monotonic()
@@ -51,6 +52,11 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
     if unknown := sorted(set(options.only) - set(sections)):
         raise BenchError(f"no benchmark section {', '.join(unknown)}; known: {', '.join(sections)}")
     chosen = [key for key in sections if not options.only or key in options.only]
+    if "live" in chosen and (problem := live_extra_problem("the live view section")):
+        if options.only:
+            raise BenchError(problem)
+        say(f"live view: skipped ({problem})")
+        chosen.remove("live")
     steps = [sections[key] for key in chosen]
     for index, (title, step) in enumerate(steps, 1):
         if title in ("recorder", "replay") and not runs:

@@ -19,6 +19,7 @@ from servo_sil.commands.arguments import (
 )
 from servo_sil.commands.live import add_bridge_options, live_defaults
 from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
+from servo_sil.live import require_live_extra
 from servo_sil.network import DISCOVERY_RANGES
 from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table
@@ -47,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_network_arguments(parser)
     parser.add_argument(
         "--external", nargs="+", default=[], choices=sorted(CONTROLLERS), metavar="CONTROLLER",
-        help="do not start these controllers: they run elsewhere (servo-sil node"
+        help="do not start these controllers: they run elsewhere (servo-sil exec"
         " CONTROLLER_controller); the run waits startup_timeout for them",
     )  # fmt: skip
     add_layout_argument(parser)
@@ -128,6 +129,8 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         params_file=None if args.params_file is None else Path(args.params_file),
     )  # fmt: skip
     run.check_resources()
+    if run.live is not None:
+        require_live_extra("--live")
     return run
 
 

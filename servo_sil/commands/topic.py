@@ -29,7 +29,8 @@ HZ_FIRST_MESSAGE_TIMEOUT = 10.0
 HZ_QUEUE_DEPTH = 2000
 
 
-def _add_graph_options(parser: argparse.ArgumentParser) -> None:
+def add_graph_options(parser: argparse.ArgumentParser) -> None:
+    """--domain-id and --spin-time of the commands that inspect a live graph."""
     from servo_sil.topic_tools.session import DEFAULT_SPIN_TIME
 
     parser.add_argument(
@@ -56,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     verbs.required = True
 
     p = verbs.add_parser("list", help="topics of the graph", description="Topics of the graph.")
-    _add_graph_options(p)
+    add_graph_options(p)
     p.add_argument("-t", "--show-types", action="store_true", help="also show each topic's type")
     p.add_argument(
         "-c", "--count-topics", action="store_true", help="only print the number of topics"
@@ -75,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         description="Type, publisher and subscription counts of a topic; with -v each endpoint's"
         " node, GID and QoS.",
     )
-    _add_graph_options(p)
+    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "-v",
@@ -92,7 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " subscription's QoS matches the publishers' (reliable, transient-local) unless told"
         " otherwise.",
     )
-    _add_graph_options(p)
+    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "message_type",
@@ -148,7 +149,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         description="Average rate and min/max/std dev of the period, printed every second, then a"
         " summary over the whole run.",
     )
-    _add_graph_options(p)
+    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "-w",

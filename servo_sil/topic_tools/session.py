@@ -1,12 +1,12 @@
-"""The graph session of ``servo-sil topic`` and ``servo-sil param``: a private rclpy context and
-hidden node, discovery waits and graph queries."""
+"""The graph session of ``servo-sil topic``, ``node``, ``service`` and ``param``: a private rclpy
+context and hidden node, discovery waits and graph queries."""
 
 from __future__ import annotations
 
 import os
 import time
 from collections.abc import Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from servo_sil.errors import SilError
 from servo_sil.ros.qos import Offer, keep_last, match_offers
@@ -27,6 +27,27 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 class TopicNotFoundError(SilError):
     """The topic is not on the graph (or not yet discovered)."""
+
+
+class NodeInterfaces(NamedTuple):
+    """What ``ros2 node info`` shows of a node: ``(name, types)`` lists, sorted as rcl gives."""
+
+    subscribers: list[tuple[str, list[str]]]
+    publishers: list[tuple[str, list[str]]]
+    service_servers: list[tuple[str, list[str]]]
+    service_clients: list[tuple[str, list[str]]]
+    action_servers: list[tuple[str, list[str]]]
+    action_clients: list[tuple[str, list[str]]]
+
+
+def hidden_node(full_name: str) -> bool:
+    """Whether a node is hidden (its base name starts with ``_``, as rclpy's rule)."""
+    return full_name.rpartition("/")[2].startswith("_")
+
+
+def absolute_node_name(name: str) -> str:
+    """``servo_simulator`` -> ``/servo_simulator`` (a name with a namespace stays as it is)."""
+    return name if name.startswith("/") else "/" + name
 
 
 def compatible_qos(
@@ -130,6 +151,71 @@ class GraphSession:
             if full != own:
                 names.append(full)
         return sorted(names)
+
+    def node_names(self, include_hidden: bool = False) -> list[str]:
+        """Fully qualified names of the nodes seen (this one excluded), sorted, duplicates kept.
+
+        Hidden nodes (a name starting with ``_``) only with ``include_hidden``, as ``ros2 node
+        list -a``.
+        """
+        names = [n for n in self.other_nodes() if include_hidden or not hidden_node(n)]
+        return sorted(names)
+
+    def node_interfaces(self, full_name: str, include_hidden: bool = False) -> NodeInterfaces:
+        """Topics, services and actions of one node (``ros2 node info``), hidden ones filtered.
+
+        Raises
+        ------
+        SilError
+            The node is not on the graph.
+        """
+        from rclpy.action import (
+            get_action_client_names_and_types_by_node,
+            get_action_server_names_and_types_by_node,
+        )
+        from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+
+        if full_name not in self.other_nodes():
+            raise SilError(self.node_not_found_message(full_name))
+        namespace, _, name = full_name.rpartition("/")
+        namespace = namespace or "/"
+        node = self.node
+        queries = (
+            node.get_subscriber_names_and_types_by_node,
+            node.get_publisher_names_and_types_by_node,
+            node.get_service_names_and_types_by_node,
+            node.get_client_names_and_types_by_node,
+            lambda n, ns: get_action_server_names_and_types_by_node(node, n, ns),
+            lambda n, ns: get_action_client_names_and_types_by_node(node, n, ns),
+        )
+        sections = []
+        for query in queries:
+            found = query(name, namespace)
+            sections.append(
+                [(n, list(types)) for n, types in found
+                 if include_hidden or not topic_or_service_is_hidden(n)]
+            )  # fmt: skip
+        return NodeInterfaces(*sections)
+
+    def node_not_found_message(self, full_name: str) -> str:
+        """``Unable to find node '/x' on domain N; nodes seen: ...`` (or what to check)."""
+        seen = self.node_names(include_hidden=True)
+        hint = (
+            f"nodes seen: {', '.join(seen)}"
+            if seen
+            else "no other node seen. Is the graph running (servo-sil run), on this domain"
+            " (ROS_DOMAIN_ID or --domain-id) and on this host?"
+        )
+        return f"Unable to find node '{full_name}' on domain {self.domain_id}; {hint}"
+
+    def services(self, include_hidden: bool = False) -> list[tuple[str, list[str]]]:
+        """``(name, types)`` of every service seen, sorted by name (``ros2 service list``)."""
+        from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+
+        found = self.node.get_service_names_and_types()
+        return sorted(
+            (n, list(t)) for n, t in found if include_hidden or not topic_or_service_is_hidden(n)
+        )
 
     def expand(self, topic: str) -> str:
         """Absolute topic name (``joint_states`` -> ``/joint_states``), validated."""

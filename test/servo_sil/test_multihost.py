@@ -1,4 +1,4 @@
-"""Two hosts in network namespaces: the controller in one (``servo-sil node``), the rest of the
+"""Two hosts in network namespaces: the controller in one (``servo-sil exec``), the rest of the
 graph in the other (``servo-sil run --external``), over a veth pair with 198.18.0.0/15 addresses.
 
 Skips, with its reason, where namespaces cannot be made (no root, no CAP_NET_ADMIN, no iproute2).
@@ -106,7 +106,7 @@ def test_nothing_joins_without_discovery_beyond_loopback(
                SERVO_SIL_RUNS_ROOT=str(tmp_path / "runs"),
                FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # fmt: skip
     cli = [sys.executable, "-m", "servo_sil"]
-    node = pair.start(pair.a, [*cli, "node", "asmc_controller", "--domain-id", str(domain_id())],
+    node = pair.start(pair.a, [*cli, "exec", "asmc_controller", "--domain-id", str(domain_id())],
                       120, env, tmp_path / "node.log")  # fmt: skip
     run = pair.start(
         pair.b,

@@ -186,8 +186,8 @@ def test_plain_localhost_range_would_not_be_enough(tmp_path: Path) -> None:
 
 
 def node_process(tmp_path: Path, domain_id: int, *options: str) -> subprocess.Popen[str]:
-    """``servo-sil node asmc_controller`` on this host (loopback), output to a log file."""
-    command = [sys.executable, "-m", "servo_sil", "node", "asmc_controller",
+    """``servo-sil exec asmc_controller`` on this host (loopback), output to a log file."""
+    command = [sys.executable, "-m", "servo_sil", "exec", "asmc_controller",
                "--domain-id", str(domain_id), *options]  # fmt: skip
     env = ros_environment(domain_id) | {"SERVO_SIL_RUNS_ROOT": str(tmp_path / "node_runs")}
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115 - closed with the process
@@ -247,6 +247,20 @@ def test_missing_external_controller_is_named(tmp_path: Path) -> None:
     assert outcome.failures[0].startswith("external node asmc_controller did not join")
 
 
+def test_external_run_prints_an_exec_command_line_the_cli_accepts(tmp_path: Path) -> None:
+    from servo_sil.cli import build_parser
+    from servo_sil.launch import external_instructions
+
+    run = GraphRun(runs_root=tmp_path, external=("asmc",), case="perturbed", clock_mode="realtime")
+    lines = external_instructions(run, 42)
+    words = lines[1].split()
+    assert words[:5] == ["servo-sil", "exec", "asmc_controller", "--domain-id", "42"], lines
+    args = build_parser("exec").parse_args(words[1:])
+    assert (args.executable, args.domain_id, args.case, args.clock) == (
+        "asmc_controller", 42, "perturbed", "realtime"
+    )  # fmt: skip
+
+
 def test_external_must_be_a_controller_of_the_run(tmp_path: Path) -> None:
     with pytest.raises(SilError, match="not a controller of this run"):
         GraphRun(runs_root=tmp_path, external=("smc",))
@@ -254,7 +268,7 @@ def test_external_must_be_a_controller_of_the_run(tmp_path: Path) -> None:
 
 @pytest.mark.ros
 @pytest.mark.timeout(120)
-def test_node_command_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
+def test_exec_command_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
     node = node_process(tmp_path, int(os.environ["ROS_DOMAIN_ID"]), "--set", "band_width=0.05")
     log = tmp_path / "node.log"
     try:
@@ -268,18 +282,18 @@ def test_node_command_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
     assert "Traceback" not in log.read_text()
 
 
-def test_node_command_without_domain_is_an_error(tmp_path: Path) -> None:
+def test_exec_command_without_domain_is_an_error(tmp_path: Path) -> None:
     env = os.environ.copy()
     env.pop("ROS_DOMAIN_ID", None)
-    result = subprocess.run([sys.executable, "-m", "servo_sil", "node", "asmc_controller"],
+    result = subprocess.run([sys.executable, "-m", "servo_sil", "exec", "asmc_controller"],
                             env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert result.returncode == 2 and "--domain-id" in result.stderr
 
 
-def test_node_dry_run_prints_the_run_parameters(tmp_path: Path) -> None:
+def test_exec_dry_run_prints_the_run_parameters(tmp_path: Path) -> None:
     env = os.environ | {"SERVO_SIL_RUNS_ROOT": str(tmp_path)}
     result = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "node", "dsmc_controller", "--domain-id", "7",
+        [sys.executable, "-m", "servo_sil", "exec", "dsmc_controller", "--domain-id", "7",
          "--clock", "realtime", "--peer", "198.18.0.1", "--dry-run"],
         env=env, capture_output=True, text=True, timeout=60,
     )  # fmt: skip

@@ -5,7 +5,7 @@ replaced by raising :class:`WouldRun` (a BaseException the CLI does not catch), 
 exercised is everything before it: parsing, validation, the memory and disk checks, the run's
 set-up. ``bench --network-only`` runs for real over instant fake measurements
 (:mod:`fake_network`): its figures, table and JSON are exercised too.
-Commands that only talk to a live graph (topic, param) are parsed, not run.
+Commands that only talk to a live graph (topic, node, service, param) are parsed, not run.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def command_lines(draw: st.DrawFn) -> list[str]:
 )
 @given(argv=command_lines())
 def test_random_options_never_raise_a_traceback(argv: list[str], capsys) -> None:
-    live_graph = argv[0] in ("topic", "param")
+    live_graph = argv[0] in ("topic", "node", "service", "param")
     try:
         if live_graph:
             cli.build_parser().parse_args(argv)

@@ -1,4 +1,4 @@
-"""``servo-sil topic`` against the real SIL graph (not a stand-in publisher)."""
+"""``servo-sil topic``, ``node`` and ``service`` against the real SIL graph (not a stand-in)."""
 
 from __future__ import annotations
 
@@ -21,16 +21,29 @@ from stop_run import STOPPED_STATUS, StopWhen
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 
-#: The inspection commands the test runs at once against the live graph.
+#: The inspection commands the test runs against the live graph (hz alone, the others at once).
 COMMANDS = {
-    "list": ["list", "-t", "--spin-time", "8"],
-    "info": ["info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"],
-    "hz": ["hz", interfaces.JOINT_STATE_TOPIC, "--duration", "3"],
+    "list": ["topic", "list", "-t", "--spin-time", "8"],
+    "info": ["topic", "info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"],
+    "hz": ["topic", "hz", interfaces.JOINT_STATE_TOPIC, "--duration", "3"],
+    "nodes": ["node", "list", "--spin-time", "8"],
+    "node info": ["node", "info", interfaces.SIMULATOR_NODE, "--spin-time", "8"],
+    "services": ["service", "list", "-t", "--spin-time", "8"],
+}
+#: Services every node of the graph has (rclpy's parameter and type-description services).
+NODE_SERVICES = {
+    "describe_parameters": "rcl_interfaces/srv/DescribeParameters",
+    "get_parameter_types": "rcl_interfaces/srv/GetParameterTypes",
+    "get_parameters": "rcl_interfaces/srv/GetParameters",
+    "get_type_description": "type_description_interfaces/srv/GetTypeDescription",
+    "list_parameters": "rcl_interfaces/srv/ListParameters",
+    "set_parameters": "rcl_interfaces/srv/SetParameters",
+    "set_parameters_atomically": "rcl_interfaces/srv/SetParametersAtomically",
 }
 
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
-def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None:
+def test_topic_node_and_service_verbs_on_the_live_graph(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the commands on a loaded machine (300 s) and is stopped in
     order once every command has ended."""
     run = GraphRun(controller="asmc", duration=300.0, clock_mode="realtime", record=False,
@@ -40,7 +53,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
 
     def inspect(processes: dict) -> None:
         domain = json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"]
-        base = [sys.executable, "-m", "servo_sil", "topic"]
+        base = [sys.executable, "-m", "servo_sil"]
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def one(key: str) -> None:
@@ -59,7 +72,7 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
             ):
                 time.sleep(0.05)
             one("hz")  # alone: the other two probes' start-up would load the cores it rates on
-            others = [threading.Thread(target=one, args=(key,)) for key in ("list", "info")]
+            others = [threading.Thread(target=one, args=(key,)) for key in COMMANDS if key != "hz"]
             for thread in others:
                 thread.start()
             for thread in others:
@@ -88,3 +101,21 @@ def test_list_info_and_hz_on_the_live_graph(tmp_path: Path, layout: str) -> None
     # (hz takes every waiting message per wake, so the probe keeps up: 1002 Hz beside two busy
     # loops, where one executor callback per message gave 417 Hz).
     assert 700.0 < rates[-1] < 1300.0
+    nodes = [interfaces.SIMULATOR_NODE, interfaces.REFERENCE_NODE, "asmc_controller"]
+    assert results["nodes"].stdout.splitlines() == sorted(f"/{n}" for n in nodes)
+    simulator = f"/{interfaces.SIMULATOR_NODE}"
+    lines = results["node info"].stdout.splitlines()
+    sections = [i for i, line in enumerate(lines) if re.fullmatch(r"  [A-Z][A-Za-z ]+:", line)]
+    assert lines[0] == simulator and [lines[i] for i in sections] == [
+        "  Subscribers:", "  Publishers:", "  Service Servers:", "  Service Clients:",
+        "  Action Servers:", "  Action Clients:",
+    ]  # fmt: skip
+    publishers = lines[sections[1] + 1 : sections[2]]
+    assert f"    {interfaces.JOINT_STATE_TOPIC}: sensor_msgs/msg/JointState" in publishers
+    assert "    /servo/asmc/effort_command: sensor_msgs/msg/JointState" in lines[1 : sections[1]]
+    servers = lines[sections[2] + 1 : sections[3]]
+    assert servers == [f"    {simulator}/{n}: {t}" for n, t in NODE_SERVICES.items()]
+    assert lines[sections[3] + 1 :] == ["", "  Action Servers:", "", "  Action Clients:", ""]
+    services = results["services"].stdout.splitlines()
+    assert services == [f"/{node}/{n} [{t}]" for node in sorted(nodes)
+                        for n, t in NODE_SERVICES.items()]  # fmt: skip

@@ -1,7 +1,8 @@
 """Build script of the servo_sil ament_python package (pip and colcon both use it).
 
-The metadata, dependencies and executables are in pyproject.toml; this file adds what colcon and
-a ROS install need beside the Python packages: the ament index marker, package.xml and config/.
+The metadata, dependencies and executables are in pyproject.toml; this file adds the data files
+colcon and a ROS install need (the ament index marker, package.xml, config/) and the two fields
+that pyproject.toml cannot hold for them.
 """
 
 from glob import glob
@@ -11,9 +12,12 @@ from setuptools import setup
 PACKAGE = "servo_sil"
 
 setup(
-    # Here, not in pyproject.toml: from there setuptools keeps it as a SpecifierSet object, and
-    # colcon's reading of setup.py (colcon-python-setup-py) fails on its repr.
+    # Here, not in pyproject.toml: from there setuptools keeps python_requires as a SpecifierSet
+    # object, on whose repr colcon's reading of setup.py (colcon-python-setup-py) fails, and the
+    # setuptools 68.1 (Ubuntu 24.04's, what colcon uses on a Jazzy install) refuses a license
+    # string in pyproject.toml.
     python_requires=">=3.10",
+    license="Apache-2.0",
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -17,7 +17,7 @@ import pytest
 import tomllib
 from packaging.requirements import Requirement
 
-from servo_sil.commands.node import executables
+from servo_sil.commands.exec import executables
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "servo_sil"
@@ -100,6 +100,16 @@ def test_installed_command_finds_its_installed_config(colcon_install: Path, tmp_
         timeout=60,
     )
     assert done.returncode == 0, done.stderr
+
+
+def test_setup_py_holds_the_fields_colcon_and_older_setuptools_cannot_read_from_pyproject() -> None:
+    """colcon fails on ``requires-python`` in pyproject.toml (test below), setuptools 68.1 on a
+    license string; both are ``dynamic`` there and given in setup.py."""
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    assert {"requires-python", "license"} <= set(project["dynamic"])
+    assert not {"requires-python", "license"} & set(project)
+    setup_py = (REPO / "setup.py").read_text()
+    assert 'python_requires=">=3.10"' in setup_py and 'license="Apache-2.0"' in setup_py
 
 
 @pytest.mark.slow

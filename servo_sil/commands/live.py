@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     """Serve until Ctrl-C (or SIGTERM); ``probe``: watch one."""
     from servo_sil.live import require_live_extra
 
-    require_live_extra("servo-sil live")
+    require_live_extra("the live view")
     if args.verb == "probe":
         return run_probe(args)
     from servo_sil.live.bridge_node import bridge_arguments, main

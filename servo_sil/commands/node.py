@@ -14,6 +14,7 @@ import argparse
 import sys
 
 from servo_sil.commands.topic import add_graph_options
+from servo_sil.commands.topic import run as run  # the verbs' dispatch, as for topic
 
 #: ros2node's warning for names that more than one node has.
 DUPLICATES_WARNING = (
@@ -52,18 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.set_defaults(verb_handler=run_info)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the chosen verb."""
-    return int(args.verb_handler(args) or 0)
-
-
 def run_list(args: argparse.Namespace) -> int:
     """``node list``: fully qualified names, sorted; ``-c`` their number."""
-    from servo_sil.topic_tools.session import GraphSession
+    from servo_sil.topic_tools.session import graph_listing
 
-    with GraphSession(args.domain_id) as session:
-        session.wait_for_graph(args.spin_time)
-        names = session.node_names(include_hidden=args.all)
+    names = graph_listing(
+        args.domain_id, args.spin_time, lambda s: s.node_names(include_hidden=args.all)
+    )
     if args.count_nodes:
         print(len(names))
     elif names:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 from servo_sil.commands.topic import add_graph_options
+from servo_sil.commands.topic import run as run  # the verbs' dispatch, as for topic
 from servo_sil.errors import SilError
 
 
@@ -35,18 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.set_defaults(verb_handler=run_type)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the chosen verb."""
-    return int(args.verb_handler(args) or 0)
-
-
 def run_list(args: argparse.Namespace) -> int:
     """``service list``: names, with ``-t`` types, with ``-c`` the number."""
-    from servo_sil.topic_tools.session import GraphSession
+    from servo_sil.topic_tools.session import graph_listing
 
-    with GraphSession(args.domain_id) as session:
-        session.wait_for_graph(args.spin_time)
-        services = session.services(include_hidden=args.include_hidden_services)
+    hidden = args.include_hidden_services
+    services = graph_listing(args.domain_id, args.spin_time, lambda s: s.services(hidden))
     if args.count_services:
         print(len(services))
         return 0

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable
-from typing import TYPE_CHECKING, NamedTuple
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 from servo_sil.errors import SilError
 from servo_sil.ros.qos import Offer, keep_last, match_offers
@@ -23,6 +23,7 @@ SETTLE_TIME = 1.0
 NODE_NAME_PREFIX = "_servo_sil_topic"
 #: Node name the rmw graph gives an endpoint whose node is not discovered yet.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+T = TypeVar("T")
 
 
 class TopicNotFoundError(SilError):
@@ -79,6 +80,13 @@ def default_domain_id() -> int:
         return int(text)
     except ValueError:
         raise SilError(f"ROS_DOMAIN_ID={text!r} is not a number") from None
+
+
+def graph_listing(domain_id: int | None, spin_time: float, query: Callable[[GraphSession], T]) -> T:
+    """What ``query`` reads of the graph after the discovery wait of a listing."""
+    with GraphSession(domain_id) as session:
+        session.wait_for_graph(spin_time)
+        return query(session)
 
 
 class GraphSession:

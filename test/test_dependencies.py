@@ -176,6 +176,14 @@ def test_every_import_of_the_source_is_a_declared_dependency() -> None:
     assert not problems, "\n".join(problems)
 
 
+def test_the_live_commands_check_for_exactly_the_live_extra() -> None:
+    from servo_sil.live import LIVE_EXTRA
+
+    assert set(LIVE_EXTRA) == set(extra("live"))
+    for name, module in LIVE_EXTRA.items():
+        assert name in providers(module), (name, module)
+
+
 def test_every_declared_dependency_is_imported() -> None:
     imported = set(source_imports())
     declared = {**runtime(), **{n: r for e in EXTRA_FOLDERS for n, r in extra(e).items()}}

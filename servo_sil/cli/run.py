@@ -31,6 +31,7 @@ from servo_sil.graph.spec import (
     resolve,
     spec_from_json,
 )
+from servo_sil.live import require_live_extra
 from servo_sil.network.dds import DISCOVERY_RANGES
 from servo_sim.run_statistics import TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER
@@ -52,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         choices=sorted(CONTROLLERS),
         metavar="CONTROLLER",
-        help="do not start these controllers: they run elsewhere (servo-sil node"
+        help="do not start these controllers: they run elsewhere (servo-sil exec"
         " CONTROLLER_controller); the run waits startup_timeout for them",
     )
     add_layout_argument(parser)
@@ -297,6 +298,9 @@ def report(outcome: RunOutcome, say: Any = print) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the graph once and report."""
-    outcome = launch(spec_from_args(args))
+    spec = spec_from_args(args)
+    if spec.live is not None:
+        require_live_extra("--live")
+    outcome = launch(spec)
     report(outcome)
     return outcome.status

@@ -1,4 +1,4 @@
-"""Controllers of a run that run elsewhere (``servo-sil run --external``, ``servo-sil node``):
+"""Controllers of a run that run elsewhere (``servo-sil run --external``, ``servo-sil exec``):
 how to start them, and what the run can tell about them from here."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from servo_sil.graph.spec import RunSpec
 
 
 def node_command_line(spec: RunSpec, node: str, domain_id: int) -> str:
-    """The ``servo-sil node`` command that starts ``node`` of this run on another host."""
-    words = ["servo-sil", "node", node, "--domain-id", str(domain_id), "--case", spec.case]
+    """The ``servo-sil exec`` command that starts ``node`` of this run on another host."""
+    words = ["servo-sil", "exec", node, "--domain-id", str(domain_id), "--case", spec.case]
     words += ["--clock", spec.clock_mode]
     words += ["--control-period", f"{spec.settings.control_period:g}"]
     if not spec.discovery.loopback_only:

@@ -111,7 +111,7 @@ def write_composed_spec(entries: Sequence[tuple[str, Sequence[str]]], path: Path
 
 def node_commands(spec: RunSpec) -> dict[str, list[str]]:
     """Command line of every process of the run, in start order, the external controllers'
-    left out (they are started elsewhere, by ``servo-sil node``).
+    left out (they are started elsewhere, by ``servo-sil exec``).
 
     ``separate``: one process per node. ``composed``: one :mod:`servo_sil.graph.composed`
     process, and the recorder in it or in a process of its own (``RunSpec.recorder_joins``,

@@ -226,7 +226,7 @@ class RunSpec(Placement):
 
     @property
     def external_nodes(self) -> list[str]:
-        """Node names of the controllers that run elsewhere (started by ``servo-sil node``)."""
+        """Node names of the controllers that run elsewhere (started by ``servo-sil exec``)."""
         return [interfaces.controller_node_name(name) for name in self.external]
 
     @property

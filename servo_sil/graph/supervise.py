@@ -255,7 +255,7 @@ class Supervisor:
             here = f"this host ({host}), pid {proc.pid}"
             places[node] = f"{places[node]}, {proc.pid}" if node in places else here
         for node in self.spec.external_nodes:
-            places[node] = "external (servo-sil node on its own host; not started by this run)"
+            places[node] = "external (servo-sil exec on its own host; not started by this run)"
         return places
 
 

@@ -466,9 +466,7 @@ class HotLoop:
     def _build(self, services: int) -> Any:
         if self._wait_set is not None:
             self._wait_set.destroy_when_not_in_use()
-        self._wait_set = _rclpy.WaitSet(
-            len(self.inputs), 0, 0, 0, services, 0, self.context.handle
-        )
+        self._wait_set = _rclpy.WaitSet(len(self.inputs), 0, 0, 0, services, 0, self.context.handle)
         self._wait_services = services
         return self._wait_set
 

@@ -282,9 +282,7 @@ class ServoSimulatorNode(GraphNode):
                 self.lockstep_timeout = p.value
 
     # -- commands -----------------------------------------------------------------------------
-    def _on_command(
-        self, controller: str, decode: Callable[[bytes], Any], data: bytes
-    ) -> None:
+    def _on_command(self, controller: str, decode: Callable[[bytes], Any], data: bytes) -> None:
         now = time.perf_counter()
         fast = decode(data)  # the controller's own layout: one unpack
         stamp, torque = fast if fast is not None else effort_of_bytes(data, controller)

@@ -24,6 +24,8 @@
   <exec_depend>python3-typing-extensions</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- mcap (PyPI): no rosdep key; pip install mcap -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

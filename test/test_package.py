@@ -140,7 +140,7 @@ def test_the_wheel_holds_the_code_the_config_every_executable_and_the_dependenci
     } <= names
     config = {share + f"config/{p.name}" for p in (REPO / "config").iterdir()}
     assert config <= names
-    assert {"servo_sil/cli.py", "servo_sim/plant.py", "servo_control/base.py"} <= names
+    assert {"servo_sil/cli/__init__.py", "servo_sim/plant.py", "servo_control/base.py"} <= names
     assert {"servo-sil", "live_bridge", *executables()} == set(scripts["console_scripts"])
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     extras = project["optional-dependencies"]

@@ -115,7 +115,7 @@ def version_text() -> str:
         text = f"servo-sil {version('servo_sil')}"
     except PackageNotFoundError:
         text = "servo-sil (not installed: version unknown)"
-    source = Path(__file__).resolve().parents[1]
+    source = Path(__file__).resolve().parents[2]
     if (source / "package.xml").is_file():  # a source tree, not an installed copy
         from servo_sil.graph.versions import git_revision
 

@@ -24,8 +24,8 @@
   <exec_depend>python3-typing-extensions</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- mcap (PyPI): no rosdep key; pip install mcap -->
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
+  <!-- zstandard (PyPI): no rosdep key; pip install zstandard (mcap brings it too) -->
+  <!-- lz4 (PyPI): no rosdep key; pip install lz4 (mcap brings it too) -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

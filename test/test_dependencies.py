@@ -44,6 +44,8 @@ ROSDEP_KEYS: dict[str, str | None] = {
     "typing-extensions": "python3-typing-extensions",
     "rosbags": "python3-rosbags-pip",
     "mcap": None,
+    "zstandard": None,
+    "lz4": None,
     "matplotlib": "python3-matplotlib",
     "pillow": "python3-pil",
     "scipy": "python3-scipy",

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import math
+import textwrap
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from servo_control.registry import ACCELERATION_GAIN, CONTROLLERS
-from servo_sil.runs import LoadedRun
+from servo_sil.runs import LoadedRun, describe_gaps
 from servo_sim.metrics import load_band_width, load_claims
 from servo_sim.schedule import ACTIVE_CONTROLLER, controller_of_node
 
@@ -801,6 +802,33 @@ def save_figure(fig: Any, path: Path, dpi: int) -> None:
         palette.save(path, optimize=True)
 
 
+def mark_gaps(fig: Any, time_axes: Sequence[Axes], runs: Sequence[LoadedRun]) -> None:
+    """Samples missing in any run: their spans shaded on the time axes and a red footnote that
+    says how many, on which stream and where (``LoadedRun.gaps``)."""
+    from servo_sil.runs import Gap, find_gaps
+
+    notes = []
+    for run in runs:
+        streams = [f"{count} on {stream}" for stream, count in run.missing.items() if count]
+        incomplete: tuple[Gap, ...] = find_gaps(run.log["t"], run.complete_mask())
+        if not streams and not run.damaged:
+            continue
+        where = describe_gaps(incomplete).removeprefix(": ")
+        damaged = len(run.metadata.get("damage", []))
+        notes.append(
+            f"{run.label}: samples missing ({', '.join(streams)}), {where}"
+            + (f"; {damaged} damaged part(s) of the bag skipped" if damaged else "")
+        )
+        half = 0.5 * run.log.control_period
+        for ax, gap in ((ax, gap) for ax in time_axes for gap in incomplete):
+            ax.axvspan(gap.start - half, gap.end + half, color="tab:red", alpha=0.15, lw=0)
+    if notes:
+        lines = textwrap.wrap("shaded: " + "; ".join(notes), 190, max_lines=2)
+        fig.subplots_adjust(bottom=fig.subplotpars.bottom + 0.03 * len(lines))
+        fig.text(0.005, 0.004, "\n".join(lines), fontsize=6.5, color="tab:red", ha="left",
+                 va="bottom")  # fmt: skip
+
+
 def plot_group(
     runs: Sequence[LoadedRun], group: str, out: Path, fmt: str = "png", title: str | None = None
 ) -> list[Path]:
@@ -814,6 +842,7 @@ def plot_group(
             # Fixed margins: constrained layout would double the rendering time.
             fig.subplots_adjust(left=0.095, right=0.985, bottom=0.1, top=0.935)
             spec.draw(ax, ctx, True)
+            mark_gaps(fig, [ax] if spec.name != "phase" else [], runs)
             ax.set_title(figure_title(spec, group, title), fontsize=10)
             path = out / f"{group}_{spec.name}.{fmt}"
             save_figure(fig, path, dpi=110)
@@ -825,6 +854,8 @@ def plot_group(
         for ax, name in zip(axes.ravel(), OVERVIEW_PANELS, strict=True):
             by_name[name].draw(ax, ctx, True)
             ax.set_title(by_name[name].title, fontsize=10)
+        panels = zip(axes.ravel(), OVERVIEW_PANELS, strict=True)
+        mark_gaps(fig, [ax for ax, name in panels if name != "phase"], runs)
         heading = CASE_TITLES.get(group, group)
         names = ", ".join(pr.name for pr in ctx.runs)
         fig.suptitle(f"{title + ': ' if title else ''}{names}; {heading}", fontsize=12)

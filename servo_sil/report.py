@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.progress import markdown_table
-from servo_sil.runs import LoadedRun
+from servo_sil.runs import LoadedRun, describe_gaps
 from servo_sim.metrics import (
     CHANGE_METRIC_UNITS,
     METRIC_UNITS,
@@ -83,12 +83,48 @@ def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
                 "case": run.case,
                 "control_period": run.log.control_period,
                 "incomplete_samples": run.incomplete_samples,
+                "missing": missing_record(run),
                 **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in metrics.items()},
                 **({"changes": changes} if changes else {}),
             }
         )  # fmt: skip
     return records
+
+
+def missing_record(run: LoadedRun) -> dict[str, Any]:
+    """Stream -> samples missing and where (``[first, last, samples]`` per gap), streams with
+    missing samples only; the damaged parts of the source under ``damage``."""
+    record: dict[str, Any] = {
+        stream: {
+            "samples": count,
+            "gaps": [[g.start, g.end, g.samples] for g in run.gaps.get(stream, ())],
+        }
+        for stream, count in run.missing.items()
+        if count
+    }
+    damage = list(run.metadata.get("damage", []))
+    return {**record, "damage": damage} if damage else record
+
+
+def missing_section(runs: Sequence[LoadedRun]) -> str:
+    """``## Missing samples`` of metrics.md: per run and stream, how many and where (empty when
+    every run is complete)."""
+    rows = [
+        [run.label, stream, count, describe_gaps(run.gaps.get(stream, ())).removeprefix(": ")]
+        for run in runs
+        for stream, count in run.missing.items()
+        if count
+    ]
+    damage = [f"- {run.label}: {text}" for run in runs for text in run.metadata.get("damage", [])]
+    if not rows and not damage:
+        return ""
+    table = markdown_table(("run", "stream", "samples missing", "where"), rows) if rows else ""
+    skipped = "\n\nDamaged parts of the source, skipped:\n\n" + "\n".join(damage) if damage else ""
+    return (
+        "\n## Missing samples\n\nThe metrics above are over the complete samples only (every"
+        f" stream present); these are missing.\n\n{table}{skipped}\n"
+    )
 
 
 def metrics_markdown(records: Sequence[dict[str, Any]]) -> str:
@@ -123,7 +159,8 @@ def write_metrics(runs: Sequence[LoadedRun], out: str | Path) -> tuple[str, list
         )
     md.write_text(
         "# Metrics\n\nDefinitions as in `servo-sil simulate --json` (steady state: t >= "
-        f"{load_claims().metrics_start:g} s).\n\n{table}\n{section}\nRuns:\n\n{sources}\n",
+        f"{load_claims().metrics_start:g} s).\n\n{table}\n{missing_section(runs)}{section}"
+        f"\nRuns:\n\n{sources}\n",
         encoding="utf-8",
     )
     js = out / "metrics.json"

@@ -76,6 +76,8 @@ class LoadedRun:
         True when the label was given by the user rather than built from controller and case.
     changes : tuple of AppliedChange
         Parameter changes (live or scheduled) in the order they took effect.
+    gaps : dict
+        Stream -> every run of consecutive samples without a message on it (:class:`Gap`).
     """
 
     log: RunLog
@@ -90,6 +92,7 @@ class LoadedRun:
     missing: dict[str, int] = field(default_factory=dict)
     label_given: bool = False
     changes: tuple[AppliedChange, ...] = ()
+    gaps: dict[str, tuple[Gap, ...]] = field(default_factory=dict)
 
     def setting(self, name: str) -> Any:
         """A run setting or parameter value stored with the run, None if it has none.
@@ -134,9 +137,52 @@ class LoadedRun:
             )
         return lines + [
             f"{self.label}: {count} of {n} samples have no {stream} value (left as NaN)"
+            + describe_gaps(self.gaps.get(stream, ()))
             for stream, count in self.missing.items()
             if count
         ]
+
+    @property
+    def damaged(self) -> bool:
+        """Whether the source had damaged parts or undecodable messages (``plot --strict``)."""
+        return bool(self.metadata.get("damage") or self.metadata.get("undecodable_messages"))
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Consecutive samples without a message on a stream: first and last sample time (s)."""
+
+    start: float
+    end: float
+    samples: int
+
+    def describe(self) -> str:
+        """``1.200-1.299 s (100)``, or ``1.200 s (1)`` for a single sample."""
+        span = f"{self.start:.3f} s" if self.samples == 1 else f"{self.start:.3f}-{self.end:.3f} s"
+        return f"{span} ({self.samples})"
+
+
+#: Gaps listed one by one in a note; the rest are counted.
+GAPS_LISTED = 5
+
+
+def describe_gaps(gaps: tuple[Gap, ...]) -> str:
+    """``: 2 gaps, at 1.200-1.299 s (100), 1.500 s (1)`` (empty without gaps)."""
+    if not gaps:
+        return ""
+    listed = ", ".join(g.describe() for g in gaps[:GAPS_LISTED])
+    more = f" and {len(gaps) - GAPS_LISTED} more" if len(gaps) > GAPS_LISTED else ""
+    return f": {len(gaps)} gap{'s' if len(gaps) > 1 else ''}, at {listed}{more}"
+
+
+def find_gaps(t: np.ndarray, present: np.ndarray) -> tuple[Gap, ...]:
+    """Every run of False in ``present`` as a :class:`Gap` with the times ``t`` of its ends."""
+    absent = np.concatenate(([False], ~np.asarray(present, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(absent.astype(np.int8)))
+    return tuple(
+        Gap(float(t[a]), float(t[b - 1]), int(b - a))
+        for a, b in zip(edges[::2], edges[1::2], strict=True)
+    )
 
 
 def controller_title(name: str) -> str:
@@ -564,12 +610,14 @@ def _assemble(
     controllers = tuple(dict.fromkeys(c for c in active if c))
     columns.update(_internals(grid, streams, reporters, active))
 
-    missing = {
-        interfaces.JOINT_STATE_TOPIC: int(n - state_present.sum()),
-        interfaces.REFERENCE_TOPIC: int(n - reference_present.sum()),
-        interfaces.APPLIED_EFFORT_TOPIC: int(np.count_nonzero(~np.isfinite(u))),
-        "controller internals": int(np.count_nonzero(~np.isfinite(columns["s"]))),
+    present = {
+        interfaces.JOINT_STATE_TOPIC: state_present,
+        interfaces.REFERENCE_TOPIC: reference_present,
+        interfaces.APPLIED_EFFORT_TOPIC: np.isfinite(u),
+        "controller internals": np.isfinite(columns["s"]),
     }
+    missing = {stream: int(n - mask.sum()) for stream, mask in present.items()}
+    gaps = {stream: find_gaps(columns["t"], mask) for stream, mask in present.items()}
     case = settings.get("case") if isinstance(settings.get("case"), str) else guess_case(path)
     metadata = {
         **settings,
@@ -593,4 +641,5 @@ def _assemble(
         metadata=metadata,
         missing=missing,
         label_given=label is not None,
+        gaps={stream: found for stream, found in gaps.items() if found},
     )

@@ -58,6 +58,7 @@ class PlayOptions:
     wait_for_subscribers: bool = False
     wait_timeout: float = 10.0
     max_loops: int | None = None
+    strict: bool = False
 
 
 @dataclass
@@ -253,6 +254,14 @@ def play_bag(
                 " recorded, not at simulation time"
             )
         names = select_topics(bag.topics, options)
+        damage = bag.damage() if options.strict else []
+        if damage:
+            raise BagError(
+                f"--strict: bag at {bag.path} is damaged ({damage[0]}"
+                f"{f'; {len(damage) - 1} more' if len(damage) > 1 else ''}); nothing replayed."
+                f" Without --strict the intact messages are replayed, or"
+                f" `servo-sil bag repair --out DIR {bag.path}` writes a bag of them"
+            )
         topics = {n: bag.topics[n] for n in names}
         start_ns = bag.start_ns + round(options.start_offset * NANOSECONDS)
         end_ns = bag.end_ns

@@ -35,6 +35,14 @@ class TopicInfo:
     offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)
 
 
+@dataclass
+class Integrity:
+    """What a full read of a bag's files found: damaged parts, readable messages per topic."""
+
+    damage: list[str] = field(default_factory=list)
+    readable: dict[str, int] = field(default_factory=dict)
+
+
 @dataclass(frozen=True)
 class BagMessage:
     """One recorded message: exact CDR bytes and the time it was recorded."""
@@ -83,6 +91,28 @@ def read_information(folder: Path) -> dict[str, Any]:
         ) from None
 
 
+def metadata_problem(folder: Path, holds: dict[str, int]) -> str | None:
+    """What is wrong with ``folder/metadata.yaml`` (None: nothing): missing, unreadable, of the
+    wrong shape, or counting other messages than the bag's files hold (``holds``: per topic)."""
+    if not (folder / METADATA_FILE).is_file():
+        return f"{METADATA_FILE} is missing"
+    try:
+        with BagReader(folder) as bag:
+            counts = {name: topic.message_count for name, topic in bag.topics.items()}
+    except BagReaderError as error:
+        text = str(error).removesuffix(f": {repair_hint(folder)}")
+        text = text.removeprefix(f"bag at {folder} ")
+        return f"{METADATA_FILE} is unusable ({text})"
+    for topic in sorted(set(counts) | set(holds)):
+        said, held = counts.get(topic, 0), holds.get(topic, 0)
+        if said != held:
+            return (
+                f"{METADATA_FILE} does not match the file: it counts {said} messages on {topic},"
+                f" the file holds {held}"
+            )
+    return None
+
+
 class BagReader:
     """Context-managed reader of one bag folder.
 
@@ -121,11 +151,16 @@ class BagReader:
         for path in self.storage_files():
             if path.suffix == ".mcap":
                 try:
-                    check_magic(path)
+                    header_damage = check_magic(path)
                 except NotMcapError as error:
                     raise BagReaderError(f"bag at {self.path}: {error}") from None
                 except OSError as error:
                     raise BagReaderError(f"bag at {self.path} cannot be read: {error}") from None
+                if header_damage is not None:
+                    raise BagReaderError(
+                        f"bag at {self.path}: {path.name}: {header_damage}:"
+                        f" {repair_hint(self.path)}"
+                    )
         try:
             reader = AnyReader([self.path], default_typestore=typestore())
             reader.open()
@@ -301,19 +336,32 @@ class BagReader:
 
     def damage(self) -> list[str]:
         """Every damaged chunk or cut-off end of the bag's MCAP files (empty: all intact)."""
-        found: list[str] = []
+        return self.integrity().damage
+
+    def integrity(self) -> Integrity:
+        """Read every MCAP file of the bag through: what is damaged, what is readable."""
+        from mcap.records import Channel, Message
+
+        result = Integrity()
         for path in self.storage_files():
             if path.suffix != ".mcap":
                 continue
+            topics: dict[int, str] = {}
             try:
                 for record in scan(path):
-                    if isinstance(record, Damage):
-                        found.append(record.describe(path.name, self.start_ns))
+                    if isinstance(record, Message):
+                        topic = topics.get(record.channel_id)
+                        if topic is not None:
+                            result.readable[topic] = result.readable.get(topic, 0) + 1
+                    elif isinstance(record, Channel):
+                        topics.setdefault(record.id, record.topic)
+                    elif isinstance(record, Damage):
+                        result.damage.append(record.describe(path.name, self.start_ns))
                     elif isinstance(record, ScanEnd) and not record.finished:
-                        found.append(f"{path.name}: {record.reason}")
+                        result.damage.append(f"{path.name}: {record.reason}")
             except (NotMcapError, OSError) as error:
-                found.append(str(error))
-        return found
+                result.damage.append(str(error))
+        return result
 
     def deserialize(self, message: BagMessage) -> Any:
         """Decode a message (a rosbags dataclass with the ROS field names)."""

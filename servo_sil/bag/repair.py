@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 
 from servo_sil.bag.errors import BagError
+from servo_sil.bag.reader import metadata_problem
 from servo_sil.bag.scan import Damage, NotMcapError, ScanEnd, check_magic, scan
 from servo_sil.bag.schemas import MessageDefinition, message_definition
 from servo_sil.bag.writer import (
@@ -66,15 +67,28 @@ class RepairReport:
 
 def mcap_is_intact(path: Path) -> tuple[bool, str]:
     """Whether an MCAP file is finished (footer) with every chunk intact, else what is wrong."""
+    intact, problem, _ = inspect_mcap(path)
+    return intact, problem
+
+
+def inspect_mcap(path: Path) -> tuple[bool, str, dict[str, int]]:
+    """:func:`mcap_is_intact` and the messages per topic the file holds (intact parts)."""
+    from mcap.records import Channel, Message
+
     problems: list[str] = []
+    topics: dict[int, str] = {}
+    holds: dict[str, int] = {}
     for record in scan(path):
-        if isinstance(record, Damage):
+        if isinstance(record, Message) and record.channel_id in topics:
+            topic = topics[record.channel_id]
+            holds[topic] = holds.get(topic, 0) + 1
+        elif isinstance(record, Channel):
+            topics.setdefault(record.id, record.topic)
+        elif isinstance(record, Damage):
             problems.append(record.describe())
         elif isinstance(record, ScanEnd) and not record.finished:
-            return False, record.reason
-    if problems:
-        return False, "; ".join(problems)
-    return True, ""
+            problems.append(record.reason)
+    return not problems, "; ".join(problems), holds
 
 
 def find_mcap(folder: Path) -> Path:
@@ -143,21 +157,22 @@ def repair_bag(
         check_magic(source)
     except NotMcapError as error:
         raise BagRepairError(
-            f"{error}: nothing to repair (an unfinished MCAP file has it)"
+            f"{error}: nothing to repair (even an unfinished MCAP file has its magic or chunks)"
         ) from None
-    intact, problem = mcap_is_intact(source)
-    has_metadata = (folder / METADATA_FILE).is_file()
+    intact, problem, holds = inspect_mcap(source)
+    bad_metadata = metadata_problem(folder, holds) if intact else None
     report = RepairReport(folder, True, "", bytes_total=source.stat().st_size)
-    if intact and has_metadata and not force and output is None:
+    if intact and bad_metadata is None and not force and output is None:
         report.needed = False
-        report.reason = "the bag is intact (MCAP summary and metadata.yaml present)"
+        report.reason = (
+            f"the bag is intact (MCAP file and {METADATA_FILE} checked: every chunk's checksum,"
+            " the message counts)"
+        )
         return report
     report.reason = (
         f"MCAP file {source.name} is not intact ({problem})"
         if not intact
-        else f"{METADATA_FILE} is missing"
-        if not has_metadata
-        else "rewrite requested"
+        else bad_metadata or "rewrite requested"
     )
     if output is not None:
         target = Path(output)
@@ -175,6 +190,11 @@ def repair_bag(
         report.damaged_copy = damaged
         writer_path, file_name, exist_ok = folder, source.name, True
         reading = damaged
+    metadata = folder / METADATA_FILE
+    old_metadata = metadata.with_name(METADATA_FILE + DAMAGED_SUFFIX)
+    keep_metadata = output is None and bad_metadata is not None and metadata.is_file()
+    if keep_metadata:
+        metadata.replace(old_metadata)
     try:
         _rewrite(reading, BagWriterFactory(writer_path, file_name, exist_ok), report)
     except BaseException:
@@ -184,7 +204,14 @@ def repair_bag(
                 partial.unlink()
             report.damaged_copy.rename(source)
             report.damaged_copy = None
+            if keep_metadata:
+                old_metadata.replace(metadata)
         raise
+    if output is None and intact and report.damaged_copy is not None:
+        # Only metadata.yaml was bad: the MCAP file was intact and is rewritten whole, so the
+        # copy worth keeping is the old metadata.yaml.
+        report.damaged_copy.unlink()
+        report.damaged_copy = old_metadata if keep_metadata else None
     if output is None and not keep_damaged and report.damaged_copy is not None:
         report.damaged_copy.unlink()
         report.damaged_copy = None

@@ -4,7 +4,9 @@ The ``mcap`` and ``rosbags`` readers stop at the first bad record (a CRC mismatc
 a cut-off file). :func:`scan` reads the file itself: it parses each top-level record, opens each
 chunk (CRC checked), and when a record or chunk is damaged it yields a :class:`Damage` (where,
 which log times, why) and resynchronises on the next record that parses as a plausible chunk
-header, so every intact chunk after a damaged one is still read. ``bag repair``, the bag reader
+header, so every intact chunk after a damaged one is still read. A file whose magic or header
+record is damaged is walked from its first intact chunk (found by its structure, checked by its
+CRC); only a file with neither is "not an MCAP file". ``bag repair``, the bag reader
 (plot, replay, ``bag info``) and the loaders use it.
 
 What it yields, in file order: the :class:`~mcap.records.Schema`, ``Channel``, ``Metadata`` and
@@ -99,13 +101,61 @@ def _clock(ns: int) -> str:
     return datetime.fromtimestamp(ns / 1e9).strftime("%H:%M:%S.%f")[:-3]
 
 
-def check_magic(path: Path) -> None:
-    """Raise :class:`NotMcapError` unless ``path`` starts with the MCAP magic."""
+def check_magic(path: Path) -> str | None:
+    """None if ``path`` starts with the MCAP magic; else what is damaged, if intact chunks follow.
+
+    A file whose magic or header record is damaged but which holds an intact chunk (found by its
+    record structure and checked by its CRC) is a damaged MCAP file: the description says so.
+    Raises :class:`NotMcapError` when there is neither magic nor an intact chunk.
+    """
     with open(path, "rb") as stream:
         head = stream.read(len(MCAP_MAGIC))
-    if head != MCAP_MAGIC:
-        what = "an empty file" if not head else f"it starts with {head[:8]!r}"
-        raise NotMcapError(f"{path} is not an MCAP file ({what}, no MCAP magic)")
+        if head == MCAP_MAGIC:
+            return None
+        if head:
+            data = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+            try:
+                start = _first_intact_chunk(data, len(data))
+            finally:
+                data.close()
+            if start is not None:
+                return _header_damage(head, start).reason
+    what = "an empty file" if not head else f"it starts with {head[:8]!r}"
+    raise NotMcapError(
+        f"{path} is not an MCAP file ({what}: no MCAP magic and no intact MCAP chunk in it)"
+    )
+
+
+def _header_damage(head: bytes, start: int) -> Damage:
+    return Damage(
+        0,
+        start,
+        f"the MCAP magic or header is damaged (the file starts with {head[:8]!r}); every"
+        f" record from the first intact chunk (byte {start}) on is read",
+    )
+
+
+def _first_intact_chunk(data: Any, size: int) -> int | None:
+    """Offset of the first chunk record whose structure and CRC check out, None if none."""
+    pos = -1
+    while True:
+        pos = _resync(data, pos, size)
+        if pos >= size:
+            return None
+        header = _chunk_header(data, pos, size)
+        if header is not None and _chunk_intact(data, pos, header[0]):
+            return pos
+
+
+def _chunk_intact(data: Any, pos: int, end: int) -> bool:
+    """Whether the chunk record at ``pos`` decompresses and matches its CRC."""
+    from mcap.stream_reader import breakup_chunk
+
+    try:
+        breakup_chunk(_parse(CHUNK, bytes(data[pos + 9 : end])), validate_crc=True)
+    except Exception:  # CRC, zstd, struct, value errors: not an intact chunk
+        return False
+    return True
 
 
 def _chunk_header(data: Any, pos: int, size: int) -> tuple[int, int, int] | None:
@@ -200,25 +250,38 @@ def scan(path: str | os.PathLike[str], ordered: bool = False) -> Iterator[Any]:
 def _scan(path: Path, decode: bool) -> Iterator[Any]:
     from mcap.stream_reader import breakup_chunk
 
-    check_magic(path)
     with open(path, "rb") as stream:
+        head = stream.read(len(MCAP_MAGIC))
         size = os.fstat(stream.fileno()).st_size
-        if size <= len(MCAP_MAGIC):
+        if head == MCAP_MAGIC and size <= len(MCAP_MAGIC):
             yield ScanEnd(False, "the file ends after its magic: nothing was written", size)
             return
+        if not head:
+            check_magic(path)  # raises NotMcapError (an empty file)
         data = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            yield from _walk(data, size, breakup_chunk if decode else None)
+            start = len(MCAP_MAGIC)
+            if head != MCAP_MAGIC:
+                first = _first_intact_chunk(data, size)
+                if first is None:
+                    check_magic(path)  # raises NotMcapError
+                    return
+                start = first
+                yield _header_damage(head, start)
+            yield from _walk(data, size, breakup_chunk if decode else None, start)
         finally:
             data.close()
 
 
-def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
-    """The records of the file; ``breakup`` None: chunk headers only (no decompression)."""
+def _walk(data: Any, size: int, breakup: Any, pos: int) -> Iterator[Any]:
+    """The records of the file from ``pos``; ``breakup`` None: chunk headers only (no
+    decompression)."""
     from mcap.records import Message
 
-    pos = len(MCAP_MAGIC)
     chunk_number = -1
+    # The first record stepped over since the last intact chunk: a record is checked only by
+    # what follows it, so after damage the search for the next chunk starts there.
+    suspect: int | None = None
     while True:
         if pos + 9 > size:
             reason = "the file ends without a footer (the recording did not finish)"
@@ -228,7 +291,8 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
         length = _U64.unpack_from(data, pos + 1)[0]
         end = pos + 9 + length
         if opcode not in KNOWN_OPCODES or end > size:
-            nxt = _resync(data, pos, size)
+            origin = pos if suspect is None else suspect
+            nxt = _resync(data, origin, size)
             if nxt >= size and opcode == CHUNK:  # the last chunk, cut off: an unfinished file
                 yield ScanEnd(False, f"chunk {chunk_number + 1} is cut off at byte {size} (the"
                               " recording did not finish)", pos)  # fmt: skip
@@ -242,7 +306,9 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
                 if opcode not in KNOWN_OPCODES
                 else "a record longer than the file"
             )
-            yield Damage(pos, nxt - pos, why)
+            start = pos if nxt > pos else origin
+            yield Damage(start, nxt - start, why)
+            suspect = None
             if nxt >= size:
                 yield ScanEnd(False, "no intact record after the damage", size)
                 return
@@ -256,7 +322,7 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
             header = _chunk_header(data, pos, size)
             if header is not None and breakup is None:
                 yield ChunkEnd(header[1], header[2])
-                pos = end
+                pos, suspect = end, None
                 continue
             try:
                 if header is None:
@@ -268,28 +334,37 @@ def _walk(data: Any, size: int, breakup: Any) -> Iterator[Any]:
                 reason = str(error) or type(error).__name__
                 if "crc" in reason.lower() or "checksum" in reason.lower():
                     reason = f"checksum mismatch ({reason})"
-                yield Damage(pos, end - pos, reason, chunk_number, start_ns, end_ns)
                 if header is None:
-                    pos = _resync(data, pos, size)
+                    origin = pos if suspect is None else suspect
+                    nxt = _resync(data, origin, size)
+                    start = pos if nxt > pos else origin
+                    yield Damage(start, nxt - start, reason, chunk_number)
+                    pos, suspect = nxt, None
                     continue
+                yield Damage(pos, end - pos, reason, chunk_number, start_ns, end_ns)
                 yield ChunkEnd(header[1], header[2])
-                pos = end
+                pos, suspect = end, None
                 continue
             yield from (r for r in records if not isinstance(r, Message))
             yield from sorted(
                 (r for r in records if isinstance(r, Message)), key=lambda m: m.log_time
             )
             yield ChunkEnd(header[1], header[2])
-            pos = end
+            pos, suspect = end, None
             continue
         if opcode in (SCHEMA, CHANNEL, MESSAGE, METADATA) and breakup is not None:
             try:
                 record = _parse(opcode, bytes(data[pos + 9 : end]))
             except Exception as error:
-                nxt = _resync(data, pos, size)
-                yield Damage(pos, nxt - pos, f"unreadable record ({error})")
+                origin = pos if suspect is None else suspect
+                nxt = _resync(data, origin, size)
+                start = pos if nxt > pos else origin
+                yield Damage(start, nxt - start, f"unreadable record ({error})")
+                suspect = None
                 pos = nxt
                 continue
             if record is not None:
                 yield record
+        if suspect is None:
+            suspect = pos
         pos = end

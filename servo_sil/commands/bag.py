@@ -75,11 +75,20 @@ def format_size(size: int) -> str:
 
 
 def bag_summary(path: Path) -> dict[str, Any]:
-    """Everything ``bag info`` shows, as plain data."""
+    """Everything ``bag info`` shows, as plain data.
+
+    ``message_count`` and each topic's ``count`` are the messages a reader can read (every
+    chunk read through, checksums checked); ``metadata_count`` is what ``metadata.yaml`` says.
+    """
     from servo_sil.bag.reader import BagReader
 
     with BagReader(path) as bag:
         files = list(bag.information.get("relative_file_paths") or [])
+        integrity = bag.integrity()
+        scanned = all(f.suffix == ".mcap" for f in bag.storage_files())
+        topics = bag.topics.values()
+        count = {t.name: integrity.readable.get(t.name, 0) if scanned else t.message_count
+                 for t in topics}  # fmt: skip
         return {
             "path": str(bag.path),
             "files": files,
@@ -89,21 +98,28 @@ def bag_summary(path: Path) -> dict[str, Any]:
             "duration_ns": bag.duration_ns,
             "start_ns": bag.start_ns,
             "end_ns": bag.end_ns,
-            "message_count": bag.message_count,
+            "message_count": sum(count.values()),
+            "metadata_message_count": bag.message_count,
             "topics": [
                 {
                     "name": t.name,
                     "type": t.msgtype,
-                    "count": t.message_count,
+                    "count": count[t.name],
+                    "metadata_count": t.message_count,
                     "serialization_format": "cdr",
                     "offered_qos_profiles": t.offered_qos_profiles,
                 }
-                for t in bag.topics.values()
+                for t in topics
             ],
             "timeline": bag.timeline,
             "settings": bag.settings,
-            "damage": bag.damage(),
+            "damage": integrity.damage,
         }
+
+
+def _of_metadata(count: int, said: int) -> str:
+    """``1800`` or, where metadata.yaml counts more, ``1800 readable of 2000``."""
+    return str(count) if count == said else f"{count} readable of {said} in metadata.yaml"
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -121,11 +137,12 @@ def run_info(args: argparse.Namespace) -> int:
         label("Duration:") + f"{info['duration_ns'] / NANOSECONDS:.9f}s",
         label("Start:") + format_time(info["start_ns"]),
         label("End:") + format_time(info["end_ns"]),
-        label("Messages:") + str(info["message_count"]),
+        label("Messages:") + _of_metadata(info["message_count"], info["metadata_message_count"]),
         label("Timeline:") + TIMELINE_TEXT[info["timeline"]],
     ]
     topics = [
-        f"Topic: {t['name']} | Type: {t['type']} | Count: {t['count']}"
+        f"Topic: {t['name']} | Type: {t['type']}"
+        f" | Count: {_of_metadata(t['count'], t['metadata_count'])}"
         f" | Serialization Format: {t['serialization_format']}"
         for t in info["topics"]
     ]

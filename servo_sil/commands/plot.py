@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TEXT",
         help="legend name of a run, once per RUN in order (default: controller and case)",
     )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail (exit 2, nothing written) when a run is damaged or misses samples; by default"
+        " damaged chunks are skipped, the gaps are shaded in the figures and listed in metrics.md",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +51,12 @@ def run(args: argparse.Namespace) -> int:
     for loaded in runs:
         for note in loaded.notes():
             print(f"note: {note}", file=sys.stderr)
+    incomplete = [loaded.label for loaded in runs if loaded.notes()]
+    if args.strict and incomplete:
+        raise SilError(
+            f"--strict: {', '.join(incomplete)} {'is' if len(incomplete) == 1 else 'are'} damaged"
+            " or missing samples (see the notes above); nothing written"
+        )
 
     from servo_sil.plots import plot_runs
     from servo_sil.report import write_metrics

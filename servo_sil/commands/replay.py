@@ -58,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=domain_id,
         help="ROS_DOMAIN_ID to publish on (default: the environment's)",
     )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a damaged bag (exit 2 before anything is published); by default its damaged"
+        " chunks are skipped with a warning and every intact message is replayed",
+    )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress line")
 
 
@@ -80,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         delay=args.delay,
         wait_for_subscribers=args.wait_for_subscribers,
         wait_timeout=args.wait_timeout,
+        strict=args.strict,
     )
 
     def say(line: str) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -102,6 +104,33 @@ def test_missing_messages_are_nan_and_counted(tmp_path: Path, asmc_log: RunLog) 
     assert any("3 of 120 samples have no /joint_states" in note for note in run.notes())
     complete = run.complete_mask()
     assert_allclose(log["s"][complete], asmc_log["s"][complete], rtol=0, atol=1e-12)
+    # Where the samples are missing: each run of missing samples with its first and last time.
+    t = asmc_log["t"]
+    gaps = run.gaps[interfaces.JOINT_STATE_TOPIC]
+    assert [(g.samples, g.start, g.end) for g in gaps] == [(2, t[5], t[6]), (1, t[31], t[31])]
+    assert [g.samples for g in run.gaps["controller internals"]] == [1]
+    note = next(n for n in run.notes() if "/joint_states" in n)
+    assert note.endswith(f"2 gaps, at {t[5]:.3f}-{t[6]:.3f} s (2), {t[31]:.3f} s (1)")
+    # metrics.md and metrics.json say it too; plot --strict refuses the run.
+    from servo_sil.cli import main
+    from servo_sil.report import write_metrics
+
+    write_metrics([run], tmp_path / "plots")
+    md = (tmp_path / "plots" / "metrics.md").read_text()
+    assert "## Missing samples" in md and re.search(r"\| /joint_states +\| 3 +\| 2 gaps, at", md)
+    record = json.loads((tmp_path / "plots" / "metrics.json").read_text())[0]["missing"]
+    assert record[interfaces.JOINT_STATE_TOPIC]["gaps"] == [[t[5], t[6], 2], [t[31], t[31], 1]]
+    assert main(["plot", str(run.source), "--strict", "--out", str(tmp_path / "strict")]) == 2
+    assert not (tmp_path / "strict").exists()
+
+
+def test_a_complete_run_has_no_gaps_and_passes_strict(tmp_path: Path, asmc_log: RunLog) -> None:
+    from servo_sil.report import write_metrics
+
+    run = load_run(plot_fixtures.write_run_bag(tmp_path / "run", asmc_log))
+    assert run.gaps == {} and run.notes() == [] and not run.damaged
+    write_metrics([run], tmp_path / "plots")
+    assert "Missing samples" not in (tmp_path / "plots" / "metrics.md").read_text()
 
 
 def test_runtime_swap_takes_internals_of_the_applied_controller(

@@ -4,6 +4,7 @@ random corruption never ends in a traceback (property-based)."""
 from __future__ import annotations
 
 import contextlib
+import json
 import shutil
 import tempfile
 from pathlib import Path
@@ -162,3 +163,122 @@ def test_random_corruption_never_raises_a_traceback(
     assert main(["bag", "info", str(folder)]) in (0, 2)
     if with_plot:  # the whole plot command (figures are the slow part)
         assert main(["plot", str(folder), "--out", str(folder / "plots")]) in (0, 2)
+
+
+def first_chunk_offset(mcap: Path) -> int:
+    return min(offset for offset, _, _, _ in chunk_spans(mcap))
+
+
+@pytest.mark.parametrize(
+    "damage", ["zeroed magic and header", "flipped magic", "flipped header record"]
+)
+def test_a_damaged_header_is_repaired_from_the_chunks(
+    chunked_bag, tmp_path: Path, damage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    source, messages = chunked_bag
+    mcap = copy_bag(source, tmp_path / "bad")
+    data = bytearray(mcap.read_bytes())
+    first = first_chunk_offset(mcap)
+    if damage == "zeroed magic and header":
+        data[:first] = bytes(first)
+    elif damage == "flipped magic":
+        data[1] ^= 0xFF
+    else:
+        data[8:first] = bytes(b ^ 0xA5 for b in data[8:first])
+    mcap.write_bytes(bytes(data))
+    assert main(["bag", "info", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    if damage != "flipped header record":  # with the magic intact the summary still reads
+        assert "header is damaged" in err and "servo-sil bag repair" in err, err
+    report = repair_bag(tmp_path / "bad")
+    assert report.needed and "is not intact" in report.reason
+    with BagReader(tmp_path / "bad") as bag:
+        assert [(m.log_time_ns, m.data) for m in bag.messages()] == messages
+        assert bag.damage() == []
+
+
+def test_a_file_without_magic_or_chunks_is_still_not_an_mcap_file(tmp_path: Path) -> None:
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    (folder / "bag_0.mcap").write_bytes(bytes(range(256)) * 40)  # every byte value, no chunk
+    with pytest.raises(BagError, match=r"is not an MCAP file .*no intact MCAP chunk"):
+        repair_bag(folder)
+    (folder / "bag_0.mcap").write_bytes(b"\x89MCAP0\r\n")  # the magic alone: unfinished
+    assert "nothing was written" in repair_bag(folder).stop_reason
+
+
+BAD_METADATA = {
+    "empty": "",
+    "garbage": "\x00\x01 ][ {",
+    "a list": "rosbag2_bagfile_information: [1, 2]\n",
+    "keys missing": "rosbag2_bagfile_information: {version: 9}\n",
+}
+
+
+@pytest.mark.parametrize("kind", [*BAD_METADATA, "wrong counts"])
+def test_a_bad_metadata_yaml_is_rewritten_without_force(
+    chunked_bag, tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    source, messages = chunked_bag
+    copy_bag(source, tmp_path / "bag")
+    metadata = tmp_path / "bag" / "metadata.yaml"
+    if kind == "wrong counts":
+        text = metadata.read_text().replace(
+            f"message_count: {len(messages) // 3}", "message_count: 7"
+        )
+        assert text != metadata.read_text()
+    else:
+        text = BAD_METADATA[kind]
+    metadata.write_text(text)
+    if kind != "wrong counts":
+        assert main(["bag", "info", str(tmp_path / "bag")]) == 2
+        assert "servo-sil bag repair" in capsys.readouterr().err
+    assert main(["bag", "repair", str(tmp_path / "bag")]) == 0
+    out = capsys.readouterr().out
+    assert "metadata.yaml" in out and "nothing to repair" not in out, out
+    assert (tmp_path / "bag" / "metadata.yaml.damaged").read_text() == text
+    assert not list((tmp_path / "bag").glob("*.mcap.damaged"))  # the MCAP file was intact
+    with BagReader(tmp_path / "bag") as bag:
+        assert [(m.log_time_ns, m.data) for m in bag.messages()] == messages
+    assert main(["bag", "repair", str(tmp_path / "bag")]) == 0
+    assert "intact" in capsys.readouterr().out
+
+
+def test_bag_info_counts_the_readable_messages(
+    chunked_bag, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    source, messages = chunked_bag
+    mcap = copy_bag(source, tmp_path / "bad")
+    offset, length, first_ns, last_ns = chunk_spans(mcap)[3]
+    data = bytearray(mcap.read_bytes())
+    data[offset + length - 40 : offset + length - 8] = bytes(32)
+    mcap.write_bytes(bytes(data))
+    readable = sum(1 for t, _ in messages if not first_ns <= t <= last_ns)
+    assert 0 < readable < len(messages)
+    assert main(["bag", "info", "--json", str(tmp_path / "bad")]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["message_count"] == readable
+    assert info["metadata_message_count"] == len(messages)
+    assert sum(t["count"] for t in info["topics"]) == readable
+    assert main(["bag", "info", str(tmp_path / "bad")]) == 0
+    assert f"{readable} readable of {len(messages)} in metadata.yaml" in capsys.readouterr().out
+    assert main(["replay", str(tmp_path / "bad"), "--strict"]) == 2
+    assert "--strict: bag at" in capsys.readouterr().err
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(edits=corruptions())
+def test_any_damage_before_the_first_chunk_loses_no_message(chunked_bag, tmp_path, edits) -> None:
+    """Flipped, zeroed, inserted or cut bytes in the magic and header: repair keeps everything."""
+    source, messages = chunked_bag
+    folder = Path(tempfile.mkdtemp(dir=tmp_path)) / "bag"
+    mcap = copy_bag(source, folder)
+    data = mcap.read_bytes()
+    first = first_chunk_offset(mcap)
+    head = corrupt(data[:first], [(k if k != "truncate" else "zero", w, b) for k, w, b in edits])
+    mcap.write_bytes(head + data[first:])
+    report = repair_bag(folder, output=folder.with_name("fixed"))
+    with BagReader(report.path) as bag:
+        assert [(m.log_time_ns, m.data) for m in bag.messages()] == messages

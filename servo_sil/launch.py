@@ -30,7 +30,7 @@ from servo_sil.commands.arguments import format_bytes, require_memory
 from servo_sil.errors import SilError
 from servo_sil.network import Discovery, SocketInfo, open_sockets
 from servo_sil.overrides import applied, check_overrides
-from servo_sil.params_file import read_params_file, write_params_file
+from servo_sil.params_file import gains_for, write_params_file
 from servo_sil.processes import (
     ForcedStopError,
     ManagedProcess,
@@ -179,7 +179,7 @@ class GraphRun:
                     f" choose one of {', '.join(CONTROLLERS)}"
                 )
         if self.params_file is not None:
-            self.gains = read_params_file(self.params_file)
+            self.gains = gains_for(self.params_file, self.controllers)
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-from collections.abc import Mapping
+import sys
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ import yaml
 
 from servo_control.registry import CONTROLLERS, controller_kind, make_controller
 from servo_sil import interfaces
+from servo_sim import ros_yaml
 from servo_sim.parameters import ParameterError, load_simulation
 
 #: Controller name of each controller node name a section may carry.
@@ -70,9 +72,11 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, float]]:
     if not path.is_file():
         raise ParameterError(f"parameter file {path} not found")
     try:
-        document = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as error:
-        raise ParameterError(f"{path} is not a valid YAML file: {error}") from None
+        document = ros_yaml.load(path.read_text())
+    except (ros_yaml.YAMLError, UnicodeDecodeError) as error:
+        raise ParameterError(
+            f"{path} is not a valid YAML file: {ros_yaml.one_line(error)}"
+        ) from None
     if not isinstance(document, dict) or not document:
         raise ParameterError(
             f"{path}: expected sections such as '/dsmc_controller: ros__parameters: ...'"
@@ -81,7 +85,11 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, float]]:
     period = load_simulation().control_period
     for section, body in document.items():
         controller = section_controller(path, section)
-        values = body.get("ros__parameters") if isinstance(body, dict) else None
+        if body is None or body == {}:
+            values: Any = {}  # a section that sets nothing: a warning, not an error
+        else:
+            values = body.get("ros__parameters", "") if isinstance(body, dict) else None
+            values = {} if values is None else values
         if not isinstance(values, dict):
             raise ParameterError(f"{path}: section {section!r} has no 'ros__parameters' mapping")
         check_names(path, controller, values)
@@ -118,6 +126,38 @@ def write_params_file(
     return path
 
 
-def gains_for(params_file: str | Path | None) -> dict[str, dict[str, float]]:
-    """The overrides of an optional ``--params-file`` (empty without one)."""
-    return {} if params_file is None else read_params_file(params_file)
+def idle_sections(
+    path: str | Path, gains: Mapping[str, Mapping[str, float]], controllers: Iterable[str]
+) -> list[str]:
+    """One warning per section of a parameter file that changes nothing in a run of
+    ``controllers``: it sets no parameter, or its node is not in the run."""
+    running = list(dict.fromkeys(controllers))
+    warnings = []
+    for controller, values in gains.items():
+        node = f"/{interfaces.controller_node_name(controller)}"
+        if not values:
+            warnings.append(f"{path}: section {node} sets nothing (no ros__parameters in it)")
+        elif controller not in running:
+            warnings.append(
+                f"{path}: section {node} sets {', '.join(values)}, but {node} is not in this run"
+                f" ({', '.join(running) or 'no controller'}); the section is ignored"
+            )
+    return warnings
+
+
+def warn(line: str) -> None:
+    """A warning on stderr (the run goes on)."""
+    print(f"warning: {line}", file=sys.stderr, flush=True)
+
+
+def gains_for(
+    params_file: str | Path | None, controllers: Iterable[str] = ()
+) -> dict[str, dict[str, float]]:
+    """The overrides of an optional ``--params-file`` (empty without one), with a warning for
+    each section that changes nothing in a run of ``controllers`` (:func:`idle_sections`)."""
+    if params_file is None:
+        return {}
+    gains = read_params_file(params_file)
+    for line in idle_sections(params_file, gains, controllers):
+        warn(line)
+    return gains

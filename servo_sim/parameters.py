@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
+from servo_sim import ros_yaml
 
 CONFIG_DIR_ENV = "SERVO_SIL_CONFIG_DIR"
 PACKAGE_NAME = "servo_sil"
@@ -221,9 +221,9 @@ def load_parameter_file(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ParameterError(f"parameter file {path} not found (config folder: {config_dir()})")
     try:
-        document = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ParameterError(f"{path} is not valid YAML: {error}") from None
+        document = ros_yaml.load(path.read_text())
+    except (ros_yaml.YAMLError, UnicodeDecodeError) as error:
+        raise ParameterError(f"{path} is not valid YAML: {ros_yaml.one_line(error)}") from None
     if not isinstance(document, dict) or len(document) != 1:
         raise ParameterError(f"{path}: expected one node section such as '/**: ros__parameters:'")
     (section,) = document.values()

@@ -20,7 +20,6 @@ multiplexer's ``active_controller``; ``<law>_controller`` holds the constants of
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
@@ -74,17 +73,16 @@ def effect_step(time: float, control_period: float) -> int:
 
 
 def parse_value(text: str) -> Any:
-    """A value as typed on a command line (``--set-at``, ``--set``, ``param set``): YAML
-    (``5`` int, ``5.0``/``1e-3`` float, ``true`` bool, ``[a, b]`` list), anything else text."""
-    import yaml
+    """A value as typed on a command line (``--set-at``, ``--set``, ``param set``): YAML as ROS
+    reads it (``5`` int, ``5.0``/``1e-3``/``5e3`` float, ``true`` bool, ``[a, b]`` list),
+    anything else text."""
+    from servo_sim import ros_yaml
 
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
+        value = ros_yaml.load(text)
+    except ros_yaml.YAMLError:
         return text
     if isinstance(value, str):
-        with contextlib.suppress(ValueError):
-            return float(value)  # YAML 1.1 reads 1e-3 as a string
         return value
     if isinstance(value, (bool, int, float, list)):
         return value

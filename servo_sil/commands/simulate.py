@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     check_log_memory(settings.duration, settings.control_period)
     schedule = schedule_from_args(args)
     names = [args.controller, *args.standby, *schedule.switch_targets()]
-    gains = gains_for(args.params_file)
+    gains = gains_for(args.params_file, names)
     controllers = [
         make_controller(name, settings.control_period, gains.get(name))
         for name in dict.fromkeys(names)

@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep, print the table, and write the files when ``--out`` is given."""
     controllers = args.controller or list(CONTROLLERS)
     check_memory(args.samples, len(controllers))
-    gains = gains_for(args.params_file)
+    gains = gains_for(args.params_file, controllers)
     start = time.perf_counter()
     result = run_sweep(
         controllers,

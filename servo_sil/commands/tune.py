@@ -287,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
         raise SilError(f"--out {args.out!r}: not a usable folder ({error})") from None
     if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
-    start = gains_for(args.params_file).get(args.controller)
+    start = gains_for(args.params_file, [args.controller]).get(args.controller)
     try:
         result = tune(
             args.controller,

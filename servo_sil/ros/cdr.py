@@ -300,7 +300,10 @@ def _read_string(data: bytes | memoryview, offset: int) -> tuple[str, int]:
     end = offset + length
     if length == 0 or end > len(data):
         raise CdrError("JointState CDR: bad string length")
-    return bytes(data[offset : end - 1]).decode(), end
+    try:
+        return bytes(data[offset : end - 1]).decode(), end
+    except UnicodeDecodeError:
+        raise CdrError("JointState CDR: a string is not UTF-8") from None
 
 
 def _read_doubles(data: bytes | memoryview, offset: int) -> tuple[tuple[float, ...], int]:

@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from servo_sil.cli import main
 from servo_sil.errors import SilError
@@ -113,3 +115,44 @@ def test_graph_settings_are_checked_against_their_specs(item: str, message: str)
         parse_overrides([item])
     assert message in str(caught.value)
     assert settable_parameters()["clock_divider"].kind is int
+
+
+FLOAT_NAMES = sorted(n for n, e in settable_parameters().items() if e.kind is float)
+INT_NAMES = sorted(n for n, e in settable_parameters().items() if e.kind is int)
+
+
+@given(
+    name=st.sampled_from(FLOAT_NAMES),
+    value=st.floats(allow_nan=False, allow_infinity=False),
+    spelling=st.sampled_from(["r", "e", "E", "g", ".17g"]),
+)
+def test_set_reads_a_number_in_any_spelling_or_refuses_it_by_its_spec(
+    name: str, value: float, spelling: str
+) -> None:
+    text = repr(value) if spelling == "r" else format(value, spelling)
+    try:
+        parsed = parse_overrides([f"{name}={text}"])
+    except SilError as error:
+        message = str(error)
+        assert "\n" not in message and f"--set {name}={text}: " in message
+        assert "wants a number" not in message  # refused by the spec's range, not as text
+        return
+    assert parsed == {name: float(text)}
+
+
+@given(name=st.sampled_from(INT_NAMES), value=st.integers(-(10**9), 10**9))
+def test_set_keeps_integers_integers(name: str, value: int) -> None:
+    try:
+        parsed = parse_overrides([f"{name}={value}"])
+    except SilError as error:
+        assert "\n" not in str(error) and "wants a whole number" not in str(error)
+        return
+    assert parsed == {name: value} and isinstance(parsed[name], int)
+
+
+@given(item=st.text(max_size=40))
+def test_set_refuses_any_bad_text_with_one_line(item: str) -> None:
+    try:
+        parse_overrides([item])
+    except SilError as error:
+        assert "\n" not in str(error) or "\n" in item

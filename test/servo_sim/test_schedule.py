@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
 from servo_control.registry import loop_parameters, make_controller, make_controllers
@@ -248,3 +251,33 @@ def test_offline_schedule_is_deterministic() -> None:
     ]
     for column in ("x", "v", "u", "K", "eta"):
         assert_array_equal(runs[0][column], runs[1][column])
+
+
+@given(
+    st.floats(-1e6, 1e6, allow_nan=False),
+    st.sampled_from(["servo_simulator", "asmc_controller", "/smc_controller"]),
+    st.sampled_from(["load_torque", "switching_gain", "active_controller"]),
+    st.one_of(
+        st.floats(allow_nan=False, allow_infinity=False),
+        st.integers(-(10**9), 10**9),
+        st.booleans(),
+        st.sampled_from(["asmc", "smc", "dsmc"]),
+    ),
+)
+def test_set_at_round_trips_through_its_text(time: float, node: str, name: str, value) -> None:
+    change = parse_change(repr(time), f"{node}:{name}={value!r}".replace("'", ""))
+    assert change.time == time and change.node == node.lstrip("/") and change.name == name
+    assert change.value == value and type(change.value) is type(value)
+    again = parse_change(*change.text.split(" ", 1))
+    assert again.node == change.node and again.name == name
+    assert again.value == value or (isinstance(value, float) and math.isclose(again.value, value))
+
+
+@given(st.text(max_size=12), st.text(max_size=30))
+def test_set_at_refuses_any_bad_text_with_a_parameter_error(
+    time_text: str, assignment: str
+) -> None:
+    try:
+        parse_change(time_text, assignment)
+    except ParameterError as error:
+        assert "\n" not in str(error) or "\n" in time_text + assignment

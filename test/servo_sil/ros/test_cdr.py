@@ -8,6 +8,8 @@ import random
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
+from hypothesis import given
+from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
@@ -291,3 +293,51 @@ def test_hot_loop_runs_deferred_tasks_in_order_with_those_they_defer() -> None:
     assert done == ["a", "b", "c"]
     loop.run_deferred()
     assert done == ["a", "b", "c"]
+
+
+FINITE = st.floats(allow_nan=False, allow_infinity=False)
+NAMES = st.text(st.characters(blacklist_characters="\x00", codec="utf-8"), max_size=12)
+
+
+@given(
+    stamp_ns=st.integers(0, 2**31 * NS - 1),
+    frame_id=NAMES,
+    name=st.lists(NAMES, max_size=3),
+    arrays=st.tuples(*(st.lists(FINITE, max_size=4) for _ in range(3))),
+)
+def test_any_joint_state_round_trips(stamp_ns, frame_id, name, arrays) -> None:
+    data = encode_joint_state(stamp_ns, frame_id, name, *arrays)
+    decoded = decode_joint_state(data)
+    assert decoded == (stamp_ns, frame_id, tuple(name), *map(tuple, arrays))
+    assert stamp_of(data) == stamp_ns
+
+
+@given(st.integers(0, 2**31 * NS - 1))
+def test_any_clock_round_trips(stamp_ns: int) -> None:
+    assert decode_clock(encode_clock(stamp_ns)) == stamp_ns
+
+
+@given(
+    base=st.sampled_from(["state", "trajectory", "clock"]),
+    edits=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=6),
+    cut=st.floats(0, 1),
+)
+def test_damaged_cdr_is_decoded_or_refused_with_a_cdr_error(base, edits, cut) -> None:
+    """Flipped bytes and truncation: a CdrError (one line), never another exception."""
+    data = bytearray(
+        messages.state_bytes(12 * NS + 5, 1.0, 2.0, 3.0)
+        if base == "state"
+        else encode_clock(7 * NS)
+        if base == "clock"
+        else TrajectoryLayout("f", ["j"], [0, NS], positions=1, velocities=1).encode(
+            3 * NS, [0.5] * 4
+        )
+    )
+    for where, value in edits:
+        data[int(where * (len(data) - 1))] = value
+    data = data[: int(cut * len(data)) + 1] if cut < 0.95 else data
+    for decode in (decode_joint_state, decode_trajectory, stamp_of):
+        try:
+            decode(bytes(data))
+        except CdrError as error:
+            assert "\n" not in str(error)

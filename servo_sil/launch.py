@@ -28,7 +28,13 @@ from servo_control.registry import CONTROLLERS, controller_kind, loop_parameters
 from servo_sil import interfaces, shm
 from servo_sil.commands.arguments import format_bytes, require_memory
 from servo_sil.errors import SilError
-from servo_sil.network import Discovery, SocketInfo, open_sockets
+from servo_sil.network import (
+    RANGE_ENV,
+    Discovery,
+    SocketInfo,
+    network_banner,
+    open_sockets,
+)
 from servo_sil.overrides import applied, check_overrides
 from servo_sil.params_file import gains_for, write_params_file
 from servo_sil.processes import (
@@ -659,7 +665,8 @@ def _launch(
                 if startup_seconds is None and folder.started():
                     startup_seconds = time.monotonic() - started
                     segments |= track_shared_memory(run, domain_id, group)
-                    sockets = open_sockets({proc.name: proc.pid for proc in procs.values()})
+                    sockets = open_sockets({p.name: p.pid for p in procs.values()}, domain_id)
+                    say(network_banner(sockets, env.get(RANGE_ENV, "")))
                 for line in [line for line in lines if "progress" in line][progress_seen:]:
                     say("  " + line.split("]: ", 1)[-1])
                     progress_seen += 1

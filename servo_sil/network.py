@@ -19,6 +19,7 @@ part, and :meth:`Discovery.warning` says that the graph can be reached from othe
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import ipaddress
 import os
@@ -164,7 +165,7 @@ class Discovery:
     def describe(self) -> str:
         """One phrase for the run's first line and its settings."""
         if self.loopback_only:
-            return "loopback only"
+            return "discovery on loopback (sockets: see the network line)"
         parts = {
             "SUBNET": "multicast discovery on every interface (SUBNET)",
             "SYSTEM_DEFAULT": "Fast DDS default discovery (SYSTEM_DEFAULT)",
@@ -205,13 +206,44 @@ def ensure_loopback(env: MutableMapping[str, str] | None = None) -> None:
 # -- sockets of live processes (the loopback test, the run's check) ------------------------------
 
 
+#: Roles of a socket beyond loopback (:func:`socket_role`).
+SEND_ONLY = "send-only"
+LISTENING = "listening"
+CONNECTED = "connected"
+
+#: RTPS well-known ports (the DDS interoperability spec's defaults, which Fast DDS uses): port
+#: base, domain gain, participant gain, offsets of discovery multicast, user multicast,
+#: discovery unicast and user unicast.
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN, RTPS_PARTICIPANT_GAIN = 7400, 250, 2
+RTPS_OFFSETS = (0, 1, 10, 11)
+#: Participant ids whose unicast ports count (rmw_fastrtps probes 32 under LOCALHOST).
+RTPS_PARTICIPANTS = 120
+
+#: TCP state LISTEN in ``/proc/net/tcp``.
+_TCP_LISTEN = "0A"
+
+
+def rtps_ports(domain_id: int) -> frozenset[int]:
+    """Every port a DDS participant of ``domain_id`` receives on (discovery and user data)."""
+    base = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
+    multicast = {base + RTPS_OFFSETS[0], base + RTPS_OFFSETS[1]}
+    unicast = {base + offset + RTPS_PARTICIPANT_GAIN * p for p in range(RTPS_PARTICIPANTS)
+               for offset in RTPS_OFFSETS[2:]}  # fmt: skip
+    return frozenset(multicast | unicast)
+
+
 @dataclass(frozen=True)
 class SocketInfo:
-    """One socket of a process: protocol (udp, udp6, tcp, tcp6), local address and port."""
+    """One socket of a process: protocol (udp, udp6, tcp, tcp6), local address and port; for a
+    socket beyond loopback read by :func:`open_sockets`, its ``role``: ``send-only`` (UDP on an
+    ephemeral port, no RTPS port: DDS sends from it and never reads it), ``listening`` (a TCP
+    listener, or UDP on a port DDS receives on) or ``connected`` (a TCP connection)."""
 
     protocol: str
     address: str
     port: int
+    role: str = ""
+    tcp_state: str = ""
 
     @property
     def loopback(self) -> bool:
@@ -262,12 +294,77 @@ def process_sockets(pid: int) -> list[SocketInfo]:
             fields = line.split()
             if len(fields) > 9 and fields[9] in inodes:
                 address, port = fields[1].split(":")
-                found.append(SocketInfo(protocol, _address(address), int(port, 16)))
+                state = fields[3] if protocol.startswith("tcp") else ""
+                found.append(SocketInfo(protocol, _address(address), int(port, 16), "", state))
     return sorted(found, key=lambda s: (s.protocol, s.address, s.port))
 
 
-def open_sockets(pids: Mapping[str, int]) -> dict[str, list[SocketInfo]]:
-    """Process name -> its sockets, for the processes still alive."""
-    return {
+def socket_role(info: SocketInfo, domain_id: int) -> str:
+    """What a socket beyond loopback is for (see :class:`SocketInfo`); empty on loopback."""
+    if info.loopback:
+        return ""
+    if info.protocol.startswith("tcp"):
+        return LISTENING if info.tcp_state == _TCP_LISTEN else CONNECTED
+    return LISTENING if info.port in rtps_ports(domain_id) else SEND_ONLY
+
+
+def open_sockets(
+    pids: Mapping[str, int], domain_id: int | None = None
+) -> dict[str, list[SocketInfo]]:
+    """Process name -> its sockets, for the processes still alive; with ``domain_id``, each
+    socket beyond loopback carries its role (:func:`socket_role`)."""
+    found = {
         name: process_sockets(pid) for name, pid in pids.items() if Path(f"/proc/{pid}").exists()
     }
+    if domain_id is None:
+        return found
+    return {
+        name: [dataclasses.replace(s, role=socket_role(s, domain_id)) for s in sockets]
+        for name, sockets in found.items()
+    }
+
+
+def socket_cell(found: list[SocketInfo]) -> str:
+    """The sockets column of a run's node table: ``4, all on loopback`` or, beyond loopback,
+    each role with its sockets: ``6, 2 beyond loopback: 2 send-only (0.0.0.0, 192.0.2.2)``."""
+    beyond = [s for s in found if not s.loopback]
+    if not beyond:
+        return f"{len(found)}, all on loopback"
+    groups = []
+    for role in dict.fromkeys(s.role or "unclassified" for s in beyond):
+        members = [s for s in beyond if (s.role or "unclassified") == role]
+        names = {s.address if role == SEND_ONLY else f"{s.address}:{s.port}" for s in members}
+        groups.append(f"{len(members)} {role} ({', '.join(sorted(names))})")
+    return f"{len(found)}, {len(beyond)} beyond loopback: {'; '.join(groups)}"
+
+
+def network_banner(sockets: Mapping[str, list[SocketInfo]], discovery_range: str) -> str:
+    """The run's network line, derived from the sockets its processes hold (the node table's
+    column): what is beyond loopback and whether anything listens there."""
+    total = sum(len(found) for found in sockets.values())
+    beyond = [s for found in sockets.values() for s in found if not s.loopback]
+    where = f"{len(sockets)} process{'es' if len(sockets) != 1 else ''}"
+    if not beyond:
+        return f"network: all {total} sockets in {where} on loopback; nothing beyond it"
+    send = [s for s in beyond if s.role == SEND_ONLY]
+    other = [s for s in beyond if s.role != SEND_ONLY]
+    parts = []
+    if send:
+        addresses = ", ".join(sorted({s.address for s in send}))
+        origin = (
+            ", opened by rmw_fastrtps's own UDPv4 transport under"
+            f" {RANGE_ENV}=LOCALHOST (docs/network.md; {STRICT_LOOPBACK_ENV}=1 binds every socket"
+            " to loopback where that rule does not apply)"
+            if discovery_range == LOOPBACK
+            else ""
+        )
+        parts.append(
+            f"{len(send)} {SEND_ONLY} UDP sockets beyond loopback ({addresses}; DDS sends from"
+            f" them, never reads them){origin}"
+        )
+    if other:
+        listed = ", ".join(sorted({f"{s} ({s.role or 'unclassified'})" for s in other}))
+        parts.append(f"{len(other)} sockets beyond loopback that receive: {listed}")
+    else:
+        parts.append("nothing listens beyond loopback")
+    return f"network: {total} sockets in {where}; " + "; ".join(parts)

@@ -42,6 +42,15 @@ from servo_sil.ros.stamps import NANOSECONDS, split_ns
 
 PUBLISHER_DEPTH = 1000
 
+#: Discovery before the first message (:meth:`PlayerNode.wait_for_matches`): Fast DDS announces
+#: a new participant 5 times, 0.1 s apart, and the participants that exist answer the first
+#: announcement they receive; DISCOVERY_FIRST s leave a loaded machine's answers time to come
+#: (0.75 s was not always enough here under load); the graph must then be still for
+#: DISCOVERY_SETTLE s; at most DISCOVERY_TIMEOUT s from the player's start.
+DISCOVERY_FIRST = 1.0
+DISCOVERY_SETTLE = 0.3
+DISCOVERY_TIMEOUT = 5.0
+
 
 @dataclass
 class PlayOptions:
@@ -144,6 +153,7 @@ class PlayerNode:
         from rclpy.node import Node
 
         self.node = Node(PLAYER_NODE, context=context)
+        self.started = time.monotonic()
         self.paused = threading.Event()
         if start_paused:
             self.paused.set()
@@ -189,14 +199,52 @@ class PlayerNode:
 
         self.node.set_parameters([Parameter("paused", value=not self.paused.is_set())])
 
-    def wait_for_subscribers(self, timeout: float) -> bool:
-        """Until every publisher has a subscriber (or ``timeout`` s); False on timeout."""
+    def wait_for_subscribers(self, topics: Sequence[str], timeout: float) -> list[str]:
+        """Until each of ``topics`` has a matched subscriber (with no ``topics``: until any
+        topic has one), at most ``timeout`` s; returns the topics still without one."""
         deadline = time.monotonic() + timeout
-        while any(p.get_subscription_count() == 0 for p in self.publishers.values()):
+        while True:
+            counts = {t: p.get_subscription_count() for t, p in self.publishers.items()}
+            waiting = [t for t in topics if not counts[t]] if topics else []
+            if not waiting and (topics or any(counts.values())):
+                return []
             if time.monotonic() > deadline:
-                return False
+                return waiting or list(self.publishers)
             time.sleep(0.02)
-        return True
+
+    def wait_for_matches(
+        self,
+        timeout: float = DISCOVERY_TIMEOUT,
+        settle: float = DISCOVERY_SETTLE,
+        first: float = DISCOVERY_FIRST,
+    ) -> dict[str, tuple[int, int]]:
+        """Until every subscriber that discovery shows on a replayed topic is matched by its
+        publisher, so that a subscriber which exists before the replay gets every message.
+
+        Discovery of the participants that already exist takes the first announcements of this
+        one (``first`` s after the node started); after that, the graph's subscriber count of
+        each topic (``count_subscribers``) must equal its publisher's matched count
+        (``get_subscription_count``) and stay so for ``settle`` s. At most ``timeout`` s from
+        the node's start; returns topic -> (subscribers seen, matched) where they still differ
+        (a subscriber with incompatible QoS is never matched).
+        """
+        state: tuple[int, ...] = ()
+        since = time.monotonic()
+        while True:
+            now = time.monotonic()
+            seen = {t: (self.node.count_subscribers(t), p.get_subscription_count())
+                    for t, p in self.publishers.items()}  # fmt: skip
+            current = (
+                len(self.node.get_node_names()),
+                *(n for pair in seen.values() for n in pair),
+            )
+            if current != state:
+                state, since = current, now
+            unmatched = {t: pair for t, pair in seen.items() if pair[1] < pair[0]}
+            ready = now - self.started >= first and now - since >= settle
+            if (ready and not unmatched) or now - self.started >= timeout:
+                return unmatched
+            time.sleep(0.01)
 
     def wait_for_acks(self, timeout: float = 2.0) -> None:
         """Give reliable subscribers the time to acknowledge what was published."""
@@ -291,12 +339,15 @@ def play_bag(
                 threading.Thread(
                     target=_stdin_toggler, args=(player, stop_input), daemon=True
                 ).start()
-            if options.wait_for_subscribers and not player.wait_for_subscribers(
-                options.wait_timeout
-            ):
-                publishers = player.publishers.items()
-                missing = [t for t, p in publishers if p.get_subscription_count() == 0]
-                say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
+            if options.wait_for_subscribers:
+                missing = player.wait_for_subscribers(options.topics or [], options.wait_timeout)
+                if missing:
+                    say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
+            for topic, (seen, matched) in player.wait_for_matches().items():
+                say(
+                    f"warning: {seen} subscriber(s) of {topic} seen, {matched} matched after"
+                    f" {DISCOVERY_TIMEOUT:g} s (incompatible QoS?); replaying anyway"
+                )
             if options.delay > 0:
                 time.sleep(options.delay)
             if options.start_paused:

@@ -50,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--wait-for-subscribers",
         action="store_true",
-        help="start once every topic has a subscriber (at most --wait-timeout s)",
+        help="start once each topic of --topics has a subscriber (without --topics: once any"
+        " topic has one), at most --wait-timeout s. Without this option too, the replay starts"
+        " only when every subscriber discovery finds is matched (at most 5 s), so a subscriber"
+        " that exists when the replay starts gets every message",
     )
     parser.add_argument("--wait-timeout", type=positive_float, default=10.0, metavar="S")
     parser.add_argument(

@@ -19,7 +19,7 @@ from servo_sil.commands.arguments import (
 )
 from servo_sil.commands.live import add_bridge_options, live_defaults
 from servo_sil.launch import GraphRun, LiveOptions, RunOutcome, launch
-from servo_sil.network import DISCOVERY_RANGES
+from servo_sil.network import DISCOVERY_RANGES, socket_cell
 from servo_sil.overrides import parse_overrides
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
@@ -90,7 +90,8 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--discovery-range", choices=DISCOVERY_RANGES, default=None,
         help="open discovery beyond loopback: SUBNET (multicast on every interface) or"
-        " SYSTEM_DEFAULT (Fast DDS defaults); default: loopback only, every socket on 127.0.0.1",
+        " SYSTEM_DEFAULT (Fast DDS defaults); default: discovery on loopback (the run's network"
+        " line says which sockets are beyond loopback and whether any receives)",
     )  # fmt: skip
     parser.add_argument(
         "--peer", action="append", default=[], metavar="HOST",
@@ -194,15 +195,7 @@ def nodes_table(outcome: RunOutcome) -> str:
     rows = []
     for node, place in outcome.nodes.items():
         found = (outcome.sockets or {}).get(node)
-        if found is None:
-            sockets = "-"
-        else:
-            outside = [s for s in found if not s.loopback]
-            sockets = f"{len(found)}, all on loopback"
-            if outside:
-                addresses = sorted({s.address for s in found if not s.loopback})
-                sockets = f"{len(found)}, {len(outside)} beyond loopback ({', '.join(addresses)})"
-        rows.append((node, place, sockets))
+        rows.append((node, place, "-" if found is None else socket_cell(found)))
     return markdown_table(("node", "ran on", "UDP/TCP sockets"), rows)
 
 

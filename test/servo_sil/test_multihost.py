@@ -30,6 +30,9 @@ from servo_sil.runs import load_run
 from servo_sim.parameters import load_plant, load_simulation
 from servo_sim.simulation import simulate
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from banner_check import assert_banner_agrees
+
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 
 #: Columns a recorded run shares with the offline one.
@@ -62,6 +65,9 @@ def test_controller_on_another_host(pair: NamespacePair, tmp_path: Path, way: st
     assert lockstep.status == 0, lockstep.output + lockstep.node_output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.output
     assert "WARNING: the graph is reachable from other hosts" in lockstep.node_output
+    # Beyond loopback the graph receives (discovery and data on the veth): the network line
+    # says so, as the node table shows it.
+    assert "sockets beyond loopback that receive" in assert_banner_agrees(lockstep.output)
     assert any(line.startswith("| asmc_controller ") and "| external" in line
                for line in lockstep.output.splitlines())  # fmt: skip
     # Every command crossed the veth (no shared memory between the namespaces).
@@ -192,3 +198,7 @@ def test_strict_loopback_binds_every_socket_to_loopback(
     assert beyond == {"0.0.0.0", pair.b.address}, beyond
     output = (tmp_path / "strict.log").read_text()
     assert "WARNING" not in output and "all on loopback" in output
+    assert "on loopback; nothing beyond it" in assert_banner_agrees(output)
+    default = assert_banner_agrees((tmp_path / "default.log").read_text())
+    assert "send-only UDP sockets beyond loopback" in default and "rmw_fastrtps" in default
+    assert default.endswith("nothing listens beyond loopback")

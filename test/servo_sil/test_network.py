@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -20,16 +22,26 @@ from servo_sil.network import (
     PEERS_ENV,
     PROFILE_ENV,
     RANGE_ENV,
+    SEND_ONLY,
     STRICT_LOOPBACK_ENV,
     Discovery,
     SocketInfo,
     _address,
     ensure_loopback,
+    network_banner,
     process_sockets,
     profiles_file,
+    rtps_ports,
+    socket_cell,
+    socket_role,
     strict_loopback,
 )
 from servo_sil.processes import ros_environment
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from banner_check import assert_banner_agrees
+
+from servo_sil.commands.run import nodes_table
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -65,6 +77,50 @@ def test_multi_host_options_open_the_graph_and_say_so() -> None:
     assert "198.18.0.2" in peers.warning()
     localhost_peer = Discovery.from_options("LOCALHOST", ["198.18.0.2"]).apply({})
     assert localhost_peer[RANGE_ENV] == "LOCALHOST"  # Jazzy: loopback discovery plus that peer
+
+
+def table_of(sockets: dict[str, list[SocketInfo]]) -> str:
+    rows = "\n".join(
+        f"| {name} | this host | {socket_cell(found)} |" for name, found in sockets.items()
+    )
+    return f"| node | ran on | UDP/TCP sockets |\n|---|---|---|\n{rows}"
+
+
+def roled(domain: int, *texts: str) -> list[SocketInfo]:
+    """Sockets from ``udp 0.0.0.0:7400``-style texts, with their roles."""
+    found = []
+    for text in texts:
+        protocol, rest = text.split()
+        address, port = rest.rsplit(":", 1)
+        state = "0A" if protocol.startswith("tcp") and port != "55000" else "01"
+        info = SocketInfo(protocol, address, int(port), "", state if "tcp" in protocol else "")
+        found.append(dataclasses.replace(info, role=socket_role(info, domain)))
+    return found
+
+
+@pytest.mark.parametrize(
+    ("mode", "sockets", "says"),
+    [
+        ("LOCALHOST", ["udp 127.0.0.1:7000", "udp 127.0.0.1:17660", "udp 0.0.0.0:43126",
+                       "udp 192.0.2.2:50952"], "2 send-only UDP sockets beyond loopback"),
+        ("SYSTEM_DEFAULT", ["udp 127.0.0.1:7004", "udp 127.0.0.1:17660"],
+         "all 2 sockets in 1 process"),
+        ("SUBNET", ["udp 0.0.0.0:17650", "udp 0.0.0.0:17651", "udp 198.18.0.2:17660",
+                    "udp 0.0.0.0:43126"], "3 sockets beyond loopback that receive"),
+        ("SUBNET", ["tcp 0.0.0.0:7410", "tcp 198.18.0.2:55000", "udp 127.0.0.1:17660"],
+         "2 sockets beyond loopback that receive: tcp 0.0.0.0:7410 (listening), tcp"),
+    ],
+)  # fmt: skip
+def test_the_network_line_is_derived_from_the_socket_table(mode, sockets, says) -> None:
+    domain = 41  # RTPS ports 17650 (discovery multicast), 17651, 17660 + 2p, 17661 + 2p
+    assert {17650, 17651, 17660, 17661, 17662} <= rtps_ports(domain)
+    table = {"a": roled(domain, *sockets)}
+    banner = network_banner(table, mode)
+    assert says in banner, banner
+    assert assert_banner_agrees(f"{banner}\n{table_of(table)}") == banner
+    assert ("rmw_fastrtps" in banner) == (mode == "LOCALHOST" and "send-only" in banner)
+    assert ("nothing listens beyond loopback" in banner) == ("receive" not in banner and
+                                                            "all " not in banner)  # fmt: skip
 
 
 def test_bad_peer_and_range_are_refused() -> None:
@@ -146,9 +202,16 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
 
         at_progress(processes, "progress 30 %", read)
 
-    outcome = launch(run, say=print, on_started=read_sockets)
+    said: list[str] = []
+
+    def say(line: str) -> None:
+        print(line)
+        said.append(line)
+
+    outcome = launch(run, say=say, on_started=read_sockets)
     assert outcome.status == 0, outcome.failures
     assert len(seen) >= 2, seen  # every process of the run, in either layout
+    domain = int(re.search(r"ROS_DOMAIN_ID=(\d+)", said[0]).group(1))
     for name, sockets in seen.items():
         assert any(s.protocol == "udp" for s in sockets), f"{name}: no DDS socket read"
         beyond = [s for s in sockets if not s.loopback]
@@ -157,8 +220,15 @@ def test_every_socket_of_a_live_run_is_on_loopback(tmp_path: Path) -> None:
         else:
             wildcard = [s for s in beyond if s.address == "0.0.0.0"]
             assert len(wildcard) <= 1 and len(beyond) - len(wildcard) <= 1, [str(s) for s in beyond]
-    # The run read them too, and its summary says so.
+            # Neither is a port DDS receives on: both are rmw_fastrtps's send sockets.
+            assert {socket_role(s, domain) for s in beyond} <= {SEND_ONLY}, [str(s) for s in beyond]
+    # The run read them too; its network line says what the node table shows.
     assert outcome.sockets is not None and outcome.sockets
+    banner = assert_banner_agrees("\n".join([*said, nodes_table(outcome)]))
+    assert "loopback only" not in said[0]
+    if not strict_loopback() and any(not s.loopback for f in seen.values() for s in f):
+        assert "send-only UDP sockets beyond loopback" in banner and "rmw_fastrtps" in banner
+        assert banner.endswith("nothing listens beyond loopback")
 
 
 @pytest.mark.ros

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
+import time
 from pathlib import Path
 
 import bag_fixtures
@@ -170,3 +172,46 @@ def test_play_bag_loops(ros_env, processes, tmp_path: Path, monkeypatch) -> None
     assert report.timing()["p50_ms"] < 5.0
     once = [d for _, d in content[CLOCK_TOPIC]]
     assert [d for _, d in messages(tmp_path / "loops")[CLOCK_TOPIC]] == once * 3
+
+
+def wait_for_line(proc, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in (proc.log_path.read_text() if proc.log_path.exists() else ""):
+        assert proc.alive() and time.monotonic() < deadline, proc.log_tail()
+        time.sleep(0.05)
+
+
+def test_a_subscriber_that_exists_gets_every_state_on_the_bags_clock(
+    processes, tmp_path: Path
+) -> None:
+    """Default options: a use_sim_time node started before the replay (another process) receives
+    every JointState of the bag, in order, its clock following the bag's /clock."""
+    source = tmp_path / "source"
+    content = bag_fixtures.write_small_bag(source, ticks=2001, start_ns=0)
+    stamps = [s for s, _ in content[JOINT_STATE_TOPIC]]
+    out = tmp_path / "received.json"
+    subscriber = processes.start(
+        "subscriber",
+        [sys.executable, str(HERE / "sim_time_subscriber.py"), str(out), str(len(stamps)), "60"],
+    )
+    wait_for_line(subscriber, "subscribed", timeout=30)
+    time.sleep(3.0)  # the subscriber has existed for a while (the case of issue 23)
+    player = processes.start(
+        "player", [sys.executable, "-m", "servo_sil", "replay", str(source), "--clock", "-q"]
+    )
+    assert player.popen.wait(timeout=60) == 0, player.log_tail()
+    assert subscriber.popen.wait(timeout=30) == 0, subscriber.log_tail()
+    received = json.loads(out.read_text())
+    # Stamps of the fixture: tick k at k ms (+ 1 us for /joint_states, the second topic).
+    header = [round(s / 1e6) for s in stamps]
+    assert [round(s / 1e6) for s in received["stamps"]] == header, (
+        f"{len(received['stamps'])} of {len(stamps)} received"
+    )
+    clock = np.asarray(received["clock"], dtype=float) / 1e9
+    print(
+        f"{len(received['stamps'])} of {len(stamps)} states; node clock at reception minus"
+        f" stamp: median {np.median(clock - np.asarray(header) / 1e3) * 1e3:.1f} ms"
+    )
+    # The node's clock is the bag's: simulation seconds from 0 on, never going back.
+    assert np.all(np.diff(clock) >= 0) and clock[0] >= 0.0 and clock[-1] <= header[-1] / 1e3 + 1
+    assert abs(np.median(clock - np.asarray(header) / 1e3)) < 0.05

@@ -190,6 +190,8 @@ class GraphRun:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
         self.overrides = check_overrides(self.overrides)
+        # --substep, --control-period and --set together, before any node starts.
+        load_simulation({**self.overrides, **self.simulation_overrides()})
         if not re.fullmatch(r"[A-Za-z0-9_.\-]+", self.name):
             raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
         self.discovery  # noqa: B018 - validates range and peers

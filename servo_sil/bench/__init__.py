@@ -60,12 +60,13 @@ from servo_sil.bench.harness import graph_run, loss_accounting
 from servo_sil.bench.machine import machine_info
 from servo_sil.bench.options import BenchError, BenchOptions, command_line
 from servo_sil.bench.realtime import ON_TIME_TARGET
-from servo_sil.bench.runner import run_benchmark
+from servo_sil.bench.runner import BenchStoppedError, run_benchmark
 
 __all__ = [
     "ON_TIME_TARGET",
     "BenchError",
     "BenchOptions",
+    "BenchStoppedError",
     "Figure",
     "Figures",
     "command_line",

@@ -16,6 +16,7 @@ import numpy as np
 
 from servo_sil.bench.figures import Figures
 from servo_sil.bench.options import BenchError, BenchOptions, Say
+from servo_sil.processes import StopRequestedError, StopSignals
 from servo_sil.ros.stamps import NANOSECONDS, header_stamp_ns
 from servo_sil.run_folder import RunFolder
 from servo_sim.run_statistics import RunStatistics
@@ -148,6 +149,8 @@ def graph_run(
             say("    " + line)
 
     outcome = launch(run, say=quiet)
+    if outcome.status - 128 in {int(s) for s in StopSignals.SIGNALS}:
+        raise StopRequestedError(outcome.status - 128)  # the run was stopped: stop the bench
     if outcome.status != 0 or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}, no statistics"
         logs = RunFolder(outcome.run_dir).logs

@@ -17,6 +17,7 @@ from servo_sil.bench.recorder import recorder_figures
 from servo_sil.bench.replay import measure_replay
 from servo_sil.bench.round_trip import measure_round_trip
 from servo_sil.bench.startup import measure_startup
+from servo_sil.processes import StopRequestedError
 
 
 def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
@@ -52,26 +53,46 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         raise BenchError(f"no benchmark section {', '.join(unknown)}; known: {', '.join(sections)}")
     chosen = [key for key in sections if not options.only or key in options.only]
     steps = [sections[key] for key in chosen]
+    done: list[str] = []
+
+    def report() -> dict[str, Any]:
+        return {
+            "machine": machine,
+            "settings": options.to_json(),
+            "command": command_line(options),
+            "elapsed_s": time.monotonic() - started,
+            "load_average_at_end": load_average(),
+            "figures": figures,
+            "runs": runs,
+            "sections_done": list(done),
+        }
+
     for index, (title, step) in enumerate(steps, 1):
         if title in ("recorder", "replay") and not runs:
             say(f"[{index}/{len(steps)}] {title}: skipped (no graph runs in this benchmark)")
             continue
         say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
-        result = step()
+        try:
+            result = step()
+        except StopRequestedError as stop:
+            raise BenchStoppedError(stop.signum, title, report()) from None
         if "figures" in result:
             figures.update(result["figures"])
             runs.extend(result["runs"])
         else:
             figures.update(result)
-    return {
-        "machine": machine,
-        "settings": options.to_json(),
-        "command": command_line(options),
-        "elapsed_s": time.monotonic() - started,
-        "load_average_at_end": load_average(),
-        "figures": figures,
-        "runs": runs,
-    }
+        done.append(title)
+    return report()
+
+
+class BenchStoppedError(StopRequestedError):
+    """A stop signal ended the benchmark during ``section``; ``result`` holds the sections
+    that finished (``sections_done``), as :func:`run_benchmark` returns them."""
+
+    def __init__(self, signum: int, section: str, result: dict[str, Any]) -> None:
+        super().__init__(signum)
+        self.section = section
+        self.result = result
 
 
 def _replay_bag(runs: Sequence[Mapping[str, Any]]) -> Path:

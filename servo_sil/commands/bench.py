@@ -13,6 +13,12 @@ import tempfile
 from pathlib import Path
 
 from servo_sil.commands.arguments import add_set_argument, positive_int
+from servo_sil.commands.stopping import (
+    StopRequestedError,
+    StopSignals,
+    check_writable,
+    signal_name,
+)
 from servo_sil.interfaces import LAYOUTS
 
 #: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
@@ -70,7 +76,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark, print progress (stderr) and the table (stdout), write the files."""
-    from servo_sil.bench import BenchError, BenchOptions, json_ready, markdown_report, run_benchmark
+    from servo_sil.bench import (
+        BenchError,
+        BenchOptions,
+        BenchStoppedError,
+        json_ready,
+        markdown_report,
+        run_benchmark,
+    )
     from servo_sil.overrides import parse_overrides
 
     if args.network_only:
@@ -87,9 +100,11 @@ def run(args: argparse.Namespace) -> int:
             )
     overrides = parse_overrides(args.set)
 
-    for path in (args.json, args.md):
+    for option, path in (("--json", args.json), ("--md", args.md)):
         if path is not None and not path.parent.exists():
             raise BenchError(f"cannot write {path}: folder {path.parent} does not exist")
+        if path is not None:
+            check_writable(path.parent, option)
     keep = args.work_dir is not None
     if keep:
         if args.work_dir.exists() and any(args.work_dir.iterdir()):
@@ -109,26 +124,41 @@ def run(args: argparse.Namespace) -> int:
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    try:
-        if args.network_only:
-            from servo_sil.bench_network import run_network_benchmark
+    stopped: BenchStoppedError | None = None
+    with StopSignals() as signals:
+        try:
+            if args.network_only:
+                from servo_sil.bench_network import run_network_benchmark
 
-            result = run_network_benchmark(options, say)
-        else:
-            result = run_benchmark(options, say)
-    except BaseException:
-        say(f"benchmark stopped; runs and logs kept in {work}")
-        raise
-    text = markdown_report(result)
-    print(text)
-    if args.json is not None:
-        args.json.write_text(json.dumps(json_ready(result), indent=2) + "\n")
-        say(f"written: {args.json}")
-    if args.md is not None:
-        args.md.write_text(text + "\n")
-        say(f"written: {args.md}")
-    if keep:
+                result = run_network_benchmark(options, say)
+            else:
+                result = run_benchmark(options, say)
+        except BenchStoppedError as stop:
+            signals.stopping()
+            stopped, result = stop, {**stop.result, "partial": True}
+            done = ", ".join(result["sections_done"]) or "none"
+            say(
+                f"benchmark stopped by {signal_name(stop.signum)} during {stop.section};"
+                f" sections finished and kept: {done}; runs and logs kept in {work}"
+            )
+        except BaseException as error:
+            if isinstance(error, StopRequestedError):
+                signals.stopping()
+                say(f"benchmark stopped by {signal_name(error.signum)}; nothing finished to keep")
+            say(f"benchmark stopped; runs and logs kept in {work}")
+            raise
+        text = markdown_report(result)
+        if stopped is not None:
+            text = f"Partial benchmark (stopped during {stopped.section}).\n\n{text}"
+        print(text)
+        if args.json is not None:
+            args.json.write_text(json.dumps(json_ready(result), indent=2) + "\n")
+            say(f"written: {args.json}")
+        if args.md is not None:
+            args.md.write_text(text + "\n")
+            say(f"written: {args.md}")
+    if keep or stopped is not None:
         say(f"runs, bags and logs: {work}")
     else:
         shutil.rmtree(work, ignore_errors=True)
-    return 0
+    return stopped.status if stopped is not None else 0

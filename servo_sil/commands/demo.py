@@ -12,6 +12,13 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.commands.arguments import positive_float
 from servo_sil.commands.run import add_layout_argument, percentiles_ms, summary_table
+from servo_sil.commands.stopping import (
+    StopRequestedError,
+    StopSignals,
+    check_writable,
+    signal_name,
+    stop_signal_of,
+)
 from servo_sil.launch import GraphRun, RunOutcome, default_root, launch
 from servo_sil.progress import format_value, markdown_table
 from servo_sim.parameters import CASES
@@ -34,31 +41,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run, record, plot and summarise."""
+    """Run, record, plot and summarise.
+
+    Every run's options are checked before the first starts. A stop signal (Ctrl-C, SIGTERM)
+    stops the run under way (its bag finalised) and no other starts; the finished runs are kept
+    and their figures and table written, and the demo exits with 128 + the signal number.
+    """
     bags = default_root("bags") / args.name
     runs_root = default_root("runs") / args.name
-    for old in (bags, runs_root):
-        if old.exists():
-            print(f"replacing the previous {old}")
-            shutil.rmtree(old)
+    planned = [
+        GraphRun(
+            controller=controller, case=case, duration=args.duration, clock_mode=args.clock,
+            name=f"{controller}_{case}", layout=args.layout, runs_root=runs_root, bags_root=bags,
+        )
+        for case in args.cases
+        for controller in args.controllers
+    ]  # fmt: skip
+    for folder in (bags, runs_root):
+        if folder.exists():
+            print(f"replacing the previous {folder}")
+            shutil.rmtree(folder)
+    check_writable(runs_root / "figures", "--name")
     outcomes: list[tuple[str, str, RunOutcome]] = []
-    for case in args.cases:
-        for controller in args.controllers:
-            print(f"\n== {controller} on {case} parameters ==")
-            run_spec = GraphRun(
-                controller=controller, case=case, duration=args.duration,
-                clock_mode=args.clock, name=f"{controller}_{case}", layout=args.layout,
-                runs_root=runs_root, bags_root=bags,
-            )  # fmt: skip
-            outcome = launch(run_spec)
-            print(summary_table(outcome))
-            for failure in outcome.failures:
-                print(f"FAILED: {failure}")
-            outcomes.append((controller, case, outcome))
-    recorded = [o.bag for _, _, o in outcomes if o.status == 0 and o.bag is not None]
-    metrics = figures_and_metrics(recorded, runs_root / "figures")
-    print("\n" + demo_table(outcomes, metrics))
-    print(f"\nbags: {bags}/   figures and metrics: {runs_root / 'figures'}/")
+    stopped: int | None = None
+    with StopSignals() as signals:
+        try:
+            for run_spec in planned:
+                print(f"\n== {run_spec.controller} on {run_spec.case} parameters ==")
+                outcome = launch(run_spec)
+                print(summary_table(outcome))
+                for failure in outcome.failures:
+                    print(f"FAILED: {failure}")
+                outcomes.append((run_spec.controller, run_spec.case, outcome))
+                if (signum := stop_signal_of(outcome.status)) is not None:
+                    raise StopRequestedError(signum)
+        except StopRequestedError as stop:
+            signals.stopping()
+            stopped = stop.signum
+        finished = [(c, k, o) for c, k, o in outcomes if o.status == 0]
+        if stopped is not None:
+            left = len(planned) - len(finished)
+            names = ", ".join(f"{c} {k}" for c, k, _ in finished) or "none"
+            print(
+                f"\ndemo: stopped by {signal_name(stopped)}: {len(finished)} of {len(planned)}"
+                f" runs finished and kept ({names}); {left} not finished"
+            )
+        recorded = [o.bag for _, _, o in finished if o.bag is not None]
+        metrics = figures_and_metrics(recorded, runs_root / "figures")
+        print("\n" + demo_table(outcomes, metrics))
+        print(f"\nbags: {bags}/   figures and metrics: {runs_root / 'figures'}/")
+    if stopped is not None:
+        return 128 + stopped
     failed = [f"{c} {k}" for c, k, o in outcomes if o.status != 0 or o.messages_lost]
     if failed:
         print(f"FAILED runs: {', '.join(failed)}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -18,6 +19,12 @@ from servo_sil.commands.arguments import (
     positive_int,
     require_memory,
     spread_fraction,
+)
+from servo_sil.commands.stopping import (
+    StopRequestedError,
+    StopSignals,
+    check_writable,
+    signal_name,
 )
 from servo_sil.params_file import gains_for
 from servo_sil.progress import format_value, markdown_table, progress_printer
@@ -179,31 +186,62 @@ def check_memory(samples: int | None, controllers: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep, print the table, and write the files when ``--out`` is given."""
+    """Run the sweep, print the table, and write the files when ``--out`` is given.
+
+    ``--out`` is checked before the work; a stop signal (Ctrl-C, SIGTERM) ends the sweep after
+    the controllers already finished, which are printed and written as a partial sweep.
+    """
     controllers = args.controller or list(CONTROLLERS)
     check_memory(args.samples, len(controllers))
     gains = gains_for(args.params_file, controllers)
+    out = check_writable(Path(args.out), "--out") if args.out else None
     start = time.perf_counter()
-    result = run_sweep(
-        controllers,
-        samples=args.samples,
-        seed=args.seed,
-        spread=args.spread,
-        duration=args.duration,
-        late_fraction=args.late_fraction,
-        progress=lambda name: progress_printer(f"sweep {name}"),
-        chunk=args.chunk,
-        gains=gains,
-    )
-    text = format_summary(result)
-    print(text)
-    print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
-        (out / "sweep.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
-        write_plot(result, out / "sweep.png")
-        print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
-    sys.stdout.flush()
-    return 0
+    result: SweepResult | None = None
+    stopped: StopRequestedError | None = None
+    with StopSignals() as signals:
+        try:
+            for name in controllers:  # one at a time: what finished is kept on a stop
+                part = run_sweep(
+                    [name],
+                    samples=args.samples,
+                    seed=args.seed,
+                    spread=args.spread,
+                    duration=args.duration,
+                    late_fraction=args.late_fraction,
+                    progress=lambda name: progress_printer(f"sweep {name}"),
+                    chunk=args.chunk,
+                    gains=gains,
+                )
+                runs = part.runs if result is None else {**result.runs, **part.runs}
+                result = dataclasses.replace(part, runs=runs)
+        except StopRequestedError as stop:
+            signals.stopping()
+            stopped = stop
+        finished = list(result.runs) if result is not None else []
+        if stopped is not None:
+            left = [name for name in controllers if name not in finished]
+            kept = f"kept: {', '.join(finished)}" if finished else "nothing finished to keep"
+            print(
+                f"sweep: stopped by {signal_name(stopped.signum)} during {left[0]}"
+                f" ({len(finished)} of {len(controllers)} controllers finished; {kept})",
+                file=sys.stderr,
+                flush=True,
+            )
+        if result is None:
+            return stopped.status if stopped is not None else 0
+        text = format_summary(result)
+        if stopped is not None:
+            text = (
+                f"Partial sweep, stopped by {signal_name(stopped.signum)}: {', '.join(finished)}"
+                f" finished, {', '.join(left)} not run.\n\n{text}"
+            )
+        print(text)
+        print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
+        if out is not None:
+            (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
+            document = {**result.to_json(), "partial": stopped is not None}
+            (out / "sweep.json").write_text(json.dumps(document, indent=1) + "\n")
+            write_plot(result, out / "sweep.png")
+            print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
+        sys.stdout.flush()
+    return stopped.status if stopped is not None else 0

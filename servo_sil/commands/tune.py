@@ -20,6 +20,12 @@ from servo_sil.commands.arguments import (
     positive_float,
     positive_int,
 )
+from servo_sil.commands.stopping import (
+    StopRequestedError,
+    StopSignals,
+    check_writable,
+    signal_name,
+)
 from servo_sil.errors import SilError
 from servo_sil.launch import default_root
 from servo_sil.params_file import gains_for, write_params_file
@@ -279,7 +285,12 @@ def progress_line(entry: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Tune, print the report, write the parameter file, report and plot."""
+    """Tune, print the report, write the parameter file, report and plot.
+
+    ``--out`` is checked (created, written to) before the search; a stop signal (Ctrl-C,
+    SIGTERM) ends it after the last finished generation, whose best gains are kept in
+    ``<controller>_partial.yaml`` (not checked on fresh plants) with the history so far.
+    """
     out = Path(args.out) if args.out else default_root("runs") / "tune"
     try:
         where, config = out.resolve(), config_dir().resolve()
@@ -288,22 +299,34 @@ def run(args: argparse.Namespace) -> int:
     if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
     start = gains_for(args.params_file, [args.controller]).get(args.controller)
-    try:
-        result = tune(
-            args.controller,
-            args.objective,
-            overrides=tune_overrides(args),
-            gains=start,
-            searched=args.gain,
-            bounds=parse_box(args.box),
-            duration=args.duration,
-            spread=args.spread,
-            progress=progress_line,
-        )
-    except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)
-        if isinstance(error, ParameterError):
-            raise
-        raise SilError(f"the optimiser refused the settings: {error}") from None
+    bounds = parse_box(args.box)
+    check_writable(out, "--out")
+    history: list[dict[str, Any]] = []
+
+    def progress(entry: dict[str, Any]) -> None:
+        history.append(entry)
+        progress_line(entry)
+
+    with StopSignals() as signals:
+        try:
+            result = tune(
+                args.controller,
+                args.objective,
+                overrides=tune_overrides(args),
+                gains=start,
+                searched=args.gain,
+                bounds=bounds,
+                duration=args.duration,
+                spread=args.spread,
+                progress=progress,
+            )
+        except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)
+            if isinstance(error, ParameterError):
+                raise
+            raise SilError(f"the optimiser refused the settings: {error}") from None
+        except StopRequestedError as stop:
+            signals.stopping()
+            return keep_partial(args.controller, out, history, stop)
     params_path = out / f"{args.controller}_tuned.yaml"
     text = report_text(result, params_path)
     worst = result.figures["after"]["fresh"]["max_abs_position_error"]["max"]
@@ -321,3 +344,33 @@ def run(args: argparse.Namespace) -> int:
     print(text)
     print(f"written: {params_path}, {out / 'tune.md'}, {out / 'tune.json'}, {out / 'tune.png'}")
     return 0
+
+
+def keep_partial(
+    controller: str, out: Path, history: list[dict[str, Any]], stop: StopRequestedError
+) -> int:
+    """After a stop: say how far the search got and keep its best gains and history."""
+    name = signal_name(stop.signum)
+    if not history:
+        print(f"tune: stopped by {name} before the first generation ended; nothing to keep",
+              file=sys.stderr)  # fmt: skip
+        return stop.status
+    last = history[-1]
+    best = "infeasible" if last["objective"] is None else f"{last['objective']:.4g} rad"
+    path = out / f"{controller}_partial.yaml"
+    header = (
+        f"Partial servo-sil tune --controller {controller}: stopped by {name} after generation"
+        f" {last['generation']} of {last['iterations']}, best {best} on the tuning plants.\n"
+        "Not checked on fresh plants; not the paper's constants."
+    )
+    write_params_file({controller: last["gains"]}, path, header)
+    history_path = out / "tune_partial.json"
+    document = {"controller": controller, "stopped_by": name, "partial": True,
+                "generations": history}  # fmt: skip
+    history_path.write_text(json.dumps(document, indent=1) + "\n")
+    print(
+        f"tune: stopped by {name} after generation {last['generation']}/{last['iterations']};"
+        f" best so far {best}; kept: {path} (not checked on fresh plants), {history_path}",
+        file=sys.stderr,
+    )
+    return stop.status

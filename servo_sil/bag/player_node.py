@@ -42,14 +42,16 @@ from servo_sil.ros.stamps import NANOSECONDS, split_ns
 
 PUBLISHER_DEPTH = 1000
 
-#: Discovery before the first message (:meth:`PlayerNode.wait_for_matches`): Fast DDS announces
-#: a new participant 5 times, 0.1 s apart, and the participants that exist answer the first
-#: announcement they receive; DISCOVERY_FIRST s leave a loaded machine's answers time to come
-#: (0.75 s was not always enough here under load); the graph must then be still for
-#: DISCOVERY_SETTLE s; at most DISCOVERY_TIMEOUT s from the player's start.
-DISCOVERY_FIRST = 1.0
+#: Discovery before the first message (:meth:`PlayerNode.wait_for_matches`). A participant that
+#: exists announces itself to the new one when it receives the new one's first announcements
+#: (usually within 0.6 s here) and, in any case, in its periodic announcement: Fast DDS's
+#: ``leaseDuration_announcementperiod`` is 3 s, so after DISCOVERY_FIRST s every live participant
+#: has been heard from, even on a loaded machine (where the first exchange was seen to take up to
+#: 3 s). The graph must then be still for DISCOVERY_SETTLE s; at most DISCOVERY_FIRST +
+#: DISCOVERY_EXTRA s for subscribers seen but not matched (incompatible QoS).
+DISCOVERY_FIRST = 3.5
 DISCOVERY_SETTLE = 0.3
-DISCOVERY_TIMEOUT = 5.0
+DISCOVERY_EXTRA = 2.0
 
 
 @dataclass
@@ -68,6 +70,8 @@ class PlayOptions:
     wait_timeout: float = 10.0
     max_loops: int | None = None
     strict: bool = False
+    #: Seconds of discovery before the first message (0: none, as ``ros2 bag play``).
+    discovery_wait: float = DISCOVERY_FIRST
 
 
 @dataclass
@@ -213,10 +217,7 @@ class PlayerNode:
             time.sleep(0.02)
 
     def wait_for_matches(
-        self,
-        timeout: float = DISCOVERY_TIMEOUT,
-        settle: float = DISCOVERY_SETTLE,
-        first: float = DISCOVERY_FIRST,
+        self, first: float = DISCOVERY_FIRST, settle: float = DISCOVERY_SETTLE
     ) -> dict[str, tuple[int, int]]:
         """Until every subscriber that discovery shows on a replayed topic is matched by its
         publisher, so that a subscriber which exists before the replay gets every message.
@@ -224,10 +225,11 @@ class PlayerNode:
         Discovery of the participants that already exist takes the first announcements of this
         one (``first`` s after the node started); after that, the graph's subscriber count of
         each topic (``count_subscribers``) must equal its publisher's matched count
-        (``get_subscription_count``) and stay so for ``settle`` s. At most ``timeout`` s from
-        the node's start; returns topic -> (subscribers seen, matched) where they still differ
-        (a subscriber with incompatible QoS is never matched).
+        (``get_subscription_count``) and stay so for ``settle`` s. At most ``first +
+        DISCOVERY_EXTRA`` s from the node's start; returns topic -> (subscribers seen, matched)
+        where they still differ (a subscriber with incompatible QoS is never matched).
         """
+        timeout = first + DISCOVERY_EXTRA
         state: tuple[int, ...] = ()
         since = time.monotonic()
         while True:
@@ -343,10 +345,13 @@ def play_bag(
                 missing = player.wait_for_subscribers(options.topics or [], options.wait_timeout)
                 if missing:
                     say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
-            for topic, (seen, matched) in player.wait_for_matches().items():
+            waits = options.discovery_wait > 0
+            unmatched = player.wait_for_matches(options.discovery_wait) if waits else {}
+            for topic, (seen, matched) in unmatched.items():
                 say(
                     f"warning: {seen} subscriber(s) of {topic} seen, {matched} matched after"
-                    f" {DISCOVERY_TIMEOUT:g} s (incompatible QoS?); replaying anyway"
+                    f" {options.discovery_wait + DISCOVERY_EXTRA:g} s (incompatible QoS?);"
+                    " replaying anyway"
                 )
             if options.delay > 0:
                 time.sleep(options.delay)

@@ -11,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+from servo_sil.bag.player_node import DISCOVERY_FIRST
 from servo_sil.commands.arguments import domain_id, non_negative_float, positive_float
 
 
@@ -51,11 +52,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--wait-for-subscribers",
         action="store_true",
         help="start once each topic of --topics has a subscriber (without --topics: once any"
-        " topic has one), at most --wait-timeout s. Without this option too, the replay starts"
-        " only when every subscriber discovery finds is matched (at most 5 s), so a subscriber"
-        " that exists when the replay starts gets every message",
+        " topic has one), at most --wait-timeout s",
     )
     parser.add_argument("--wait-timeout", type=positive_float, default=10.0, metavar="S")
+    parser.add_argument(
+        "--discovery-wait",
+        type=non_negative_float,
+        default=DISCOVERY_FIRST,
+        metavar="S",
+        help="discovery before the first message (default %(default)g s: one announcement"
+        " period of Fast DDS and a margin): the replay starts once every subscriber discovery"
+        " found is matched, so a subscriber that exists when the replay starts gets every"
+        " message; 0 starts at once, as ros2 bag play does",
+    )
     parser.add_argument(
         "--domain-id",
         type=domain_id,
@@ -90,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         wait_for_subscribers=args.wait_for_subscribers,
         wait_timeout=args.wait_timeout,
         strict=args.strict,
+        discovery_wait=args.discovery_wait,
     )
 
     def say(line: str) -> None:

@@ -33,11 +33,16 @@ def stop_signal_of(status: int) -> int | None:
 
 
 def check_writable(folder: Path, option: str) -> Path:
-    """Create ``folder`` if needed and write (then remove) a file there: an output folder that
-    cannot take the results is refused before any work, not after it."""
+    """Refuse, before any work, an output folder the results could not be written to: a file
+    is written (and removed) in it or, where it does not exist yet, in its nearest existing
+    parent; nothing is left behind (the folder is made when the results are written)."""
+    ancestor = folder
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        handle, probe = tempfile.mkstemp(dir=folder, prefix=".servo-sil-write-test-")
+        if not ancestor.is_dir():
+            raise NotADirectoryError(f"{ancestor} is a file")
+        handle, probe = tempfile.mkstemp(dir=ancestor, prefix=".servo-sil-write-test-")
         os.close(handle)
         os.unlink(probe)
     except OSError as error:

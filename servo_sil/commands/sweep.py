@@ -238,6 +238,7 @@ def run(args: argparse.Namespace) -> int:
         print(text)
         print(f"total {time.perf_counter() - start:.2f} s (draw, runs and metrics)")
         if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
             (out / "sweep.md").write_text(f"# Robustness sweep\n\n{text}\n")
             document = {**result.to_json(), "partial": stopped is not None}
             (out / "sweep.json").write_text(json.dumps(document, indent=1) + "\n")

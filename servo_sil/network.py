@@ -165,7 +165,7 @@ class Discovery:
     def describe(self) -> str:
         """One phrase for the run's first line and its settings."""
         if self.loopback_only:
-            return "discovery on loopback (sockets: see the network line)"
+            return "discovery on loopback"
         parts = {
             "SUBNET": "multicast discovery on every interface (SUBNET)",
             "SYSTEM_DEFAULT": "Fast DDS default discovery (SYSTEM_DEFAULT)",

@@ -68,11 +68,11 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         }
 
     for index, (title, step) in enumerate(steps, 1):
-        if title in ("recorder", "replay") and not runs:
-            say(f"[{index}/{len(steps)}] {title}: skipped (no graph runs in this benchmark)")
-            continue
-        say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
         try:
+            if title in ("recorder", "replay") and not runs:
+                say(f"[{index}/{len(steps)}] {title}: skipped (no graph runs in this benchmark)")
+                continue
+            say(f"[{index}/{len(steps)}] {title} ({time.monotonic() - started:.0f} s so far)")
             result = step()
         except StopRequestedError as stop:
             raise BenchStoppedError(stop.signum, title, report()) from None

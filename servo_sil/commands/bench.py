@@ -15,7 +15,7 @@ from pathlib import Path
 from servo_sil.commands.arguments import add_set_argument, positive_int
 from servo_sil.commands.stopping import (
     StopRequestedError,
-    StopSignals,
+    WorkSignals,
     check_writable,
     signal_name,
 )
@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr, flush=True)
 
     stopped: BenchStoppedError | None = None
-    with StopSignals() as signals:
+    with WorkSignals() as signals:
         try:
             if args.network_only:
                 from servo_sil.bench_network import run_network_benchmark
@@ -134,19 +134,21 @@ def run(args: argparse.Namespace) -> int:
             else:
                 result = run_benchmark(options, say)
         except BenchStoppedError as stop:
-            signals.stopping()
+            signals.writing()
             stopped, result = stop, {**stop.result, "partial": True}
             done = ", ".join(result["sections_done"]) or "none"
             say(
                 f"benchmark stopped by {signal_name(stop.signum)} during {stop.section};"
                 f" sections finished and kept: {done}; runs and logs kept in {work}"
             )
-        except BaseException as error:
-            if isinstance(error, StopRequestedError):
-                signals.stopping()
-                say(f"benchmark stopped by {signal_name(error.signum)}; nothing finished to keep")
+        except StopRequestedError as stop:  # the two-host section alone: nothing to keep
+            signals.writing()
+            say(f"benchmark stopped by {signal_name(stop.signum)}; runs and logs kept in {work}")
+            return stop.status
+        except BaseException:
             say(f"benchmark stopped; runs and logs kept in {work}")
             raise
+        signals.writing()
         text = markdown_report(result)
         if stopped is not None:
             text = f"Partial benchmark (stopped during {stopped.section}).\n\n{text}"
@@ -161,4 +163,4 @@ def run(args: argparse.Namespace) -> int:
         say(f"runs, bags and logs: {work}")
     else:
         shutil.rmtree(work, ignore_errors=True)
-    return stopped.status if stopped is not None else 0
+    return signals.status or 0

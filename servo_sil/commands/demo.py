@@ -14,7 +14,7 @@ from servo_sil.commands.arguments import positive_float
 from servo_sil.commands.run import add_layout_argument, percentiles_ms, summary_table
 from servo_sil.commands.stopping import (
     StopRequestedError,
-    StopSignals,
+    WorkSignals,
     check_writable,
     signal_name,
     stop_signal_of,
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(runs_root / "figures", "--name")
     outcomes: list[tuple[str, str, RunOutcome]] = []
     stopped: int | None = None
-    with StopSignals() as signals:
+    with WorkSignals() as signals:
         try:
             for run_spec in planned:
                 print(f"\n== {run_spec.controller} on {run_spec.case} parameters ==")
@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
                 if (signum := stop_signal_of(outcome.status)) is not None:
                     raise StopRequestedError(signum)
         except StopRequestedError as stop:
-            signals.stopping()
             stopped = stop.signum
+        signals.writing()
         finished = [(c, k, o) for c, k, o in outcomes if o.status == 0]
         if stopped is not None:
             left = len(planned) - len(finished)
@@ -90,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
         metrics = figures_and_metrics(recorded, runs_root / "figures")
         print("\n" + demo_table(outcomes, metrics))
         print(f"\nbags: {bags}/   figures and metrics: {runs_root / 'figures'}/")
-    if stopped is not None:
-        return 128 + stopped
+    if stopped is not None or signals.status is not None:
+        return 128 + (stopped or signals.first or 0)
     failed = [f"{c} {k}" for c, k, o in outcomes if o.status != 0 or o.messages_lost]
     if failed:
         print(f"FAILED runs: {', '.join(failed)}")

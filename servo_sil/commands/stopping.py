@@ -1,9 +1,9 @@
 """Long commands (``demo``, ``sweep``, ``tune``, ``bench``): checked before the work, stopped by a
 signal, and what finished is kept.
 
-SIGINT, SIGTERM and SIGHUP end the work (``StopSignals``: a second signal only counts, so the
-results of what finished are still written); the command says what it finished and what it
-kept, and exits with 128 + the signal number. A graph run stopped by a signal ends its
+SIGINT, SIGTERM and SIGHUP end the work (:class:`WorkSignals`: a later signal is only
+remembered, so the results of what finished are still written); the command says what it
+finished and what it kept, and exits with 128 + the signal number. A graph run stopped by a signal ends its
 :func:`~servo_sil.launch.launch` with that status: :func:`stop_signal_of` turns it back into the
 stop of the whole command.
 """
@@ -13,12 +13,60 @@ from __future__ import annotations
 import os
 import signal
 import tempfile
+import threading
 from pathlib import Path
 
 from servo_sil.errors import SilError
 from servo_sil.processes import StopRequestedError, StopSignals
 
-__all__ = ["StopRequestedError", "StopSignals", "check_writable", "signal_name", "stop_signal_of"]
+__all__ = [
+    "StopRequestedError",
+    "WorkSignals",
+    "check_writable",
+    "signal_name",
+    "stop_signal_of",
+]
+
+
+class WorkSignals:
+    """SIGINT, SIGTERM and SIGHUP of a long command (main thread only; else inert).
+
+    The first signal raises :class:`StopRequestedError` where the work is; after it, or once
+    :meth:`writing` was called, signals are only remembered (what finished is being written).
+    ``first`` is the first signal, :attr:`status` 128 + it (None: no signal).
+    """
+
+    def __init__(self) -> None:
+        self.first: int | None = None
+        self._writing = False
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> WorkSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in StopSignals.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)  # type: ignore[arg-type]
+        self._previous.clear()
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.first is None:
+            self.first = signum
+        if not self._writing:
+            self._writing = True
+            raise StopRequestedError(signum)
+        os.write(2, f"{signal_name(signum)}: writing what finished, then stopping\n".encode())
+
+    def writing(self) -> None:
+        """From now on a signal is only remembered (the results are being written)."""
+        self._writing = True
+
+    @property
+    def status(self) -> int | None:
+        return None if self.first is None else 128 + self.first
 
 
 def signal_name(signum: int) -> str:

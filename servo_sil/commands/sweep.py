@@ -22,7 +22,7 @@ from servo_sil.commands.arguments import (
 )
 from servo_sil.commands.stopping import (
     StopRequestedError,
-    StopSignals,
+    WorkSignals,
     check_writable,
     signal_name,
 )
@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result: SweepResult | None = None
     stopped: StopRequestedError | None = None
-    with StopSignals() as signals:
+    with WorkSignals() as signals:
         try:
             for name in controllers:  # one at a time: what finished is kept on a stop
                 part = run_sweep(
@@ -215,8 +215,8 @@ def run(args: argparse.Namespace) -> int:
                 runs = part.runs if result is None else {**result.runs, **part.runs}
                 result = dataclasses.replace(part, runs=runs)
         except StopRequestedError as stop:
-            signals.stopping()
             stopped = stop
+        signals.writing()
         finished = list(result.runs) if result is not None else []
         if stopped is not None:
             left = [name for name in controllers if name not in finished]
@@ -245,4 +245,4 @@ def run(args: argparse.Namespace) -> int:
             write_plot(result, out / "sweep.png")
             print(f"written: {out / 'sweep.md'}, {out / 'sweep.json'}, {out / 'sweep.png'}")
         sys.stdout.flush()
-    return stopped.status if stopped is not None else 0
+    return signals.status or 0

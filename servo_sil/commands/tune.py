@@ -22,7 +22,7 @@ from servo_sil.commands.arguments import (
 )
 from servo_sil.commands.stopping import (
     StopRequestedError,
-    StopSignals,
+    WorkSignals,
     check_writable,
     signal_name,
 )
@@ -307,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
         history.append(entry)
         progress_line(entry)
 
-    with StopSignals() as signals:
+    with WorkSignals() as signals:
         try:
             result = tune(
                 args.controller,
@@ -325,8 +325,14 @@ def run(args: argparse.Namespace) -> int:
                 raise
             raise SilError(f"the optimiser refused the settings: {error}") from None
         except StopRequestedError as stop:
-            signals.stopping()
+            signals.writing()
             return keep_partial(args.controller, out, history, stop)
+        signals.writing()
+        return write_results(args, out, result, signals.status or 0)
+
+
+def write_results(args: argparse.Namespace, out: Path, result: TuneResult, status: int) -> int:
+    """Write the tuned parameter file, report, JSON and plot; print the report."""
     params_path = out / f"{args.controller}_tuned.yaml"
     text = report_text(result, params_path)
     worst = result.figures["after"]["fresh"]["max_abs_position_error"]["max"]
@@ -343,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
     write_plot(result, out / "tune.png")
     print(text)
     print(f"written: {params_path}, {out / 'tune.md'}, {out / 'tune.json'}, {out / 'tune.png'}")
-    return 0
+    return status
 
 
 def keep_partial(

@@ -140,3 +140,19 @@ def test_a_bad_substep_is_refused_before_any_node_starts(
     assert main(args) == 2
     assert "control_period / substep must be an integer" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_the_first_signal_stops_the_work_later_ones_wait_for_the_results(capfd) -> None:
+    from servo_sil.commands.stopping import StopRequestedError, WorkSignals
+
+    previous = signal.getsignal(signal.SIGTERM)
+    with WorkSignals() as signals:
+        with pytest.raises(StopRequestedError) as stop:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # interrupted by the handler
+        assert stop.value.status == 143
+        os.kill(os.getpid(), signal.SIGINT)  # while writing: remembered, not raised
+        time.sleep(0.05)
+        assert signals.first == signal.SIGTERM and signals.status == 143
+    assert signal.getsignal(signal.SIGTERM) is previous
+    assert "SIGINT: writing what finished, then stopping" in capfd.readouterr().err

@@ -215,3 +215,23 @@ def test_a_subscriber_that_exists_gets_every_state_on_the_bags_clock(
     # The node's clock is the bag's: simulation seconds from 0 on, never going back.
     assert np.all(np.diff(clock) >= 0) and clock[0] >= 0.0 and clock[-1] <= header[-1] / 1e3 + 1
     assert abs(np.median(clock - np.asarray(header) / 1e3)) < 0.05
+
+
+def test_wait_for_subscribers_waits_for_the_chosen_topics_only(processes, tmp_path: Path) -> None:
+    """``--topics /joint_states --clock --wait-for-subscribers``: a subscriber on /joint_states
+    alone is enough (the /clock that --clock adds has none), and it gets every state."""
+    source = tmp_path / "source"
+    content = bag_fixtures.write_small_bag(source, ticks=300)
+    recorder, ready = record(processes, tmp_path, "states", [JOINT_STATE_TOPIC])
+    player = processes.start(
+        "player",
+        replay_command(source, "--topics", JOINT_STATE_TOPIC, "--clock", "--wait-timeout", "20"),
+    )
+    wait_for_recorder(ready, timeout=30, process=recorder)
+    assert player.popen.wait(timeout=60) == 0, player.log_tail()
+    stop(recorder)
+    log = player.log_tail(20)
+    assert "no subscriber after" not in log, log
+    assert "| /clock " in log  # replayed too, though nobody waited for it
+    got = messages(tmp_path / "states")[JOINT_STATE_TOPIC]
+    assert [d for _, d in got] == [d for _, d in content[JOINT_STATE_TOPIC]]

@@ -15,6 +15,7 @@ backend; import this module only where plots are made.
 from __future__ import annotations
 
 import io
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +53,7 @@ from servo_sil.analysis.plot_data import (
     window_mask,
     window_values,
 )
-from servo_sil.analysis.runs import LoadedRun
+from servo_sil.analysis.runs import Gap, LoadedRun, describe_gaps, find_gaps
 from servo_sim.schedule import ACTIVE_CONTROLLER
 
 matplotlib.use("Agg")
@@ -453,6 +454,7 @@ def plot_panel(
     top = 0.935 - 0.045 * len(difference_lines(ctx))
     fig.subplots_adjust(left=0.095, right=0.985, bottom=0.1, top=top)
     spec.draw(ax, ctx, True)
+    mark_gaps(fig, [ax] if spec.name != "phase" else [], [pr.run for pr in ctx.runs])
     ax.set_title(figure_heading(ctx, figure_title(spec, group, title)), fontsize=10)
     save_figure(fig, path, dpi=110)
 
@@ -467,11 +469,39 @@ def plot_overview(ctx: FigureContext, group: str, path: Path, title: str | None)
     for ax, name in zip(axes.ravel(), OVERVIEW_PANELS, strict=True):
         by_name[name].draw(ax, ctx, True)
         ax.set_title(by_name[name].title, fontsize=10)
+    panels = zip(axes.ravel(), OVERVIEW_PANELS, strict=True)
+    time_axes = [ax for ax, name in panels if name != "phase"]
+    mark_gaps(fig, time_axes, [pr.run for pr in ctx.runs])
     heading = CASE_TITLES.get(group, group)
     names = ", ".join(pr.name for pr in ctx.runs)
     text = f"{title + ': ' if title else ''}{names}; {heading}"
     fig.suptitle(figure_heading(ctx, text), fontsize=12)
     save_figure(fig, path, dpi=90)
+
+
+def mark_gaps(fig: Any, time_axes: Sequence[Axes], runs: Sequence[LoadedRun]) -> None:
+    """Samples missing in any run: their spans shaded on the time axes and a red footnote that
+    says how many, on which stream and where (``LoadedRun.gaps``)."""
+    notes = []
+    for run in runs:
+        streams = [f"{count} on {stream}" for stream, count in run.missing.items() if count]
+        incomplete: tuple[Gap, ...] = find_gaps(run.log["t"], run.complete_mask())
+        if not streams and not run.damaged:
+            continue
+        where = describe_gaps(incomplete).removeprefix(": ")
+        damaged = len(run.metadata.get("damage", []))
+        notes.append(
+            f"{run.label}: samples missing ({', '.join(streams)}), {where}"
+            + (f"; {damaged} damaged part(s) of the bag skipped" if damaged else "")
+        )
+        half = 0.5 * run.log.control_period
+        for ax, gap in ((ax, gap) for ax in time_axes for gap in incomplete):
+            ax.axvspan(gap.start - half, gap.end + half, color="tab:red", alpha=0.15, lw=0)
+    if notes:
+        lines = textwrap.wrap("shaded: " + "; ".join(notes), 190, max_lines=2)
+        fig.subplots_adjust(bottom=fig.subplotpars.bottom + 0.03 * len(lines))
+        text = "\n".join(lines)
+        fig.text(0.005, 0.004, text, fontsize=6.5, color="tab:red", ha="left", va="bottom")
 
 
 def plot_group(

@@ -42,6 +42,17 @@ from servo_sil.ros.stamps import NANOSECONDS, split_ns
 
 PUBLISHER_DEPTH = 1000
 
+#: Discovery before the first message (:meth:`PlayerNode.wait_for_matches`). A participant that
+#: exists announces itself to the new one when it receives the new one's first announcements
+#: (usually within 0.6 s here) and, in any case, in its periodic announcement: Fast DDS's
+#: ``leaseDuration_announcementperiod`` is 3 s, so after DISCOVERY_FIRST s every live participant
+#: has been heard from, even on a loaded machine (where the first exchange was seen to take up to
+#: 3 s). The graph must then be still for DISCOVERY_SETTLE s; at most DISCOVERY_FIRST +
+#: DISCOVERY_EXTRA s for subscribers seen but not matched (incompatible QoS).
+DISCOVERY_FIRST = 3.5
+DISCOVERY_SETTLE = 0.3
+DISCOVERY_EXTRA = 2.0
+
 
 @dataclass
 class PlayOptions:
@@ -58,6 +69,9 @@ class PlayOptions:
     wait_for_subscribers: bool = False
     wait_timeout: float = 10.0
     max_loops: int | None = None
+    strict: bool = False
+    #: Seconds of discovery before the first message (0: none, as ``ros2 bag play``).
+    discovery_wait: float = DISCOVERY_FIRST
 
 
 @dataclass
@@ -143,6 +157,7 @@ class PlayerNode:
         from rclpy.node import Node
 
         self.node = Node(PLAYER_NODE, context=context)
+        self.started = time.monotonic()
         self.paused = threading.Event()
         if start_paused:
             self.paused.set()
@@ -188,14 +203,50 @@ class PlayerNode:
 
         self.node.set_parameters([Parameter("paused", value=not self.paused.is_set())])
 
-    def wait_for_subscribers(self, timeout: float) -> bool:
-        """Until every publisher has a subscriber (or ``timeout`` s); False on timeout."""
+    def wait_for_subscribers(self, topics: Sequence[str], timeout: float) -> list[str]:
+        """Until each of ``topics`` has a matched subscriber (with no ``topics``: until any
+        topic has one), at most ``timeout`` s; returns the topics still without one."""
         deadline = time.monotonic() + timeout
-        while any(p.get_subscription_count() == 0 for p in self.publishers.values()):
+        while True:
+            counts = {t: p.get_subscription_count() for t, p in self.publishers.items()}
+            waiting = [t for t in topics if not counts[t]] if topics else []
+            if not waiting and (topics or any(counts.values())):
+                return []
             if time.monotonic() > deadline:
-                return False
+                return waiting or list(self.publishers)
             time.sleep(0.02)
-        return True
+
+    def wait_for_matches(
+        self, first: float = DISCOVERY_FIRST, settle: float = DISCOVERY_SETTLE
+    ) -> dict[str, tuple[int, int]]:
+        """Until every subscriber that discovery shows on a replayed topic is matched by its
+        publisher, so that a subscriber which exists before the replay gets every message.
+
+        Discovery of the participants that already exist takes the first announcements of this
+        one (``first`` s after the node started); after that, the graph's subscriber count of
+        each topic (``count_subscribers``) must equal its publisher's matched count
+        (``get_subscription_count``) and stay so for ``settle`` s. At most ``first +
+        DISCOVERY_EXTRA`` s from the node's start; returns topic -> (subscribers seen, matched)
+        where they still differ (a subscriber with incompatible QoS is never matched).
+        """
+        timeout = first + DISCOVERY_EXTRA
+        state: tuple[int, ...] = ()
+        since = time.monotonic()
+        while True:
+            now = time.monotonic()
+            seen = {t: (self.node.count_subscribers(t), p.get_subscription_count())
+                    for t, p in self.publishers.items()}  # fmt: skip
+            current = (
+                len(self.node.get_node_names()),
+                *(n for pair in seen.values() for n in pair),
+            )
+            if current != state:
+                state, since = current, now
+            unmatched = {t: pair for t, pair in seen.items() if pair[1] < pair[0]}
+            ready = now - self.started >= first and now - since >= settle
+            if (ready and not unmatched) or now - self.started >= timeout:
+                return unmatched
+            time.sleep(0.01)
 
     def wait_for_acks(self, timeout: float = 2.0) -> None:
         """Give reliable subscribers the time to acknowledge what was published."""
@@ -253,6 +304,14 @@ def play_bag(
                 " recorded, not at simulation time"
             )
         names = select_topics(bag.topics, options)
+        damage = bag.damage() if options.strict else []
+        if damage:
+            raise BagError(
+                f"--strict: bag at {bag.path} is damaged ({damage[0]}"
+                f"{f'; {len(damage) - 1} more' if len(damage) > 1 else ''}); nothing replayed."
+                f" Without --strict the intact messages are replayed, or"
+                f" `servo-sil bag repair --out DIR {bag.path}` writes a bag of them"
+            )
         topics = {n: bag.topics[n] for n in names}
         start_ns = bag.start_ns + round(options.start_offset * NANOSECONDS)
         end_ns = bag.end_ns
@@ -282,12 +341,18 @@ def play_bag(
                 threading.Thread(
                     target=_stdin_toggler, args=(player, stop_input), daemon=True
                 ).start()
-            if options.wait_for_subscribers and not player.wait_for_subscribers(
-                options.wait_timeout
-            ):
-                publishers = player.publishers.items()
-                missing = [t for t, p in publishers if p.get_subscription_count() == 0]
-                say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
+            if options.wait_for_subscribers:
+                missing = player.wait_for_subscribers(options.topics or [], options.wait_timeout)
+                if missing:
+                    say(f"no subscriber after {options.wait_timeout:g} s on {', '.join(missing)}")
+            waits = options.discovery_wait > 0
+            unmatched = player.wait_for_matches(options.discovery_wait) if waits else {}
+            for topic, (seen, matched) in unmatched.items():
+                say(
+                    f"warning: {seen} subscriber(s) of {topic} seen, {matched} matched after"
+                    f" {options.discovery_wait + DISCOVERY_EXTRA:g} s (incompatible QoS?);"
+                    " replaying anyway"
+                )
             if options.delay > 0:
                 time.sleep(options.delay)
             if options.start_paused:

@@ -170,4 +170,7 @@ def loop_from_args(args: argparse.Namespace, controllers: list[str]):  # -> Loop
             " (servo-sil run takes it)"
         )
     schedule = schedule_from_args(args) if hasattr(args, "set_at") else Schedule()
-    return resolve_loop(args.case, controllers, values, gains_for(args.params_file), schedule)
+    names = [*controllers, *schedule.switch_targets()]
+    return resolve_loop(
+        args.case, controllers, values, gains_for(args.params_file, names), schedule
+    )

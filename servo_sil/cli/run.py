@@ -32,7 +32,7 @@ from servo_sil.graph.spec import (
     spec_from_json,
 )
 from servo_sil.live import require_live_extra
-from servo_sil.network.dds import DISCOVERY_RANGES
+from servo_sil.network.dds import DISCOVERY_RANGES, socket_cell
 from servo_sim.run_statistics import TimingSummary
 from servo_sim.schedule import ACTIVE_CONTROLLER
 
@@ -117,7 +117,8 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
         choices=DISCOVERY_RANGES,
         default=None,
         help="open discovery beyond loopback: SUBNET (multicast on every interface) or"
-        " SYSTEM_DEFAULT (Fast DDS defaults); default: loopback only, every socket on 127.0.0.1",
+        " SYSTEM_DEFAULT (Fast DDS defaults); default: discovery on loopback (the run's network"
+        " line says which sockets are beyond loopback and whether any receives)",
     )
     parser.add_argument(
         "--peer",
@@ -268,15 +269,7 @@ def nodes_table(outcome: RunOutcome) -> str:
     rows = []
     for node, place in outcome.nodes.items():
         found = (outcome.sockets or {}).get(node)
-        if found is None:
-            sockets = "-"
-        else:
-            outside = [s for s in found if not s.loopback]
-            sockets = f"{len(found)}, all on loopback"
-            if outside:
-                addresses = sorted({s.address for s in found if not s.loopback})
-                sockets = f"{len(found)}, {len(outside)} beyond loopback ({', '.join(addresses)})"
-        rows.append((node, place, sockets))
+        rows.append((node, place, "-" if found is None else socket_cell(found)))
     return markdown_table(("node", "ran on", "UDP/TCP sockets"), rows)
 
 

@@ -22,9 +22,16 @@ from servo_sil.cli.arguments import (
     positive_float,
     positive_int,
 )
+from servo_sil.cli.stopping import (
+    StopRequestedError,
+    WorkSignals,
+    check_writable,
+    signal_name,
+)
 from servo_sil.errors import SilError
 from servo_sil.graph.params_file import write_params_file
 from servo_sil.graph.spec import default_root
+from servo_sim.loop_spec import LoopSpec
 from servo_sim.metrics import load_claims
 from servo_sim.parameters import ParameterError, config_dir
 from servo_sim.tuning import OBJECTIVES, TuneResult, tune
@@ -288,7 +295,12 @@ def progress_line(entry: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Tune, print the report, write the parameter file, report and plot."""
+    """Tune, print the report, write the parameter file, report and plot.
+
+    ``--out`` is checked (created, written to) before the search; a stop signal (Ctrl-C,
+    SIGTERM) ends it after the last finished generation, whose best gains are kept in
+    ``<controller>_partial.yaml`` (not checked on fresh plants) with the history so far.
+    """
     out = Path(args.out) if args.out else default_root("runs") / "tune"
     try:
         where, config = out.resolve(), config_dir().resolve()
@@ -297,21 +309,41 @@ def run(args: argparse.Namespace) -> int:
     if where == config or config in where.parents:
         raise SilError(f"--out {out}: tuned gains never go into config/; choose another folder")
     loop = loop_from_args(args, [args.controller])
-    try:
-        result = tune(
-            args.controller,
-            args.objective,
-            overrides=tune_overrides(args),
-            searched=args.gain,
-            bounds=parse_box(args.box),
-            spread=args.spread,
-            loop=loop,
-            progress=progress_line,
-        )
-    except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)
-        if isinstance(error, ParameterError):
-            raise
-        raise SilError(f"the optimiser refused the settings: {error}") from None
+    bounds = parse_box(args.box)
+    check_writable(out, "--out")
+    history: list[dict[str, Any]] = []
+
+    def progress(entry: dict[str, Any]) -> None:
+        history.append(entry)
+        progress_line(entry)
+
+    with WorkSignals() as signals:
+        try:
+            result = tune(
+                args.controller,
+                args.objective,
+                overrides=tune_overrides(args),
+                searched=args.gain,
+                bounds=bounds,
+                spread=args.spread,
+                loop=loop,
+                progress=progress,
+            )
+        except ValueError as error:  # a setting SciPy refuses (e.g. too small a population)
+            if isinstance(error, ParameterError):
+                raise
+            raise SilError(f"the optimiser refused the settings: {error}") from None
+        except StopRequestedError as stop:
+            signals.writing()
+            return keep_partial(args.controller, out, history, stop)
+        signals.writing()
+        return write_results(args, out, result, loop, signals.status or 0)
+
+
+def write_results(
+    args: argparse.Namespace, out: Path, result: TuneResult, loop: LoopSpec, status: int
+) -> int:
+    """Write the tuned parameter file, report, JSON and plot; print the report."""
     params_path = out / f"{args.controller}_tuned.yaml"
     from servo_sil.cli.sweep import box_centre
 
@@ -330,4 +362,34 @@ def run(args: argparse.Namespace) -> int:
     write_plot(result, out / "tune.png")
     print(text)
     print(f"written: {params_path}, {out / 'tune.md'}, {out / 'tune.json'}, {out / 'tune.png'}")
-    return 0
+    return status
+
+
+def keep_partial(
+    controller: str, out: Path, history: list[dict[str, Any]], stop: StopRequestedError
+) -> int:
+    """After a stop: say how far the search got and keep its best gains and history."""
+    name = signal_name(stop.signum)
+    if not history:
+        print(f"tune: stopped by {name} before the first generation ended; nothing to keep",
+              file=sys.stderr)  # fmt: skip
+        return stop.status
+    last = history[-1]
+    best = "infeasible" if last["objective"] is None else f"{last['objective']:.4g} rad"
+    path = out / f"{controller}_partial.yaml"
+    header = (
+        f"Partial servo-sil tune --controller {controller}: stopped by {name} after generation"
+        f" {last['generation']} of {last['iterations']}, best {best} on the tuning plants.\n"
+        "Not checked on fresh plants; not the paper's constants."
+    )
+    write_params_file({controller: last["gains"]}, path, header)
+    history_path = out / "tune_partial.json"
+    document = {"controller": controller, "stopped_by": name, "partial": True,
+                "generations": history}  # fmt: skip
+    history_path.write_text(json.dumps(document, indent=1) + "\n")
+    print(
+        f"tune: stopped by {name} after generation {last['generation']}/{last['iterations']};"
+        f" best so far {best}; kept: {path} (not checked on fresh plants), {history_path}",
+        file=sys.stderr,
+    )
+    return stop.status

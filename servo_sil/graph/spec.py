@@ -33,7 +33,7 @@ from servo_control.registry import CONTROLLERS, controller_kind
 from servo_sil import interfaces
 from servo_sil.errors import SilError
 from servo_sil.graph.overrides import check_overrides
-from servo_sil.graph.params_file import read_params_file
+from servo_sil.graph.params_file import gains_for
 from servo_sil.graph.run_folder import RunFolder
 from servo_sil.memory import format_bytes, require_memory
 from servo_sil.network.dds import Discovery
@@ -329,9 +329,10 @@ def resolve(run: GraphRun) -> RunSpec:
     if not re.fullmatch(NAME_PATTERN, name):
         raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
     overrides = check_overrides(run.overrides)
-    gains = read_params_file(run.params_file) if run.params_file is not None else {}
     values = option_values(dataclasses.replace(run, overrides=overrides))
     schedule = _schedule_of(run)
+    names = [run.controller, *run.standby, *schedule.switch_targets()]
+    gains = gains_for(run.params_file, names)
     loop = resolve_loop(case, [run.controller, *run.standby], values, gains, schedule)
     graph = build(GraphSettings, graph_defaults(values), "config/graph.yaml")
     strangers = [c for c in run.external if c not in loop.controllers]

@@ -21,7 +21,7 @@ from servo_sil.events import Event, EventReader, Progress, SimulationStarted
 from servo_sil.graph.processes import ManagedProcess, ProcessGroup, StopSignals
 from servo_sil.graph.spec import RunSpec
 from servo_sil.network import shm
-from servo_sil.network.dds import SocketInfo, open_sockets
+from servo_sil.network.dds import SocketInfo, network_banner, open_sockets
 
 #: How long the supervisor waits between two looks at the graph, s.
 POLL_INTERVAL = 0.05
@@ -232,8 +232,9 @@ class Supervisor:
                 self.record.startup_seconds = time.monotonic() - self.started
                 self.track_shared_memory()
                 self.record.sockets = open_sockets(
-                    {proc.name: proc.pid for proc in self.procs.values()}
+                    {proc.name: proc.pid for proc in self.procs.values()}, self.domain_id
                 )
+                self.say(network_banner(self.record.sockets, self.spec.discovery.range))
             elif isinstance(event, Progress):
                 self.say("  " + event.describe())
 

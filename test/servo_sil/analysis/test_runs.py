@@ -131,7 +131,9 @@ def test_a_complete_run_has_no_gaps_and_passes_strict(tmp_path: Path, asmc_log: 
     from servo_sil.analysis.report import write_metrics
 
     run = load_run(plot_fixtures.write_run_bag(tmp_path / "run", asmc_log))
-    assert run.gaps == {} and run.notes() == [] and not run.damaged
+    # (the fixture's bag has no spec, as bags recorded before runs kept one: its only note)
+    assert run.gaps == {} and not run.damaged
+    assert [note for note in run.notes() if "spec" not in note] == []
     write_metrics([run], tmp_path / "plots")
     assert "Missing samples" not in (tmp_path / "plots" / "metrics.md").read_text()
 

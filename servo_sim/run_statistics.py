@@ -77,6 +77,10 @@ class RunStatistics:
         A run stopped early: the simulated time its last integrated step ended.
     stopped_by : str or None
         Why it stopped early (a signal, the timeout, a failure).
+    ticks_in_time : int or None
+        Real time: steps whose state went out less than one period after its deadline, so
+        that its command could still be applied before the next tick (the tick floor of the
+        on-time share: :attr:`tick_floor`).
     """
 
     node: str
@@ -98,6 +102,7 @@ class RunStatistics:
     changes_refused: list[str] = field(default_factory=list)
     stopped_at: float | None = None
     stopped_by: str | None = None
+    ticks_in_time: int | None = None
 
     @property
     def real_time_factor(self) -> float | None:
@@ -108,6 +113,14 @@ class RunStatistics:
     def on_time_share(self) -> float | None:
         """Share of steps whose command was applied over its own step (0..1)."""
         return self.mux.commands_on_time / self.steps if self.steps else None
+
+    @property
+    def tick_floor(self) -> float | None:
+        """Real time: the share of steps (0..1) whose tick came in time for an on-time command,
+        the best on-time share the run's own ticks allowed (None in lockstep)."""
+        if self.ticks_in_time is None or not self.steps:
+            return None
+        return self.ticks_in_time / self.steps
 
     def to_json(self) -> dict[str, Any]:
         """Flat JSON (the multiplexer's counts at top level, as the file always had them)."""
@@ -132,6 +145,7 @@ class RunStatistics:
             "changes_refused": list(self.changes_refused),
             "stopped_at": self.stopped_at,
             "stopped_by": self.stopped_by,
+            "ticks_in_time": self.ticks_in_time,
         }
 
     @classmethod
@@ -157,4 +171,5 @@ class RunStatistics:
             changes_refused=[str(r) for r in data.get("changes_refused") or []],
             stopped_at=data.get("stopped_at"),
             stopped_by=data.get("stopped_by"),
+            ticks_in_time=data.get("ticks_in_time"),
         )

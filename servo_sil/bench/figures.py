@@ -42,6 +42,7 @@ SECTIONS: tuple[str, ...] = (
     "tune",
     "round_trip",
     "lockstep",
+    "requests",
     "realtime idle",
     "realtime loaded",
     "quality idle",
@@ -159,10 +160,35 @@ def markdown_report(result: Mapping[str, Any]) -> str:
             figure_rows(result["figures"]),
         ),
     ]
+    budget = budget_table(result["figures"])
+    if budget:
+        lines += [
+            "",
+            "Step budget, us per step (one timed run each; `lockstep.budget.*`):",
+            "",
+            budget,
+        ]
     missed = [f["label"] for f in result["figures"].values() if f["meets"] is False]
     if missed:
         lines += ["", "Missed targets: " + "; ".join(missed) + "."]
     return "\n".join(lines)
+
+
+def budget_table(figures: Mapping[str, Figure]) -> str:
+    """The ``lockstep.budget.<config>.<row>`` figures as one table: a row per category, a
+    column per configuration (empty when there are none)."""
+    columns: dict[str, dict[str, Any]] = {}
+    for key, f in figures.items():
+        if key.startswith("lockstep.budget."):
+            config, _, row = key.removeprefix("lockstep.budget.").rpartition(".")
+            columns.setdefault(config, {})[row] = f["value"]
+    if not columns:
+        return ""
+    rows = list(dict.fromkeys(row for values in columns.values() for row in values))
+    return markdown_table(
+        ("us per step", *(c.replace("_", " ") for c in columns)),
+        [[row, *(_cell(columns[c].get(row)) for c in columns)] for row in rows],
+    )
 
 
 def json_ready(value: Any) -> Any:

@@ -122,6 +122,7 @@ def graph_run(
     case: str = "nominal",
     recorder_joins: bool | None = None,
     live: Any = None,
+    domain_id: int | None = None,
 ) -> dict[str, Any]:
     """One SIL run through :func:`servo_sil.graph.launch.launch`; its statistics and bag accounting.
 
@@ -145,6 +146,7 @@ def graph_run(
         bags_root=options.work_dir / "bags",
         overrides={**options.overrides, **(overrides or {})},
         live=live,
+        domain_id=domain_id,
     )
 
     def quiet(line: str) -> None:

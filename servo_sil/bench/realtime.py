@@ -23,6 +23,8 @@ from servo_sil.graph.collect import published_counts
 from servo_sil.graph.run_folder import RunFolder
 
 SAMPLES_TARGET = 100.0
+#: The on-time share may fall this many points below the run's tick floor (issue 20).
+FLOOR_MARGIN = 0.3
 #: Commands applied before the next tick, %, per layout.
 ON_TIME_TARGET: dict[str, float] = {"separate": 99.0, "composed": 99.9}
 #: Real-time max |e1| after 0.5 s over the lockstep figure, per law (and DSMC's absolute bound).
@@ -52,6 +54,7 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
 
     published, expected, recorded, lost, shares, on_time = [], [], [], [], [], []
     late, missing = [], []
+    floor: list[float | None] = []
     latency: dict[str, list[float | None]] = {"p50": [], "p99": [], "max": []}
     lateness: dict[str, list[float | None]] = {"p50": [], "p99": [], "max": []}
     for run in runs:
@@ -74,6 +77,7 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
         if run.get("loss"):
             lost.append(run["loss"]["lost"])
         on_time.append(100.0 * s.mux.commands_on_time / s.steps)
+        floor.append(None if s.tick_floor is None else 100.0 * s.tick_floor)
         late.append(s.mux.commands_late)
         missing.append(s.mux.commands_missing)
         for summary, out in ((s.command_latency, latency), (s.publish_lateness, lateness)):
@@ -120,6 +124,25 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
             f">= {target:g}",
             lambda v, t=target: v >= t,  # type: ignore[misc]
             "min",
+        ),
+        f"{key}.tick_floor": figure(
+            f"{what}: tick floor (ticks less than one period late: the best on-time share the"
+            " run's own ticks allowed)",
+            "%",
+            floor,
+        ),
+        f"{key}.on_time_below_floor": figure(
+            f"{what}: tick floor - commands applied before the next tick (per run)",
+            "points",
+            # a run at or above the on-time target meets it whatever its floor (0 points)
+            [
+                (f - o if o < target else 0.0)
+                for f, o in zip(floor, on_time, strict=True)
+                if f is not None
+            ],
+            f"<= {FLOOR_MARGIN:g} (or on time >= {target:g} %)",
+            lambda v: v <= FLOOR_MARGIN,
+            "max",
         ),
         f"{key}.commands_late": figure(f"{what}: commands late", "commands", late),
         f"{key}.commands_missing": figure(f"{what}: commands missing", "commands", missing),

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.bench.figures import Figures
-from servo_sil.bench.lockstep import measure_lockstep
+from servo_sil.bench.lockstep import measure_lockstep, measure_requests
 from servo_sil.bench.machine import load_average, machine_info
 from servo_sil.bench.offline import measure_core, measure_sweep, measure_sweep_large, measure_tune
 from servo_sil.bench.options import BenchError, BenchOptions, Say, command_line
@@ -36,6 +36,7 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         "tune": ("tune", lambda: measure_tune(options, say)),
         "floors": ("rclpy round trips (the floors)", lambda: measure_round_trip(options, say)),
         "lockstep": ("lockstep", lambda: measure_lockstep(options, figures, say)),
+        "requests": ("parameter requests", lambda: measure_requests(options, say)),
         "realtime-idle": ("real time, idle", lambda: measure_realtime(options, False, say)),
         "realtime-loaded": ("real time, loaded", lambda: measure_realtime(options, True, say)),
         "live": ("live view", lambda: measure_live(options, say)),

@@ -23,7 +23,7 @@ from servo_sil.interfaces import LAYOUTS
 
 #: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
 SECTIONS = (
-    "core", "sweep", "sweep-large", "tune", "floors", "lockstep", "realtime-idle",
+    "core", "sweep", "sweep-large", "tune", "floors", "lockstep", "requests", "realtime-idle",
     "realtime-loaded", "live", "recorder", "replay", "startup", "network",
 )  # fmt: skip
 

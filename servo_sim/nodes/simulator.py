@@ -546,6 +546,11 @@ class ServoSimulatorNode(GraphNode):
             changes_refused=list(self.changes.refused),
             stopped_at=simulated if stopped else None,
             stopped_by=stopped,
+            ticks_in_time=(
+                sum(1 for late in self.lateness if late < self.settings.control_period)
+                if self.clock_mode == "realtime"
+                else None
+            ),
         )
 
     def flush_streams(self) -> None:

@@ -325,14 +325,13 @@ def resolve(run: GraphRun) -> RunSpec:
         raise SilError(
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
+    schedule = _schedule_of(run)
+    gains = gains_for(run.params_file, [run.controller, *run.standby, *schedule.switch_targets()])
     name = str(run.name)
     if not re.fullmatch(NAME_PATTERN, name):
         raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
     overrides = check_overrides(run.overrides)
     values = option_values(dataclasses.replace(run, overrides=overrides))
-    schedule = _schedule_of(run)
-    names = [run.controller, *run.standby, *schedule.switch_targets()]
-    gains = gains_for(run.params_file, names)
     loop = resolve_loop(case, [run.controller, *run.standby], values, gains, schedule)
     graph = build(GraphSettings, graph_defaults(values), "config/graph.yaml")
     strangers = [c for c in run.external if c not in loop.controllers]

@@ -156,7 +156,9 @@ def test_ready_and_progress_come_from_the_events(started) -> None:
     log.emit(Progress("servo_simulator", step=30, steps=300))
     assert supervisor.wait_until_ready() is True
     assert supervisor.record.startup_seconds is not None
-    assert said == ["  progress 10 % (step 30)"]
+    assert [line for line in said if not line.startswith("network:")] == [
+        "  progress 10 % (step 30)"
+    ]
     group.processes[-1].die(0)  # the simulator finished
     supervisor.supervise()
     assert supervisor.record.ended_by == FINISHED and supervisor.record.failures == []

@@ -199,13 +199,10 @@ class RequestDesk:
         self._nodes = list(nodes)
         self._services: list[tuple[Any, type, type, Callable[[Any, Any], Any]]] = []
         self._counts: tuple[int, ...] = ()
+        #: The rcl handles of the services (for a blocking WaitSet).
+        self.handles: list[Any] = []
         self.answered = 0
         self.refresh()
-
-    @property
-    def handles(self) -> list[Any]:
-        """The rcl handles of the services (for a blocking WaitSet)."""
-        return [entry[0] for entry in self._services]
 
     def refresh(self) -> bool:
         """Take up the nodes' services anew if they changed; True if they did."""
@@ -218,6 +215,7 @@ class RequestDesk:
             (srv.handle, srv.srv_type.Request, srv.srv_type.Response, srv.callback)
             for srv in services
         ]
+        self.handles = [entry[0] for entry in self._services]
         return True
 
     def serve(self) -> int:
@@ -306,6 +304,7 @@ class HotLoop:
         self._publishers: list[Any] = []
         self._wait_set: Any = None
         self._wait_services = 0
+        self._idle = True
         self._marked: list[HotInput] = []
         self._remote: list[HotInput] = []
         self._background: list[HotInput] = []
@@ -444,10 +443,12 @@ class HotLoop:
             time.sleep(min(timeout, MAX_WAIT))
             return 0
         timeout = min(timeout, MAX_WAIT)
-        services = self.desk.handles if timeout >= LOOK_PERIOD else []
+        # The services join the wait only when the loop idles (its last wait found nothing): a
+        # busy loop answers them at its looks, and each condition in the wait costs it time.
+        services = self.desk.handles if self._idle else []
         wait_set = self._wait_set
-        if wait_set is None or self._wait_services != len(services):
-            wait_set = self._build(len(services))
+        if wait_set is None or self._wait_services != len(self.desk.handles):
+            wait_set = self._build(len(self.desk.handles))
         wait_set.clear_entities()
         for hot in self.inputs:
             wait_set.add_subscription(hot.handle)
@@ -456,11 +457,11 @@ class HotLoop:
         wait_set.wait(int(timeout * 1e9))
         handled = 0
         for index, hot in enumerate(self.inputs):
-            # Once a handler ran, the inputs after it may hold what it just published.
-            if handled or wait_set.is_ready("subscription", index):
+            if wait_set.is_ready("subscription", index):
                 handled += hot.take_all()
         if services and any(wait_set.is_ready("service", i) for i in range(len(services))):
             self.desk.serve()
+        self._idle = not handled
         return handled + self._take_marked(self._marked)
 
     def _build(self, services: int) -> Any:

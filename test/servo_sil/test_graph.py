@@ -254,6 +254,61 @@ def test_scheduled_switch_is_exact_to_the_step(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_lockstep_with_parameter_requests_during_the_run_equals_offline(
+    tmp_path: Path, layout: str
+) -> None:
+    """Requests served by the loop (get_parameters, and set_parameters of a value to the value it
+    has) while a lockstep run with a scheduled switch steps: every request answered, and the
+    run equal to the offline one bit for bit."""
+    from servo_sil.graph.processes import fresh_domain_id, ros_environment
+    from servo_sim.schedule import ParameterChange, Schedule
+
+    duration = 60.0 if layout == "composed" else 20.0
+    domain = fresh_domain_id()
+    client = subprocess.Popen(
+        [sys.executable, "-m", "servo_sil.bench.requests", "--count", "20", "--interval", "0.01"],
+        env=ros_environment(domain, tmp_path / "ros_log"),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        run = graph_run(
+            tmp_path,
+            controller="dsmc",
+            standby=("smc",),
+            duration=duration,
+            layout=layout,
+            domain_id=domain,
+            switch_at=0.25 * duration,
+            switch_to="smc",
+        )
+        outcome = launch(run, say=print)
+        out, _ = client.communicate(timeout=120)
+    finally:
+        if client.poll() is None:
+            client.kill()
+            client.wait()
+    assert_clean(outcome)
+    answers = json.loads(out)
+    assert (
+        answers["unanswered"] == 0 and answers["refused"] == 0 and len(answers["answer_ms"]) == 20
+    )
+    switch = ParameterChange(0.25 * duration, "servo_simulator", "active_controller", "smc")
+    settings = load_simulation({"duration": duration})
+    offline = simulate(
+        make_controller("dsmc", settings.control_period),
+        load_plant("nominal"),
+        settings,
+        schedule=Schedule((switch,)),
+        standby=[make_controller("smc", settings.control_period)],
+    )
+    graph = trace(outcome)
+    assert len(graph["t"]) == len(offline)
+    for name in ("x", "v", "u"):
+        np.testing.assert_array_equal(graph[name], offline[name])
+
+
+@pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> None:
     """Switch the active controller while the graph runs, with the standard service.
 

@@ -14,11 +14,15 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 
-def ask(node_name: str, count: int, interval: float, parameter: str, wait: float) -> dict[str, Any]:
-    """Send the requests (see the module doc); the answer times and failures."""
+def ask(
+    node_name: str, count: int, interval: float, parameter: str, wait: float, after: str | None
+) -> dict[str, Any]:
+    """Send the requests (see the module doc), once ``after`` exists if given (a run folder's
+    ready file: the simulator is stepping); the answer times, failures and wall times."""
     import rclpy
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.executors import SingleThreadedExecutor
@@ -42,6 +46,10 @@ def ask(node_name: str, count: int, interval: float, parameter: str, wait: float
     from rcl_interfaces.msg import Parameter as ParameterMsg
 
     same = SetParameters.Request(parameters=[ParameterMsg(name=parameter, value=current.values[0])])
+    deadline = time.monotonic() + wait
+    while after is not None and not Path(after).exists() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    began = time.time()
     times: list[float | None] = []
     refused = 0
     for i in range(count):
@@ -55,7 +63,13 @@ def ask(node_name: str, count: int, interval: float, parameter: str, wait: float
             refused += 1
         time.sleep(interval)
     rclpy.try_shutdown()
-    return {"answer_ms": times, "unanswered": times.count(None), "refused": refused}
+    return {
+        "answer_ms": times,
+        "unanswered": times.count(None),
+        "refused": refused,
+        "first_wall_time": began,
+        "last_wall_time": time.time(),
+    }
 
 
 def _call(executor: Any, client: Any, request: Any, timeout: float) -> Any:
@@ -71,11 +85,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=40)
     parser.add_argument("--interval", type=float, default=0.05, help="s between two requests")
     parser.add_argument("--wait", type=float, default=30.0, help="s for the services, each answer")
+    parser.add_argument("--after", help="start once this file exists (a run's ready file)")
     args = parser.parse_args(argv)
     from servo_sil.ros.node_support import ensure_localhost_discovery
 
     ensure_localhost_discovery()
-    result = ask(args.node, args.count, args.interval, args.parameter, args.wait)
+    result = ask(args.node, args.count, args.interval, args.parameter, args.wait, args.after)
     print(json.dumps(result), flush=True)
     return 0 if "error" not in result else 1
 

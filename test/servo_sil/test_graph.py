@@ -265,8 +265,19 @@ def test_lockstep_with_parameter_requests_during_the_run_equals_offline(
 
     duration = 60.0 if layout == "composed" else 20.0
     domain = fresh_domain_id()
+    ready = RunFolder(tmp_path / "runs" / "requests").ready
     client = subprocess.Popen(
-        [sys.executable, "-m", "servo_sil.bench.requests", "--count", "20", "--interval", "0.01"],
+        [
+            sys.executable,
+            "-m",
+            "servo_sil.bench.requests",
+            "--count",
+            "20",
+            "--interval",
+            "0.01",
+            "--after",
+            str(ready),
+        ],
         env=ros_environment(domain, tmp_path / "ros_log"),
         stdout=subprocess.PIPE,
         text=True,
@@ -281,6 +292,7 @@ def test_lockstep_with_parameter_requests_during_the_run_equals_offline(
             domain_id=domain,
             switch_at=0.25 * duration,
             switch_to="smc",
+            name="requests",
         )
         outcome = launch(run, say=print)
         out, _ = client.communicate(timeout=120)

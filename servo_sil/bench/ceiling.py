@@ -62,9 +62,9 @@ def chunk_encoder(names: list[str], positions: int, velocities: int, acceleratio
     return layout.encode
 
 
-def plant(x: float, v: float, u: float) -> tuple[float, float]:
-    """One RK4 step of Ts (the graph's substep) of the servo with Coulomb, Stribeck, viscous
-    friction and a load (Table 1's orders of magnitude)."""
+def plant(x: float, v: float, u: float, substeps: int = 1) -> tuple[float, float]:
+    """``substeps`` RK4 steps over Ts (the graph takes one, the reference probe four) of the
+    servo with Coulomb, Stribeck, viscous friction and a load (Table 1's orders of magnitude)."""
     inertia, coulomb, stiction, stribeck, viscous, load = 0.2, 16.7, 19.0, 0.01, 0.4, 2.0
 
     def acceleration(velocity: float) -> float:
@@ -74,15 +74,17 @@ def plant(x: float, v: float, u: float) -> tuple[float, float]:
         friction = (stiction * weight + coulomb * (1.0 - weight) + viscous * abs(velocity)) * sign
         return (u - friction - load) / inertia
 
-    h = TS
-    k1x, k1v = v, acceleration(v)
-    k2x, k2v = v + 0.5 * h * k1v, acceleration(v + 0.5 * h * k1v)
-    k3x, k3v = v + 0.5 * h * k2v, acceleration(v + 0.5 * h * k2v)
-    k4x, k4v = v + h * k3v, acceleration(v + h * k3v)
-    return (
-        x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
-        v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
-    )
+    h = TS / substeps
+    for _ in range(substeps):
+        k1x, k1v = v, acceleration(v)
+        k2x, k2v = v + 0.5 * h * k1v, acceleration(v + 0.5 * h * k1v)
+        k3x, k3v = v + 0.5 * h * k2v, acceleration(v + 0.5 * h * k2v)
+        k4x, k4v = v + h * k3v, acceleration(v + h * k3v)
+        x, v = (
+            x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
+            v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+        )
+    return x, v
 
 
 def law(x: float, v: float, ref: tuple[float, float, float]) -> tuple[float, ...]:
@@ -255,11 +257,8 @@ def run(steps: int, recorder: str, chunk: int, budget_on: bool) -> dict[str, Any
             next_look = now + LOOK_PERIOD
             serve()
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    result: dict[str, Any] = {
-        "steps": steps, "recorder": recorder, "wall_s": round(wall, 4), "cpu_s": round(cpu, 4),
-        "rtf": round(steps * TS / wall, 2), "us_per_step": round(1e6 * wall / steps, 2),
-        "cpu_us_per_step": round(1e6 * cpu / steps, 2),
-    }  # fmt: skip
+    result = timing(steps, recorder, wall, cpu)
+    result["exchange"] = "graph"
     if budget is not None:
         budget.stop(steps)
         result["budget_us"] = {k: round(value, 2) for k, value in budget.per_step_us().items()}
@@ -270,17 +269,158 @@ def run(steps: int, recorder: str, chunk: int, budget_on: bool) -> dict[str, Any
     return result
 
 
+#: The reference probe's exchange: RK4 substeps per step, steps between two looks at services.
+PROBE_SUBSTEPS = 4
+PROBE_SERVICE_EVERY = 10
+
+
+def run_probe_exchange(steps: int, recorder: str, budget_on: bool) -> dict[str, Any]:
+    """The exchange of the issue's reference probe (``shared/probes/composed.py
+    --service-inline``), in this project's code: two nodes, the state and the command only, an
+    RK4 plant of four substeps, a sliding-mode law, the ``mcap`` package's writer in the loop
+    for ``--recorder joined``, and every ``PROBE_SERVICE_EVERY`` steps a zero-timeout WaitSet
+    over the nodes' services, the executor spun once when one is ready."""
+    import rclpy
+    from mcap.writer import Writer
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from servo_sil.ros.budget import StepBudget
+
+    rclpy.init()
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE
+    )
+    sim, ctl = rclpy.create_node("probe_sim"), rclpy.create_node("probe_ctl")
+    state_pub = sim.create_publisher(JointState, "/probe/state", qos).handle
+    command_pub = ctl.create_publisher(JointState, "/probe/command", qos).handle
+
+    def reader(node: Any, topic: str) -> Any:
+        with node.handle:
+            return _rclpy.Subscription(node.handle, JointState, topic, qos.get_c_qos_profile())
+
+    state_sub, command_sub = reader(ctl, "/probe/state"), reader(sim, "/probe/command")
+    joined: list[tuple[Any, int]] = []
+    writer = None
+    if recorder == "joined":
+        file = open(Path(tempfile.mkdtemp()) / "probe.mcap", "wb")  # noqa: SIM115 - closed below
+        writer = Writer(file)
+        writer.start("ros2", "probe")
+        schema = writer.register_schema("sensor_msgs/msg/JointState", "ros2msg", b"")
+        for topic in ("/probe/state", "/probe/command"):
+            joined.append((reader(sim, topic), writer.register_channel(topic, "cdr", schema)))
+    executor = SingleThreadedExecutor()
+    executor.add_node(sim)
+    executor.add_node(ctl)
+    services = [srv.handle for node in (sim, ctl) for srv in node.services]
+    look = _rclpy.WaitSet(0, 0, 0, 0, len(services), 0, sim.context.handle)
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, sim.context.handle)
+    time.sleep(0.5)
+    budget = StepBudget() if budget_on else None
+    wrap = budget.wrap if budget is not None else (lambda _c, f: f)
+    encode_state, decode_state = state_codec()
+    encode_command, decode_command = command_codec("probe_ctl")
+    take = wrap("take", lambda sub: sub.take_message(JointState, True))
+    publish_state, publish_command = (
+        wrap("publish", state_pub.publish_raw),
+        wrap("publish", command_pub.publish_raw),
+    )
+    advance, control = wrap("plant", plant), wrap("law", law)
+    add = wrap("recorder", writer.add_message) if writer is not None else None
+
+    def wait(sub: Any) -> None:
+        wait_set.clear_entities()
+        wait_set.add_subscription(sub)
+        wait_set.wait(10**9)
+
+    wait = wrap("wait", wait)
+
+    def serve() -> None:
+        look.clear_entities()
+        for handle in services:
+            look.add_service(handle)
+        look.wait(0)
+        if look.get_ready_entities("service"):
+            executor.spin_once(timeout_sec=0)
+
+    serve = wrap("services", serve)
+
+    def receive(sub: Any) -> bytes:
+        while (got := take(sub)) is None:
+            wait(sub)
+        return got[0]
+
+    x = v = u = 0.0
+    recorded = 0
+    if budget is not None:
+        budget.start()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    for k in range(steps):
+        publish_state(encode_state(k * PERIOD_NS, x, v, u))
+        xs, vs, _ = decode_state(receive(state_sub))
+        t = k * TS
+        w = 2.0 * math.pi * t
+        ref = (0.5 * math.sin(w), math.pi * math.cos(w), -2.0 * math.pi**2 * math.sin(w))
+        publish_command(encode_command(k * PERIOD_NS, control(xs, vs, ref)[0]))
+        u = decode_command(receive(command_sub))
+        x, v = advance(x, v, u, PROBE_SUBSTEPS)
+        if k % PROBE_SERVICE_EVERY == 0:
+            serve()
+        if add is not None:
+            for sub, channel in joined:
+                while (got := take(sub)) is not None:
+                    add(channel, recorded, got[0], recorded, 0)
+                    recorded += 1
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    result = timing(steps, recorder, wall, cpu)
+    result["exchange"] = "probe"
+    if budget is not None:
+        budget.stop(steps)
+        result["budget_us"] = {k: round(value, 2) for k, value in budget.per_step_us().items()}
+    if writer is not None:
+        writer.finish()
+        file.close()
+        result["recorded"] = recorded
+    rclpy.try_shutdown()
+    return result
+
+
+def timing(steps: int, recorder: str, wall: float, cpu: float) -> dict[str, Any]:
+    """The figures of one run of an exchange."""
+    return {
+        "steps": steps,
+        "recorder": recorder,
+        "wall_s": round(wall, 4),
+        "cpu_s": round(cpu, 4),
+        "rtf": round(steps * TS / wall, 2),
+        "us_per_step": round(1e6 * wall / steps, 2),
+        "cpu_us_per_step": round(1e6 * cpu / steps, 2),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m servo_sil.bench.ceiling")
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--recorder", choices=("none", "joined"), default="none")
     parser.add_argument("--chunk", type=int, default=10, help="samples per chunked message")
     parser.add_argument("--budget", action="store_true", help="time each category of a step")
+    parser.add_argument(
+        "--exchange",
+        choices=("graph", "probe"),
+        default="graph",
+        help="graph: this graph's messages and work (default); probe: the reference probe's",
+    )
     args = parser.parse_args(argv)
     from servo_sil.ros.node_support import ensure_localhost_discovery
 
     ensure_localhost_discovery()
-    print(json.dumps(run(args.steps, args.recorder, args.chunk, args.budget)), flush=True)
+    if args.exchange == "probe":
+        result = run_probe_exchange(args.steps, args.recorder, args.budget)
+    else:
+        result = run(args.steps, args.recorder, args.chunk, args.budget)
+    print(json.dumps(result), flush=True)
     return 0
 
 

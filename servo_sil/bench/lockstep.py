@@ -52,7 +52,26 @@ def lockstep_configs(layouts: Sequence[str]) -> list[tuple[str, str, bool, bool 
     return configs
 
 
-def ceiling(options: BenchOptions, steps: int, recorder: str, budget: bool) -> dict[str, Any]:
+#: The two ceilings (servo_sil.bench.ceiling --exchange): the issue's reference probe's exchange,
+#: which the targets are set against, and this graph's own messages with nothing else.
+EXCHANGES = ("probe", "graph")
+TARGET_EXCHANGE = "probe"
+EXCHANGE_NAMES = {
+    "probe": "the reference probe's exchange",
+    "graph": "this graph's messages and nothing else",
+}
+
+
+def ceiling_runs(composed: bool) -> list[tuple[str, str]]:
+    """(exchange, recorder) of the ceiling runs: none without the composed layout."""
+    if not composed:
+        return []
+    return [(exchange, recorder) for exchange in EXCHANGES for recorder in ("none", "joined")]
+
+
+def ceiling(
+    options: BenchOptions, steps: int, recorder: str, budget: bool, exchange: str = "graph"
+) -> dict[str, Any]:
     """One run of :mod:`servo_sil.bench.ceiling` (its JSON line)."""
     from servo_sil.graph.processes import fresh_domain_id, ros_environment
 
@@ -65,6 +84,8 @@ def ceiling(options: BenchOptions, steps: int, recorder: str, budget: bool) -> d
         str(steps),
         "--recorder",
         recorder,
+        "--exchange",
+        exchange,
         *(["--budget"] if budget else []),
     ]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
@@ -118,14 +139,15 @@ def measure_lockstep(
     step_us: dict[str, list[float]] = {}
     cpu_us: dict[str, list[float]] = {}
     for i in range(options.repetitions):
-        if composed:
-            for recorder in ("none", "joined"):
-                say(f"  lockstep {i + 1}/{options.repetitions}: ceiling, recorder {recorder}")
-                result = ceiling(options, steps, recorder, budget=False)
-                tag = f"ceiling.{recorder}"
-                rtf.setdefault(tag, []).append(float(result["rtf"]))
-                step_us.setdefault(tag, []).append(float(result["us_per_step"]))
-                cpu_us.setdefault(tag, []).append(float(result["cpu_us_per_step"]))
+        for exchange, recorder in ceiling_runs(composed):
+            say(
+                f"  lockstep {i + 1}/{options.repetitions}: ceiling {exchange}, recorder {recorder}"
+            )
+            result = ceiling(options, steps, recorder, False, exchange)
+            tag = f"ceiling.{exchange}.{recorder}"
+            rtf.setdefault(tag, []).append(float(result["rtf"]))
+            step_us.setdefault(tag, []).append(float(result["us_per_step"]))
+            cpu_us.setdefault(tag, []).append(float(result["cpu_us_per_step"]))
         for tag, layout, record, joins in configs:
             what = tag.replace(".", ", ").replace("_", " ")
             say(f"  lockstep {i + 1}/{options.repetitions}: {what}")
@@ -164,19 +186,15 @@ def speed_figures(
     """Speed per configuration, the ceiling's, and each against its ceiling."""
     what = f"lockstep {duration:g} s"
     figures: Figures = {}
-    if composed:
-        for recorder in ("none", "joined"):
-            name = f"ceiling (servo_sil.bench.ceiling), recorder {recorder}"
-            key = f"lockstep.ceiling.{recorder}"
-            figures[f"{key}.rtf"] = figure(
-                f"{what}, {name}: real-time factor", "x", rtf[f"ceiling.{recorder}"]
-            )
-            figures[f"{key}.step_us"] = figure(
-                f"{what}, {name}: wall time per step", "us", step_us[f"ceiling.{recorder}"]
-            )
-            figures[f"{key}.cpu_us"] = figure(
-                f"{what}, {name}: CPU time per step", "us", cpu_us[f"ceiling.{recorder}"]
-            )
+    for exchange, recorder in ceiling_runs(composed):
+        name = f"ceiling, {EXCHANGE_NAMES[exchange]}, recorder {recorder}"
+        tag = f"ceiling.{exchange}.{recorder}"
+        key = f"lockstep.{tag}"
+        figures[f"{key}.rtf"] = figure(f"{what}, {name}: real-time factor", "x", rtf[tag])
+        figures[f"{key}.step_us"] = figure(
+            f"{what}, {name}: wall time per step", "us", step_us[tag]
+        )
+        figures[f"{key}.cpu_us"] = figure(f"{what}, {name}: CPU time per step", "us", cpu_us[tag])
     for tag, layout, record, joins in configs:
         name = f"{layout}, recording {'on' if record else 'off'}" + (
             ", recorder in the composed process" if joins else ""
@@ -198,15 +216,18 @@ def speed_figures(
             "us",
             cpu_us.get(tag, []),
         )
-        share = ceiling_share(tag, layout, record, rtf, floors)
-        if share is not None:
+        for exchange in EXCHANGES if layout == "composed" else ("round_trip",):
+            share = ceiling_share(tag, layout, record, rtf, floors, exchange)
+            if share is None:
+                continue
             label, values = share
-            figures[f"{key}.of_ceiling_{suffix}"] = figure(
+            judged = exchange in (TARGET_EXCHANGE, "round_trip")
+            figures[f"{key}.of_ceiling_{exchange}_{suffix}"] = figure(
                 f"{name}: real-time factor / {label}",
                 "x",
                 values,
-                f">= {CEILING_SHARE:g}",
-                lambda v: v >= CEILING_SHARE,
+                f">= {CEILING_SHARE:g}" if judged else None,
+                (lambda v: v >= CEILING_SHARE) if judged else None,
             )
     return figures
 
@@ -217,6 +238,7 @@ def ceiling_share(
     record: bool,
     rtf: Mapping[str, list[float]],
     floors: Mapping[str, Any],
+    exchange: str,
 ) -> tuple[str, list[float]] | None:
     """What a configuration's real-time factor is measured against, and the ratios (None for
     the configurations without a target: the composed recorder in its own process)."""
@@ -224,9 +246,10 @@ def ceiling_share(
         if tag == "composed.recording":
             return None
         recorder = "joined" if record else "none"
-        ceilings = rtf.get(f"ceiling.{recorder}", [])
+        ceilings = rtf.get(f"ceiling.{exchange}.{recorder}", [])
         ratios = [v / c for v, c in zip(rtf[tag], ceilings, strict=False) if c]
-        return f"the ceiling's (recorder {recorder}, same repetition)", ratios
+        label = f"the ceiling's ({EXCHANGE_NAMES[exchange]}, recorder {recorder}, same repetition)"
+        return label, ratios
     floor_key = LAYOUT_FLOOR[layout]
     floor = floors.get(f"round_trip.{floor_key}.p50_us", {}).get("value")
     if not floor or not record:
@@ -249,10 +272,10 @@ def budget_figures(
     run each with the budget's timers on: the timers cost about 0.5 us per timed call, so
     these steps are longer than the untimed ones above)."""
     tables: dict[str, dict[str, float]] = {}
-    if composed:
-        for recorder in ("none", "joined"):
-            say(f"  step budget: ceiling, recorder {recorder}")
-            tables[f"ceiling_{recorder}"] = ceiling(options, steps, recorder, True)["budget_us"]
+    for exchange, recorder in ceiling_runs(composed):
+        say(f"  step budget: ceiling {exchange}, recorder {recorder}")
+        result = ceiling(options, steps, recorder, True, exchange)
+        tables[f"ceiling_{exchange}_{recorder}"] = result["budget_us"]
     for tag, layout, record, joins in configs:
         if tag == "composed.recording":
             continue

@@ -23,6 +23,7 @@ from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.harness import GraphSuite, describe, environ, graph_run, stats_of
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.bench.round_trip import LAYOUT_FLOOR
+from servo_sil.graph.run_folder import RunFolder
 from servo_sil.ros.budget import BUDGET_ENV, CATEGORIES
 
 #: A floor for the composed layout with recording: the issue's 10x, besides the share below.
@@ -333,8 +334,18 @@ def measure_requests(options: BenchOptions, say: Say = print) -> GraphSuite:
         without_rtf.append(float(stats_of(quiet).real_time_factor or 0.0))
         domain = fresh_domain_id()
         env = ros_environment(domain, options.work_dir / "requests" / "ros_log")
+        name = f"requests_{i + 1}"
+        ready = RunFolder(options.work_dir / "runs" / name).ready  # requests once it steps
         client = subprocess.Popen(
-            [sys.executable, "-m", "servo_sil.bench.requests", "--count", str(count)],
+            [
+                sys.executable,
+                "-m",
+                "servo_sil.bench.requests",
+                "--count",
+                str(count),
+                "--after",
+                str(ready),
+            ],
             env=env,
             stdout=subprocess.PIPE,
             text=True,
@@ -343,7 +354,7 @@ def measure_requests(options: BenchOptions, say: Say = print) -> GraphSuite:
         try:
             run = graph_run(
                 options,
-                f"requests_{i + 1}",
+                name,
                 "lockstep",
                 duration,
                 True,

@@ -136,7 +136,7 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
             "points",
             # a run at or above the on-time target meets it whatever its floor (0 points)
             [
-                (f - o if o < target else 0.0)
+                (max(0.0, f - o) if o < target else 0.0)
                 for f, o in zip(floor, on_time, strict=True)
                 if f is not None
             ],

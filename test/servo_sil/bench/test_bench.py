@@ -31,6 +31,8 @@ TIMING = {
     "samples_recorded_share": "%",
     "messages_lost": "msg",
     "commands_on_time_share": "%",
+    "tick_floor": "%",
+    "on_time_below_floor": "points",
     "commands_late": "commands",
     "commands_missing": "commands",
     **{f"{name}_{stat}": "ms" for name in ("command_latency", "publish_lateness")
@@ -59,14 +61,40 @@ UNITS: dict[str, str] = {
     **{
         f"lockstep.{layout}.{name}_{tag}": unit
         for layout in LAYOUTS
-        for name, unit in (
-            ("rtf", "x"),
-            ("step_us", "us"),
-            ("cpu_us", "us"),
-            ("step_over_round_trip", "x"),
-        )
+        for name, unit in (("rtf", "x"), ("step_us", "us"), ("cpu_us", "us"))
         for tag in ("recording", "no_recording", *(("recording_joined",) * (layout == "composed")))
     },
+    **{
+        f"lockstep.composed.of_ceiling_{exchange}_{tag}": "x"
+        for exchange in ("probe", "graph")
+        for tag in ("recording_joined", "no_recording")
+    },
+    "lockstep.separate.of_ceiling_round_trip_recording": "x",
+    **{
+        f"lockstep.ceiling.{exchange}.{recorder}.{name}": unit
+        for exchange in ("probe", "graph")
+        for recorder in ("none", "joined")
+        for name, unit in (("rtf", "x"), ("step_us", "us"), ("cpu_us", "us"))
+    },
+    **{
+        f"lockstep.budget.{table}.{row}": "us"
+        for table in (
+            "ceiling_probe_none",
+            "ceiling_probe_joined",
+            "ceiling_graph_none",
+            "ceiling_graph_joined",
+            "composed_recording_joined",
+            "composed_no_recording",
+            "separate_recording",
+            "separate_no_recording",
+        )
+        for row in ("wait", "take", "publish", "law", "plant", "recorder", "services", "step")
+    },
+    "requests.count": "requests",
+    "requests.answer_p50_ms": "ms",
+    "requests.answer_p99_ms": "ms",
+    "requests.answer_max_ms": "ms",
+    "requests.speed_share": "x",
     "lockstep.watchdog_steps": "steps",
     "lockstep.commands_missing": "commands",
     **{

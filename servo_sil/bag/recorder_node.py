@@ -21,6 +21,8 @@ ready_file : str
     of the match. Wait for it with :func:`wait_for_recorder`.
 chunk_size : int, flush_interval : float
     Bag chunking (bytes, seconds); ``flush_interval`` bounds the data a SIGKILL loses.
+write_thread : bool
+    Compress and write full chunks in a worker thread (default), or in the loop's thread.
 depth : int
     History depth of each subscription (reliable, keep-last).
 timeline : str
@@ -230,6 +232,7 @@ class RecorderNode(GraphNode):
             self.declare_parameter("flush_interval", DEFAULT_FLUSH_INTERVAL).value
         )
         self._depth = int(self.declare_parameter("depth", DEFAULT_DEPTH).value)
+        threaded = bool(self.declare_parameter("write_thread", True).value)
         timeline = str(self.declare_parameter("timeline", SIMULATION).value)
         if timeline not in (SIMULATION, WALL_CLOCK):
             raise NodeStartupError(
@@ -244,7 +247,11 @@ class RecorderNode(GraphNode):
             raise NodeStartupError("parameter settings_json must be a JSON object")
         self._expected = set(self._topics) if self._topics else set(graph_topics(controllers))
         self.writer = BagWriter(
-            output, settings=settings, chunk_size=chunk_size, flush_interval=flush_interval
+            output,
+            settings=settings,
+            chunk_size=chunk_size,
+            flush_interval=flush_interval,
+            threaded=threaded,
         )
         self.writer.set_custom_data(TIMELINE_KEY, timeline)
         try:

@@ -490,8 +490,14 @@ class ServoSimulatorNode(GraphNode):
                     break
             if realtime and k == 0:
                 wall_start = self.clock_started = perf_counter()
-            run_deferred()
-            decision = select(k)
+            if realtime and not has_command(k):
+                # Tick k+1 came without the command (the loop was late, or the controller): the
+                # step is decided now, and what the deferred takes bring is late.
+                decision = select(k)
+                run_deferred()
+            else:
+                run_deferred()
+                decision = select(k)
             torque, source = decision[0], decision[1]
             if decision.resumed or decision.watchdog_started:
                 self._log_decision(k, decision)

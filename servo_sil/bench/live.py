@@ -37,9 +37,14 @@ LIVE_CONFIGS: tuple[tuple[str, float | None], ...] = (
 
 
 @contextlib.contextmanager
-def watching(run_dir: Path, controllers: list[str], timeout: float = 60.0) -> Iterator[dict]:
+def watching(
+    run_dir: Path, controllers: list[str], timeout: float = 60.0, ask: int = 0
+) -> Iterator[dict]:
     """A client thread that connects once the run's bridge listens and subscribes to every
-    graph topic; yields ``{"counts": {...}, "connected_s": ...}``, filled in at the end."""
+    graph topic; yields ``{"counts": {...}, "connected_s": ...}``, filled in at the end. With
+    ``ask``, it then sends that many ``getParameters`` / ``setParameters`` (the simulator's
+    ``command_timeout`` set to the value it has), one after another, and keeps each answer
+    time in ``answer_ms``."""
     from servo_sil.live.bridge_node import wait_for_bridge
     from servo_sil.live.client import LiveClient
 
@@ -62,6 +67,7 @@ def watching(run_dir: Path, controllers: list[str], timeout: float = 60.0) -> It
                         subscribed |= new
                     stop.wait(0.05)
                 result["connected"] = True
+                result["answer_ms"] = ask_parameters(client, ask)
                 started = time.monotonic()
                 stop.wait(timeout * 10)
                 result["seconds"] = time.monotonic() - started
@@ -78,8 +84,35 @@ def watching(run_dir: Path, controllers: list[str], timeout: float = 60.0) -> It
         thread.join(timeout=10)
 
 
+#: The parameter the live client reads and sets (to the value it has) through the bridge.
+ASKED = "/servo_simulator.command_timeout"
+
+
+def ask_parameters(client: Any, count: int) -> list[float]:
+    """Alternate ``getParameters`` and ``setParameters`` of :data:`ASKED`; each answer's ms."""
+    times: list[float] = []
+    if not count:
+        return times
+    value = client.get_parameters([ASKED])[ASKED]
+    for i in range(count):
+        started = time.perf_counter()
+        if i % 2:
+            client.get_parameters([ASKED])
+        else:
+            client.set_parameters({ASKED: value})
+        times.append(1e3 * (time.perf_counter() - started))
+        time.sleep(0.01)
+    return times
+
+
 def _run(
-    options: Any, name: str, clock_mode: str, duration: float, rate: float | None, say: Say
+    options: Any,
+    name: str,
+    clock_mode: str,
+    duration: float,
+    rate: float | None,
+    say: Say,
+    ask: int = 0,
 ) -> dict[str, Any]:
     from servo_sil.bench.harness import graph_run
     from servo_sil.graph.spec import LiveOptions
@@ -88,7 +121,7 @@ def _run(
         return graph_run(options, name, clock_mode, duration, True, "composed", say)
     run_dir = options.work_dir / "runs" / name
     live = LiveOptions(port=0, max_rate=rate)
-    with watching(run_dir, [options.controller]) as client:
+    with watching(run_dir, [options.controller], ask=ask) as client:
         run = graph_run(options, name, clock_mode, duration, True, "composed", say, live=live)
     run["live_client"] = client
     return run

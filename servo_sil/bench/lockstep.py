@@ -324,6 +324,7 @@ def measure_requests(options: BenchOptions, say: Say = print) -> GraphSuite:
     duration = 30.0 if options.quick else 150.0
     answers: list[float | None] = []
     with_rtf: list[float] = []
+    live_answers: list[float] = []
     without_rtf: list[float] = []
     runs: list[dict[str, Any]] = []
     for i in range(options.repetitions):
@@ -373,7 +374,61 @@ def measure_requests(options: BenchOptions, say: Say = print) -> GraphSuite:
         answers += result["answer_ms"]
         with_rtf.append(float(stats_of(run).real_time_factor or 0.0))
         runs += [quiet, run]
-    return {"figures": request_figures(answers, with_rtf, without_rtf, duration), "runs": runs}
+        live_answers += live_requests(options, i, count, duration, say, runs)
+    figures = request_figures(answers, with_rtf, without_rtf, duration)
+    figures |= live_request_figures(live_answers, count * options.repetitions, duration)
+    return {"figures": figures, "runs": runs}
+
+
+def live_requests(
+    options: BenchOptions, i: int, count: int, duration: float, say: Say, runs: list[Any]
+) -> list[float]:
+    """``getParameters`` / ``setParameters`` through the live bridge (a Foxglove client) during
+    a composed lockstep run with ``--live``; the answer times (none without the live extra)."""
+    from servo_sil.bench.live import watching
+    from servo_sil.graph.spec import LiveOptions
+    from servo_sil.live import live_extra_problem
+
+    if (problem := live_extra_problem("the live requests")) is not None:
+        say(f"  requests through the live bridge: skipped ({problem})")
+        return []
+    name = f"requests_live_{i + 1}"
+    say(f"  requests {i + 1}/{options.repetitions}: {count} through the live bridge")
+    with watching(options.work_dir / "runs" / name, [options.controller], ask=count) as client:
+        run = graph_run(
+            options, name, "lockstep", duration, True, "composed", say, live=LiveOptions(port=0)
+        )
+    runs.append(run)
+    if client.get("error"):
+        raise BenchError(f"the live client said: {client['error']}")
+    return list(client.get("answer_ms", []))
+
+
+def live_request_figures(answers: Sequence[float], asked: int, duration: float) -> Figures:
+    """Answer times of the requests through the live bridge."""
+    import numpy as np
+
+    what = f"requests through the live bridge (Foxglove protocol), lockstep run of {duration:g} s"
+    p99 = float(np.percentile(answers, 99)) if answers else None
+    return {
+        "requests.live_count": figure(
+            f"{what}: requests answered",
+            "requests",
+            [len(answers)],
+            f"of {asked}",
+            lambda v: v == asked,
+        ),
+        "requests.live_answer_p50_ms": figure(
+            f"{what}: answer time p50", "ms", [float(np.median(answers)) if answers else None]
+        ),
+        "requests.live_answer_p99_ms": figure(
+            f"{what}: answer time p99",
+            "ms",
+            [p99],
+            f"<= {REQUEST_P99_MS:g}",
+            lambda v: v <= REQUEST_P99_MS,
+        ),
+    }
 
 
 def request_figures(

@@ -273,19 +273,22 @@ class Listener:
     def on_set_parameters(
         self, client: Any, parameters: list[Any], request_id: str | None = None
     ) -> list[Any]:
-        names = []
+        accepted, refused = [], []
         for parameter in parameters:
-            names.append(parameter.name)
             try:
                 reason = self.bridge.broker.set(parameter.name, parameter.get_value())
             except Exception as error:
                 reason = str(error)
             if reason is not None:
+                refused.append(parameter.name)
                 self.bridge.status(f"Setting parameter failed: {reason}", error=True)
                 self.bridge.get_logger().warning(f"{parameter.name}: refused: {reason}")
             else:
+                accepted.append(parameter)
                 self.bridge.get_logger().info(f"{parameter.name} set to {parameter.get_value()!r}")
-        return self.on_get_parameters(client, names, request_id)
+        # An accepted value is the node's value now (set_parameters stores what it accepts):
+        # only the refused ones are read back, for the values they kept.
+        return accepted + (self.on_get_parameters(client, refused, request_id) if refused else [])
 
     def on_parameters_subscribe(self, param_names: list[str]) -> None:
         self.bridge.watch_parameters(param_names, True)

@@ -95,6 +95,9 @@ UNITS: dict[str, str] = {
     "requests.answer_p99_ms": "ms",
     "requests.answer_max_ms": "ms",
     "requests.speed_share": "x",
+    "requests.live_count": "requests",
+    "requests.live_answer_p50_ms": "ms",
+    "requests.live_answer_p99_ms": "ms",
     "lockstep.watchdog_steps": "steps",
     "lockstep.commands_missing": "commands",
     **{

@@ -80,18 +80,27 @@ class DomainInUseError(Exception):
         self.owner = owner
 
 
+def domain_lock_name(domain_id: int, namespace: str = "") -> str:
+    """``domain-7.lock``; under a namespace ``domain-7~robot1.lock`` (``/a/b``: ``~a~b``)."""
+    return f"domain-{int(domain_id)}{namespace.replace('/', '~')}.lock"
+
+
 class DomainLock:
-    """The lock of one ROS domain id; :meth:`acquire` or raise :class:`DomainInUseError`.
+    """The lock of one ROS domain id and namespace (``""``: the root namespace, where the
+    graph's topics are ``/joint_states``...); :meth:`acquire` or raise
+    :class:`DomainInUseError`. Graphs under different namespaces do not mix, so each pair of
+    domain and namespace has its own lock.
 
     The holder writes ``{"pid", "run", "since"}`` into the file so that the next one can say who
     has the domain. Pass :attr:`fd` to child processes (``pass_fds``) to keep the domain locked
     until the last of them has exited.
     """
 
-    def __init__(self, domain_id: int, folder: Path | None = None) -> None:
+    def __init__(self, domain_id: int, folder: Path | None = None, namespace: str = "") -> None:
         self.domain_id = int(domain_id)
+        self.namespace = namespace
         self.folder = folder or DOMAIN_LOCK_DIR
-        self.path = self.folder / f"domain-{self.domain_id}.lock"
+        self.path = self.folder / domain_lock_name(self.domain_id, namespace)
         self.fd: int | None = None
 
     def acquire(self, owner: str) -> DomainLock:
@@ -132,6 +141,8 @@ class DomainLock:
 
 
 def domain_is_free(domain_id: int, folder: Path | None = None) -> bool:
-    """True when no live process holds the domain's lock (a snapshot: a run may take it next)."""
-    path = (folder or DOMAIN_LOCK_DIR) / f"domain-{int(domain_id)}.lock"
-    return locked_by(path) is None
+    """True when no live process holds a lock of the domain, under any namespace (a snapshot:
+    a run may take it next)."""
+    folder = folder or DOMAIN_LOCK_DIR
+    paths = [folder / domain_lock_name(domain_id), *folder.glob(f"domain-{int(domain_id)}~*.lock")]
+    return all(locked_by(path) is None for path in paths)

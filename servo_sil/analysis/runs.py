@@ -374,13 +374,25 @@ def parse_custom_data(custom: Mapping[str, str] | None) -> dict[str, Any]:
 
 
 def topic_controllers(topics: list[str], topic_of: Any) -> list[str]:
-    """Controller names ``c`` for which ``topic_of(c)`` is among ``topics``."""
+    """Controller names ``c`` for which ``topic_of(c)`` (a full name) is among ``topics``."""
     names = []
     for topic in topics:
         parts = topic.split("/")
-        if len(parts) >= 3 and topic_of(parts[2]) == topic:
-            names.append(parts[2])
+        if len(parts) >= 3 and topic_of(parts[-2]) == topic:
+            names.append(parts[-2])
     return sorted(set(names))
+
+
+def bag_names(topics: list[str], settings: Mapping[str, Any], path: Path) -> interfaces.GraphNames:
+    """The names of the graph a bag recorded: under the namespace its settings name, else the
+    one whose topics it holds (SilError when it holds several graphs)."""
+    recorded = settings.get("namespace")
+    try:
+        return interfaces.GraphNames.of_topics(
+            topics, recorded if isinstance(recorded, str) else None
+        )
+    except ValueError as error:
+        raise SilError(f"{path}: {error}") from None
 
 
 def first(values: Any) -> float:
@@ -418,29 +430,28 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
             path = reader.path
             settings = parse_custom_data(reader.custom_data)
             topics = sorted(reader.topics)
-            for needed in (interfaces.JOINT_STATE_TOPIC, interfaces.REFERENCE_TOPIC):
+            names = bag_names(topics, settings, path)
+            for needed in (names.joint_states, names.reference):
                 if needed not in topics:
                     raise SilError(
                         f"{path}: the bag has no {needed} topic, so it is not a recording of the"
                         f" servo graph (topics: {', '.join(topics) or 'none'})"
                     )
-            commanders = topic_controllers(topics, interfaces.command_topic)
-            reporters = topic_controllers(topics, interfaces.internals_topic)
+            commanders = topic_controllers(topics, names.command)
+            reporters = topic_controllers(topics, names.internals)
             wanted = {
-                interfaces.JOINT_STATE_TOPIC: "state",
-                interfaces.REFERENCE_TOPIC: "reference",
-                interfaces.APPLIED_EFFORT_TOPIC: "applied",
-                **{interfaces.internals_topic(name): name for name in reporters},
+                names.joint_states: "state",
+                names.reference: "reference",
+                names.applied_effort: "applied",
+                **{names.internals(name): name for name in reporters},
             }
             streams = {key: _Stream() for key in wanted.values()}
             changes: list[AppliedChange] = []
-            present = [
-                t for t in reader.topics if t in wanted or t == interfaces.PARAMETER_CHANGES_TOPIC
-            ]
+            present = [t for t in reader.topics if t in wanted or t == names.parameter_changes]
             for raw in reader.messages(present, on_damage=damage.append):
                 try:
                     message = reader.deserialize(raw)
-                    if raw.topic == interfaces.PARAMETER_CHANGES_TOPIC:
+                    if raw.topic == names.parameter_changes:
                         with contextlib.suppress(ValueError, KeyError, TypeError):
                             changes.append(AppliedChange.from_dict(json.loads(message.data)))
                         continue
@@ -450,7 +461,7 @@ def load_bag(path: Path, label: str | None = None) -> LoadedRun:
             duration_ns = int(reader.duration_ns)
     except BagError as error:
         raise SilError(str(error)) from None
-    loaded = _assemble(path, label, settings, streams, commanders, reporters, duration_ns)
+    loaded = _assemble(path, label, settings, streams, commanders, reporters, duration_ns, names)
     loaded.metadata["damage"] = damage
     loaded.metadata["undecodable_messages"] = undecodable
     ordered = tuple(sorted(changes, key=lambda c: (c.step, c.node)))
@@ -509,11 +520,11 @@ class _Grid:
         return grid, present
 
 
-def _sample_grid(path: Path, settings: Mapping[str, Any], state: _Stream) -> _Grid:
+def _sample_grid(path: Path, settings: Mapping[str, Any], state: _Stream, topic: str) -> _Grid:
     """The grid of the state's stamps: Ts from the settings, else the median stamp step."""
     if len(state.stamps) < 2:
         raise SilError(
-            f"{path}: the bag has {len(state.stamps)} {interfaces.JOINT_STATE_TOPIC} message(s);"
+            f"{path}: the bag has {len(state.stamps)} {topic} message(s);"
             " a run needs at least 2 (was the simulator running while it recorded?)"
         )
     state_ns = np.asarray(state.stamps, dtype=np.int64)
@@ -606,10 +617,11 @@ def _assemble(
     commanders: list[str],
     reporters: list[str],
     duration_ns: int,
+    names: interfaces.GraphNames,
 ) -> LoadedRun:
     """Put the streams of a bag on the sample grid: grid, state and reference, torque, trailing
     samples cut, active controller, its internals, what is missing."""
-    grid = _sample_grid(path, settings, streams["state"])
+    grid = _sample_grid(path, settings, streams["state"], names.joint_states)
     columns: dict[str, np.ndarray] = {"t": grid.t0_ns * 1e-9 + np.arange(grid.n) * grid.period}
     state_grid, state_present = grid.place(streams["state"], 3)
     columns["x"], columns["v"] = state_grid[:, 0], state_grid[:, 1]
@@ -636,9 +648,9 @@ def _assemble(
     columns.update(_internals(grid, streams, reporters, active))
 
     present = {
-        interfaces.JOINT_STATE_TOPIC: state_present,
-        interfaces.REFERENCE_TOPIC: reference_present,
-        interfaces.APPLIED_EFFORT_TOPIC: np.isfinite(u),
+        names.joint_states: state_present,
+        names.reference: reference_present,
+        names.applied_effort: np.isfinite(u),
         "controller internals": np.isfinite(columns["s"]),
     }
     missing = {stream: int(n - mask.sum()) for stream, mask in present.items()}

@@ -8,8 +8,9 @@ Parameters
 output : str
     Bag folder to create (required; must not exist or be empty).
 topics : string[]
-    Topics to record. Empty (default): every topic of ``interfaces.graph_topics`` it discovers,
-    for any controller name, including topics that appear later.
+    Topics to record (full names). Empty (default): every topic of the graph under the
+    recorder's namespace (``interfaces.GraphNames``) it discovers, for any controller name,
+    including topics that appear later.
 controllers : string[]
     With ``topics`` empty: the controllers whose topics must be subscribed before the recorder
     reports ready (the four fixed graph topics always are).
@@ -90,7 +91,7 @@ from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
     RECORDER_DRAIN_LIMIT,
     RECORDER_NODE,
-    graph_topics,
+    GraphNames,
     read_publish_counts,
 )
 from servo_sil.ros.graph_node import GraphNode
@@ -200,15 +201,10 @@ def subscription_qos(offers: Sequence[TopicEndpointInfo], depth: int) -> QoSProf
     return keep_last(match, depth, automatic_liveliness=True)
 
 
-def graph_topic_type(topic: str) -> str | None:
-    """Type of ``topic`` if it is a topic of the graph (for any controller name), else None."""
-    fixed = graph_topics(())
-    if topic in fixed:
-        return fixed[topic]
-    parts = topic.split("/")
-    if len(parts) == 4 and parts[2]:
-        return graph_topics([parts[2]]).get(topic)
-    return None
+def graph_topic_type(topic: str, namespace: str = "") -> str | None:
+    """Type of ``topic`` if it is a topic of the graph under ``namespace`` (for any controller
+    name), else None."""
+    return GraphNames(namespace).topic_type(topic)
 
 
 # -- the node ------------------------------------------------------------------------------------
@@ -242,7 +238,11 @@ class RecorderNode(GraphNode):
             raise NodeStartupError(f"parameter settings_json is not JSON: {error}") from None
         if settings is not None and not isinstance(settings, dict):
             raise NodeStartupError("parameter settings_json must be a JSON object")
-        self._expected = set(self._topics) if self._topics else set(graph_topics(controllers))
+        #: The graph's names under the recorder's namespace (``-r __ns:=``).
+        self.names = GraphNames(self.get_namespace().rstrip("/"))
+        self._expected = (
+            set(self._topics) if self._topics else set(self.names.graph_topics(controllers))
+        )
         self.writer = BagWriter(
             output, settings=settings, chunk_size=chunk_size, flush_interval=flush_interval
         )
@@ -287,7 +287,7 @@ class RecorderNode(GraphNode):
                 return None
             expected = types[0] if len(types) == 1 else None
         else:
-            expected = graph_topic_type(topic)
+            expected = graph_topic_type(topic, self.names.namespace)
         if expected is None or expected not in types:
             if topic not in self._skipped and (self._topics or expected is not None):
                 self._skipped.add(topic)

@@ -7,8 +7,9 @@ as 2 s with samples 1 ms apart:
 - a message whose type starts with a stamp (a ``std_msgs/Header`` or a ``builtin_interfaces/Time``
   as its first field: every topic of the graph, ``/clock`` included) is logged, and published,
   at that stamp (its *source stamp*);
-- any other message is logged at the newest ``/clock`` received so far (0 before the first),
-  which is what ``--use-sim-time`` gives it.
+- any other message is logged at the newest clock received so far (0 before the first),
+  which is what ``--use-sim-time`` gives it. The clock is every topic of type
+  ``rosgraph_msgs/msg/Clock``: ``/clock``, or the graph's ``<ns>/clock`` under a namespace.
 
 The stamp is read from the CDR bytes directly (the first field sits right after the 4-byte
 encapsulation header), so the recorder needs no decoding. No rclpy import.
@@ -23,7 +24,7 @@ import struct
 from collections.abc import Callable, Mapping
 from functools import cache
 
-from servo_sil.interfaces import CLOCK_TOPIC
+from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE
 from servo_sil.ros.stamps import NANOSECONDS
 
 #: ``custom_data`` key of metadata.yaml naming the bag's timeline, and its values.
@@ -64,8 +65,14 @@ class SimTimeline:
     """Log and publish times of recorded messages on the simulation's clock (see the module)."""
 
     def __init__(self) -> None:
-        #: Newest ``/clock`` value received (ns); 0 before the first.
+        #: Newest clock value received (ns); 0 before the first.
         self.clock_ns = 0
+        #: The topics that carry the clock (``/clock``, and each Clock topic seen).
+        self.clock_topics = {CLOCK_TOPIC}
+
+    def add_clock(self, topic: str) -> None:
+        """Messages of ``topic`` (a ``rosgraph_msgs/msg/Clock`` topic) set the clock."""
+        self.clock_topics.add(topic)
 
     def stamped(self, topic: str, msgtype: str) -> bool:
         """Whether messages of ``topic`` are timed by their own stamp (decide once per topic)."""
@@ -78,7 +85,9 @@ class SimTimeline:
         the times of :meth:`times`, the recorder's hot path (one ``unpack_from`` per message
         of a stamped topic in little-endian CDR)."""
         stamped = self.stamped(topic, msgtype)
-        if not stamped or topic == CLOCK_TOPIC:
+        if msgtype == CLOCK_TYPE:
+            self.add_clock(topic)
+        if not stamped or topic in self.clock_topics:
 
             def on_other(data: bytes) -> None:
                 log_time, publish_time = self.times(topic, stamped, data)
@@ -105,7 +114,7 @@ class SimTimeline:
                 stamp = source_stamp_ns(data)
             except ValueError:
                 return self.clock_ns, self.clock_ns
-            if topic == CLOCK_TOPIC and stamp > self.clock_ns:
+            if topic in self.clock_topics and stamp > self.clock_ns:
                 self.clock_ns = stamp
             return stamp, stamp
         return self.clock_ns, self.clock_ns

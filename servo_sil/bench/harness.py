@@ -141,6 +141,7 @@ def graph_run(
         name=name,
         layout=layout,
         recorder_joins=recorder_joins,
+        domain_id=options.domain_id,
         runs_root=options.work_dir / "runs",
         bags_root=options.work_dir / "bags",
         overrides={**options.overrides, **(overrides or {})},

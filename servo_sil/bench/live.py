@@ -24,7 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.graph.run_folder import RunFolder
-from servo_sil.interfaces import JOINT_STATE_TOPIC, graph_topics
+from servo_sil.interfaces import GraphNames, graph_topics
+
+JOINT_STATE_TOPIC = GraphNames().joint_states
 
 Say = Callable[[str], None]
 

@@ -47,6 +47,8 @@ class BenchOptions:
     network: bool = False
     #: Only these sections (the keys of :func:`run_benchmark`'s list); empty: all of them.
     only: tuple[str, ...] = ()
+    #: ROS_DOMAIN_ID of the graph runs (the exported one); None: a free one for each.
+    domain_id: int | None = None
 
     @property
     def repetitions(self) -> int:

@@ -47,7 +47,7 @@ def lockstep_errors(matrix: Sequence[tuple[str, str]], duration: float) -> dict[
 def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) -> Figures:
     """Samples, commands on time, latency and lateness of the real-time runs of one layout and
     load (every value one run; targets must hold in every run)."""
-    from servo_sil.interfaces import JOINT_STATE_TOPIC
+    from servo_sil.interfaces import GraphNames
     from servo_sim.simulation import sample_count
 
     published, expected, recorded, lost, shares, on_time = [], [], [], [], [], []
@@ -62,15 +62,15 @@ def timing_figures(runs: Sequence[Mapping[str, Any]], load: str, layout: str) ->
         # The simulator's own count, checked against what its publisher counted (which also
         # holds the final state published after the last step).
         count = s.samples_published
-        counted = published_counts(Path(run["run_dir"])).get(JOINT_STATE_TOPIC)
+        counted = published_counts(Path(run["run_dir"])).get(GraphNames().joint_states)
         if counted is not None:
             count = min(count, counted)
         published.append(count)
         expected.append(want)
         shares.append(100.0 * count / want)
         if run.get("bag"):
-            got = sample_stamps(Path(run["bag"]), JOINT_STATE_TOPIC, period, want)["samples"]
-            recorded.append(100.0 * got / want)
+            got = sample_stamps(Path(run["bag"]), GraphNames().joint_states, period, want)
+            recorded.append(100.0 * got["samples"] / want)
         if run.get("loss"):
             lost.append(run["loss"]["lost"])
         on_time.append(100.0 * s.mux.commands_on_time / s.steps)

@@ -12,8 +12,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-#: ROS 2 domain ids: 0-232 map to valid DDS port ranges (101 and up only on some systems).
-DOMAIN_ID_MAX = 232
+from servo_sil.graph.processes import DOMAIN_ID_MAX
 
 
 def _number(kind: type, accept: Callable[[float], bool], wanted: str) -> Callable[[str], float]:

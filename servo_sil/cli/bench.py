@@ -19,6 +19,7 @@ from servo_sil.cli.stopping import (
     check_writable,
     signal_name,
 )
+from servo_sil.graph.processes import exported_domain_id
 from servo_sil.interfaces import LAYOUTS
 
 #: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
@@ -138,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
         quality_repeat=args.quality_repeat or 1,
         network=args.network or args.network_only or "network" in (args.only or ()),
         only=tuple(dict.fromkeys(args.only or ())),
+        domain_id=exported_domain_id(),
     )
 
     def say(line: str) -> None:

@@ -12,7 +12,13 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import positive_float
-from servo_sil.cli.run import add_layout_argument, percentiles_ms, summary_table
+from servo_sil.cli.run import (
+    add_domain_arguments,
+    add_layout_argument,
+    percentiles_ms,
+    run_domain_id,
+    summary_table,
+)
 from servo_sil.cli.stopping import (
     StopRequestedError,
     WorkSignals,
@@ -43,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     add_layout_argument(parser)
+    add_domain_arguments(parser)
     parser.add_argument(
         "--name", default=DEMO_NAME, help="bags go to bags/NAME/, figures and logs to runs/NAME/"
     )
@@ -57,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     """
     bags = default_root("bags") / args.name
     runs_root = default_root("runs") / args.name
+    domain = run_domain_id(args)
     planned = [  # resolved (checked) before the first run starts
         resolve(
             GraphRun(
@@ -66,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
                 clock_mode=args.clock,
                 name=f"{controller}_{case}",
                 layout=args.layout,
+                domain_id=domain,
+                namespace=args.namespace,
                 runs_root=runs_root,
                 bags_root=bags,
             )

@@ -21,7 +21,7 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.cli.arguments import add_set_argument, positive_float
 from servo_sil.cli.arguments import domain_id as domain_id_type
-from servo_sil.cli.run import add_network_arguments
+from servo_sil.cli.run import add_namespace_argument, add_network_arguments
 from servo_sil.errors import SilError
 from servo_sil.graph.overrides import parse_overrides
 from servo_sil.graph.prepare import node_commands, run_environment, write_run_folder
@@ -66,6 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=domain_id_type,
         help="ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)",
     )
+    add_namespace_argument(parser)
     add_network_arguments(parser)
     parser.add_argument("--name", help="folder under runs/ for its parameter file and ROS logs")
     add_set_argument(
@@ -106,6 +107,7 @@ def graph_run_for(args: argparse.Namespace) -> GraphRun:
         name=args.name or f"node_{args.executable}_{stamp}_{os.getpid()}",
         control_period=args.control_period,
         domain_id=domain_of(args),
+        namespace=args.namespace,
         discovery_range=args.discovery_range,
         peers=tuple(args.peer),
         overrides=parse_overrides(args.set),
@@ -120,8 +122,9 @@ def run(args: argparse.Namespace) -> int:
     command = node_commands(spec)[args.executable]
     discovery = spec.discovery
     env = run_environment(spec, spec.domain_id)
+    under = f", namespace {spec.namespace}" if spec.namespace else ""
     print(
-        f"node {args.executable}: ROS_DOMAIN_ID={spec.domain_id}, {discovery.describe()},"
+        f"node {args.executable}: ROS_DOMAIN_ID={spec.domain_id}{under}, {discovery.describe()},"
         f" {spec.case} parameters, {spec.clock_mode}; parameters in {spec.folder.launch_params}",
         flush=True,
     )

@@ -22,6 +22,7 @@ from servo_sil.errors import SilError
 from servo_sil.graph.collect import RunOutcome
 from servo_sil.graph.launch import launch
 from servo_sil.graph.overrides import parse_overrides
+from servo_sil.graph.processes import exported_domain_id
 from servo_sil.graph.spec import (
     GraphRun,
     LiveOptions,
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
     parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
-    parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
+    add_domain_arguments(parser)
     add_network_arguments(parser)
     parser.add_argument(
         "--external",
@@ -88,7 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="run a recorded run again exactly: its runs/<name>/spec.json (only --name, --bag,"
-        " --no-bag, --domain-id and --timeout may go with it)",
+        " --no-bag, --domain-id, --namespace and --timeout may go with it)",
     )
     again.add_argument(
         "--from-bag",
@@ -96,6 +97,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="BAG",
         help="run the run a bag recorded again exactly (its spec; options as with --spec)",
     )
+
+
+def add_domain_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--domain-id`` and ``--namespace`` (run, demo; exec has its own ``--domain-id``)."""
+    parser.add_argument(
+        "--domain-id",
+        type=domain_id,
+        help="ROS_DOMAIN_ID of the run (default: the exported ROS_DOMAIN_ID, as every ROS tool;"
+        " a free one when it is not set)",
+    )
+    add_namespace_argument(parser)
+
+
+def add_namespace_argument(parser: argparse.ArgumentParser) -> None:
+    """``--namespace NS`` (run, demo, exec)."""
+    parser.add_argument(
+        "--namespace",
+        default="",
+        metavar="NS",
+        help="run every node and topic under this namespace (/NS/joint_states, /NS/servo_simulator"
+        "...; like --ros-args -r __ns:=/NS): two graphs under different namespaces share a domain"
+        " without seeing each other",
+    )
+
+
+def run_domain_id(args: argparse.Namespace) -> int | None:
+    """``--domain-id``, else the exported ``ROS_DOMAIN_ID``; None (a free one) without either."""
+    return args.domain_id if args.domain_id is not None else exported_domain_id()
 
 
 def add_layout_argument(parser: argparse.ArgumentParser) -> None:
@@ -144,7 +173,8 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         schedule=schedule_from_args(args),
         control_period=args.control_period,
         substep=args.substep,
-        domain_id=args.domain_id,
+        domain_id=run_domain_id(args),
+        namespace=args.namespace,
         discovery_range=args.discovery_range,
         peers=tuple(args.peer),
         external=tuple(args.external),
@@ -161,7 +191,9 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
 
 
 #: Options that may go with ``--spec`` / ``--from-bag`` (where the rerun goes, not what it does).
-RERUN_OPTIONS = ("spec", "from_bag", "name", "bag", "no_bag", "domain_id", "timeout", "command")
+RERUN_OPTIONS = (
+    "spec", "from_bag", "name", "bag", "no_bag", "domain_id", "namespace", "timeout", "command",
+)  # fmt: skip
 
 
 def option_defaults() -> dict[str, Any]:
@@ -185,10 +217,13 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
         option = "--" + given[0].replace("_", "-")
         raise SilError(
             f"{option}: a rerun takes every setting from the recorded spec; leave {option} out"
-            " (only --name, --bag, --no-bag, --domain-id and --timeout go with --spec/--from-bag)"
+            " (only --name, --bag, --no-bag, --domain-id, --namespace and --timeout go with"
+            " --spec/--from-bag)"
         )
     data = read_spec_file(args.spec) if args.spec is not None else recorded_spec(args.from_bag)
-    spec = spec_from_json(data, name=args.name, bag=args.bag, domain_id=args.domain_id)
+    spec = spec_from_json(
+        data, name=args.name, bag=args.bag, domain_id=run_domain_id(args), namespace=args.namespace
+    )
     changes: dict[str, Any] = {}
     if args.no_bag:
         changes["record"] = False

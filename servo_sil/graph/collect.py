@@ -77,8 +77,11 @@ def published_counts(run_dir: Path) -> dict[str, int]:
     return interfaces.read_publish_counts(RunFolder(run_dir).published)
 
 
-def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]:
-    """Topic -> (messages published by the graph, messages in the bag), for the bag's topics."""
+def recording_accounting(
+    run_dir: Path, bag: Path, names: interfaces.GraphNames | None = None
+) -> dict[str, tuple[int, int]]:
+    """Topic -> (messages published by the graph, messages in the bag), for the bag's topics
+    and the graph's (under ``names``' namespace)."""
     from servo_sil.bag.reader import read_information
 
     recorded = {
@@ -86,21 +89,22 @@ def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]
         for entry in read_information(bag).get("topics_with_message_count", [])
     }
     published = published_counts(run_dir)
-    ours = set(published) & set(interfaces.run_topics(list(CONTROLLERS)))
+    ours = set(published) & set((names or interfaces.GraphNames()).run_topics(CONTROLLERS))
     topics = sorted(set(recorded) | ours)
     return {topic: (published.get(topic, 0), recorded.get(topic, 0)) for topic in topics}
 
 
-def recorded_changes(bag: Path) -> list[AppliedChange]:
+def recorded_changes(bag: Path, names: interfaces.GraphNames) -> list[AppliedChange]:
     """The parameter changes recorded in a bag (every node's), in the order they took effect."""
     from servo_sil.bag.reader import BagReader
 
+    topic = names.parameter_changes
     with BagReader(bag) as reader:
-        if interfaces.PARAMETER_CHANGES_TOPIC not in reader.topics:
+        if topic not in reader.topics:
             return []
         changes = [
             AppliedChange.from_dict(json.loads(message.data))
-            for _, _, message in reader.decoded([interfaces.PARAMETER_CHANGES_TOPIC])
+            for _, _, message in reader.decoded([topic])
         ]
     return sorted(changes, key=lambda change: (change.step, change.node))
 
@@ -137,7 +141,7 @@ def bag_accounting(
         return None, [] if stats is None else [
             f"the bag {bag} was not finalised (no {METADATA_FILE})"
         ]
-    recording = without_external_topics(spec, recording_accounting(spec.run_dir, bag))
+    recording = without_external_topics(spec, recording_accounting(spec.run_dir, bag, spec.names))
     foreign = {t: pr for t, pr in recording.items() if pr[1] > pr[0]}
     if not foreign:
         return recording, []
@@ -170,7 +174,7 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
     failures += problems
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
     if recording is not None and spec.bag_dir is not None:
-        changes = recorded_changes(spec.bag_dir)
+        changes = recorded_changes(spec.bag_dir, spec.names)
     timings = [
         respawn_timing(r.node, r.at, process_events(record.events, r.process), simulator_events)
         for r in record.restarts

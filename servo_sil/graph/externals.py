@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-from servo_sil import interfaces
 from servo_sil.events import CommandsMissing, CommandsResumed, Event
 from servo_sil.graph.spec import RunSpec
 
@@ -13,6 +12,8 @@ from servo_sil.graph.spec import RunSpec
 def node_command_line(spec: RunSpec, node: str, domain_id: int) -> str:
     """The ``servo-sil exec`` command that starts ``node`` of this run on another host."""
     words = ["servo-sil", "exec", node, "--domain-id", str(domain_id), "--case", spec.case]
+    if spec.namespace:
+        words += ["--namespace", spec.namespace]
     words += ["--clock", spec.clock_mode]
     words += ["--control-period", f"{spec.settings.control_period:g}"]
     if not spec.discovery.loopback_only:
@@ -37,12 +38,13 @@ def external_instructions(spec: RunSpec, domain_id: int) -> list[str]:
 def missing_externals(spec: RunSpec, failures: Iterable[str]) -> list[str]:
     """One line per external controller whose command topic never got its publisher."""
     text = "\n".join(failures)
+    names = spec.names
     return [
         f"external node {node} did not join the graph within startup_timeout"
-        f" (no publisher on {interfaces.command_topic(name)}): is it running, on the same"
-        " ROS_DOMAIN_ID, with discovery that reaches this host?"
+        f" (no publisher on {names.command(name)}): is it running, on the same"
+        " ROS_DOMAIN_ID and namespace, with discovery that reaches this host?"
         for name, node in zip(spec.external, spec.external_nodes, strict=True)
-        if f"{interfaces.command_topic(name)}: 0/" in text
+        if f"{names.command(name)}: 0/" in text
     ]
 
 
@@ -73,6 +75,7 @@ def without_external_topics(
 ) -> dict[str, tuple[int, int]]:
     """The accounting without the external nodes' topics: what they published is not known here
     (their completeness shows in the bag itself: ``servo-sil bag info``, ``load_run``)."""
-    ours = set(interfaces.graph_topics([]))
-    theirs = {t for name in spec.external for t in interfaces.graph_topics([name])} - ours
+    names = spec.names
+    ours = set(names.graph_topics([]))
+    theirs = {t for name in spec.external for t in names.graph_topics([name])} - ours
     return {topic: counts for topic, counts in recording.items() if topic not in theirs}

@@ -54,7 +54,7 @@ def launch(
     every node stops when this process dies (``processes.watch_lifeline``).
     """
     spec = run if isinstance(run, RunSpec) else resolve(run)
-    domain = reserve_domain(spec.domain_id, spec.name)
+    domain = reserve_domain(spec.domain_id, spec.name, spec.namespace)
     try:
         return run_graph(spec, domain.domain_id, domain.fd, say, on_started)
     finally:

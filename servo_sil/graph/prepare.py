@@ -50,6 +50,7 @@ def run_settings(spec: RunSpec, domain_id: int) -> dict[str, Any]:
             for change in spec.schedule
         ],
         "ros_domain_id": domain_id,
+        "namespace": spec.namespace,
         "network": spec.discovery.settings(),
         "external": list(spec.external),
         "git_revision": versions["git_revision"],
@@ -63,7 +64,7 @@ def write_launch_parameters(spec: RunSpec, settings: Mapping[str, Any], path: Pa
     """One parameter file with a section per node: exactly the parameters that node is given
     (:func:`~servo_sil.graph.spec.node_parameters`)."""
     sections = {
-        f"/{node}": {"ros__parameters": values}
+        spec.names.node(node): {"ros__parameters": values}
         for node, values in node_parameters(spec, settings).items()
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -90,9 +91,14 @@ def write_run_folder(spec: RunSpec, domain_id: int) -> dict[str, Any]:
     return settings
 
 
+def namespace_arguments(spec: RunSpec) -> list[str]:
+    """``-r __ns:=NS`` when the run has a namespace (every node of it, the live bridge too)."""
+    return ["-r", f"__ns:={spec.namespace}"] if spec.namespace else []
+
+
 def node_arguments(spec: RunSpec) -> dict[str, tuple[str, list[str]]]:
     """Module and ROS arguments of every node of the run, in start order."""
-    arguments = ["--params-file", str(spec.folder.launch_params)]
+    arguments = ["--params-file", str(spec.folder.launch_params), *namespace_arguments(spec)]
     modules = {
         interfaces.RECORDER_NODE: RECORDER_MODULE,
         interfaces.REFERENCE_NODE: REFERENCE_MODULE,
@@ -128,6 +134,7 @@ def node_commands(spec: RunSpec) -> dict[str, list[str]]:
 
         live = spec.live
         arguments = bridge_arguments(live.port, live.address, live.max_rate, spec.folder.live_ready)
+        arguments += namespace_arguments(spec)
         commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, arguments)
     if spec.layout == "separate":
         commands.update({name: node_command(module, a) for name, (module, a) in nodes.items()})

@@ -23,6 +23,8 @@ T = TypeVar("T")
 
 #: Domain ids 1..101 map to distinct DDS port ranges on Linux (0 is the shared default).
 DOMAIN_ID_RANGE = (1, 101)
+#: ROS 2 domain ids: 0-232 map to valid DDS port ranges (101 and up only on some systems).
+DOMAIN_ID_MAX = 232
 
 
 #: Optional ``LO-HI`` override of the range, for developers who run several test suites at once.
@@ -54,27 +56,53 @@ def fresh_domain_id() -> int:
     return next((i for i in ids if domain_is_free(i)), ids[0])
 
 
-def reserve_domain(requested: int | None, owner: str) -> DomainLock:
-    """Lock ``requested`` (or a free id of the range) for a run; SilError if it is taken.
+def exported_domain_id() -> int | None:
+    """``$ROS_DOMAIN_ID`` as every ROS tool reads it: None when unset or empty, SilError when it
+    is not a domain id."""
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= DOMAIN_ID_MAX:
+        raise SilError(
+            f"ROS_DOMAIN_ID={text!r} is not a ROS domain id (a whole number 0-{DOMAIN_ID_MAX}):"
+            " export another, or unset it to get a free one"
+        )
+    return value
 
-    Two runs on one domain see each other's topics: each bag then holds both graphs and both
-    trajectories are wrong, so a domain another run holds is refused, saying by whom.
+
+def reserve_domain(requested: int | None, owner: str, namespace: str = "") -> DomainLock:
+    """Lock ``requested`` (or a free id of the range) under ``namespace`` for a run; SilError
+    if another run holds it.
+
+    Two runs on one domain and namespace see each other's topics: each bag then holds both
+    graphs and both trajectories are wrong, so a domain another run holds is refused, saying by
+    whom. A free id is one no run holds under any namespace.
     """
     if requested is not None:
         try:
-            return DomainLock(requested).acquire(owner)
+            return DomainLock(requested, namespace=namespace).acquire(owner)
         except DomainInUseError as error:
+            where = f"ROS_DOMAIN_ID={requested}" + (
+                f" (namespace {namespace})" if namespace else ""
+            )
             raise SilError(
-                f"ROS_DOMAIN_ID={requested} is in use by {describe_owner(error.owner)}: two"
-                " graphs on one domain mix their messages. Stop that run, choose another"
-                " --domain-id, or leave --domain-id out to get a free one"
+                f"{where} is in use by {describe_owner(error.owner)}: two graphs on one domain"
+                " and namespace mix their messages. Stop that run, choose another --domain-id"
+                " (or --namespace), or leave --domain-id out and unset ROS_DOMAIN_ID to get a"
+                " free one"
             ) from None
     low, high = domain_id_range()
     ids = list(range(low, high + 1))
     random.SystemRandom().shuffle(ids)
     for domain in ids:
+        if not domain_is_free(domain):
+            continue
         try:
-            return DomainLock(domain).acquire(owner)
+            return DomainLock(domain, namespace=namespace).acquire(owner)
         except DomainInUseError:
             continue
     raise SilError(

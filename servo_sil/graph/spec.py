@@ -128,6 +128,8 @@ class GraphRun(Placement):
     control_period: float | None = None
     substep: float | None = None
     domain_id: int | None = None
+    #: The graph's namespace (``--namespace``): every node and topic under it; "": none.
+    namespace: str = ""
     discovery_range: str | None = None
     peers: tuple[str, ...] = ()
     external: tuple[str, ...] = ()
@@ -190,6 +192,7 @@ class RunSpec(Placement):
     bags_root: Path
     bag: Path | None = None
     domain_id: int | None = None
+    namespace: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "overrides", MappingProxyType(dict(self.overrides)))
@@ -225,6 +228,11 @@ class RunSpec(Placement):
         return self.loop.settings.duration
 
     @property
+    def names(self) -> interfaces.GraphNames:
+        """The full names of the run's topics and nodes (under its namespace)."""
+        return interfaces.GraphNames(self.namespace)
+
+    @property
     def external_nodes(self) -> list[str]:
         """Node names of the controllers that run elsewhere (started by ``servo-sil exec``)."""
         return [interfaces.controller_node_name(name) for name in self.external]
@@ -256,6 +264,7 @@ class RunSpec(Placement):
             "gains": {name: dict(values) for name, values in self.gains.items()},
             "params_file": self.params_file,
             "domain_id": self.domain_id,
+            "namespace": self.namespace,
         }
 
 
@@ -326,6 +335,10 @@ def resolve(run: GraphRun) -> RunSpec:
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
     name = str(run.name)
+    try:
+        namespace = interfaces.check_namespace(run.namespace)
+    except ValueError as error:
+        raise SilError(f"--namespace: {error}") from None
     if not re.fullmatch(NAME_PATTERN, name):
         raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
     overrides = check_overrides(run.overrides)
@@ -362,6 +375,7 @@ def resolve(run: GraphRun) -> RunSpec:
         bags_root=run.bags_root,
         bag=run.bag,
         domain_id=run.domain_id,
+        namespace=namespace,
     )
     check_resources(spec)
     return spec
@@ -397,10 +411,15 @@ def spec_from_json(
     bags_root: Path | None = None,
     bag: Path | None = None,
     domain_id: int | None = None,
+    namespace: str = "",
 ) -> RunSpec:
     """The spec of a recorded run's ``spec`` (``spec.json``, the bag), under a new ``name``
     (default: the recorded one with ``_rerun`` and a time stamp), checked as :func:`resolve`
-    checks options."""
+    checks options. Where it runs (domain, namespace) is the caller's, not the record's."""
+    try:
+        namespace = interfaces.check_namespace(namespace)
+    except ValueError as error:
+        raise SilError(f"--namespace: {error}") from None
     if data.get("format") != SPEC_FORMAT:
         raise SilError(
             f"not a run spec of format {SPEC_FORMAT} (got format {data.get('format')!r}): record"
@@ -436,6 +455,7 @@ def spec_from_json(
             bags_root=bags_root or default_root("bags"),
             bag=bag,
             domain_id=domain_id,
+            namespace=namespace,
         )
     except (KeyError, TypeError, ValueError) as error:
         if isinstance(error, ParameterError):
@@ -476,19 +496,21 @@ def recorded_spec(bag: Path) -> dict[str, Any]:
 
 # -- each node its part --------------------------------------------------------------------
 def expected_graph(spec: RunSpec) -> dict[str, list[int]]:
-    """Topic -> [min publishers, min subscribers] the simulator waits for before t = 0."""
+    """Topic (full name) -> [min publishers, min subscribers] the simulator waits for before
+    t = 0."""
     recorder = 1 if spec.record else 0
     n = len(spec.controllers)
+    names = spec.names
     graph = {
-        interfaces.JOINT_STATE_TOPIC: [1, n + recorder],
-        interfaces.REFERENCE_TOPIC: [1, n + recorder],
-        interfaces.CLOCK_TOPIC: [1, 1 + recorder],
-        interfaces.APPLIED_EFFORT_TOPIC: [1, recorder],
+        names.joint_states: [1, n + recorder],
+        names.reference: [1, n + recorder],
+        names.clock: [1, 1 + recorder],
+        names.applied_effort: [1, recorder],
     }
     for name in spec.controllers:
-        graph[interfaces.command_topic(name)] = [1, 1 + recorder]
-        graph[interfaces.internals_topic(name)] = [1, recorder]
-    graph[interfaces.PARAMETER_CHANGES_TOPIC] = [1 + n, recorder]
+        graph[names.command(name)] = [1, 1 + recorder]
+        graph[names.internals(name)] = [1, recorder]
+    graph[names.parameter_changes] = [1 + n, recorder]
     return graph
 
 
@@ -543,7 +565,7 @@ def recorder_parameters(spec: RunSpec, settings: Mapping[str, Any]) -> dict[str,
     """The recorder's part: the bag folder, the topics, the run's settings (with its spec)."""
     return {
         "output": str(spec.bag_dir),
-        "topics": list(interfaces.run_topics(spec.controllers)),
+        "topics": list(spec.names.run_topics(spec.controllers)),
         "settings_json": json.dumps(dict(settings)),
     }
 

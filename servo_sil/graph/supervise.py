@@ -272,11 +272,13 @@ def live_banner(spec: RunSpec, bridge: ManagedProcess) -> str:
 
 
 def banner(spec: RunSpec, domain_id: int) -> str:
-    """The run's first line: what runs, how, on which domain and network."""
+    """The run's first line: what runs, how, on which domain (and why that one) and network."""
+    chosen = "" if spec.domain_id is not None else " (a free one: ROS_DOMAIN_ID is not set)"
+    namespace = f", namespace {spec.namespace}" if spec.namespace else ""
     return (
         f"run {spec.name}: {', '.join(spec.controllers)} on {spec.case} parameters,"
         f" {spec.clock_mode}, {spec.layout} layout, {spec.duration:g} s,"
-        f" ROS_DOMAIN_ID={domain_id}, {spec.discovery.describe()}"
+        f" ROS_DOMAIN_ID={domain_id}{chosen}{namespace}, {spec.discovery.describe()}"
     )
 
 

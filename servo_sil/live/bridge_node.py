@@ -16,8 +16,9 @@ Topics
 Thinning
     At most ``max_rate`` messages per topic and second (wall time; default 100 Hz, 0: all).
 Time
-    The ``time`` capability: the newest ``/clock`` is broadcast, so the app's clock follows the
-    simulation (the messages' log times are on the same clock).
+    The ``time`` capability: the newest graph clock (``/clock``, or ``<ns>/clock`` for a bridge
+    started under the graph's namespace, as ``run --live --namespace`` does) is broadcast, so
+    the app's clock follows the simulation (the messages' log times are on the same clock).
 Parameters
     The ``parameters`` and ``parametersSubscribe`` capabilities, mapped to each node's standard
     parameter services (``list_parameters``, ``get_parameters``, ``set_parameters``) and to
@@ -68,7 +69,7 @@ from servo_sil.bag.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, message_cla
 from servo_sil.bag.schemas import message_definition as schema_of
 from servo_sil.bag.timeline import SimTimeline
 from servo_sil.graph.processes import wait_for_file
-from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, LIVE_NODE
+from servo_sil.interfaces import CLOCK_TYPE, GRAPH_CLOCK_TOPIC, LIVE_NODE
 from servo_sil.live.core import (
     RateLimiter,
     coerce_value,
@@ -353,9 +354,12 @@ class LiveBridge(GraphNode):
             raise NodeStartupError(f"cannot serve on {address}:{port}: {error}") from None
         self.port = int(self.server.port)
         self.address = address
-        self.create_subscription(
-            message_class(CLOCK_TYPE), CLOCK_TOPIC, self._on_clock, LIVE_QOS, raw=True
+        clock = self.create_subscription(
+            message_class(CLOCK_TYPE), GRAPH_CLOCK_TOPIC, self._on_clock, LIVE_QOS, raw=True
         )
+        #: The graph's clock under the bridge's namespace (``/clock`` without one).
+        self._clock_topic = clock.topic_name
+        self.timeline.add_clock(self._clock_topic)
         from rcl_interfaces.msg import ParameterEvent
 
         self.create_subscription(ParameterEvent, PARAMETER_EVENTS, self._on_parameter_event, 100)
@@ -424,7 +428,7 @@ class LiveBridge(GraphNode):
         return forward
 
     def _on_clock(self, data: bytes) -> None:
-        stamp, _ = self.timeline.times(CLOCK_TOPIC, True, data)
+        stamp, _ = self.timeline.times(self._clock_topic, True, data)
         self.server.broadcast_time(stamp)
 
     def _on_parameter_event(self, event: Any) -> None:

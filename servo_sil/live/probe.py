@@ -14,15 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from servo_sil.interfaces import (
-    APPLIED_EFFORT_TOPIC,
-    JOINT_STATE_TOPIC,
-    REFERENCE_TOPIC,
-    applied_samples,
-    reference_points,
-)
+from servo_sil.interfaces import GraphNames, applied_samples, reference_points
 from servo_sil.ros.stamps import NANOSECONDS as NS
 
+#: The graph (root namespace) the probe watches.
+NAMES = GraphNames()
+JOINT_STATE_TOPIC, REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC = (
+    NAMES.joint_states, NAMES.reference, NAMES.applied_effort,
+)  # fmt: skip
 DEFAULT_TOPICS = (JOINT_STATE_TOPIC, REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC)
 
 

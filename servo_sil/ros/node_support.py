@@ -185,25 +185,30 @@ def declare_parameter_set(
 
 
 def graph_intruders(node: Node, expected: Mapping[str, Sequence[int]]) -> str | None:
-    """Why another graph seems live on this domain (more publishers than the run has on one of
-    its topics, or one of its node names twice), or None. Run just before t = 0."""
+    """Why another graph seems live on this domain and namespace (more publishers than the run
+    has on one of its topics, or one of its nodes twice under ``node``'s namespace), or None.
+    Run just before t = 0; graphs under other namespaces do not count."""
     extra = [
         f"{topic} has {seen} publishers (this run has {wanted[0]})"
         for topic, wanted in expected.items()
         if (seen := node.count_publishers(topic)) > wanted[0]
     ]
-    names = [name for name, _namespace in node.get_node_names_and_namespaces()]
+    namespace = node.get_namespace()
+    names = [name for name, ns in node.get_node_names_and_namespaces() if ns == namespace]
     ours = {SIMULATOR_NODE, REFERENCE_NODE, RECORDER_NODE}
     twice = sorted(
         {n for n in names if names.count(n) > 1 and (n in ours or n.endswith("_controller"))}
     )
-    extra += [f"node {name} runs {names.count(name)} times" for name in twice]
+    prefix = namespace.rstrip("/") + "/"
+    extra += [f"node {prefix}{name} runs {names.count(name)} times" for name in twice]
     if not extra:
         return None
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    where = f"ROS_DOMAIN_ID={domain}" + (f", namespace {namespace}" if namespace != "/" else "")
     return (
-        f"another graph is live on ROS_DOMAIN_ID={domain}: {'; '.join(extra)}. Two graphs on one"
-        " domain mix their messages: stop the other one or run on another domain"
+        f"another graph is live on {where}: {'; '.join(extra)}. Two graphs on one domain and"
+        " namespace mix their messages: stop the other one, or run on another domain or"
+        " under another --namespace"
     )
 
 

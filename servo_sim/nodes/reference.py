@@ -72,7 +72,7 @@ class ReferenceNode(GraphNode):
         self.publish_until(self.lookahead)
         #: /clock as raw CDR, served by the process's HotLoop.
         self.hot_inputs = [
-            HotInput(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS, self._on_clock),
+            HotInput(self, Clock, interfaces.GRAPH_CLOCK_TOPIC, CLOCK_QOS, self._on_clock),
         ]
 
     def publish_until(self, last_step: int) -> None:

@@ -173,7 +173,7 @@ class ServoSimulatorNode(GraphNode):
         self.clock = SampleClock(self.settings.control_period)
         self._period_ns = self.clock.period_ns
         self._half_period_ns = self.clock.period_ns // 2  # SampleClock.step_of, inlined
-        self.clock_pub = CountedPublisher(self, Clock, interfaces.CLOCK_TOPIC, CLOCK_QOS)
+        self.clock_pub = CountedPublisher(self, Clock, interfaces.GRAPH_CLOCK_TOPIC, CLOCK_QOS)
         self.state_pub = CountedPublisher(
             self, JointState, interfaces.JOINT_STATE_TOPIC, STREAM_QOS
         )

@@ -196,7 +196,7 @@ def write_run_bag(
     topics = interfaces.graph_topics(controllers)
     if per_sample_streams:
         for topic in topics:
-            if topic == interfaces.APPLIED_EFFORT_TOPIC or topic.endswith("/internals"):
+            if topic == interfaces.GraphNames().applied_effort or topic.endswith("/internals"):
                 topics[topic] = "sensor_msgs/msg/JointState"
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         if store_settings:
@@ -220,7 +220,7 @@ def write_run_bag(
             else:
                 ahead = reference(ns * 1e-9)
                 x_ref, v_ref, a_ref = ahead.position, ahead.velocity, ahead.acceleration
-            write(interfaces.REFERENCE_TOPIC, k, ns, _reference(ns, x_ref, v_ref, a_ref))
+            write(interfaces.GraphNames().reference, k, ns, _reference(ns, x_ref, v_ref, a_ref))
             if k >= n:
                 continue
             clock = TYPESTORE.types["rosgraph_msgs/msg/Clock"](clock=_stamp(ns))
@@ -233,26 +233,26 @@ def write_run_bag(
                 velocity=[float(log["v"][k])],
                 effort=[previous_u],
             )
-            write(interfaces.JOINT_STATE_TOPIC, k, ns, state)
+            write(interfaces.GraphNames().joint_states, k, ns, state)
             true_values = [float(log[SIGNAL_COLUMNS[name]][k]) for name in signals]
             for name in controllers:
                 offset = 0.0 if name == owner[k] else DECOY_OFFSET
                 command = _joint_state(
                     ns, [interfaces.JOINT_NAME], [], name, effort=[float(log["u"][k]) + offset]
                 )
-                write(interfaces.command_topic(name), k, ns, command)
+                write(interfaces.GraphNames().command(name), k, ns, command)
                 values = [value + offset for value in true_values]
                 internals = (
                     _joint_state(ns, signals, values, name)
                     if per_sample_streams
                     else _chunk(ns, signals, name, positions=values)
                 )
-                write(interfaces.internals_topic(name), k, ns, internals)
+                write(interfaces.GraphNames().internals(name), k, ns, internals)
             torque = [float(log["u"][k])]
             effort = (
                 _joint_state(ns, [interfaces.JOINT_NAME], [], applied[k], effort=torque)
                 if per_sample_streams
                 else _chunk(ns, [interfaces.JOINT_NAME], applied[k], effort=torque)
             )
-            write(interfaces.APPLIED_EFFORT_TOPIC, k, ns, effort)
+            write(interfaces.GraphNames().applied_effort, k, ns, effort)
     return path

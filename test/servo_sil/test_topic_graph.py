@@ -24,8 +24,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 #: The inspection commands the test runs against the live graph (hz alone, the others at once).
 COMMANDS = {
     "list": ["topic", "list", "-t", "--spin-time", "8"],
-    "info": ["topic", "info", interfaces.JOINT_STATE_TOPIC, "-v", "--spin-time", "8"],
-    "hz": ["topic", "hz", interfaces.JOINT_STATE_TOPIC, "--duration", "3"],
+    "info": ["topic", "info", interfaces.GraphNames().joint_states, "-v", "--spin-time", "8"],
+    "hz": ["topic", "hz", interfaces.GraphNames().joint_states, "--duration", "3"],
     "nodes": ["node", "list", "--spin-time", "8"],
     "node info": ["node", "info", interfaces.SIMULATOR_NODE, "--spin-time", "8"],
     "services": ["service", "list", "-t", "--spin-time", "8"],
@@ -112,7 +112,7 @@ def test_topic_node_and_service_verbs_on_the_live_graph(tmp_path: Path, layout: 
         "  Action Servers:", "  Action Clients:",
     ]  # fmt: skip
     publishers = lines[sections[1] + 1 : sections[2]]
-    assert f"    {interfaces.JOINT_STATE_TOPIC}: sensor_msgs/msg/JointState" in publishers
+    assert f"    {interfaces.GraphNames().joint_states}: sensor_msgs/msg/JointState" in publishers
     assert "    /servo/asmc/effort_command: sensor_msgs/msg/JointState" in lines[1 : sections[1]]
     servers = lines[sections[2] + 1 : sections[3]]
     assert servers == [f"    {simulator}/{n}: {t}" for n, t in NODE_SERVICES.items()]

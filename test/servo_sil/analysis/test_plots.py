@@ -152,7 +152,10 @@ def test_metrics_of_an_incomplete_run_skip_the_gaps(
     logs: dict[str, RunLog], tmp_path: Path
 ) -> None:
     log = logs["asmc_nominal"]
-    drop = {interfaces.JOINT_STATE_TOPIC: [3, 550], interfaces.internals_topic("asmc"): [4]}
+    drop = {
+        interfaces.GraphNames().joint_states: [3, 550],
+        interfaces.GraphNames().internals("asmc"): [4],
+    }
     run = load_run(plot_fixtures.write_run_bag(tmp_path / "gaps", log, drop=drop))
     (record,) = metrics_records([run])
     assert record["incomplete_samples"] == 3

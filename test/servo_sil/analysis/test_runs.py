@@ -80,13 +80,13 @@ def test_controller_and_case_without_settings(tmp_path: Path, smc_log: RunLog) -
 
 def test_missing_messages_are_nan_and_counted(tmp_path: Path, asmc_log: RunLog) -> None:
     drop = {
-        interfaces.JOINT_STATE_TOPIC: [5, 6],
-        interfaces.APPLIED_EFFORT_TOPIC: [20, 30],
-        interfaces.internals_topic("asmc"): [40],
-        interfaces.REFERENCE_TOPIC: [50],
+        interfaces.GraphNames().joint_states: [5, 6],
+        interfaces.GraphNames().applied_effort: [20, 30],
+        interfaces.GraphNames().internals("asmc"): [40],
+        interfaces.GraphNames().reference: [50],
     }
     # u[30] has no applied_effort and no state at 31 to recover it from.
-    drop[interfaces.JOINT_STATE_TOPIC].append(31)
+    drop[interfaces.GraphNames().joint_states].append(31)
     run = load_run(plot_fixtures.write_run_bag(tmp_path / "run", asmc_log, drop=drop))
     log = run.log
     assert len(log) == len(asmc_log)
@@ -97,9 +97,9 @@ def test_missing_messages_are_nan_and_counted(tmp_path: Path, asmc_log: RunLog) 
     assert log["u"][20] == asmc_log["u"][20]
     assert np.isnan(log["u"][30])
     assert run.missing == {
-        interfaces.JOINT_STATE_TOPIC: 3,
-        interfaces.REFERENCE_TOPIC: 1,
-        interfaces.APPLIED_EFFORT_TOPIC: 1,
+        interfaces.GraphNames().joint_states: 3,
+        interfaces.GraphNames().reference: 1,
+        interfaces.GraphNames().applied_effort: 1,
         "controller internals": 1,
     }
     assert run.metadata["applied_effort_from_joint_states"] == 1
@@ -109,7 +109,7 @@ def test_missing_messages_are_nan_and_counted(tmp_path: Path, asmc_log: RunLog) 
     assert_allclose(log["s"][complete], asmc_log["s"][complete], rtol=0, atol=1e-12)
     # Where the samples are missing: each run of missing samples with its first and last time.
     t = asmc_log["t"]
-    gaps = run.gaps[interfaces.JOINT_STATE_TOPIC]
+    gaps = run.gaps[interfaces.GraphNames().joint_states]
     assert [(g.samples, g.start, g.end) for g in gaps] == [(2, t[5], t[6]), (1, t[31], t[31])]
     assert [g.samples for g in run.gaps["controller internals"]] == [1]
     note = next(n for n in run.notes() if "/joint_states" in n)
@@ -122,7 +122,10 @@ def test_missing_messages_are_nan_and_counted(tmp_path: Path, asmc_log: RunLog) 
     md = (tmp_path / "plots" / "metrics.md").read_text()
     assert "## Missing samples" in md and re.search(r"\| /joint_states +\| 3 +\| 2 gaps, at", md)
     record = json.loads((tmp_path / "plots" / "metrics.json").read_text())[0]["missing"]
-    assert record[interfaces.JOINT_STATE_TOPIC]["gaps"] == [[t[5], t[6], 2], [t[31], t[31], 1]]
+    assert record[interfaces.GraphNames().joint_states]["gaps"] == [
+        [t[5], t[6], 2],
+        [t[31], t[31], 1],
+    ]
     assert main(["plot", str(run.source), "--strict", "--out", str(tmp_path / "strict")]) == 2
     assert not (tmp_path / "strict").exists()
 

@@ -10,11 +10,14 @@ from servo_sil.interfaces import (
     CLOCK_TOPIC,
     CLOCK_TYPE,
     JOINT_NAME,
-    JOINT_STATE_TOPIC,
     JOINT_STATE_TYPE,
-    REFERENCE_TOPIC,
     REFERENCE_TYPE,
+    GraphNames,
 )
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 NS = 1_000_000_000
 HERE = Path(__file__).resolve().parent

@@ -25,17 +25,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from servo_sil.interfaces import (
-    CLOCK_TYPE,
-    JOINT_NAME,
-    REFERENCE_TOPIC,
-    REFERENCE_TYPE,
-    graph_topics,
-)
+from servo_sil.interfaces import CLOCK_TYPE, JOINT_NAME, REFERENCE_TYPE, GraphNames, graph_topics
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ros_node import shut_down
 
+#: The graph's full topic names (root namespace).
+REFERENCE_TOPIC = GraphNames().reference
 NS = 1_000_000_000
 
 

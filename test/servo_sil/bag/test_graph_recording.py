@@ -15,13 +15,12 @@ from servo_sil.graph.launch import launch
 from servo_sil.graph.prepare import controller_module
 from servo_sil.graph.processes import node_command
 from servo_sil.graph.spec import GraphRun
-from servo_sil.interfaces import (
-    JOINT_STATE_TOPIC,
-    REFERENCE_TOPIC,
-    command_topic,
-    read_publish_counts,
-    run_topics,
-)
+from servo_sil.interfaces import GraphNames, read_publish_counts, run_topics
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
+command_topic = GraphNames().command
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
 

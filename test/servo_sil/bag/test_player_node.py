@@ -15,7 +15,11 @@ import pytest
 from servo_sil.bag.player_node import PlayOptions, play_bag
 from servo_sil.bag.reader import BagReader
 from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
-from servo_sil.interfaces import CLOCK_TOPIC, JOINT_STATE_TOPIC, REFERENCE_TOPIC
+from servo_sil.interfaces import CLOCK_TOPIC, GraphNames
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 

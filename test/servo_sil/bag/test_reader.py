@@ -11,7 +11,11 @@ import pytest
 
 from servo_sil.bag.errors import BagReaderError
 from servo_sil.bag.reader import BagReader, read_messages, read_settings
-from servo_sil.interfaces import CLOCK_TOPIC, JOINT_STATE_TOPIC, REFERENCE_TOPIC
+from servo_sil.interfaces import CLOCK_TOPIC, GraphNames
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 
 def test_read_messages_decodes_in_log_time_order(small_bag) -> None:

@@ -16,7 +16,11 @@ from servo_sil.bag.reader import BagReader
 from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
 from servo_sil.bag.repair import repair_bag
 from servo_sil.errors import SilError
-from servo_sil.interfaces import CLOCK_TOPIC, REFERENCE_TOPIC, command_topic, graph_topics
+from servo_sil.interfaces import CLOCK_TOPIC, GraphNames, graph_topics
+
+#: The graph's full topic names (root namespace).
+REFERENCE_TOPIC = GraphNames().reference
+command_topic = GraphNames().command
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 

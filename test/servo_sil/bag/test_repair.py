@@ -13,7 +13,11 @@ import yaml
 from servo_sil.bag.reader import BagReader, read_settings
 from servo_sil.bag.repair import BagRepairError, repair_bag
 from servo_sil.bag.writer import BagWriter, qos_profile
-from servo_sil.interfaces import JOINT_STATE_TOPIC, JOINT_STATE_TYPE, REFERENCE_TOPIC
+from servo_sil.interfaces import JOINT_STATE_TYPE, GraphNames
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 TICKS = 400
 

@@ -22,13 +22,12 @@ from servo_sil.bag.timeline import (
     timeline_of,
 )
 from servo_sil.bag.writer import BagWriter
-from servo_sil.interfaces import (
-    APPLIED_EFFORT_TOPIC,
-    CLOCK_TOPIC,
-    JOINT_STATE_TOPIC,
-    REFERENCE_TOPIC,
-    applied_samples,
-)
+from servo_sil.interfaces import CLOCK_TOPIC, GraphNames, applied_samples
+
+#: The graph's full topic names (root namespace).
+APPLIED_EFFORT_TOPIC = GraphNames().applied_effort
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 NS = 1_000_000_000
 

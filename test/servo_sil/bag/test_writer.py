@@ -17,13 +17,11 @@ from servo_sil.bag.writer import (
     BagWriter,
     qos_profile,
 )
-from servo_sil.interfaces import (
-    CLOCK_TOPIC,
-    CLOCK_TYPE,
-    JOINT_STATE_TOPIC,
-    JOINT_STATE_TYPE,
-    REFERENCE_TOPIC,
-)
+from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, JOINT_STATE_TYPE, GraphNames
+
+#: The graph's full topic names (root namespace).
+JOINT_STATE_TOPIC = GraphNames().joint_states
+REFERENCE_TOPIC = GraphNames().reference
 
 
 def test_round_trip_anyreader_exact_bytes_and_values(small_bag) -> None:

@@ -22,12 +22,12 @@ from servo_sil.bag.reader import BagReader
 from servo_sil.bag.schemas import message_definition, typestore
 from servo_sil.graph.launch import launch
 from servo_sil.graph.spec import GraphRun, LiveOptions
-from servo_sil.interfaces import (
-    APPLIED_EFFORT_TOPIC,
-    JOINT_STATE_TOPIC,
-    graph_topics,
-)
+from servo_sil.interfaces import GraphNames, graph_topics
 from servo_sil.live.client import LiveClient
+
+#: The graph's full topic names (root namespace).
+APPLIED_EFFORT_TOPIC = GraphNames().applied_effort
+JOINT_STATE_TOPIC = GraphNames().joint_states
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]
 

@@ -239,6 +239,11 @@ class CommandMultiplexer:
         return Decision(0.0, WATCHDOG_SOURCE, False, started, False)
 
     @property
+    def outstanding(self) -> int:
+        """Steps taken whose answer has not come (yet): the missing ones so far."""
+        return len(self._awaiting)
+
+    @property
     def watchdog_active(self) -> bool:
         """The watchdog applied zero torque at the last step."""
         return self._watchdog

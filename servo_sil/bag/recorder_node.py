@@ -94,6 +94,7 @@ from servo_sil.interfaces import (
     GraphNames,
     read_publish_counts,
 )
+from servo_sil.ros.diagnostics import OK, WARN, Health, NodeDiagnostics
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.node_support import (
@@ -260,6 +261,8 @@ class RecorderNode(GraphNode):
         self._cpu_at_ready = 0.0
         self._started = time.monotonic()
         self._discovering = True
+        #: Messages recorded and behind on /diagnostics, about once a second.
+        self.diagnostics = NodeDiagnostics(self, "recording", self.health)
         self.get_logger().info(f"recording to {output}")
 
     def bind_loop(self, loop: HotLoop) -> None:
@@ -271,6 +274,7 @@ class RecorderNode(GraphNode):
             self.writer.flush_if_due = loop.budget.wrap("recorder", self.writer.flush_if_due)  # type: ignore[method-assign]
         loop.every(DISCOVERY_PERIOD, self._discover_while_discovering)
         loop.every(self.writer.flush_interval / 2, self.writer.flush_if_due)
+        self.diagnostics.bind(loop)
 
     def _string_array(self, name: str) -> list[str]:
         self.declare_parameter(name, Parameter.Type.STRING_ARRAY)
@@ -389,6 +393,46 @@ class RecorderNode(GraphNode):
         """The topics subscribed so far."""
         return set(self._subscriptions_by_topic)
 
+    # health
+    def behind(self) -> tuple[int, int]:
+        """``(published, not yet recorded)`` on the recorded topics, from the publish ledgers of
+        the graph's processes (``$SERVO_SIL_COUNTS_DIR``; none without it)."""
+        published = {
+            topic: count
+            for topic, count in read_publish_counts(os.environ.get(COUNTS_DIR_ENV)).items()
+            if topic in self._subscriptions_by_topic
+        }
+        counts = self.writer.counts()
+        return sum(published.values()), sum(
+            max(0, n - counts.get(topic, 0)) for topic, n in published.items()
+        )
+
+    def health(self, final: bool = False) -> Health:
+        """Messages recorded, published and not (yet) recorded, the bag: a /diagnostics report.
+        ``final``: after the stop, when what is not recorded is lost."""
+        published, behind = self.behind()
+        values = [
+            ("messages recorded", str(self.writer.message_count)),
+            ("messages published (ledgers)", str(published)),
+            ("lost" if final else "published, not recorded yet", str(behind)),
+            ("topics", str(len(self._subscriptions_by_topic))),
+            ("bag", str(self.writer.path)),
+        ]
+        if final:
+            level = WARN if behind else OK
+            return Health(
+                level, f"bag closed: {self.writer.message_count} messages, {behind} lost", values
+            )
+        if not self._ready:
+            return Health(OK, "waiting for the graph's topics", values)
+        if behind > self._depth // 2:
+            return Health(
+                WARN,
+                f"{behind} messages behind: the publishers' history ({self._depth}) may overflow",
+                values,
+            )
+        return Health(OK, f"recording: {self.writer.message_count} messages", values)
+
     # shutdown
     def stop_discovery(self) -> None:
         """No new subscriptions from now on (used while draining)."""
@@ -398,6 +442,7 @@ class RecorderNode(GraphNode):
         """Finalise the bag and log what was recorded (called by ``run_nodes`` at exit)."""
         if not self.writer.is_open:
             return
+        final = self.health(final=True)
         try:
             summary = self.writer.close()
         except BagError as error:
@@ -410,6 +455,8 @@ class RecorderNode(GraphNode):
             f" (CPU {time.process_time() - self._cpu_at_ready:.2f} s since ready)",
             flush=True,
         )
+        self.diagnostics.publish(final)
+        self.diagnostics.wait_for_acknowledgements()
 
 
 def serve_recorder(nodes: list[GraphNode], loop: HotLoop) -> None:

@@ -62,6 +62,7 @@ from servo_sil.events import (
 )
 from servo_sil.graph.trace import TraceWriter
 from servo_sil.ros.cdr import encode_clock
+from servo_sil.ros.diagnostics import ERROR, OK, WARN, Health, NodeDiagnostics, milliseconds, p99
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
@@ -218,6 +219,12 @@ class ServoSimulatorNode(GraphNode):
         self.layout: str = "separate"
         #: time.time() at step 0 (wall clock, s since the epoch): startup measurements.
         self.first_step_wall_time: float | None = None
+        #: The loop's health on /diagnostics, about once a second (off the hot path).
+        self.diagnostics = NodeDiagnostics(self, "loop", self.health)
+        self.steps_planned = 0
+        self.stepping = False
+        #: (perf_counter, steps, commands on time, latencies) at the last report.
+        self._reported = (time.perf_counter(), 0, 0, 0)
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_settings(self) -> SimulationSettings:
@@ -280,6 +287,90 @@ class ServoSimulatorNode(GraphNode):
         for p in parameters:
             if p.name == "lockstep_timeout":
                 self.lockstep_timeout = p.value
+
+    def bind_loop(self, loop: HotLoop) -> None:
+        """Report the loop's health on /diagnostics from the loop (deferred, once a second)."""
+        self.diagnostics.bind(loop)
+
+    def close(self) -> None:
+        """Let the monitors take the last /diagnostics report before the process exits."""
+        self.diagnostics.wait_for_acknowledgements()
+
+    # -- health -------------------------------------------------------------------------------
+    def health(self) -> Health:
+        """The loop's health now, from the counters the loop keeps (about once a second)."""
+        now = time.perf_counter()
+        then, steps_then, on_time_then, latencies_then = self._reported
+        steps, stats = self.step, self.mux.stats
+        self._reported = (now, steps, stats.commands_on_time, len(self.latencies))
+        if not self.stepping:
+            return Health(OK, "waiting for the graph to connect", self._figures(0, None, 0))
+        period = max(now - then, 1e-9)
+        recent = steps - steps_then
+        on_time = stats.commands_on_time - on_time_then
+        wall = max(now - self.clock_started, 1e-9)
+        recent_factor = recent * self.settings.control_period / period
+        values = [
+            *self._figures(
+                steps, steps * self.settings.control_period / wall, self.mux.outstanding
+            ),
+            ("real-time factor, last period", f"{recent_factor:.6g}"),
+            ("on-time share, last period [%]", f"{100.0 * on_time / max(recent, 1):.6g}"),
+            ("command latency p99, last period [ms]",
+             milliseconds(p99(self.latencies[latencies_then:]))),
+        ]  # fmt: skip
+        if self.mux.watchdog_active:
+            level = ERROR
+            message = f"watchdog: zero torque, no fresh command from {self.mux.active}"
+        elif on_time < recent:
+            level = WARN
+            message = (
+                f"{recent - on_time} of {recent} commands not on time in the last {period:.1f} s"
+            )
+        else:
+            level = OK
+            message = f"stepping: {steps} of {self.steps_planned} steps, {self.mux.active} active"
+        return Health(level, message, values)
+
+    def _figures(
+        self, steps: int, real_time_factor: float | None, missing: int
+    ) -> list[tuple[str, str]]:
+        """The figures every report has (steps so far, the multiplexer's counts)."""
+        stats = self.mux.stats
+        return [
+            ("steps", str(steps)),
+            ("steps planned", str(self.steps_planned)),
+            ("simulated time [s]", f"{steps * self.settings.control_period:.6g}"),
+            ("real-time factor", "-" if real_time_factor is None else f"{real_time_factor:.6g}"),
+            ("commands on time", str(stats.commands_on_time)),
+            ("commands late", str(stats.commands_late)),
+            ("commands missing", str(missing)),
+            ("on-time share [%]", f"{100.0 * stats.commands_on_time / max(steps, 1):.6g}"),
+            ("zero-torque (watchdog) steps", str(stats.watchdog_steps)),
+            ("active controller", self.mux.active),
+            ("clock mode", self.clock_mode),
+            ("layout", self.layout),
+        ]
+
+    def final_health(self, stats: RunStatistics) -> Health:
+        """The last report: the run's statistics (``simulator_stats.json``'s figures)."""
+        latency = stats.command_latency
+        values = [
+            *self._figures(stats.steps, stats.real_time_factor, stats.mux.commands_missing),
+            ("command latency p99 [ms]", milliseconds(None if latency is None else latency.p99)),
+        ]
+        m = stats.mux
+        if stats.stopped_by:
+            level, message = (
+                WARN,
+                f"stopped at t = {stats.simulated_seconds:.3f} s ({stats.stopped_by})",
+            )
+        elif m.commands_missing or m.watchdog_steps:
+            level = WARN
+            message = f"finished: {stats.steps} steps, {m.commands_missing} commands missing"
+        else:
+            level, message = OK, f"finished: {stats.steps} steps, every command in"
+        return Health(level, message, values)
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, controller: str, decode: Callable[[bytes], Any], data: bytes) -> None:
@@ -369,6 +460,7 @@ class ServoSimulatorNode(GraphNode):
         self.wait_for_graph(loop)
         settings = self.settings
         steps = sample_count(settings.duration, settings.control_period)
+        self.steps_planned = steps
         state = initial_state(settings)
         emit(
             SimulationStarted(
@@ -393,6 +485,7 @@ class ServoSimulatorNode(GraphNode):
         wall_start = time.perf_counter()
         #: When the schedule started (real time: once the loop closed, see _steps).
         self.clock_started = wall_start
+        self.stepping = True
         done = 0  # steps integrated: what a stopped run keeps
         try:
             done = self._steps(loop, steps, state, trace, report_every, wall_start)
@@ -559,6 +652,8 @@ class ServoSimulatorNode(GraphNode):
         if trace is not None:
             trace.close()
         stats = self.statistics(steps, wall, stopped)
+        self.stepping = False
+        self.diagnostics.publish(self.final_health(stats))
         emit(
             SimulationFinished(
                 self.get_name(),

@@ -326,6 +326,17 @@ class Result:
     seconds: float
 
 
+#: Commands that start a graph: they take the exported ROS_DOMAIN_ID, a free one without it.
+GRAPH_LAUNCHERS = ("run", "demo", "bench")
+
+
+def graph_launcher(words: list[str]) -> bool:
+    """True for ``servo-sil run/demo/bench ...``: run in parallel, each needs a domain of its
+    own, so they run without the suite's ROS_DOMAIN_ID (the others keep it, off domain 0)."""
+    verbs = [words[i + 1] for i, word in enumerate(words[:-1]) if word == "servo-sil"]
+    return any(verb in GRAPH_LAUNCHERS for verb in verbs)
+
+
 class Runner:
     """Runs commands in their own process groups; kills whatever is left at :meth:`close`."""
 
@@ -339,11 +350,14 @@ class Runner:
         with self.lock:
             if self.closed:
                 raise RuntimeError("the test is stopping: no more commands")
+        env = self.env
+        if graph_launcher(words):  # a free domain of its own, as in a shell without one
+            env = {k: v for k, v in env.items() if k != "ROS_DOMAIN_ID"}
         with open(log, "wb") as out:
             popen = subprocess.Popen(
                 ["bash", "-c", shlex.join(words)],
                 cwd=cwd,
-                env=self.env,
+                env=env,
                 stdin=subprocess.DEVNULL,
                 stdout=out,
                 stderr=subprocess.STDOUT,

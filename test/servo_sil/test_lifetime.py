@@ -208,7 +208,7 @@ def test_a_second_run_on_a_live_domain_is_refused(launcher, tmp_path: Path) -> N
     out = second.popen.communicate(timeout=60)[0]
     assert second.popen.returncode == 2
     assert f"ROS_DOMAIN_ID={domain} is in use by run first" in out
-    assert "leave --domain-id out to get a free one" in out
+    assert "leave --domain-id out and unset ROS_DOMAIN_ID to get a free one" in out
     assert not (second.run_dir / "logs").exists()  # refused before any node started
     # Default ids avoid the domain in use.
     lock = reserve_domain(None, "third")

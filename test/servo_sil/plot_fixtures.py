@@ -126,6 +126,7 @@ def write_run_bag(
     reference_lead: int = 2,
     store_settings: bool = True,
     per_sample_streams: bool = False,
+    namespace: str = "",
 ) -> Path:
     """Write ``log`` as a rosbag2 MCAP folder with the graph's topics, as if recorded live.
 
@@ -133,7 +134,7 @@ def write_run_bag(
     the period ending at the stamp, ``u[k-1]``), ``/servo/reference`` (also ``reference_lead``
     samples past the end, published ahead of the clock), ``/servo/applied_effort`` (``u[k]``,
     frame_id = the applied controller), and per controller its ``effort_command`` and
-    ``internals`` (signals of ``INTERNAL_SIGNALS``).
+    ``internals`` (signals of ``INTERNAL_SIGNALS``); every topic under ``namespace`` if given.
 
     Parameters
     ----------
@@ -193,10 +194,11 @@ def write_run_bag(
         meta["case"] = case
     meta.update(settings or {})
 
-    topics = interfaces.graph_topics(controllers)
+    names = interfaces.GraphNames(namespace)
+    topics = names.graph_topics(controllers)
     if per_sample_streams:
         for topic in topics:
-            if topic == interfaces.GraphNames().applied_effort or topic.endswith("/internals"):
+            if topic == names.applied_effort or topic.endswith("/internals"):
                 topics[topic] = "sensor_msgs/msg/JointState"
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         if store_settings:
@@ -220,11 +222,11 @@ def write_run_bag(
             else:
                 ahead = reference(ns * 1e-9)
                 x_ref, v_ref, a_ref = ahead.position, ahead.velocity, ahead.acceleration
-            write(interfaces.GraphNames().reference, k, ns, _reference(ns, x_ref, v_ref, a_ref))
+            write(names.reference, k, ns, _reference(ns, x_ref, v_ref, a_ref))
             if k >= n:
                 continue
             clock = TYPESTORE.types["rosgraph_msgs/msg/Clock"](clock=_stamp(ns))
-            write(interfaces.CLOCK_TOPIC, k, ns, clock)
+            write(names.clock, k, ns, clock)
             previous_u = float(log["u"][k - 1]) if k > 0 else 0.0
             state = _joint_state(
                 ns,
@@ -233,26 +235,26 @@ def write_run_bag(
                 velocity=[float(log["v"][k])],
                 effort=[previous_u],
             )
-            write(interfaces.GraphNames().joint_states, k, ns, state)
+            write(names.joint_states, k, ns, state)
             true_values = [float(log[SIGNAL_COLUMNS[name]][k]) for name in signals]
             for name in controllers:
                 offset = 0.0 if name == owner[k] else DECOY_OFFSET
                 command = _joint_state(
                     ns, [interfaces.JOINT_NAME], [], name, effort=[float(log["u"][k]) + offset]
                 )
-                write(interfaces.GraphNames().command(name), k, ns, command)
+                write(names.command(name), k, ns, command)
                 values = [value + offset for value in true_values]
                 internals = (
                     _joint_state(ns, signals, values, name)
                     if per_sample_streams
                     else _chunk(ns, signals, name, positions=values)
                 )
-                write(interfaces.GraphNames().internals(name), k, ns, internals)
+                write(names.internals(name), k, ns, internals)
             torque = [float(log["u"][k])]
             effort = (
                 _joint_state(ns, [interfaces.JOINT_NAME], [], applied[k], effort=torque)
                 if per_sample_streams
                 else _chunk(ns, [interfaces.JOINT_NAME], applied[k], effort=torque)
             )
-            write(interfaces.GraphNames().applied_effort, k, ns, effort)
+            write(names.applied_effort, k, ns, effort)
     return path

@@ -14,6 +14,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from servo_sil import interfaces
 from servo_sil.analysis.runs import load_run, parse_custom_data
+from servo_sil.bag.reader import BagReader
+from servo_sil.bag.writer import BagWriter
 from servo_sil.errors import SilError
 from servo_sim.simulation import RUN_COLUMNS, RunLog, write_csv
 
@@ -59,6 +61,36 @@ def test_bag_round_trip_equals_the_run(
     assert run.incomplete_samples == 0
     assert not any(run.missing.values())
     assert run.metadata["clock_mode"] == "lockstep"
+
+
+@pytest.mark.parametrize("store_settings", [True, False], ids=["settings", "topics-only"])
+def test_a_bag_recorded_under_a_namespace_loads_as_the_same_run(
+    tmp_path: Path, asmc_log: RunLog, store_settings: bool
+) -> None:
+    bag = plot_fixtures.write_run_bag(
+        tmp_path / "run", asmc_log, "asmc", "nominal", namespace="/lab/robot1",
+        settings={"namespace": "/lab/robot1"}, store_settings=store_settings,
+    )  # fmt: skip
+    run = load_run(bag)
+    assert_same_log(run.log, asmc_log)
+    assert run.controller == "asmc" and run.incomplete_samples == 0
+    assert set(run.missing) >= {"/lab/robot1/joint_states", "/lab/robot1/servo/reference"}
+
+
+def test_a_bag_of_two_namespaced_graphs_names_them(tmp_path: Path, asmc_log: RunLog) -> None:
+    bag = plot_fixtures.write_run_bag(tmp_path / "run", asmc_log, store_settings=False)
+    other = plot_fixtures.write_run_bag(
+        tmp_path / "other", asmc_log, store_settings=False, namespace="/robot2"
+    )
+    merged = tmp_path / "merged"
+    with BagWriter(merged) as out:
+        for source in (bag, other):
+            with BagReader(source) as reader:
+                ids = {t: out.add_topic(t, info.msgtype) for t, info in reader.topics.items()}
+                for message in reader.messages(list(reader.topics)):
+                    out.write(ids[message.topic], message.log_time_ns, message.data)
+    with pytest.raises(SilError, match="several namespaces: /, /robot2"):
+        load_run(merged)
 
 
 def test_reference_published_ahead_does_not_extend_the_run(

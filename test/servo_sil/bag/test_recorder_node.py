@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from servo_sil.bag.reader import BagReader
-from servo_sil.bag.recorder_node import recorder_command, wait_for_recorder
+from servo_sil.bag.recorder_node import graph_topic_type, recorder_command, wait_for_recorder
 from servo_sil.bag.repair import repair_bag
 from servo_sil.errors import SilError
 from servo_sil.interfaces import CLOCK_TOPIC, GraphNames, graph_topics
@@ -64,6 +64,15 @@ def start_recorder(processes, tmp_path: Path, **kwargs):
         "bag_recorder", recorder_command(tmp_path / "bag", ready_file=ready, **kwargs)
     )
     return proc, ready
+
+
+def test_a_recorder_discovers_the_graph_of_its_own_namespace_only() -> None:
+    assert graph_topic_type("/servo/smc/internals") == "trajectory_msgs/msg/JointTrajectory"
+    assert graph_topic_type("/robot1/servo/smc/internals") is None
+    assert graph_topic_type("/robot1/servo/smc/internals", "/robot1") is not None
+    assert graph_topic_type("/robot1/clock", "/robot1") == "rosgraph_msgs/msg/Clock"
+    assert graph_topic_type("/clock", "/robot1") is None
+    assert graph_topic_type("/diagnostics") is None  # wall-clock health: not recorded
 
 
 def test_records_every_message_and_the_settings(processes, tmp_path: Path) -> None:

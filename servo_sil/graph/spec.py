@@ -195,6 +195,10 @@ class RunSpec(Placement):
     namespace: str = ""
 
     def __post_init__(self) -> None:
+        try:  # "robot1" -> "/robot1"; "" and "/": none
+            object.__setattr__(self, "namespace", interfaces.check_namespace(self.namespace))
+        except ValueError as error:
+            raise SilError(f"--namespace: {error}") from None
         object.__setattr__(self, "overrides", MappingProxyType(dict(self.overrides)))
         object.__setattr__(
             self, "gains", MappingProxyType({k: dict(v) for k, v in self.gains.items()})
@@ -335,10 +339,6 @@ def resolve(run: GraphRun) -> RunSpec:
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
     name = str(run.name)
-    try:
-        namespace = interfaces.check_namespace(run.namespace)
-    except ValueError as error:
-        raise SilError(f"--namespace: {error}") from None
     if not re.fullmatch(NAME_PATTERN, name):
         raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
     overrides = check_overrides(run.overrides)
@@ -375,7 +375,7 @@ def resolve(run: GraphRun) -> RunSpec:
         bags_root=run.bags_root,
         bag=run.bag,
         domain_id=run.domain_id,
-        namespace=namespace,
+        namespace=run.namespace,
     )
     check_resources(spec)
     return spec
@@ -416,10 +416,6 @@ def spec_from_json(
     """The spec of a recorded run's ``spec`` (``spec.json``, the bag), under a new ``name``
     (default: the recorded one with ``_rerun`` and a time stamp), checked as :func:`resolve`
     checks options. Where it runs (domain, namespace) is the caller's, not the record's."""
-    try:
-        namespace = interfaces.check_namespace(namespace)
-    except ValueError as error:
-        raise SilError(f"--namespace: {error}") from None
     if data.get("format") != SPEC_FORMAT:
         raise SilError(
             f"not a run spec of format {SPEC_FORMAT} (got format {data.get('format')!r}): record"

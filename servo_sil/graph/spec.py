@@ -195,6 +195,8 @@ class RunSpec(Placement):
     namespace: str = ""
 
     def __post_init__(self) -> None:
+        if not re.fullmatch(NAME_PATTERN, self.name):
+            raise SilError(f"run name {self.name!r}: use letters, digits, '_', '-', '.' only")
         try:  # "robot1" -> "/robot1"; "" and "/": none
             object.__setattr__(self, "namespace", interfaces.check_namespace(self.namespace))
         except ValueError as error:
@@ -339,8 +341,6 @@ def resolve(run: GraphRun) -> RunSpec:
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
     name = str(run.name)
-    if not re.fullmatch(NAME_PATTERN, name):
-        raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
     overrides = check_overrides(run.overrides)
     values = option_values(dataclasses.replace(run, overrides=overrides))
     schedule = _schedule_of(run)
@@ -457,8 +457,6 @@ def spec_from_json(
         if isinstance(error, ParameterError):
             raise
         raise SilError(f"not a run spec: missing or malformed {error}") from None
-    if not re.fullmatch(NAME_PATTERN, spec.name):
-        raise SilError(f"run name {spec.name!r}: use letters, digits, '_', '-', '.' only")
     check_resources(spec)
     return spec
 

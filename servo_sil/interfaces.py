@@ -169,6 +169,11 @@ def check_namespace(text: str) -> str:
     return value
 
 
+def namespace_arguments(namespace: str) -> list[str]:
+    """The ``--ros-args`` that put a node under ``namespace`` (none for ``""``)."""
+    return ["-r", f"__ns:={namespace}"] if namespace else []
+
+
 @dataclass(frozen=True)
 class GraphNames:
     """The full names of the graph's topics and nodes under ``namespace`` (``""``: none)."""

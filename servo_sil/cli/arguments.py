@@ -13,6 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from servo_sil.graph.processes import DOMAIN_ID_MAX
+from servo_sil.interfaces import check_namespace
 
 
 def _number(kind: type, accept: Callable[[float], bool], wanted: str) -> Callable[[str], float]:
@@ -42,6 +43,15 @@ domain_id = _number(
 
 
 port_number = _number(int, lambda v: 0 <= v <= 65535, "a TCP port in [0, 65535]")
+
+
+def namespace(text: str) -> str:
+    """``--namespace``: ``robot1`` -> ``/robot1``, ``""`` and ``/`` none; argparse's error for
+    anything that is not a namespace."""
+    try:
+        return check_namespace(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def add_schedule_arguments(parser: argparse.ArgumentParser, controllers: list[str]) -> None:

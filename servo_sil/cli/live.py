@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from servo_sil.cli.arguments import non_negative_float, port_number, positive_float
+from servo_sil.cli.arguments import namespace, non_negative_float, port_number, positive_float
+from servo_sil.interfaces import namespace_arguments
 from servo_sim.parameters import load_parameters
 
 
@@ -77,6 +78,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_bridge_options(parser)
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
+    parser.add_argument(
+        "--namespace",
+        type=namespace,
+        default="",
+        metavar="NS",
+        help="the namespace of the graph whose clock the app follows (that of its run's"
+        " --namespace; default: none, /clock)",
+    )
 
 
 def run_probe(args: argparse.Namespace) -> int:
@@ -104,11 +113,13 @@ def run(args: argparse.Namespace) -> int:
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    under = f", namespace {args.namespace}" if args.namespace else ""
     print(
-        f"serving the graph of ROS_DOMAIN_ID={domain} to the Foxglove app (Open connection,"
+        f"serving the graph of ROS_DOMAIN_ID={domain}{under} to the Foxglove app (Open connection,"
         " Foxglove WebSocket, at the address below); Ctrl-C stops",
         file=sys.stderr,
         flush=True,
     )
     ros_args = bridge_arguments(args.port, args.address, args.max_rate)
+    ros_args += namespace_arguments(args.namespace)
     return main([sys.argv[0], "--ros-args", *ros_args])

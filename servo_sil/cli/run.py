@@ -13,6 +13,7 @@ from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
     add_loop_arguments,
     domain_id,
+    namespace,
     port_number,
     positive_float,
     schedule_from_args,
@@ -114,6 +115,7 @@ def add_namespace_argument(parser: argparse.ArgumentParser) -> None:
     """``--namespace NS`` (run, demo, exec)."""
     parser.add_argument(
         "--namespace",
+        type=namespace,
         default="",
         metavar="NS",
         help="run every node and topic under this namespace (/NS/joint_states, /NS/servo_simulator"

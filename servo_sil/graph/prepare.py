@@ -91,14 +91,10 @@ def write_run_folder(spec: RunSpec, domain_id: int) -> dict[str, Any]:
     return settings
 
 
-def namespace_arguments(spec: RunSpec) -> list[str]:
-    """``-r __ns:=NS`` when the run has a namespace (every node of it, the live bridge too)."""
-    return ["-r", f"__ns:={spec.namespace}"] if spec.namespace else []
-
-
 def node_arguments(spec: RunSpec) -> dict[str, tuple[str, list[str]]]:
     """Module and ROS arguments of every node of the run, in start order."""
-    arguments = ["--params-file", str(spec.folder.launch_params), *namespace_arguments(spec)]
+    arguments = ["--params-file", str(spec.folder.launch_params)]
+    arguments += interfaces.namespace_arguments(spec.namespace)  # every node, the bridge too
     modules = {
         interfaces.RECORDER_NODE: RECORDER_MODULE,
         interfaces.REFERENCE_NODE: REFERENCE_MODULE,
@@ -134,7 +130,7 @@ def node_commands(spec: RunSpec) -> dict[str, list[str]]:
 
         live = spec.live
         arguments = bridge_arguments(live.port, live.address, live.max_rate, spec.folder.live_ready)
-        arguments += namespace_arguments(spec)
+        arguments += interfaces.namespace_arguments(spec.namespace)
         commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, arguments)
     if spec.layout == "separate":
         commands.update({name: node_command(module, a) for name, (module, a) in nodes.items()})

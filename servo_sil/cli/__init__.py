@@ -48,6 +48,7 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
         "servo-sil run --controller asmc --case perturbed",
         "servo-sil run --controller asmc --switch-at 1.0 --to dsmc",
         "servo-sil run --controller asmc --standby smc --duration 60",
+        "servo-sil run --controller smc --namespace /robot1",
     ),
     "topic": (
         "servo-sil topic list -t --domain-id N",

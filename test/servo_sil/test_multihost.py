@@ -206,7 +206,9 @@ def test_strict_loopback_binds_every_socket_to_loopback(
         )
         if not extra:
             env.pop(STRICT_LOOPBACK_ENV, None)
-        # A free domain each (the per-domain lock is machine-wide, namespaces or not).
+        # A free domain each (the per-domain lock is machine-wide, namespaces or not): without
+        # the suite's ROS_DOMAIN_ID, which `run` would take for both.
+        env.pop("ROS_DOMAIN_ID", None)
         command = [
             sys.executable,
             "-m",

@@ -50,6 +50,7 @@ def run_settings(spec: RunSpec, domain_id: int) -> dict[str, Any]:
             for change in spec.schedule
         ],
         "ros_domain_id": domain_id,
+        "namespace": spec.namespace,
         "network": spec.discovery.settings(),
         "external": list(spec.external),
         "git_revision": versions["git_revision"],
@@ -63,7 +64,7 @@ def write_launch_parameters(spec: RunSpec, settings: Mapping[str, Any], path: Pa
     """One parameter file with a section per node: exactly the parameters that node is given
     (:func:`~servo_sil.graph.spec.node_parameters`)."""
     sections = {
-        f"/{node}": {"ros__parameters": values}
+        spec.names.node(node): {"ros__parameters": values}
         for node, values in node_parameters(spec, settings).items()
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +94,7 @@ def write_run_folder(spec: RunSpec, domain_id: int) -> dict[str, Any]:
 def node_arguments(spec: RunSpec) -> dict[str, tuple[str, list[str]]]:
     """Module and ROS arguments of every node of the run, in start order."""
     arguments = ["--params-file", str(spec.folder.launch_params)]
+    arguments += interfaces.namespace_arguments(spec.namespace)  # every node, the bridge too
     modules = {
         interfaces.RECORDER_NODE: RECORDER_MODULE,
         interfaces.REFERENCE_NODE: REFERENCE_MODULE,
@@ -128,6 +130,7 @@ def node_commands(spec: RunSpec) -> dict[str, list[str]]:
 
         live = spec.live
         arguments = bridge_arguments(live.port, live.address, live.max_rate, spec.folder.live_ready)
+        arguments += interfaces.namespace_arguments(spec.namespace)
         commands[interfaces.LIVE_NODE] = node_command(LIVE_MODULE, arguments)
     if spec.layout == "separate":
         commands.update({name: node_command(module, a) for name, (module, a) in nodes.items()})

@@ -142,12 +142,11 @@ def graph_run(
         name=name,
         layout=layout,
         recorder_joins=recorder_joins,
-        domain_id=options.domain_id,
+        domain_id=options.domain_id if domain_id is None else domain_id,
         runs_root=options.work_dir / "runs",
         bags_root=options.work_dir / "bags",
         overrides={**options.overrides, **(overrides or {})},
         live=live,
-        domain_id=domain_id,
     )
 
     def quiet(line: str) -> None:

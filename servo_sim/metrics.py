@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from servo_control.registry import CONTROLLERS
 from servo_sim.parameters import build, load_parameters, spec
 
 
@@ -159,7 +160,22 @@ METRIC_UNITS: dict[str, str] = {
     "mean_abs_torque": "N m",
     "max_abs_torque": "N m",
     "torque_variation": "N m/s",
-    "final_gain": "(controller units)",
+    "final_gain": "unit of the law's K",
     "samples": "1",
     "duration": "s",
 }
+
+#: Metrics in the unit of the law's switching gain K (``ControllerKind.gain_unit``: an
+#: acceleration for SMC and DSMC, a torque for ASMC): their unit depends on the run's law.
+GAIN_METRICS: tuple[str, ...] = ("final_gain",)
+
+
+def gain_unit(controller: str | None) -> str:
+    """The unit of the switching gain K of ``controller``; ``?`` for a law the registry lacks."""
+    kind = CONTROLLERS.get(controller or "")
+    return kind.gain_unit if kind is not None else "?"
+
+
+def metric_units(controller: str | None) -> dict[str, str]:
+    """:data:`METRIC_UNITS` of a run of ``controller``: the gain metrics in the unit of its K."""
+    return {**METRIC_UNITS, **dict.fromkeys(GAIN_METRICS, gain_unit(controller))}

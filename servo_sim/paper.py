@@ -19,15 +19,17 @@ from typing import Any
 from servo_control.registry import CONTROLLERS, make_controller
 from servo_sim.metrics import (
     FIGURES_OF_MERIT,
+    GAIN_METRICS,
     METRIC_UNITS,
     PaperClaims,
+    gain_unit,
     load_band_width,
     load_claims,
     run_metrics,
 )
 from servo_sim.parameters import CASES, SimulationSettings, load_plant, load_simulation
 from servo_sim.simulation import RunLog, simulate, write_csv
-from servo_sim.tables import format_value, markdown_table
+from servo_sim.tables import format_value, markdown_table, with_unit
 
 #: The two laws the paper compares: effort and chattering claims are ASMC against SMC.
 ADAPTIVE = "asmc"
@@ -374,11 +376,19 @@ def format_metrics_table(result: PaperComparison) -> str:
     header = ["rate", "case", "controller", *TABLE_METRICS, "wall time"]
     rows = [
         [run.rate.key, run.case, run.controller]
-        + [run.metrics[name] for name in TABLE_METRICS]
+        + [
+            with_unit(run.metrics[name], gain_unit(run.controller))
+            if name in GAIN_METRICS
+            else run.metrics[name]
+            for name in TABLE_METRICS
+        ]
         + [f"{run.wall_time:.2f} s"]
         for run in result.runs.values()
     ]
-    units = ", ".join(f"{name} [{METRIC_UNITS.get(name, '')}]" for name in TABLE_METRICS)
+    units = ", ".join(
+        f"{name} [{METRIC_UNITS[name]}{', in each cell' if name in GAIN_METRICS else ''}]"
+        for name in TABLE_METRICS
+    )
     return markdown_table(header, rows) + f"\n\nUnits: {units}."
 
 
@@ -442,6 +452,7 @@ def comparison_document(
                 "wall_time": run.wall_time,
                 "csv": csv_names.get(key),
                 "metrics": run.metrics,
+                "final_gain_unit": gain_unit(run.controller),
             }
             for key, run in result.runs.items()
         ],

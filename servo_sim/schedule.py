@@ -236,6 +236,15 @@ class AppliedChange:
         return f"{self.name} {_short(self.old)} -> {_short(self.new)}"
 
 
+def active_at_end(controller: str, changes: Sequence[AppliedChange]) -> str:
+    """The law active after ``changes`` (in the order they took effect) in a run that started
+    with ``controller``."""
+    for change in reversed(changes):
+        if change.node == SIMULATOR_NODE and change.name == ACTIVE_CONTROLLER:
+            return str(change.new)
+    return controller
+
+
 def _short(value: Scalar) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 

@@ -21,7 +21,13 @@ import numpy as np
 from servo_control.base import Controller
 from servo_control.registry import controller_kind
 from servo_sim.loop_spec import LoopSpec, resolve_loop
-from servo_sim.metrics import FIGURES_OF_MERIT, PaperClaims, load_band_width, load_claims
+from servo_sim.metrics import (
+    FIGURES_OF_MERIT,
+    PaperClaims,
+    gain_unit,
+    load_band_width,
+    load_claims,
+)
 from servo_sim.numerics import Samples
 from servo_sim.parameters import (
     ParameterError,
@@ -507,6 +513,7 @@ class SweepResult:
             "controllers": {
                 name: {
                     "elapsed_s": run.elapsed,
+                    "final_gain_unit": gain_unit(name),
                     "summary": run.summary,
                     "worst_plant": self.worst_plant(name),
                     "diverged": int(np.count_nonzero(run.metrics["diverged"])),

@@ -22,6 +22,12 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
+def with_unit(value: Any, unit: str) -> str:
+    """A table cell that carries its unit, ``263.1 rad/s^2`` (a dash for no value), where the
+    cells of one row or column are not all in the same unit."""
+    return format_value(value) if value is None else f"{format_value(value)} {unit}"
+
+
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A GitHub Markdown table, columns padded so it also reads well in a terminal."""
     cells = [list(header)] + [[format_value(v) for v in row] for row in rows]

@@ -112,12 +112,14 @@ class TuneSettings:
 
 @dataclass(frozen=True)
 class GainRange:
-    """Search interval of one gain; ``log``: searched uniformly in its logarithm."""
+    """Search interval of one gain, in ``unit`` (its law's spec); ``log``: searched uniformly in
+    its logarithm."""
 
     name: str
     low: float
     high: float
     log: bool
+    unit: str = ""
 
     def to_unit(self, value: float) -> float:
         """Optimiser coordinate of a gain value."""
@@ -177,7 +179,8 @@ def search_box(
         if problems or not low < high:
             reason = "; ".join(problems) or f"low {low:g} must be below high {high:g}"
             raise ParameterError(f"config/tune.yaml: search box of {controller}: {reason}")
-        ranges.append(GainRange(name, low, high, log=low > 0.0 and high / low >= 10.0))
+        log = low > 0.0 and high / low >= 10.0
+        ranges.append(GainRange(name, low, high, log, specs[name].unit))
     return ranges
 
 
@@ -350,7 +353,12 @@ class TuneResult:
                 "searched_with_margin": self.settings.margin,
             },
             "search_box": {
-                r.name: {"low": r.low, "high": r.high, "scale": "log" if r.log else "linear"}
+                r.name: {
+                    "low": r.low,
+                    "high": r.high,
+                    "unit": r.unit,
+                    "scale": "log" if r.log else "linear",
+                }
                 for r in self.ranges
             },
             "settings": dataclasses.asdict(self.settings),

@@ -39,13 +39,13 @@ def occupancy(ax: Axes) -> np.ndarray:
     few samples counts as much as a dense cluster of the same extent.
     """
     grid = np.zeros((GRID_CELLS, GRID_CELLS), dtype=bool)
-    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    to_axes = ax.transScale + ax.transLimits  # data to axes fractions, log scales included
     for line in ax.get_lines():
         xy = np.asarray(line.get_xydata(), dtype=float)
         if len(xy) == 0:
             continue
-        px = (xy[:, 0] - x0) / (x1 - x0) * GRID_CELLS
-        py = (xy[:, 1] - y0) / (y1 - y0) * GRID_CELLS
+        fractions = to_axes.transform(xy)
+        px, py = fractions[:, 0] * GRID_CELLS, fractions[:, 1] * GRID_CELLS
         if len(xy) > 1:
             dx, dy = np.diff(px), np.diff(py)
             steps = np.ceil(2.0 * np.hypot(dx, dy))
@@ -83,22 +83,28 @@ def compact_number(value: float, _position: object = None) -> str:
 
 
 def make_room_on_top(ax: Axes, fraction: float) -> None:
-    """Raise the upper y limit so the data fill only the lower ``1 - fraction`` of the axes."""
-    low, high = ax.get_ylim()
-    ax.set_ylim(low, low + (high - low) / max(1.0 - fraction, 0.2))
+    """Raise the upper y limit so the data fill only the lower ``1 - fraction`` of the axes (on
+    the axis' scale: a log axis gains decades)."""
+    scale = ax.yaxis.get_transform()
+    low, high = scale.transform(np.array(ax.get_ylim()))
+    top = low + (high - low) / max(1.0 - fraction, 0.2)
+    ax.set_ylim(ax.get_ylim()[0], float(scale.inverted().transform(np.array([top]))[0]))
 
 
-def inset_place(ax: Axes, size: tuple[float, float] = INSET_SIZE) -> tuple[list[float], str]:
+def inset_place(
+    ax: Axes, size: tuple[float, float] = INSET_SIZE, grow: bool = True
+) -> tuple[list[float], str]:
     """Bounds and corner name of an inset that hides as little data as possible.
 
     The emptiest corner is used; if every corner would hide data, the y axis is extended so the
-    upper left corner is empty.
+    upper left corner is empty (unless ``grow`` is false: axes whose limits are shared with
+    others keep them, and the inset goes to the emptiest corner).
     """
     grid = occupancy(ax)
     boxes = {name: [x, y, *size] for name, (x, y) in INSET_CORNERS.items()}
     scores = {name: covered(grid, box) for name, box in boxes.items()}
     best = min(boxes, key=lambda name: scores[name])
-    if scores[best] > COVER_TOLERANCE:
+    if grow and scores[best] > COVER_TOLERANCE:
         make_room_on_top(ax, size[1] + 0.08)
         best = "upper left"
     return boxes[best], best
@@ -119,13 +125,15 @@ def add_inset(
     ylim: Sequence[float],
     note: str = "",
     zoom: bool = True,
+    grow: bool = True,
 ) -> Inset:
     """An inset of ``xlim`` x ``ylim`` where it hides the least data.
 
     ``zoom`` draws the rectangle and connectors of a zoom; ``note`` goes inside the inset, in
-    its emptiest corner, once the inset's data are drawn (:func:`place_note`).
+    its emptiest corner, once the inset's data are drawn (:func:`place_note`); ``grow`` as in
+    :func:`inset_place`.
     """
-    bounds, corner = inset_place(ax)
+    bounds, corner = inset_place(ax, grow=grow)
     inset = ax.inset_axes(tuple(bounds))  # type: ignore[arg-type]  # (x, y, width, height)
     inset.set_xlim(*xlim)
     inset.set_ylim(*ylim)
@@ -165,10 +173,14 @@ def place_note(inset: Axes, note: str) -> None:
     )
 
 
-def legend_place(ax: Axes, taken: str | None, entries: int) -> str:
-    """The corner for a legend of ``entries`` lines that hides the least data and no inset."""
+def legend_place(
+    ax: Axes, taken: str | None, entries: int, width: float = 0.3, grow: bool = False
+) -> str:
+    """The corner for a legend of ``entries`` lines (``width``: axes fraction) that hides the
+    least data and no inset; with ``grow``, where every corner would hide data, the y axis is
+    extended and the legend goes on top."""
     grid = occupancy(ax)
-    width, height = 0.3, min(0.07 * entries + 0.03, 0.6)
+    height = min(0.07 * entries + 0.03, 0.6)
     anchors = {
         "upper right": (0.99 - width, 0.99 - height),
         "upper left": (0.01, 0.99 - height),
@@ -176,4 +188,9 @@ def legend_place(ax: Axes, taken: str | None, entries: int) -> str:
         "lower left": (0.01, 0.01),
     }
     free = [name for name in anchors if name != taken]
-    return min(free, key=lambda n: covered(grid, [*anchors[n], width, height], margin=0.0))
+    scores = {n: covered(grid, [*anchors[n], width, height], margin=0.0) for n in free}
+    best = min(free, key=lambda n: scores[n])
+    if grow and scores[best] > COVER_TOLERANCE:
+        make_room_on_top(ax, height + 0.04)
+        return "upper right" if taken != "upper right" else "upper left"
+    return best

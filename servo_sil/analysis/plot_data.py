@@ -164,6 +164,13 @@ def gain_torque(run: LoadedRun) -> np.ndarray:
 UNMENTIONED: tuple[str, ...] = ("duration",)
 
 
+def rate_text(ctx: FigureContext) -> str:
+    """``Ts = 1 ms`` when every run of the figure has that sample period, else empty (the legend
+    names then tell the periods apart)."""
+    periods = {pr.log.control_period for pr in ctx.runs}
+    return f"Ts = {periods.pop() * 1e3:g} ms" if len(periods) == 1 else ""
+
+
 def difference_lines(ctx: FigureContext) -> list[str]:
     """``ASMC: inertia 0.2 -> 0.25 kg m^2`` for every run of the figure whose values differ from
     its case as configured when it ran (``--set``, ``--params-file``: its recorded spec)."""
@@ -255,6 +262,41 @@ def padded_limits(
     return low - pad * span, high + pad * span
 
 
+#: Phase-plot panels per row (one panel per run).
+PHASE_COLUMNS = 3
+
+
+def panel_grid(count: int, columns: int = PHASE_COLUMNS) -> tuple[int, int]:
+    """Rows and columns of ``count`` panels, at most ``columns`` to a row."""
+    cols = max(1, min(count, columns))
+    return math.ceil(count / cols), cols
+
+
+def phase_limits(ctx: FigureContext) -> tuple[tuple[float, float], tuple[float, float]]:
+    """e1 and e2 limits over every run of the figure: every panel of the phase plot shares them,
+    so the panels compare at a glance."""
+    return (
+        padded_limits([pr.log["e1"] for pr in ctx.runs]),
+        padded_limits([pr.log["e2"] for pr in ctx.runs]),
+    )
+
+
+def phase_zoom(
+    run: PlotRun, start: float, xlim: tuple[float, float], ylim: tuple[float, float]
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The window of a run's steady state (``t >= start``) in the phase plane, when it spans
+    less than half of the panel (``xlim`` x ``ylim``) in both e1 and e2; else None (the panel
+    shows it well enough)."""
+    steady = run.log["t"] >= start
+    if not steady.any():
+        return None
+    sx = padded_limits([run.log["e1"][steady]])
+    sy = padded_limits([run.log["e2"][steady]])
+    small_x = (sx[1] - sx[0]) < 0.5 * (xlim[1] - xlim[0])
+    small_y = (sy[1] - sy[0]) < 0.5 * (ylim[1] - ylim[0])
+    return (sx, sy) if small_x and small_y else None
+
+
 def switch_times(run: LoadedRun) -> list[tuple[float, str]]:
     """``(t, controller)`` of every runtime swap: the first sample of the new controller."""
     active = run.active.astype(str)
@@ -299,6 +341,26 @@ def steady_peak(ctx: FigureContext, column: str, quantile: float = 1.0) -> float
         if y.size:
             peaks.append(float(np.quantile(y, quantile)) if quantile < 1.0 else float(y.max()))
     return max(peaks, default=0.0)
+
+
+def symlog_limits(low: float, high: float, bound: float) -> tuple[float, float]:
+    """Limits of a symmetric-log axis linear within ``+-bound``: a side that goes beyond the
+    bound ends at the next decade, so a labelled tick says how far the data go."""
+
+    def out(value: float) -> float:
+        return 10.0 ** math.ceil(math.log10(value)) if value > bound else value
+
+    return -out(-low), out(high)
+
+
+def symlog_ticks(bound: float, low: float, high: float) -> list[float]:
+    """Ticks of a symmetric-log axis over ``[low, high]`` that is linear within ``+-bound``: 0,
+    the bound and every decade beyond it, both signs (no power of ten inside the linear part)."""
+    peak = max(-low, high, bound)
+    first, last = math.floor(math.log10(bound)) + 1, math.floor(math.log10(peak))
+    positive = [bound, *(10.0**k for k in range(first, last + 1))]
+    ticks = [0.0, *positive, *(-v for v in positive)]
+    return sorted(v for v in ticks if low <= v <= high)
 
 
 def torque_average_window(period: float) -> float:

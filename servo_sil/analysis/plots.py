@@ -25,6 +25,7 @@ import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, MaxNLocator, SymmetricalLogLocator
 
 from servo_sil.analysis.placement import (
     Inset,
@@ -46,8 +47,14 @@ from servo_sil.analysis.plot_data import (
     group_by_case,
     moving_average,
     padded_limits,
+    panel_grid,
+    phase_limits,
+    phase_zoom,
+    rate_text,
     steady_peak,
     switch_times,
+    symlog_limits,
+    symlog_ticks,
     torque_average_window,
     torque_zoom_window,
     window_mask,
@@ -75,7 +82,13 @@ CASE_TITLES: dict[str, str] = {
     "perturbed": "parameters +15 %, T_L = 2.5 N m (Table 2)",
 }
 
-REFERENCE_STYLE: dict[str, Any] = {"color": "black", "linestyle": (0, (4, 2)), "linewidth": 1.0}
+#: The reference is drawn over the runs (zorder): a law that tracks it exactly would hide it.
+REFERENCE_STYLE: dict[str, Any] = {
+    "color": "black",
+    "linestyle": (0, (4, 2)),
+    "linewidth": 1.0,
+    "zorder": 3,
+}
 
 
 # --------------------------------------------------------------------------- drawing helpers
@@ -129,9 +142,11 @@ def finish(
     inset: Inset | None = None,
     fontsize: float = 8,
     ctx: FigureContext | None = None,
+    grow: bool = True,
 ) -> None:
     """Axis labels, grid, controller swaps, the inset's note and a legend placed away from the
-    data and the inset."""
+    data and the inset (``grow``: the y axis may grow to make room for it, see
+    :func:`~servo_sil.analysis.placement.legend_place`)."""
     if ctx is not None:
         mark_switches(ax, ctx)
         mark_changes(ax, ctx)
@@ -142,7 +157,8 @@ def finish(
         place_note(inset.axes, inset.note)
     handles, _ = ax.get_legend_handles_labels()
     if handles:
-        loc = legend_place(ax, None if inset is None else inset.corner, len(handles))
+        taken = None if inset is None else inset.corner
+        loc = legend_place(ax, taken, len(handles), grow=grow)
         ax.legend(loc=loc, fontsize=fontsize, framealpha=0.9)  # type: ignore[call-overload]
 
 
@@ -212,6 +228,16 @@ def draw_position_error(ax: Axes, ctx: FigureContext, inset: bool = True) -> Non
     ax.set_xlim(0.0, ctx.t_end)
     everything = [pr.log["e1"] for pr in ctx.runs]
     ax.set_ylim(*padded_limits(everything))
+    if ctx.t_end > ctx.metrics_start:  # the claim: |e1| within the bound from metrics_start on
+        ax.hlines(
+            [-ctx.error_bound, ctx.error_bound],
+            ctx.metrics_start,
+            ctx.t_end,
+            color="0.2",
+            linestyle=":",
+            linewidth=1.0,
+            label=f"paper's bound $\\pm${compact_number(ctx.error_bound)} rad",
+        )
     peak = steady_peak(ctx, "e1")
     overall = max(float(np.nanmax(np.abs(e))) for e in everything)
     placed: Inset | None = None
@@ -349,44 +375,90 @@ def draw_torque(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
     finish(ax, "control torque u (N m)", inset=placed, fontsize=7, ctx=ctx)
 
 
-def draw_phase(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
-    """Phase plot e2 vs e1 with the sliding line s = 0 and the band (Figs. 8, 15)."""
+def phase_panels(ax: Axes, count: int, key: str) -> list[Axes]:
+    """``count`` panels in the place of ``ax``, rows of :data:`PHASE_COLUMNS` (``ax`` itself
+    for one); ``ax`` keeps its title and shows ``key`` (what the lines are) below it: a legend
+    inside a panel this small would hide its data."""
+    if count == 1:
+        return [ax]
+    ax.set_axis_off()
+    ax.text(0.5, 1.0, key, transform=ax.transAxes, ha="center", va="top", fontsize=7.5)
+    rows, cols = panel_grid(count)
+    gap_x, gap_y, top = 0.05, 0.2, 0.86  # axes fractions: between panels, room for the titles
+    width = (1.0 - gap_x * (cols - 1)) / cols
+    height = (top - gap_y * (rows - 1)) / rows
+    return [
+        ax.inset_axes((c * (width + gap_x), top - (r + 1) * height - r * gap_y, width, height))
+        for r, c in (divmod(i, cols) for i in range(count))
+    ]
+
+
+def draw_surface(ax: Axes, line: np.ndarray, ctx: FigureContext, labelled: bool) -> None:
+    """The sliding line s = 0 and the band |s| <= eps over the e1 values ``line``."""
     lam, eps = ctx.surface_slope, ctx.band_width
-    e1_all = [pr.log["e1"] for pr in ctx.runs]
-    e2_all = [pr.log["e2"] for pr in ctx.runs]
-    for pr in ctx.runs:
-        e1, e2 = pr.log["e1"], pr.log["e2"]
-        ax.plot(e1, e2, label=pr.name, **pr.style(scale=0.7))
-        ax.plot(e1[:1], e2[:1], marker="o", color=pr.color, markersize=4)
-    xlim, ylim = padded_limits(e1_all), padded_limits(e2_all)
-    line = np.linspace(*xlim, 50)
-    ax.plot(line, -lam * line, color="0.3", linewidth=0.8, label="$s = 0$")
     ax.fill_between(
         line,
         -lam * line - eps,
         -lam * line + eps,
         color="0.85",
         alpha=0.6,
-        label="band $|s| \\leq \\epsilon$",
+        label=f"band $|s| \\leq \\epsilon$ = {eps:g}" if labelled else None,
     )
+    ax.plot(line, -lam * line, color="0.3", linewidth=0.8, label="$s = 0$" if labelled else None)
+
+
+def draw_phase_run(
+    ax: Axes,
+    ctx: FigureContext,
+    pr: PlotRun,
+    limits: tuple[tuple[float, float], tuple[float, float]],
+    inset: bool,
+    labelled: bool,
+) -> Inset | None:
+    """One run's e2 vs e1 on the shared ``limits``, its start marked, and a zoom on its steady
+    state where that is small on this scale."""
+    xlim, ylim = limits
+    line = np.linspace(xlim[0], xlim[1], 50)
+    draw_surface(ax, line, ctx, labelled)
+    e1, e2 = pr.log["e1"], pr.log["e2"]
+    ax.plot(e1, e2, **pr.style(scale=0.7, **({"label": pr.name} if len(ctx.runs) == 1 else {})))
+    ax.plot(e1[:1], e2[:1], marker="o", color=pr.color, markersize=4, linestyle="none")
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
-    placed: Inset | None = None
-    steady = [pr.log["t"] >= ctx.metrics_start for pr in ctx.runs]
-    e1s = [e[m] for e, m in zip(e1_all, steady, strict=True)]
-    e2s = [e[m] for e, m in zip(e2_all, steady, strict=True)]
-    sx, sy = padded_limits(e1s), padded_limits(e2s)
-    small = (sx[1] - sx[0]) < 0.5 * (xlim[1] - xlim[0]) or (sy[1] - sy[0]) < 0.5 * (
-        ylim[1] - ylim[0]
-    )
-    if inset and small:
-        placed = add_inset(ax, sx, sy, note=f"$t \\geq {ctx.metrics_start:g}$ s")
-        sub = placed.axes
-        sub.fill_between(line, -lam * line - eps, -lam * line + eps, color="0.85", alpha=0.6)
-        sub.plot(line, -lam * line, color="0.3", linewidth=0.8)
-        for pr, a, b in zip(ctx.runs, e1s, e2s, strict=True):
-            sub.plot(a, b, **pr.style(scale=0.5))
-    finish(ax, "velocity error $e_2$ (rad/s)", xlabel="position error $e_1$ (rad)", inset=placed)
+    zoom = phase_zoom(pr, ctx.metrics_start, xlim, ylim) if inset else None
+    if zoom is None:
+        return None
+    # Shared limits stay shared: the inset goes to the emptiest corner, the axes do not grow.
+    note = f"$t \\geq {ctx.metrics_start:g}$ s"
+    placed = add_inset(ax, *zoom, note=note, grow=len(ctx.runs) == 1)
+    if len(ctx.runs) > 1:  # a small panel: fewer ticks, or their labels run into each other
+        placed.axes.xaxis.set_major_locator(MaxNLocator(2))
+        placed.axes.yaxis.set_major_locator(MaxNLocator(3))
+    draw_surface(placed.axes, line, ctx, labelled=False)
+    steady = pr.log["t"] >= ctx.metrics_start
+    placed.axes.plot(e1[steady], e2[steady], **pr.style(scale=0.5))
+    return placed
+
+
+def draw_phase(ax: Axes, ctx: FigureContext, inset: bool = True) -> None:
+    """Phase plot e2 vs e1 (Figs. 8, 15): one panel per run, all on the same scales, each with
+    the sliding line s = 0 and the band |s| <= eps; o marks the start."""
+    limits = phase_limits(ctx)
+    key = f"grey line: $s = 0$; shaded: $|s| \\leq \\epsilon$ = {ctx.band_width:g}; o: start"
+    panels = phase_panels(ax, len(ctx.runs), key)
+    cols = panel_grid(len(panels))[1]
+    for i, (panel, pr) in enumerate(zip(panels, ctx.runs, strict=True)):
+        placed = draw_phase_run(panel, ctx, pr, limits, inset, labelled=len(panels) == 1)
+        if len(panels) > 1:
+            panel.set_title(pr.name, color=pr.color, fontsize=9, pad=3)
+            for axis in (panel.xaxis, panel.yaxis):
+                axis.set_major_locator(MaxNLocator(4))
+                axis.set_major_formatter(FuncFormatter(compact_number))
+        ylabel = "velocity error $e_2$ (rad/s)" if i % cols == 0 else ""
+        if ylabel == "":
+            panel.tick_params(labelleft=False)
+        xlabel = "position error $e_1$ (rad)"
+        finish(panel, ylabel, xlabel, inset=placed, fontsize=7, grow=len(panels) == 1)
 
 
 @dataclass(frozen=True)
@@ -411,12 +483,13 @@ FIGURES: tuple[FigureSpec, ...] = (
 OVERVIEW_PANELS: tuple[str, ...] = ("angle", "position_error", "sliding", "gain", "torque", "phase")
 
 
-def figure_title(spec: FigureSpec, group: str, title: str | None) -> str:
-    """``[title: ]Angle vs. time, nominal parameters (Table 1) (cf. paper Fig. 2)``."""
+def figure_title(spec: FigureSpec, group: str, title: str | None, rate: str = "") -> str:
+    """``[title: ]Angle vs. time, nominal parameters (Table 1), Ts = 1 ms (cf. paper Fig. 2)``
+    (``rate``: :func:`~servo_sil.analysis.plot_data.rate_text`)."""
     parts = [f"{title}: {spec.title}" if title else spec.title]
     if group in CASE_TITLES:
         parts.append(CASE_TITLES[group])
-    text = ", ".join(parts)
+    text = ", ".join([*parts, *([rate] if rate else [])])
     number = PAPER_FIGURES.get(group, {}).get(spec.name)
     return f"{text}  (cf. paper Fig. {number})" if number else text
 
@@ -455,7 +528,8 @@ def plot_panel(
     fig.subplots_adjust(left=0.095, right=0.985, bottom=0.1, top=top)
     spec.draw(ax, ctx, True)
     mark_gaps(fig, [ax] if spec.name != "phase" else [], [pr.run for pr in ctx.runs])
-    ax.set_title(figure_heading(ctx, figure_title(spec, group, title)), fontsize=10)
+    heading = figure_title(spec, group, title, rate_text(ctx))
+    ax.set_title(figure_heading(ctx, heading), fontsize=10)
     save_figure(fig, path, dpi=110)
 
 
@@ -474,7 +548,8 @@ def plot_overview(ctx: FigureContext, group: str, path: Path, title: str | None)
     mark_gaps(fig, time_axes, [pr.run for pr in ctx.runs])
     heading = CASE_TITLES.get(group, group)
     names = ", ".join(pr.name for pr in ctx.runs)
-    text = f"{title + ': ' if title else ''}{names}; {heading}"
+    rate = rate_text(ctx)
+    text = f"{title + ': ' if title else ''}{names}; {heading}{'; ' + rate if rate else ''}"
     fig.suptitle(figure_heading(ctx, text), fontsize=12)
     save_figure(fig, path, dpi=90)
 
@@ -553,11 +628,21 @@ def draw_change(ax: Axes, ctx: FigureContext, t: float, text: str) -> None:
     ax.axvline(t, color="black", linestyle="-.", linewidth=1.0)
     ax.set_yscale("symlog", linthresh=ctx.error_bound, linscale=1.5)
     ax.set_xlim(*window)
+    ax.set_ylim(*symlog_limits(*ax.get_ylim(), ctx.error_bound))
     ax.set_title(f"{text} at t = {t:g} s", fontsize=10)
     ax.set_xlabel("time t (s)")
-    ax.set_ylabel("$e_1$ (rad), symlog")
+    ax.set_ylabel("$e_1$ (rad): linear within $\\pm$bound, log outside")
+    loc = legend_place(ax, None, len(ctx.runs), width=0.45, grow=True)
+    ax.legend(loc=loc, fontsize=8, framealpha=0.9)  # type: ignore[call-overload]
+    low, high = ax.get_ylim()
+    ax.set_yticks(symlog_ticks(ctx.error_bound, low, high))
+    ax.yaxis.set_major_formatter(FuncFormatter(compact_number))
+    ax.yaxis.set_minor_locator(
+        SymmetricalLogLocator(
+            linthresh=ctx.error_bound, base=10.0, subs=[float(k) for k in range(2, 10)]
+        )
+    )
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
 
 
 def plot_changes(

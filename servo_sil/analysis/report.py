@@ -12,13 +12,16 @@ from servo_sil.analysis.progress import markdown_table
 from servo_sil.analysis.runs import LoadedRun, describe_gaps
 from servo_sim.metrics import (
     CHANGE_METRIC_UNITS,
+    GAIN_METRICS,
     METRIC_UNITS,
     change_metrics,
     compute_metrics,
+    gain_unit,
     load_claims,
 )
 from servo_sim.schedule import AppliedChange
 from servo_sim.simulation import RunLog
+from servo_sim.tables import with_unit
 
 
 def changes_report(log: RunLog, changes: Sequence[AppliedChange]) -> list[dict[str, Any]]:
@@ -76,6 +79,12 @@ def run_metrics_of(run: LoadedRun) -> dict[str, Any]:
     )
 
 
+def final_law(run: LoadedRun) -> str | None:
+    """The law active at the last complete sample of a run (its ``final_gain`` is that law's K)."""
+    active = run.active[run.complete_mask()]
+    return str(active[-1]) if len(active) and active[-1] else run.controller
+
+
 def run_changes_of(run: LoadedRun) -> list[dict[str, Any]]:
     """``changes_report`` of a loaded run over its complete samples."""
     if not run.changes:
@@ -105,6 +114,7 @@ def metrics_records(runs: Sequence[LoadedRun]) -> list[dict[str, Any]]:
                     k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                     for k, v in metrics.items()
                 },
+                "final_gain_unit": gain_unit(final_law(run)),
                 **({"changes": changes} if changes else {}),
             }
         )
@@ -146,13 +156,26 @@ def missing_section(runs: Sequence[LoadedRun]) -> str:
     )
 
 
+def metric_row(key: str, records: Sequence[dict[str, Any]]) -> list[Any]:
+    """``metric, unit, value per run``; a gain metric of laws whose K differ in unit has the
+    unit in each cell (``263.1 rad/s^2``, ``19.95 N m``) and says so in the unit column."""
+    values = [r.get(key) for r in records]
+    if key not in GAIN_METRICS:
+        return [key, METRIC_UNITS[key], *values]
+    units = [str(r.get("final_gain_unit", "?")) for r in records]
+    if len(set(units)) == 1:
+        return [key, units[0], *values]
+    cells = [with_unit(v, u) for v, u in zip(values, units, strict=True)]
+    return [key, "in each cell", *cells]
+
+
 def metrics_markdown(records: Sequence[dict[str, Any]]) -> str:
     """Metrics as rows, runs as columns, with units."""
     if not records:
         return ""
     keys = [k for k in records[0] if k in METRIC_UNITS]
     header = ["metric", "unit", *[str(r["label"]) for r in records]]
-    rows = [[key, METRIC_UNITS[key], *[r.get(key) for r in records]] for key in keys]
+    rows = [metric_row(key, records) for key in keys]
     rows.append(["control_period", "s", *[r["control_period"] for r in records]])
     return markdown_table(header, rows)
 

@@ -12,8 +12,9 @@ from servo_sil.analysis.progress import markdown_table, progress_printer
 from servo_sil.analysis.report import changes_report, changes_table
 from servo_sil.cli.arguments import add_loop_arguments, loop_from_args
 from servo_sil.memory import require_memory
-from servo_sim.metrics import METRIC_UNITS, run_metrics
+from servo_sim.metrics import gain_unit, metric_units, run_metrics
 from servo_sim.parameters import CASES, load_simulation
+from servo_sim.schedule import active_at_end
 from servo_sim.simulation import simulate, write_csv
 
 
@@ -120,8 +121,14 @@ def run(args: argparse.Namespace) -> int:
         write_csv(log, args.csv)
     metrics = run_metrics(log)
     changes = changes_report(log, log.changes)
+    law = active_at_end(args.controller, log.changes)
     if args.json:
-        document = {"controller": args.controller, "case": args.case, **metrics}
+        document = {
+            "controller": args.controller,
+            "case": args.case,
+            **metrics,
+            "final_gain_unit": gain_unit(law),
+        }
         if changes:
             document["changes"] = changes
         json.dump(document, sys.stdout)
@@ -131,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{title} h = {settings.substep:g} s, {log.duration:g} s simulated")
         for difference in loop.differences:
             print(f"differs from config/: {difference.label}")
-        rows = [(k, v, METRIC_UNITS.get(k, "")) for k, v in metrics.items()]
+        units = metric_units(law)
+        rows = [(k, v, units.get(k, "")) for k, v in metrics.items()]
         print(markdown_table(("metric", "value", "unit"), rows))
         if changes:
             print("\nparameter changes (recovery: back within the paper's |e1| bound):")

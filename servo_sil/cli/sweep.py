@@ -28,7 +28,7 @@ from servo_sil.cli.stopping import (
 )
 from servo_sil.memory import require_memory
 from servo_sim.loop_spec import PLANT, LoopSpec
-from servo_sim.metrics import METRIC_UNITS, load_claims
+from servo_sim.metrics import load_claims, metric_units
 from servo_sim.sweep import (
     STATISTICS,
     SWEEP_METRICS,
@@ -38,6 +38,7 @@ from servo_sim.sweep import (
     run_sweep,
     sweep_memory_bytes,
 )
+from servo_sim.tables import with_unit
 
 #: Metrics drawn in the figure: (metric, axis label, logarithmic axis).
 PLOTTED: tuple[tuple[str, str, bool], ...] = (
@@ -84,11 +85,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def summary_rows(result: SweepResult) -> list[list[Any]]:
     """Rows ``metric, unit, then p50/p95/max of every controller`` for the summary table."""
     rows = []
+    laws = {name: metric_units(name) for name in result.runs}
     for metric in SWEEP_METRICS:
-        row: list[Any] = [metric, METRIC_UNITS.get(metric, "")]
-        for run in result.runs.values():
+        units = {law[metric] for law in laws.values()}
+        mixed = len(units) > 1  # a gain of laws whose K differ in unit: the unit in each cell
+        row: list[Any] = [metric, "in each cell" if mixed else units.pop()]
+        for name, run in result.runs.items():
             stats = run.summary[metric]
-            row += [stats[s] for s in STATISTICS]
+            unit = laws[name][metric]
+            row += [with_unit(stats[s], unit) if mixed else stats[s] for s in STATISTICS]
         rows.append(row)
     return rows
 
@@ -140,6 +145,29 @@ def format_summary(result: SweepResult, centre: str = "Table 1") -> str:
     return "\n".join(lines)
 
 
+def mark_limit(ax: Any, value: float, text: str, linestyle: str = ":") -> None:
+    """A vertical line at a bound or limit of a distribution plot, named beside it (on its left
+    near the right edge). Call it once the axis scale is set."""
+    ax.axvline(value, color="k", linestyle=linestyle, linewidth=0.9)
+    where = ax.transAxes.inverted().transform(ax.transData.transform((value, 0.0)))[0]
+    side = "right" if where > 0.75 else "left"
+    ax.text(
+        value,
+        0.02,
+        "\n".join(f" {line} " for line in text.split("\n")),
+        transform=ax.get_xaxis_transform(),
+        fontsize=7,
+        ha=side,
+        va="bottom",
+    )
+
+
+def legend_below(fig: Any, ax: Any) -> None:
+    """The curves' legend in one row below the panels: inside, it would hide some curve."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+
+
 def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None:
     """Empirical distribution over the plants of max|e1|, rms torque and torque variation."""
     import matplotlib
@@ -156,23 +184,22 @@ def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None
             values = np.sort(np.asarray(run.metrics[metric], dtype=float))
             values = values[np.isfinite(values)]
             fraction = np.arange(1, len(values) + 1) / len(values)
-            ax.step(values, fraction, where="post", label=CONTROLLERS[name].title)
-        if metric == "max_abs_position_error":
-            ax.axvline(
-                bound, color="k", linestyle="--", linewidth=0.8, label=f"paper bound {bound:g} rad"
-            )
+            kind = CONTROLLERS[name]
+            ax.step(values, fraction, where="post", label=kind.title, color=kind.color)
         if log_scale:
             ax.set_xscale("log")
+        if metric == "max_abs_position_error":
+            mark_limit(ax, bound, f"paper's bound\n{bound:g} rad", "--")
         ax.set_xlabel(label.format(start=claims.metrics_start))
         ax.set_ylabel("fraction of plants")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+    legend_below(fig, axes[0])
     fig.suptitle(
         f"{plant_count(result.plants)} plants within"
         f" +-{100 * result.settings.spread:g} % of {centre},"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

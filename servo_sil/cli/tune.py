@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from servo_control.registry import CONTROLLERS
+from servo_control.registry import CONTROLLERS, controller_kind
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
     add_loop_arguments,
@@ -197,10 +197,11 @@ def report_text(result: TuneResult, params_path: Path, centre: str = "Table 1") 
         f" {int(s.samples)} plants in {result.elapsed:.1f} s.",
         "",
         markdown_table(
-            ("gain", "search box", "scale", "before", "after"),
+            ("gain", "unit", "search box", "scale", "before", "after"),
             [
                 (
                     r.name,
+                    r.unit,
                     f"[{r.low:g}, {r.high:g}]",
                     "log" if r.log else "linear",
                     result.before[r.name],
@@ -239,17 +240,19 @@ def write_plot(result: TuneResult, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from servo_sil.cli.sweep import PLOTTED
+    from servo_sil.cli.sweep import PLOTTED, legend_below, mark_limit
 
     claims = load_claims()
     limits = {
-        "max_abs_position_error": (claims.position_error_bound, "paper bound"),
-        "rms_torque": (result.limits.rms_torque, "limit"),
-        "torque_variation": (result.limits.torque_variation, "limit"),
+        "max_abs_position_error": (claims.position_error_bound, "paper's bound", "rad"),
+        "rms_torque": (result.limits.rms_torque, "limit", "N m"),
+        "torque_variation": (result.limits.torque_variation, "limit", "N m/s"),
     }
+    # Before in grey, after in the law's colour of every other figure.
+    colours = {"before": "0.55", "after": controller_kind(result.controller).color}
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.2))
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
-        for name, colour in (("before", "tab:red"), ("after", "tab:blue")):
+        for name, colour in colours.items():
             for draw, style in (("tuning", "-"), ("fresh", "--")):
                 values = np.asarray(result.per_plant[name][draw][metric], dtype=float)
                 values = np.sort(values[np.isfinite(values)])
@@ -262,14 +265,14 @@ def write_plot(result: TuneResult, path: Path) -> None:
                     linestyle=style,
                     label=f"{name}, {draw} draw",
                 )
-        value, text = limits[metric]
-        ax.axvline(value, color="k", linestyle=":", linewidth=1.0, label=f"{text} {value:g}")
         if log_scale:
             ax.set_xscale("log")
+        value, text, unit = limits[metric]
+        mark_limit(ax, value, f"{text}\n{value:g} {unit}")
         ax.set_xlabel(label.format(start=claims.metrics_start))
         ax.set_ylabel("fraction of plants")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+    legend_below(fig, axes[0])
     s = result.settings
     fig.suptitle(
         f"{result.controller} before vs after tuning ({result.objective} of max|e1|):"
@@ -277,7 +280,7 @@ def write_plot(result: TuneResult, path: Path) -> None:
         f" (seed {int(s.check_seed)}), +-{100 * result.spread:g} % box,"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

@@ -8,6 +8,7 @@ reference, position error, and the applied torque coloured by the controller tha
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -88,6 +89,45 @@ def probe(
     return result
 
 
+def legend_above(ax: Any, **extra: Any) -> None:
+    """The axes' legend in one row above it: inside, it would hide some of the points."""
+    handles, _ = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(
+            loc="lower left",
+            bbox_to_anchor=(0.0, 1.0),
+            ncol=len(handles),
+            fontsize=8,
+            frameon=False,
+            borderaxespad=0.2,
+            **extra,
+        )
+
+
+def source_colour(source: str, index: int) -> str:
+    """A controller's colour of every other figure (its registry entry), else a spare one."""
+    from servo_control.registry import CONTROLLERS
+
+    kind = CONTROLLERS.get(source)
+    return kind.color if kind is not None else f"C{index + 4}"
+
+
+def mark_source_changes(axes: Sequence[Any], applied: Sequence[tuple[int, float, str]]) -> None:
+    """A dotted vertical line on every panel where the applied torque changes source."""
+    ordered = sorted(applied)
+    for (_, _, before), (stamp, _, after) in itertools.pairwise(ordered):
+        if after != before:
+            for ax in axes:
+                ax.axvline(stamp / NS, color="0.4", linestyle=":", linewidth=1.0)
+            axes[-1].annotate(
+                f" to {after}",
+                (stamp / NS, 0.02),
+                xycoords=("data", "axes fraction"),
+                fontsize=7,
+                color="0.3",
+            )
+
+
 def plot_probe(result: ProbeResult, out: Path) -> Path:
     """Angle and reference, position error, applied torque by source, against simulation time."""
     import matplotlib
@@ -109,21 +149,16 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
         for stamp, xd, _v, _a in reference_points(msg)
     }
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True, constrained_layout=True)
-    axes[0].plot(t, x, ".", ms=3, label="angle x (/joint_states)")
+    axes[0].plot(t, x, ".", ms=3, label=f"angle x ({JOINT_STATE_TOPIC})")
     paired = [(s / NS, x[i] - reference[s]) for i, (s, _) in enumerate(states) if s in reference]
     if reference:
         ref_t = np.array(sorted(reference)) / NS
-        axes[0].plot(
-            ref_t,
-            [reference[s] for s in sorted(reference)],
-            "-",
-            lw=1,
-            label="reference x_d (/servo/reference)",
-        )
-    axes[0].set_ylabel("rad")
-    axes[0].legend(loc="upper right", fontsize=8)
+        ref_x = [reference[s] for s in sorted(reference)]
+        axes[0].plot(ref_t, ref_x, "-", lw=1, color="k", label=f"reference x_d ({REFERENCE_TOPIC})")
+    axes[0].set_ylabel("angle (rad)")
+    legend_above(axes[0])
     if paired:
-        axes[1].plot(*zip(*paired, strict=True), ".", ms=3, color="C3")
+        axes[1].plot(*zip(*paired, strict=True), ".", ms=3, color="0.25")
     axes[1].set_ylabel("e1 = x - x_d (rad)")
     axes[1].axhline(0.0, color="k", lw=0.5)
     applied = [
@@ -131,18 +166,18 @@ def plot_probe(result: ProbeResult, out: Path) -> Path:
         for _, m in result.messages.get(APPLIED_EFFORT_TOPIC, [])
         for sample in applied_samples(m)
     ]
-    sources = sorted({source for _, _, source in applied})
-    for i, source in enumerate(sources):
+    for i, source in enumerate(sorted({source for _, _, source in applied})):
         points = [(s / NS, u) for s, u, who in applied if who == source]
-        axes[2].plot(*zip(*points, strict=True), ".", ms=3, color=f"C{i}", label=source)
-    if sources:
-        axes[2].legend(title="applied by", loc="upper right", fontsize=8)
-    axes[2].set_ylabel("torque (N m)")
+        axes[2].plot(
+            *zip(*points, strict=True), ".", ms=3, color=source_colour(source, i), label=source
+        )
+    mark_source_changes(axes, applied)
+    title = f"{APPLIED_EFFORT_TOPIC}, applied by"
+    legend_above(axes[2], title=title, title_fontsize=8, alignment="left")
+    axes[2].set_ylabel("applied torque (N m)")
     axes[2].set_xlabel("simulation time (s): message log time as received")
     rates = ", ".join(f"{topic} {n} msgs" for topic, _t, n, _r, _s in result.rows())
-    axes[0].set_title(
-        f"What a live-view client received in {result.seconds:.1f} s: {rates}", fontsize=9
-    )
+    fig.suptitle(f"What a live-view client received in {result.seconds:.1f} s: {rates}", fontsize=9)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

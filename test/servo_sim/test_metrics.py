@@ -5,12 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from servo_control.registry import ACCELERATION_GAIN, CONTROLLERS, TORQUE_GAIN
 from servo_sim.metrics import (
+    GAIN_METRICS,
     METRIC_UNITS,
     PaperClaims,
     compute_metrics,
+    gain_unit,
     load_band_width,
     load_claims,
+    metric_units,
     run_metrics,
     time_after_which,
 )
@@ -62,6 +66,25 @@ def test_torque_figures(metrics: dict) -> None:
 
 def test_every_metric_has_a_unit(metrics: dict) -> None:
     assert set(metrics) == set(METRIC_UNITS)
+
+
+def test_the_gain_is_in_the_unit_of_its_law() -> None:
+    # The SMC and DSMC publish K as an acceleration (the law applies J0 K sgn s), the ASMC as
+    # a torque: final_gain of one law cannot share a unit column with another's.
+    assert (gain_unit("smc"), gain_unit("asmc"), gain_unit("dsmc")) == (
+        ACCELERATION_GAIN,
+        TORQUE_GAIN,
+        ACCELERATION_GAIN,
+    )
+    assert ACCELERATION_GAIN != TORQUE_GAIN
+    for name, kind in CONTROLLERS.items():
+        units = metric_units(name)
+        assert set(units) == set(METRIC_UNITS)
+        assert {units[m] for m in GAIN_METRICS} == {kind.gain_unit}
+        assert {k: v for k, v in units.items() if k not in GAIN_METRICS} == {
+            k: v for k, v in METRIC_UNITS.items() if k not in GAIN_METRICS
+        }
+    assert gain_unit("pid") == gain_unit(None) == "?"
 
 
 def test_time_to_band_is_none_when_the_run_ends_outside() -> None:

@@ -25,6 +25,7 @@ from servo_sim.schedule import (
     ParameterChange,
     Schedule,
     ScheduleCursor,
+    active_at_end,
     check_schedule,
     controller_of_node,
     effect_step,
@@ -289,3 +290,13 @@ def test_set_at_refuses_any_bad_text_with_a_parameter_error(
         parse_change(time_text, assignment)
     except ParameterError as error:
         assert "\n" not in str(error) or "\n" in time_text + assignment
+
+
+def test_the_law_active_at_the_end_follows_the_last_switch() -> None:
+    def switch(step: int, old: str, new: str) -> AppliedChange:
+        return AppliedChange(step, step * TS, "servo_simulator", "active_controller", old, new)
+
+    gain = AppliedChange(5, 5 * TS, "dsmc_controller", "switching_gain", 300.0, 250.0)
+    assert active_at_end("smc", []) == "smc"
+    assert active_at_end("smc", [switch(3, "smc", "dsmc"), gain]) == "dsmc"
+    assert active_at_end("smc", [switch(3, "smc", "dsmc"), switch(8, "dsmc", "asmc")]) == "asmc"

@@ -112,6 +112,50 @@ def test_metrics_are_those_of_simulate_json(
     assert "SMC nominal" in printed and "ASMC perturbed" in printed
 
 
+def test_each_gain_carries_its_unit(plotted: tuple[Path, str]) -> None:
+    """SMC (rad/s^2) and ASMC (N m) side by side: the unit is in every cell of the gain row."""
+    out, _ = plotted
+    records = json.loads((out / "metrics.json").read_text())
+    assert [r["final_gain_unit"] for r in records] == ["rad/s^2", "N m", "N m"]
+    [row] = [line for line in (out / "metrics.md").read_text().splitlines() if "final_gain" in line]
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert cells[1] == "in each cell"
+    for cell, record in zip(cells[2:], records, strict=True):
+        value, unit = cell.split(" ", 1)
+        assert unit == record["final_gain_unit"]
+        np.testing.assert_allclose(float(value), record["final_gain"], rtol=1e-3)
+
+
+def test_one_unit_goes_in_the_unit_column(sources: dict[str, Path]) -> None:
+    from servo_sil.analysis.report import metrics_markdown
+
+    runs = [load_run(sources[k]) for k in ("asmc_nominal", "asmc_perturbed")]
+    [row] = [r for r in metrics_markdown(metrics_records(runs)).splitlines() if "final_gain" in r]
+    assert [cell.strip() for cell in row.strip("|").split("|")][:2] == ["final_gain", "N m"]
+
+
+def test_phase_plot_has_one_panel_per_run_on_shared_scales(sources: dict[str, Path]) -> None:
+    """The laws' trajectories overlap in the phase plane: each gets a panel, all panels the
+    same limits, each with the sliding line and band, none with another law's curve."""
+    from matplotlib.figure import Figure
+
+    from servo_sil.analysis.plot_data import context_of
+    from servo_sil.analysis.plots import draw_phase
+
+    runs = [load_run(sources[k]) for k in ("smc_nominal", "asmc_nominal")]
+    ctx = context_of(runs)
+    ax = Figure().subplots()
+    draw_phase(ax, ctx)
+    panels = [child for child in ax.child_axes if child.get_title()]
+    assert [p.get_title() for p in panels] == ["SMC", "ASMC"]
+    assert len({p.get_xlim() for p in panels}) == 1 and len({p.get_ylim() for p in panels}) == 1
+    for panel, pr in zip(panels, ctx.runs, strict=True):
+        colours = {line.get_color() for line in panel.get_lines()}
+        assert pr.color in colours
+        assert not colours & {other.color for other in ctx.runs if other is not pr}
+        assert panel.collections, "the band |s| <= eps is drawn"
+
+
 def test_missing_run_is_reported(tmp_path: Path, capsys) -> None:
     assert main(["plot", str(tmp_path / "absent"), "--out", str(tmp_path / "plots")]) == 2
     error = capsys.readouterr().err

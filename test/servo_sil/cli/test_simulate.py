@@ -32,6 +32,16 @@ def test_json_has_the_contract_keys(controller: str, capsys: pytest.CaptureFixtu
     assert set(document) >= JSON_KEYS
     assert (document["controller"], document["case"]) == (controller, "nominal")
     assert document["samples"] == 20
+    assert document["final_gain_unit"] == {"smc": "rad/s^2", "asmc": "N m"}[controller]
+
+
+def test_the_gain_unit_is_that_of_the_law_active_at_the_end(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["simulate", "--controller", "smc", "--duration", "0.02", "--switch-at", "0.01"]
+    assert main([*argv, "--to", "asmc"]) == 0
+    [row] = [line for line in capsys.readouterr().out.splitlines() if "| final_gain" in line]
+    assert [cell.strip() for cell in row.strip("|").split("|")][2] == "N m"
 
 
 def test_csv_has_the_contract_columns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -47,7 +47,12 @@ def test_tune_writes_a_params_file_report_json_and_plot(tmp_path: Path, capsys) 
     assert read_params_file(out / "dsmc_tuned.yaml") == {"dsmc": data["after"]}
     assert data["constraints"]["torque_variation_max"] == 5000.0
     assert data["settings"]["check_seed"] == 11.0
-    assert data["search_box"]["surface_slope"] == {"low": 20.0, "high": 200.0, "scale": "log"}
+    assert data["search_box"]["surface_slope"] == {
+        "low": 20.0,
+        "high": 200.0,
+        "unit": "1/s",
+        "scale": "log",
+    }
     assert list(data["after"]) == ["surface_slope", "switching_gain"]
     for label in ("before", "after"):
         assert data["figures"][label]["tuning"]["plants"] == 8
@@ -55,6 +60,9 @@ def test_tune_writes_a_params_file_report_json_and_plot(tmp_path: Path, capsys) 
     report = (out / "tune.md").read_text()
     for words in ("Objective", "Constraints", "search box", "before, fresh draw", "after, fresh"):
         assert words in report
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in report.splitlines()]
+    units = {row[0]: row[1] for row in rows if row[0] in data["after"]}
+    assert units == {"surface_slope": "1/s", "switching_gain": "rad/s^2"}  # the law's specs'
     assert "| surface_slope" in captured.out
     assert "Constraints: met on every plant" in report or "**not met**" in report
     assert (out / "tune.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

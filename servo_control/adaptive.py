@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Generic
 
-from servo_control.base import SURFACE_SLOPE, ControlOutput, sliding_variable, tracking_errors
+from servo_control.base import SURFACE_SLOPE, ControlOutput, SampledLaw
 from servo_sim.numerics import Condition, Value, absolute, exp, select, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -50,7 +49,7 @@ class AsmcParameters:
     )
 
 
-class AdaptiveSlidingModeController(Generic[Value]):
+class AdaptiveSlidingModeController(SampledLaw[AsmcParameters, Value]):
     """ASMC ``u = -K(t) sign(s)`` with the two-regime gain of Eqs. (8)-(10), sampled every Ts.
 
     Discretisation (``docs/model.md``): outside the band K follows forward Euler of (8); the filter
@@ -58,17 +57,13 @@ class AdaptiveSlidingModeController(Generic[Value]):
     input (``eta <- a eta + (1 - a) sign(s)``, ``a = exp(-Ts / tau)``), from ``eta(0) = 0``; on each
     entry into the band ``beta`` latches the gain reached, and K leaves the band from its value
     there. The controller starts in the reaching regime with K = K(0), so with |s(0)| <= eps the
-    first sample is an entry with ``beta = K(0)``.
+    first sample is an entry with ``beta = K(0)``. The adaptation uses s only (not the applied
+    torque), and K and eta advance once per sample seen (a skipped sample is not made up).
 
     Works on floats or elementwise on numpy arrays (one controller per plant of a sweep).
     """
 
     name = "asmc"
-
-    def __init__(self, params: AsmcParameters, control_period: float) -> None:
-        self.control_period = control_period
-        self.update_parameters(params)
-        self.reset()
 
     def update_parameters(self, params: AsmcParameters) -> None:
         """New constants from the next sample; K, beta, eta and the regime carry on unchanged
@@ -89,17 +84,10 @@ class AdaptiveSlidingModeController(Generic[Value]):
         sampled = p.sample_aware_band * gain * self.control_period / p.nominal_inertia
         return select(sampled > p.band_width, sampled, p.band_width)
 
-    def observe_applied_torque(self, torque: Value) -> None:
-        """Not needed by this law (its adaptation uses s only)."""
-
-    def note_gap(self, missed: int) -> None:
-        """Nothing to do: K and eta simply advance once for the sample that is seen."""
-
     def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque of Eq. (6) for one sample, then the state update for the next one."""
         p = self.params
-        e1, e2 = tracking_errors(measurement, ref)
-        s = sliding_variable(e1, e2, p.surface_slope)
+        _, _, s = self.surface(measurement, ref)
         magnitude = absolute(s)
         in_band = magnitude <= self.band_width_at(self.gain)
         entering = in_band > self.in_band  # True where the band is entered at this sample

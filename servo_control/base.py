@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import sys
-from typing import Any, Generic, Protocol
+from dataclasses import dataclass, field
+from typing import Any, Generic, Protocol, TypeVar
 
 from servo_sim.numerics import Value
 from servo_sim.parameters import spec
@@ -14,6 +15,17 @@ from servo_sim.reference import ReferenceSample
 SURFACE_SLOPE = spec("lambda, slope of s = e2 + lambda e1", "1/s", positive=True)
 #: The spec of J0, the inertia a law's model assumes.
 NOMINAL_INERTIA = spec("J0, nominal inertia of the model", "kg m^2", positive=True)
+
+
+class HasSurface(Protocol):
+    """Parameters of a law: they name the slope of its sliding surface."""
+
+    @property
+    def surface_slope(self) -> float: ...
+
+
+#: A law's parameter class.
+Params = TypeVar("Params", bound=HasSurface)
 
 if sys.version_info >= (3, 11):
     from typing import NamedTuple
@@ -84,3 +96,47 @@ def tracking_errors(measurement: ServoState[Value], ref: ReferenceSample) -> tup
 def sliding_variable(e1: Value, e2: Value, surface_slope: float) -> Value:
     """``s = e2 + lambda e1``, Eq. (A.4)."""
     return e2 + surface_slope * e1
+
+
+@dataclass(frozen=True)
+class SurfaceParameters:
+    """The first parameters of a law built on the nominal model: lambda of its sliding surface
+    and the inertia J0 of its model (SMC, DSMC)."""
+
+    surface_slope: float = field(metadata=SURFACE_SLOPE)
+    nominal_inertia: float = field(metadata=NOMINAL_INERTIA)
+
+
+class SampledLaw(Generic[Params, Value]):
+    """What a law does in the loop besides :meth:`Controller.compute`: built from its
+    parameters and Ts, given new parameters by :meth:`update_parameters`, told the applied
+    torque and skipped samples (ignored here: a law that needs them overrides these), and
+    :meth:`surface` gives the errors and s of a sample."""
+
+    name: str
+    params: Params
+
+    def __init__(self, params: Params, control_period: float) -> None:
+        self.control_period = control_period
+        self.update_parameters(params)
+        self.reset()
+
+    def update_parameters(self, params: Params) -> None:
+        """New constants from the next sample (a law with state keeps it)."""
+        self.params = params
+
+    def reset(self) -> None:
+        """Back to the initial state (none here: a static law)."""
+
+    def observe_applied_torque(self, torque: Value) -> None:
+        """The torque that acted over the last period: not needed here."""
+
+    def note_gap(self, missed: int) -> None:
+        """``missed`` samples were never seen: nothing to make up here."""
+
+    def surface(
+        self, measurement: ServoState[Value], ref: ReferenceSample
+    ) -> tuple[Value, Value, Value]:
+        """``(e1, e2, s)`` of a sample, ``s`` on the law's surface ``surface_slope``."""
+        e1, e2 = tracking_errors(measurement, ref)
+        return e1, e2, sliding_variable(e1, e2, self.params.surface_slope)

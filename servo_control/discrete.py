@@ -9,15 +9,8 @@ J0 of Table 1 and nothing else of the plant.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Generic
 
-from servo_control.base import (
-    NOMINAL_INERTIA,
-    SURFACE_SLOPE,
-    ControlOutput,
-    sliding_variable,
-    tracking_errors,
-)
+from servo_control.base import ControlOutput, SampledLaw, SurfaceParameters
 from servo_sim.numerics import Value, absolute, select
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -25,11 +18,9 @@ from servo_sim.reference import ReferenceSample
 
 
 @dataclass(frozen=True)
-class DsmcParameters:
+class DsmcParameters(SurfaceParameters):
     """Discrete-time SMC: lambda, J0, implicit switching gain K, reaching factor, estimator gain."""
 
-    surface_slope: float = field(metadata=SURFACE_SLOPE)
-    nominal_inertia: float = field(metadata=NOMINAL_INERTIA)
     switching_gain: float = field(
         metadata=spec(
             "K, gain of the implicit switching term -K sgn(s[k+1])", "rad/s^2", positive=True
@@ -64,7 +55,7 @@ def project_unit(value: Value) -> Value:
     return select(value > 1.0, 1.0, select(value < -1.0, -1.0, value))
 
 
-class DiscreteSlidingModeController(Generic[Value]):
+class DiscreteSlidingModeController(SampledLaw[DsmcParameters, Value]):
     """``u[k] = J0 (x_d''[k] - d_hat[k]) - J0 K proj((1 - rho) z[k] / (b K))``, sampled at Ts.
 
     ``d_hat[k]`` is the lumped disturbance of the error dynamics measured over the last period,
@@ -79,11 +70,6 @@ class DiscreteSlidingModeController(Generic[Value]):
     """
 
     name = "dsmc"
-
-    def __init__(self, params: DsmcParameters, control_period: float) -> None:
-        self.control_period = control_period
-        self.update_parameters(params)
-        self.reset()
 
     def update_parameters(self, params: DsmcParameters) -> None:
         """New constants from the next sample; the disturbance estimate, the previous sample and
@@ -117,8 +103,7 @@ class DiscreteSlidingModeController(Generic[Value]):
         """Torque for one sample, then the state update for the next one."""
         p = self.params
         ts = self.control_period
-        e1, e2 = tracking_errors(measurement, ref)
-        s = sliding_variable(e1, e2, p.surface_slope)
+        _, e2, s = self.surface(measurement, ref)
         if self.previous is not None:
             previous_e2, previous_acceleration = self.previous
             measured = (

@@ -46,7 +46,7 @@ CONTROLLERS: dict[str, ControllerKind] = {
         "classical SMC",
         SmcParameters,
         ("sliding_surface", "smc"),
-        lambda params, _period: SlidingModeController(params),
+        SlidingModeController,
         gain_unit=ACCELERATION_GAIN,
         color="tab:red",
         uses_nominal_inertia=True,

@@ -3,15 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Generic
 
-from servo_control.base import (
-    NOMINAL_INERTIA,
-    SURFACE_SLOPE,
-    ControlOutput,
-    sliding_variable,
-    tracking_errors,
-)
+from servo_control.base import ControlOutput, SampledLaw, SurfaceParameters
 from servo_sim.numerics import Value, absolute, sign
 from servo_sim.parameters import spec
 from servo_sim.plant import ServoState
@@ -19,11 +12,9 @@ from servo_sim.reference import ReferenceSample
 
 
 @dataclass(frozen=True)
-class SmcParameters:
+class SmcParameters(SurfaceParameters):
     """Classical SMC: lambda, the nominal inertia J0, k0 and the Table A.1 uncertainty box."""
 
-    surface_slope: float = field(metadata=SURFACE_SLOPE)
-    nominal_inertia: float = field(metadata=NOMINAL_INERTIA)
     gain_margin: float = field(
         metadata=spec("k0, margin added to the gain (A.16)", "rad/s^2", positive=True)
     )
@@ -79,32 +70,16 @@ def smc_gain(velocity: Value, reference_acceleration: float, e2: Value, p: SmcPa
     return p.gain_margin + (disturbance_bound + rho * nominal_drift) / (1.0 - rho)
 
 
-class SlidingModeController(Generic[Value]):
-    """Classical SMC (A.10): ``u = J0 (x_d'' - lambda e2 - K(e) sign(s))``. It has no state."""
+class SlidingModeController(SampledLaw[SmcParameters, Value]):
+    """Classical SMC (A.10): ``u = J0 (x_d'' - lambda e2 - K(e) sign(s))``. It has no state,
+    so it needs neither the applied torque nor word of skipped samples."""
 
     name = "smc"
-
-    def __init__(self, params: SmcParameters) -> None:
-        self.params = params
-
-    def update_parameters(self, params: SmcParameters) -> None:
-        """New constants from the next sample (the law has no state to keep)."""
-        self.params = params
-
-    def reset(self) -> None:
-        """Nothing to reset: the law is static."""
-
-    def observe_applied_torque(self, torque: Value) -> None:
-        """Not needed by this law."""
-
-    def note_gap(self, missed: int) -> None:
-        """Nothing to do: the law is static."""
 
     def compute(self, measurement: ServoState[Value], ref: ReferenceSample) -> ControlOutput[Value]:
         """Torque of (A.10) for one sample."""
         p = self.params
-        e1, e2 = tracking_errors(measurement, ref)
-        s = sliding_variable(e1, e2, p.surface_slope)
+        _, e2, s = self.surface(measurement, ref)
         gain = smc_gain(measurement.velocity, ref.acceleration, e2, p)
         equivalent = p.nominal_inertia * (ref.acceleration - p.surface_slope * e2)
         torque = equivalent - p.nominal_inertia * gain * sign(s)

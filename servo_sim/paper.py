@@ -13,6 +13,7 @@ import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,9 @@ EFFORT_DEFINITIONS: tuple[str, ...] = ("rms_torque", "mean_abs_torque", "max_abs
 TABLE_METRICS: tuple[str, ...] = FIGURES_OF_MERIT
 
 ProgressFactory = Callable[[str], Callable[[float], None] | None]
+#: What a claim check gives at one rate: the model's figure as text and the verdict (None: a run
+#: is missing).
+Outcome = tuple[str, bool | None] | None
 RunKey = tuple[str, str, str]  # (rate key, case, controller)
 
 
@@ -241,7 +245,7 @@ def evaluate_claims(
         case: str,
         subject: str,
         paper: str,
-        outcome: Callable[[str], tuple[str, bool | None] | None],
+        outcome: Callable[[str], Outcome],
     ) -> None:
         model: dict[str, str] = {}
         verdicts: dict[str, bool | None] = {}
@@ -257,25 +261,26 @@ def evaluate_claims(
             return None
         return adaptive[name], classical[name]
 
+    def tracking(rate: str, case: str, controller: str, spec: TrackingClaim) -> Outcome:
+        run = metrics.get((rate, case, controller))
+        return None if run is None else (spec.show(run[spec.metric]), spec.holds(run[spec.metric]))
+
+    def effort(rate: str, case: str, definition: str, claimed: float) -> Outcome:
+        values = pair(rate, case, definition)
+        return None if values is None else _effort_outcome(*values, claimed)
+
+    def chattering(rate: str, case: str) -> Outcome:
+        values = pair(rate, case, "torque_variation")
+        return None if values is None else _chattering_outcome(*values)
+
     for case in cases:
         for controller in controllers:
             subject = (
                 controller if controller in PAPER_CONTROLLERS else f"{controller} (not in paper)"
             )
             for spec in tracking_claims(claims):
-
-                def tracking(
-                    rate: str,
-                    case: str = case,
-                    controller: str = controller,
-                    spec: TrackingClaim = spec,
-                ) -> tuple[str, bool | None] | None:
-                    run = metrics.get((rate, case, controller))
-                    if run is None:
-                        return None
-                    return spec.show(run[spec.metric]), spec.holds(run[spec.metric])
-
-                add(spec.claim, case, subject, spec.paper, tracking)
+                outcome = partial(tracking, case=case, controller=controller, spec=spec)
+                add(spec.claim, case, subject, spec.paper, outcome)
     if ADAPTIVE not in controllers or CLASSICAL not in controllers:
         return tuple(checks)
     subject = f"{ADAPTIVE} vs {CLASSICAL}"
@@ -283,29 +288,16 @@ def evaluate_claims(
         claimed: float | None = getattr(claims, f"effort_reduction_{case}", None)
         if claimed is not None:
             for definition in EFFORT_DEFINITIONS:
-
-                def effort(
-                    rate: str,
-                    case: str = case,
-                    definition: str = definition,
-                    claimed: float = claimed,
-                ) -> tuple[str, bool | None] | None:
-                    values = pair(rate, case, definition)
-                    return None if values is None else _effort_outcome(*values, claimed)
-
+                outcome = partial(effort, case=case, definition=definition, claimed=claimed)
                 add(
                     f"effort reduction, {definition}",
                     case,
                     subject,
                     f"{_percent(claimed)} lower",
-                    effort,
+                    outcome,
                 )
-
-        def chattering(rate: str, case: str = case) -> tuple[str, bool | None] | None:
-            values = pair(rate, case, "torque_variation")
-            return None if values is None else _chattering_outcome(*values)
-
-        add("chattering attenuated (torque_variation)", case, subject, "ASMC < SMC", chattering)
+        outcome = partial(chattering, case=case)
+        add("chattering attenuated (torque_variation)", case, subject, "ASMC < SMC", outcome)
     return tuple(checks)
 
 

@@ -234,6 +234,17 @@ def parameter_file(name: str) -> Path:
     return config_dir() / file_name
 
 
+def read_yaml_document(path: Path, where: str = "") -> Any:
+    """The YAML document of parameter file ``path``; a :class:`ParameterError` if it is missing
+    (``where``: a hint appended to that message) or is not YAML."""
+    if not path.is_file():
+        raise ParameterError(f"parameter file {path} not found{where}")
+    try:
+        return ros_yaml.load(path.read_text())
+    except (ros_yaml.YAMLError, UnicodeDecodeError) as error:
+        raise ParameterError(f"{path} is not valid YAML: {ros_yaml.one_line(error)}") from None
+
+
 def load_parameter_file(path: str | Path) -> dict[str, Any]:
     """Read the ``/**: ros__parameters:`` mapping of a ROS 2 parameter file.
 
@@ -243,12 +254,7 @@ def load_parameter_file(path: str | Path) -> dict[str, Any]:
         The file is missing or is not a ROS 2 parameter file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"parameter file {path} not found (config folder: {config_dir()})")
-    try:
-        document = ros_yaml.load(path.read_text())
-    except (ros_yaml.YAMLError, UnicodeDecodeError) as error:
-        raise ParameterError(f"{path} is not valid YAML: {ros_yaml.one_line(error)}") from None
+    document = read_yaml_document(path, f" (config folder: {config_dir()})")
     if not isinstance(document, dict) or len(document) != 1:
         raise ParameterError(f"{path}: expected one node section such as '/**: ros__parameters:'")
     (section,) = document.values()

@@ -210,15 +210,20 @@ class McapFileWriter:
         self._channels: list[bytes] = []
         self.channel_counts: dict[int, int] = {}
         self.message_count = 0
-        self._start_time = 0
-        self._end_time = 0
+        self._flushed_span: tuple[int, int] | None = None  # log times of the chunks handed over
         self._metadata = 0
         self._chunks = 0
 
     @property
     def time_span(self) -> tuple[int, int]:
-        """Earliest and latest log time written (0, 0 before the first message)."""
-        return (self._start_time, self._end_time) if self.message_count else (0, 0)
+        """Earliest and latest log time written (0, 0 before the first message): those of the
+        chunks handed over and of the open one."""
+        spans = [self._flushed_span] if self._flushed_span is not None else []
+        if self._chunk_messages:
+            spans.append((self._chunk_start, self._chunk_end))
+        if not spans:
+            return (0, 0)
+        return min(start for start, _ in spans), max(end for _, end in spans)
 
     @property
     def pending(self) -> int:
@@ -271,12 +276,6 @@ class McapFileWriter:
         )
         chunk += data
         self.channel_counts[channel_id] += 1
-        if self.message_count == 0:
-            self._start_time = self._end_time = log_time
-        elif log_time < self._start_time:
-            self._start_time = log_time
-        elif log_time > self._end_time:
-            self._end_time = log_time
         if self._chunk_messages == 0:
             self._chunk_start = self._chunk_end = log_time
         elif log_time < self._chunk_start:
@@ -294,6 +293,7 @@ class McapFileWriter:
         self._worker.put(
             "chunk", (bytes(self._chunk), self._chunk_start, self._chunk_end, self._index)
         )
+        self._flushed_span = self.time_span
         self._chunks += 1
         self._chunk = bytearray()
         self._index = {}
@@ -346,8 +346,8 @@ class McapFileWriter:
             _U64.pack(self.message_count)
             + _U16.pack(len(self._schemas))
             + struct.pack("<IIII", len(self._channels), 0, self._metadata, self._chunks)
-            + _U64.pack(self._start_time if self.message_count else 0)
-            + _U64.pack(self._end_time if self.message_count else 0)
+            + _U64.pack(self.time_span[0])
+            + _U64.pack(self.time_span[1])
             + _U32.pack(len(counts))
             + counts
         )

@@ -38,6 +38,7 @@ from servo_sil.bag.reader import BagReader, TopicInfo
 from servo_sil.bag.schemas import message_class
 from servo_sil.bag.timeline import WALL_CLOCK
 from servo_sil.interfaces import CLOCK_TOPIC, CLOCK_TYPE, PLAYER_NODE
+from servo_sil.ros.spin_thread import SpinThread
 from servo_sil.ros.stamps import NANOSECONDS, split_ns
 
 PUBLISHER_DEPTH = 1000
@@ -153,7 +154,6 @@ class PlayerNode:
 
     def __init__(self, context: Any, topics: dict[str, TopicInfo], start_paused: bool) -> None:
         from rcl_interfaces.msg import ParameterDescriptor
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
         self.node = Node(PLAYER_NODE, context=context)
@@ -171,20 +171,7 @@ class PlayerNode:
             name: self.node.create_publisher(message_class(info.msgtype), name, publisher_qos(info))
             for name, info in topics.items()
         }
-        self._executor = SingleThreadedExecutor(context=context)
-        self._executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name="bag_player_spin", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            while not self._stop.is_set() and self.node.context.ok():
-                self._executor.spin_once(timeout_sec=0.1)
-        except (ExternalShutdownException, Exception):  # the context went down: stop spinning
-            return
+        self._spinner = SpinThread(self.node, context, "bag_player_spin")
 
     def _on_parameters(self, parameters: list[Any]) -> None:
         for parameter in parameters:
@@ -258,11 +245,7 @@ class PlayerNode:
             publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NANOSECONDS)))
 
     def destroy(self) -> None:
-        # Join the spin thread before anything goes down: a thread still inside the executor at
-        # interpreter exit aborts the process (std::terminate, SIGABRT).
-        self._stop.set()
-        self._thread.join(timeout=10.0)
-        self._executor.shutdown(timeout_sec=1.0)
+        self._spinner.stop(timeout=10.0)
         self.node.destroy_node()
 
 

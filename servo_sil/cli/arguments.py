@@ -97,6 +97,16 @@ def add_set_argument(parser: argparse.ArgumentParser, help: str) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help=help)
 
 
+def add_draw_arguments(
+    parser: argparse.ArgumentParser, draw: str, prefix: str = "", default: str = ""
+) -> None:
+    """``--[prefix]samples`` and ``--[prefix]seed``: how many plants ``draw`` takes from the
+    box, and its seed (``default``: where their defaults come from)."""
+    where = f" (default: {default})" if default else ""
+    parser.add_argument(f"--{prefix}samples", type=positive_int, help=f"plants of {draw}{where}")
+    parser.add_argument(f"--{prefix}seed", type=non_negative_int, help=f"seed of {draw}{where}")
+
+
 def add_params_file_argument(parser: argparse.ArgumentParser) -> None:
     """``--params-file FILE``: controller gains over config/ (``servo-sil tune`` writes them)."""
     parser.add_argument(

@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from servo_sil.bag.timeline import SIMULATION, WALL_CLOCK
+from servo_sil.cli.verbs import add_verb, add_verbs
+from servo_sil.cli.verbs import run as run  # the verbs' dispatch
 from servo_sil.ros.stamps import NANOSECONDS
 
 TIMELINE_TEXT = {
@@ -23,25 +25,27 @@ TIMELINE_TEXT = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Verbs of ``bag``."""
-    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
-    verbs.required = True
-
-    p = verbs.add_parser(
+    verbs = add_verbs(parser)
+    p = add_verb(
+        verbs,
         "info",
-        help="duration, start/end, messages, topics, stored settings of a bag",
-        description="Summary of a bag like `ros2 bag info`, plus the run settings stored with it.",
+        run_info,
+        "duration, start/end, messages, topics, stored settings of a bag",
+        "Summary of a bag like `ros2 bag info`, plus the run settings stored with it.",
+        graph=False,
     )
     p.add_argument("bag", type=Path, help="bag folder (holding metadata.yaml and the .mcap)")
     p.add_argument("--settings", action="store_true", help="print every stored setting as JSON")
     p.add_argument("--json", action="store_true", help="print the whole summary as JSON")
-    p.set_defaults(verb_handler=run_info)
-
-    p = verbs.add_parser(
+    p = add_verb(
+        verbs,
         "repair",
-        help="make a bag readable again after the recorder was killed",
-        description="Recover every complete chunk of a bag whose recording did not finish"
-        " (SIGKILL, power loss) and write a finalised bag with a correct metadata.yaml. In place"
-        " by default: the damaged file is kept as <name>.mcap.damaged.",
+        run_repair,
+        "make a bag readable again after the recorder was killed",
+        "Recover every complete chunk of a bag whose recording did not finish (SIGKILL, power"
+        " loss) and write a finalised bag with a correct metadata.yaml. In place by default: the"
+        " damaged file is kept as <name>.mcap.damaged.",
+        graph=False,
     )
     p.add_argument("bag", type=Path, help="bag folder (or its .mcap file)")
     p.add_argument("--out", type=Path, help="write the repaired bag here; leave BAG untouched")
@@ -49,12 +53,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--discard-damaged", action="store_true", help="delete the damaged file after the repair"
     )
     p.add_argument("--force", action="store_true", help="rewrite even a bag that looks intact")
-    p.set_defaults(verb_handler=run_repair)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Dispatch to the verb."""
-    return int(args.verb_handler(args))
 
 
 def format_time(stamp_ns: int) -> str:

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from servo_sil.cli.topic import add_graph_options
-from servo_sil.cli.topic import run as run  # the verbs' dispatch, as for topic
+from servo_sil.cli.verbs import add_list_verb, add_verb, add_verbs
+from servo_sil.cli.verbs import run as run  # the verbs' dispatch
 
 #: ros2node's warning for names that more than one node has.
 DUPLICATES_WARNING = (
@@ -29,28 +29,20 @@ NONUNIQUE_WARNING = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Verbs of ``node``."""
-    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
-    verbs.required = True
-    p = verbs.add_parser("list", help="nodes of the graph", description="Nodes of the graph.")
-    add_graph_options(p)
-    p.add_argument("-a", "--all", action="store_true", help="also hidden nodes (_name)")
-    p.add_argument(
-        "-c", "--count-nodes", action="store_true", help="only print the number of nodes"
-    )
-    p.set_defaults(verb_handler=run_list)
-
-    p = verbs.add_parser(
+    verbs = add_verbs(parser)
+    add_list_verb(verbs, run_list, "nodes", hidden=("-a", "--all"))
+    p = add_verb(
+        verbs,
         "info",
-        help="topics, services and actions of a node",
-        description="Subscribers, publishers, service servers and clients, action servers and"
-        " clients of a node, each with its type.",
+        run_info,
+        "topics, services and actions of a node",
+        "Subscribers, publishers, service servers and clients, action servers and clients of a"
+        " node, each with its type.",
     )
-    add_graph_options(p)
     p.add_argument("node_name", help="node, e.g. /servo_simulator (the leading / may be left out)")
     p.add_argument(
         "--include-hidden", action="store_true", help="also hidden topics, services and actions"
     )
-    p.set_defaults(verb_handler=run_info)
 
 
 def run_list(args: argparse.Namespace) -> int:
@@ -58,9 +50,9 @@ def run_list(args: argparse.Namespace) -> int:
     from servo_sil.topic_tools.session import graph_listing
 
     names = graph_listing(
-        args.domain_id, args.spin_time, lambda s: s.node_names(include_hidden=args.all)
+        args.domain_id, args.spin_time, lambda s: s.node_names(include_hidden=args.include_hidden)
     )
-    if args.count_nodes:
+    if args.count:
         print(len(names))
     elif names:
         if len(set(names)) < len(names):

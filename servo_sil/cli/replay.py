@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from dataclasses import fields
 from pathlib import Path
 
 from servo_sil.bag.player_node import DISCOVERY_FIRST
@@ -33,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--clock",
+        dest="clock_hz",
         type=positive_float,
         nargs="?",
         const=100.0,
@@ -89,20 +91,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    options = PlayOptions(
-        rate=args.rate,
-        loop=args.loop,
-        topics=args.topics,
-        exclude=args.exclude,
-        start_offset=args.start_offset,
-        clock_hz=args.clock,
-        start_paused=args.start_paused,
-        delay=args.delay,
-        wait_for_subscribers=args.wait_for_subscribers,
-        wait_timeout=args.wait_timeout,
-        strict=args.strict,
-        discovery_wait=args.discovery_wait,
-    )
+    # Every option of the command line is the field of PlayOptions of the same name.
+    given = vars(args)
+    options = PlayOptions(**{f.name: given[f.name] for f in fields(PlayOptions) if f.name in given})
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

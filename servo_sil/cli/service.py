@@ -10,39 +10,27 @@ from __future__ import annotations
 
 import argparse
 
-from servo_sil.cli.topic import add_graph_options
-from servo_sil.cli.topic import run as run  # the verbs' dispatch, as for topic
+from servo_sil.cli.verbs import add_list_verb, add_verb, add_verbs
+from servo_sil.cli.verbs import run as run  # the verbs' dispatch
 from servo_sil.errors import SilError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Verbs of ``service``."""
-    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
-    verbs.required = True
-    p = verbs.add_parser("list", help="services of the graph", description="Services of the graph.")
-    add_graph_options(p)
-    p.add_argument("-t", "--show-types", action="store_true", help="also show each service's type")
-    p.add_argument(
-        "-c", "--count-services", action="store_true", help="only print the number of services"
-    )
-    p.add_argument(
-        "--include-hidden-services", action="store_true", help="also list hidden services (_name)"
-    )
-    p.set_defaults(verb_handler=run_list)
-
-    p = verbs.add_parser("type", help="type of a service", description="Type of a service.")
-    add_graph_options(p)
+    verbs = add_verbs(parser)
+    hidden = ("--include-hidden-services",)
+    add_list_verb(verbs, run_list, "services", hidden, singular="service")
+    p = add_verb(verbs, "type", run_type, "type of a service")
     p.add_argument("service_name", help="service, e.g. /servo_simulator/list_parameters")
-    p.set_defaults(verb_handler=run_type)
 
 
 def run_list(args: argparse.Namespace) -> int:
     """``service list``: names, with ``-t`` types, with ``-c`` the number."""
     from servo_sil.topic_tools.session import graph_listing
 
-    hidden = args.include_hidden_services
+    hidden = args.include_hidden
     services = graph_listing(args.domain_id, args.spin_time, lambda s: s.services(hidden))
-    if args.count_services:
+    if args.count:
         print(len(services))
         return 0
     for name, types in services:

@@ -13,11 +13,10 @@ from __future__ import annotations
 import os
 import signal
 import tempfile
-import threading
 from pathlib import Path
 
 from servo_sil.errors import SilError
-from servo_sil.graph.processes import StopRequestedError, StopSignals
+from servo_sil.graph.processes import SignalScope, StopRequestedError
 
 __all__ = [
     "StopRequestedError",
@@ -28,7 +27,7 @@ __all__ = [
 ]
 
 
-class WorkSignals:
+class WorkSignals(SignalScope):
     """SIGINT, SIGTERM and SIGHUP of a long command (main thread only; else inert).
 
     The first signal raises :class:`StopRequestedError` where the work is; after it, or once
@@ -37,20 +36,9 @@ class WorkSignals:
     """
 
     def __init__(self) -> None:
+        super().__init__()
         self.first: int | None = None
         self._writing = False
-        self._previous: dict[int, object] = {}
-
-    def __enter__(self) -> WorkSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in StopSignals.SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)  # type: ignore[arg-type]
-        self._previous.clear()
 
     def _handle(self, signum: int, _frame: object) -> None:
         if self.first is None:
@@ -77,7 +65,7 @@ def signal_name(signum: int) -> str:
 def stop_signal_of(status: int) -> int | None:
     """The stop signal a run's exit status (128 + signum) says ended it, else None."""
     signum = status - 128
-    return signum if signum in {int(s) for s in StopSignals.SIGNALS} else None
+    return signum if signum in {int(s) for s in SignalScope.SIGNALS} else None
 
 
 def check_writable(folder: Path, option: str) -> Path:

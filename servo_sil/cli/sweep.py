@@ -13,10 +13,10 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table, progress_printer
 from servo_sil.cli.arguments import (
+    add_draw_arguments,
     add_loop_arguments,
     fraction,
     loop_from_args,
-    non_negative_int,
     positive_int,
     spread_fraction,
 )
@@ -56,12 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=sorted(CONTROLLERS),
         help="controller to sweep; repeat for several (default: all registered)",
     )
-    parser.add_argument(
-        "--samples", type=positive_int, help="number of plants N (default: config/sweep.yaml)"
-    )
-    parser.add_argument(
-        "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
-    )
+    add_draw_arguments(parser, "the draw", default="config/sweep.yaml")
     parser.add_argument(
         "--spread",
         type=spread_fraction,
@@ -145,27 +140,50 @@ def format_summary(result: SweepResult, centre: str = "Table 1") -> str:
     return "\n".join(lines)
 
 
-def mark_limit(ax: Any, value: float, text: str, linestyle: str = ":") -> None:
-    """A vertical line at a bound or limit of a distribution plot, named beside it (on its left
-    near the right edge). Call it once the axis scale is set."""
-    ax.axvline(value, color="k", linestyle=linestyle, linewidth=0.9)
-    where = ax.transAxes.inverted().transform(ax.transData.transform((value, 0.0)))[0]
-    side = "right" if where > 0.75 else "left"
-    ax.text(
-        value,
-        0.02,
-        "\n".join(f" {line} " for line in text.split("\n")),
-        transform=ax.get_xaxis_transform(),
-        fontsize=7,
-        ha=side,
-        va="bottom",
-    )
+def draw_distribution(ax: Any, values: Any, **style: Any) -> None:
+    """The empirical distribution over the plants of ``values`` (NaN, no figure, left out)."""
+    import numpy as np
+
+    finite = np.sort(np.asarray(values, dtype=float))
+    finite = finite[np.isfinite(finite)]
+    ax.step(finite, np.arange(1, len(finite) + 1) / max(1, len(finite)), where="post", **style)
 
 
-def legend_below(fig: Any, ax: Any) -> None:
-    """The curves' legend in one row below the panels: inside, it would hide some curve."""
-    handles, labels = ax.get_legend_handles_labels()
+def finish_distribution(
+    ax: Any, xlabel: str, log_scale: bool, limit: float | None = None, text: str = ""
+) -> None:
+    """Scale, labels and grid of a distribution panel, and a dotted line at ``limit`` (a bound
+    or constraint) named ``text`` beside it, on its left near the right edge."""
+    if log_scale:
+        ax.set_xscale("log")
+    if limit is not None:
+        ax.axvline(limit, color="k", linestyle=":", linewidth=0.9)
+        where = ax.transAxes.inverted().transform(ax.transData.transform((limit, 0.0)))[0]
+        ax.text(
+            limit,
+            0.02,
+            "\n".join(f" {line} " for line in text.split("\n")),
+            transform=ax.get_xaxis_transform(),
+            fontsize=7,
+            ha="right" if where > 0.75 else "left",
+            va="bottom",
+        )
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of plants")
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def save_distributions(fig: Any, title: str, path: Path) -> None:
+    """The curves' legend in one row below the panels (inside, it would hide some curve), the
+    title, and the figure written."""
+    import matplotlib.pyplot as plt
+
+    handles, labels = fig.axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None:
@@ -174,34 +192,25 @@ def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     claims = load_claims()
     bound = claims.position_error_bound
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.0))
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
         for name, run in result.runs.items():
-            values = np.sort(np.asarray(run.metrics[metric], dtype=float))
-            values = values[np.isfinite(values)]
-            fraction = np.arange(1, len(values) + 1) / len(values)
             kind = CONTROLLERS[name]
-            ax.step(values, fraction, where="post", label=kind.title, color=kind.color)
-        if log_scale:
-            ax.set_xscale("log")
+            draw_distribution(ax, run.metrics[metric], label=kind.title, color=kind.color)
+        xlabel = label.format(start=claims.metrics_start)
         if metric == "max_abs_position_error":
-            mark_limit(ax, bound, f"paper's bound\n{bound:g} rad", "--")
-        ax.set_xlabel(label.format(start=claims.metrics_start))
-        ax.set_ylabel("fraction of plants")
-        ax.grid(True, which="both", alpha=0.3)
-    legend_below(fig, axes[0])
-    fig.suptitle(
+            finish_distribution(ax, xlabel, log_scale, bound, f"paper's bound\n{bound:g} rad")
+        else:
+            finish_distribution(ax, xlabel, log_scale)
+    title = (
         f"{plant_count(result.plants)} plants within"
         f" +-{100 * result.settings.spread:g} % of {centre},"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_distributions(fig, title, path)
 
 
 def check_memory(samples: int | None, controllers: int) -> None:

@@ -15,12 +15,12 @@ import time
 from typing import Any
 
 from servo_sil.cli.arguments import (
-    domain_id,
-    non_negative_float,
     non_negative_int,
     positive_float,
     positive_int,
 )
+from servo_sil.cli.verbs import add_list_verb, add_verb, add_verbs
+from servo_sil.cli.verbs import run as run  # the verbs' dispatch
 from servo_sil.errors import SilError
 
 #: With --duration, hz gives up when no message arrived this long after subscribing.
@@ -29,54 +29,25 @@ HZ_FIRST_MESSAGE_TIMEOUT = 10.0
 HZ_QUEUE_DEPTH = 2000
 
 
-def add_graph_options(parser: argparse.ArgumentParser) -> None:
-    """--domain-id and --spin-time of the commands that inspect a live graph."""
-    from servo_sil.topic_tools.session import DEFAULT_SPIN_TIME
-
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)",
-    )
-    parser.add_argument(
-        "--spin-time",
-        type=non_negative_float,
-        default=DEFAULT_SPIN_TIME,
-        metavar="S",
-        help="longest wait for discovery, s; ends earlier once the graph is stable"
-        f" (default: {DEFAULT_SPIN_TIME})",
-    )
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Verbs of ``topic`` and their options."""
     from servo_sil.topic_tools.formatting import DEFAULT_TRUNCATE_LENGTH
     from servo_sil.topic_tools.rates import DEFAULT_HZ_WINDOW
 
-    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
-    verbs.required = True
-
-    p = verbs.add_parser("list", help="topics of the graph", description="Topics of the graph.")
-    add_graph_options(p)
-    p.add_argument("-t", "--show-types", action="store_true", help="also show each topic's type")
-    p.add_argument(
-        "-c", "--count-topics", action="store_true", help="only print the number of topics"
-    )
+    verbs = add_verbs(parser)
+    p = add_list_verb(verbs, run_list, "topics", ("--include-hidden-topics",), singular="topic")
     p.add_argument(
         "-v", "--verbose", action="store_true", help="publisher and subscriber counts per topic"
     )
-    p.add_argument(
-        "--include-hidden-topics", action="store_true", help="also list hidden topics (_name)"
-    )
-    p.set_defaults(verb_handler=run_list)
 
-    p = verbs.add_parser(
+    p = add_verb(
+        verbs,
         "info",
-        help="type, publishers, subscribers (and QoS with -v) of a topic",
-        description="Type, publisher and subscription counts of a topic; with -v each endpoint's"
-        " node, GID and QoS.",
+        run_info,
+        "type, publishers, subscribers (and QoS with -v) of a topic",
+        "Type, publisher and subscription counts of a topic; with -v each endpoint's node, GID"
+        " and QoS.",
     )
-    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "-v",
@@ -84,16 +55,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="node name, namespace, type hash, GID and QoS of every publisher and subscriber",
     )
-    p.set_defaults(verb_handler=run_info)
 
-    p = verbs.add_parser(
+    p = add_verb(
+        verbs,
         "echo",
-        help="print the messages of a topic",
-        description="Print the messages of a topic as YAML ('---' after each) or CSV. The"
-        " subscription's QoS matches the publishers' (reliable, transient-local) unless told"
-        " otherwise.",
+        run_echo,
+        "print the messages of a topic",
+        "Print the messages of a topic as YAML ('---' after each) or CSV. The subscription's"
+        " QoS matches the publishers' (reliable, transient-local) unless told otherwise.",
     )
-    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "message_type",
@@ -141,15 +111,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="override the durability (default: what every publisher offers)",
     )
     p.add_argument("--qos-depth", type=positive_int, default=5, metavar="N", help="queue depth")
-    p.set_defaults(verb_handler=run_echo)
 
-    p = verbs.add_parser(
+    p = add_verb(
+        verbs,
         "hz",
-        help="publishing rate of a topic",
-        description="Average rate and min/max/std dev of the period, printed every second, then a"
-        " summary over the whole run.",
+        run_hz,
+        "publishing rate of a topic",
+        "Average rate and min/max/std dev of the period, printed every second, then a summary"
+        " over the whole run.",
     )
-    add_graph_options(p)
     p.add_argument("topic_name", help="topic, e.g. /joint_states")
     p.add_argument(
         "-w",
@@ -178,12 +148,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="periods from header.stamp (simulated time) instead of receive times",
     )
-    p.set_defaults(verb_handler=run_hz)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the chosen verb."""
-    return int(args.verb_handler(args) or 0)
 
 
 def _emit(text: str) -> None:
@@ -205,7 +169,7 @@ def run_list(args: argparse.Namespace) -> int:
     """``topic list``: names, with ``-t`` types, with ``-v`` counts, with ``-c`` the number."""
     with _session(args) as session:
         session.wait_for_graph(args.spin_time)
-        topics = session.topics(include_hidden=args.include_hidden_topics)
+        topics = session.topics(include_hidden=args.include_hidden)
         counts = (
             {
                 name: (session.node.count_publishers(name), session.node.count_subscribers(name))
@@ -214,7 +178,7 @@ def run_list(args: argparse.Namespace) -> int:
             if args.verbose
             else {}
         )
-    if args.count_topics:
+    if args.count:
         print(len(topics))
         return 0
     if args.verbose:

@@ -16,6 +16,7 @@ from typing import Any
 from servo_control.registry import CONTROLLERS, controller_kind
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
+    add_draw_arguments,
     add_loop_arguments,
     loop_from_args,
     non_negative_int,
@@ -63,10 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="statistic of max|e1| (t >= 0.5 s) over the plants that is minimised (default: max,"
         " the worst plant)",
     )
-    parser.add_argument("--samples", type=positive_int, help="plants of the tuning draw")
-    parser.add_argument("--seed", type=non_negative_int, help="seed of the tuning draw")
-    parser.add_argument("--check-samples", type=positive_int, help="plants of the fresh draw")
-    parser.add_argument("--check-seed", type=non_negative_int, help="seed of the fresh draw")
+    add_draw_arguments(parser, "the tuning draw")
+    add_draw_arguments(parser, "the fresh draw", prefix="check-")
     parser.add_argument(
         "--max-rms-torque", type=positive_float, help="rms torque limit on every plant, N m"
     )
@@ -238,9 +237,13 @@ def write_plot(result: TuneResult, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
-    from servo_sil.cli.sweep import PLOTTED, legend_below, mark_limit
+    from servo_sil.cli.sweep import (
+        PLOTTED,
+        draw_distribution,
+        finish_distribution,
+        save_distributions,
+    )
 
     claims = load_claims()
     limits = {
@@ -254,35 +257,24 @@ def write_plot(result: TuneResult, path: Path) -> None:
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
         for name, colour in colours.items():
             for draw, style in (("tuning", "-"), ("fresh", "--")):
-                values = np.asarray(result.per_plant[name][draw][metric], dtype=float)
-                values = np.sort(values[np.isfinite(values)])
-                fraction = np.arange(1, len(values) + 1) / max(1, len(values))
-                ax.step(
-                    values,
-                    fraction,
-                    where="post",
+                draw_distribution(
+                    ax,
+                    result.per_plant[name][draw][metric],
                     color=colour,
                     linestyle=style,
                     label=f"{name}, {draw} draw",
                 )
-        if log_scale:
-            ax.set_xscale("log")
         value, text, unit = limits[metric]
-        mark_limit(ax, value, f"{text}\n{value:g} {unit}")
-        ax.set_xlabel(label.format(start=claims.metrics_start))
-        ax.set_ylabel("fraction of plants")
-        ax.grid(True, which="both", alpha=0.3)
-    legend_below(fig, axes[0])
+        xlabel = label.format(start=claims.metrics_start)
+        finish_distribution(ax, xlabel, log_scale, value, f"{text}\n{value:g} {unit}")
     s = result.settings
-    fig.suptitle(
+    title = (
         f"{result.controller} before vs after tuning ({result.objective} of max|e1|):"
         f" {int(s.samples)} tuning plants (seed {int(s.seed)}), {int(s.check_samples)} fresh"
         f" (seed {int(s.check_seed)}), +-{100 * result.spread:g} % box,"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_distributions(fig, title, path)
 
 
 def progress_line(entry: dict[str, Any]) -> None:

@@ -26,8 +26,7 @@ import yaml
 
 from servo_control.registry import CONTROLLERS, controller_kind, make_controller
 from servo_sil import interfaces
-from servo_sim import ros_yaml
-from servo_sim.parameters import ParameterError, load_simulation
+from servo_sim.parameters import ParameterError, load_simulation, read_yaml_document
 
 #: Controller name of each controller node name a section may carry.
 NODE_CONTROLLERS: dict[str, str] = {
@@ -69,14 +68,7 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, float]]:
         law's specification refuses.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"parameter file {path} not found")
-    try:
-        document = ros_yaml.load(path.read_text())
-    except (ros_yaml.YAMLError, UnicodeDecodeError) as error:
-        raise ParameterError(
-            f"{path} is not a valid YAML file: {ros_yaml.one_line(error)}"
-        ) from None
+    document = read_yaml_document(path)
     if not isinstance(document, dict) or not document:
         raise ParameterError(
             f"{path}: expected sections such as '/dsmc_controller: ros__parameters: ...'"

@@ -149,29 +149,21 @@ class ForcedStopError(Exception):
     """The third stop signal: stop every process at once, without order."""
 
 
-class StopSignals:
-    """SIGINT, SIGTERM and SIGHUP handling of a launcher (main thread only; else inert).
+_Scope = TypeVar("_Scope", bound="SignalScope")
 
-    The first signal raises :class:`StopRequestedError` in the main loop; from then on (or once
-    :meth:`stopping` was called) signals only count: the second says the stop is under way, the
-    third raises :class:`ForcedStopError`. Inside :meth:`deferred` a first signal waits for the
-    block's end (so a child is never started without being registered).
-    """
+
+class SignalScope:
+    """SIGINT, SIGTERM and SIGHUP go to :meth:`_handle` inside the ``with`` block, and the
+    handlers from before are back at its end (main thread only: elsewhere the block is inert,
+    as Python lets only the main thread set handlers)."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    FORCE_AT = 3
 
-    def __init__(self, say: Callable[[str], None] | None = None) -> None:
-        self.say = say or (lambda text: os.write(2, (text + "\n").encode()) and None)
-        self.count = 0
-        self.first: int | None = None
-        self._stopping = False
-        self._deferring = 0
-        self._pending: int | None = None
+    def __init__(self) -> None:
         self._previous: dict[int, object] = {}
         self.active = threading.current_thread() is threading.main_thread()
 
-    def __enter__(self) -> StopSignals:
+    def __enter__(self: _Scope) -> _Scope:
         if self.active:
             for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handle)
@@ -181,6 +173,30 @@ class StopSignals:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)  # type: ignore[arg-type]
         self._previous.clear()
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        raise NotImplementedError
+
+
+class StopSignals(SignalScope):
+    """SIGINT, SIGTERM and SIGHUP handling of a launcher (main thread only; else inert).
+
+    The first signal raises :class:`StopRequestedError` in the main loop; from then on (or once
+    :meth:`stopping` was called) signals only count: the second says the stop is under way, the
+    third raises :class:`ForcedStopError`. Inside :meth:`deferred` a first signal waits for the
+    block's end (so a child is never started without being registered).
+    """
+
+    FORCE_AT = 3
+
+    def __init__(self, say: Callable[[str], None] | None = None) -> None:
+        super().__init__()
+        self.say = say or (lambda text: os.write(2, (text + "\n").encode()) and None)
+        self.count = 0
+        self.first: int | None = None
+        self._stopping = False
+        self._deferring = 0
+        self._pending: int | None = None
 
     def _handle(self, signum: int, _frame: object) -> None:
         self.count += 1

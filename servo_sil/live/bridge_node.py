@@ -78,6 +78,7 @@ from servo_sil.live.core import (
 )
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.node_support import NodeStartupError, run_node
+from servo_sil.ros.spin_thread import SpinThread
 from servo_sim.parameters import load_parameters
 
 MODULE = "servo_sil.live.bridge_node"
@@ -119,8 +120,6 @@ class ParameterBroker:
     """
 
     def __init__(self, context: Any, timeout: float, own_nodes: Iterable[str]) -> None:
-        from rclpy.executors import SingleThreadedExecutor
-
         self.node = Node(f"{LIVE_NODE}_parameters", context=context)
         self.timeout = timeout
         self._own = {"/" + n.lstrip("/") for n in own_nodes} | {
@@ -128,22 +127,10 @@ class ParameterBroker:
         }
         self._clients: dict[tuple[str, str], Any] = {}
         self._lock = threading.Lock()
-        self._executor = SingleThreadedExecutor(context=context)
-        self._executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name="live_parameters", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set() and self.node.context.ok():
-            try:
-                self._executor.spin_once(timeout_sec=0.05)
-            except Exception:  # the context went down
-                return
+        self._spinner = SpinThread(self.node, context, "live_parameters", period=0.05)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
+        self._spinner.stop(timeout=1.0)
         self.node.destroy_node()
 
     # -- service calls ----------------------------------------------------------------------

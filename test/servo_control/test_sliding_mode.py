@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from servo_control.base import ControlOutput
 from servo_control.registry import controller_parameter_values, make_controller
 from servo_control.sliding_mode import SlidingModeController, SmcParameters, smc_gain
 from servo_sim.numerics import sign
@@ -43,53 +46,43 @@ def perturbation(plant: PlantParameters, velocity: float, torque: float) -> floa
     ) / plant.inertia
 
 
-STATE = {
-    "plant": plants_in_the_box(),
-    "velocity": finite(-50.0, 50.0),
-    "ref_position": finite(-1.0, 1.0),
-    "ref_velocity": finite(-5.0, 5.0),
-    "ref_acceleration": finite(-100.0, 100.0),
-    "e1": finite(-0.5, 0.5),
-}
+#: A plant, a state and a reference sample, and the SMC's output for them.
+Sample = tuple[PlantParameters, ServoState[float], ReferenceSample, ControlOutput[float]]
 
 
-@settings(max_examples=400, deadline=None)
-@given(**STATE)
-def test_gain_dominates_the_perturbation_over_the_box(
-    plant: PlantParameters,
-    velocity: float,
-    ref_position: float,
-    ref_velocity: float,
-    ref_acceleration: float,
-    e1: float,
-) -> None:
+@st.composite
+def samples_in_the_box(draw: st.DrawFn) -> Sample:
+    """A plant of the box, a state and a reference sample, and the SMC's output for them."""
+    plant = draw(plants_in_the_box())
+    ref = ReferenceSample(draw(finite(-1.0, 1.0)), draw(finite(-5.0, 5.0)), draw(finite(-100, 100)))
+    state = ServoState(ref.position + draw(finite(-0.5, 0.5)), draw(finite(-50.0, 50.0)))
+    return plant, state, ref, SMC.compute(state, ref)
+
+
+def over_the_box(test: Callable[[Sample], None]) -> Callable[[], None]:
+    """A property checked on 400 samples of the box."""
+    return settings(max_examples=400, deadline=None)(given(samples_in_the_box())(test))
+
+
+@over_the_box
+def test_gain_dominates_the_perturbation_over_the_box(sample: Sample) -> None:
     """(A.12): K(e) > |delta(e, u)| with u the SMC torque, for every plant of the box."""
-    ref = ReferenceSample(ref_position, ref_velocity, ref_acceleration)
-    out = SMC.compute(ServoState(ref_position + e1, velocity), ref)
-    delta = perturbation(plant, velocity, out.torque)
+    plant, state, _, out = sample
+    delta = perturbation(plant, state.velocity, out.torque)
     # |delta| <= rho (|x_d'' - lambda e2| + K) + D, so K - |delta| >= (1 - rho) k0 > 0
     margin = (1.0 - P.input_gain_ratio_bound) * P.gain_margin
     assert out.gain - abs(delta) >= margin * (1.0 - 1e-9)
 
 
-@settings(max_examples=400, deadline=None)
-@given(**STATE)
-def test_the_sliding_condition_holds_in_the_plant(
-    plant: PlantParameters,
-    velocity: float,
-    ref_position: float,
-    ref_velocity: float,
-    ref_acceleration: float,
-    e1: float,
-) -> None:
+@over_the_box
+def test_the_sliding_condition_holds_in_the_plant(sample: Sample) -> None:
     """(A.11) in the plant of Eq. (1): sign(s) s' < 0 wherever s != 0."""
-    ref = ReferenceSample(ref_position, ref_velocity, ref_acceleration)
-    out = SMC.compute(ServoState(ref_position + e1, velocity), ref)
-    e2 = velocity - ref_velocity
+    plant, state, ref, out = sample
+    e2 = state.velocity - ref.velocity
     acceleration = (
-        out.torque - friction_torque(velocity, plant) - plant.load_torque
+        out.torque - friction_torque(state.velocity, plant) - plant.load_torque
     ) / plant.inertia
-    s_dot = acceleration - ref_acceleration + P.surface_slope * e2
+    s_dot = acceleration - ref.acceleration + P.surface_slope * e2
     if out.sliding != 0.0:
         assert sign(out.sliding) * s_dot < 0.0
 

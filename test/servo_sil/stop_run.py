@@ -11,15 +11,20 @@ machine) and still last only as long as the test needs. The signal is only sent 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from servo_sil.graph.collect import RunOutcome
 from servo_sil.graph.launch import launch
+from servo_sil.graph.spec import GraphRun
 
 #: Exit status of a run stopped by the helper's SIGTERM.
 STOPPED_STATUS = 128 + signal.SIGTERM
@@ -59,3 +64,32 @@ class StopWhen:
         finally:
             with self._lock:
                 self._running.clear()
+
+
+def inspected_run(tmp_path: Path, layout: str, **spec: Any) -> GraphRun:
+    """An ASMC run in real time without a bag, for commands run against the live graph: 300 s,
+    room for them on a loaded machine; :class:`StopWhen` ends it once they are done."""
+    return GraphRun(
+        controller="asmc",
+        duration=300.0,
+        clock_mode="realtime",
+        record=False,
+        layout=layout,
+        runs_root=tmp_path / "runs",
+        bags_root=tmp_path / "bags",
+        **spec,
+    )
+
+
+def run_domain(run: GraphRun) -> int:
+    """The ROS domain a started run is on (its ``settings.json``)."""
+    return int(json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"])
+
+
+def servo_sil(argv: Sequence[str], env: Mapping[str, str]) -> subprocess.CompletedProcess[str]:
+    """``servo-sil ARGV`` in a process of its own; one that takes over 120 s ends as status -1."""
+    command = [sys.executable, "-m", "servo_sil", *argv]
+    try:
+        return subprocess.run(command, env=env, capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired as error:
+        return subprocess.CompletedProcess(command, -1, "", f"timed out: {error}")

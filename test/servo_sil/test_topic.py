@@ -187,6 +187,21 @@ def documents(text: str) -> list[dict]:
     return [yaml.safe_load(part) for part in text.split("---\n")[:-1]]
 
 
+def echo_first(
+    graph: dict, capsys: pytest.CaptureFixture[str], topic: str, *options: str, timeout: float = 10
+) -> tuple[int, str, str]:
+    """``echo TOPIC --once --timeout T OPTIONS``: (status, stdout, stderr)."""
+    return cli(graph, capsys, "echo", topic, "--once", "--timeout", f"{timeout:g}", *options)
+
+
+def echo_once(graph: dict, capsys: pytest.CaptureFixture[str], topic: str) -> dict:
+    """The one message ``echo TOPIC --once`` prints (it must succeed within 10 s)."""
+    status, out, _ = echo_first(graph, capsys, topic)
+    assert status == 0
+    [message] = documents(out)
+    return message
+
+
 @pytest.mark.ros
 def test_list_shows_topics_with_types(graph: dict, capsys: pytest.CaptureFixture[str]) -> None:
     status, out, _ = cli(graph, capsys, "list", "-t")
@@ -226,9 +241,7 @@ def test_info_counts_endpoints_and_shows_qos(
 def test_echo_once_decodes_the_published_values(
     graph: dict, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    status, out, _ = cli(graph, capsys, "echo", pub.STATE_TOPIC, "--once", "--timeout", "10")
-    assert status == 0
-    [message] = documents(out)
+    message = echo_once(graph, capsys, pub.STATE_TOPIC)
     assert list(message) == ["header", "name", "position", "velocity", "effort"]
     assert message["header"]["frame_id"] == pub.FRAME
     assert message["name"] == [pub.JOINT]
@@ -256,16 +269,8 @@ def test_echo_csv_count_and_field(graph: dict, capsys: pytest.CaptureFixture[str
     stamps = [int(r[0]) * 10**9 + int(r[1]) for r in rows]
     assert stamps == sorted(stamps) and len(set(stamps)) == 3
 
-    status, out, _ = cli(
-        graph,
-        capsys,
-        "echo",
-        pub.REFERENCE_TOPIC,
-        "--once",
-        "--timeout",
-        "10",
-        "--field",
-        "points[0].velocities[0]",
+    status, out, _ = echo_first(
+        graph, capsys, pub.REFERENCE_TOPIC, "--field", "points[0].velocities[0]"
     )
     assert status == 0 and out == f"{pub.REFERENCE_VELOCITY}\n---\n"
 
@@ -275,23 +280,13 @@ def test_echo_gets_the_transient_local_message(
     graph: dict, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Published once at start: only a transient-local subscription still receives it."""
-    status, out, _ = cli(graph, capsys, "echo", pub.REFERENCE_TOPIC, "--once", "--timeout", "10")
-    assert status == 0
-    [message] = documents(out)
+    message = echo_once(graph, capsys, pub.REFERENCE_TOPIC)
     assert message["joint_names"] == [pub.JOINT]
     assert message["points"][0]["positions"] == [pub.REFERENCE_POSITION]
     assert message["points"][0]["time_from_start"] == {"sec": 0, "nanosec": 1_000_000}
 
-    status, out, err = cli(
-        graph,
-        capsys,
-        "echo",
-        pub.REFERENCE_TOPIC,
-        "--once",
-        "--timeout",
-        "1",
-        "--qos-durability",
-        "volatile",
+    status, out, err = echo_first(
+        graph, capsys, pub.REFERENCE_TOPIC, "--qos-durability", "volatile", timeout=1
     )
     assert status == 2 and out == ""
     assert f"received 0 of 1 message(s) on {pub.REFERENCE_TOPIC}" in err

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import subprocess
@@ -13,11 +12,10 @@ from pathlib import Path
 import pytest
 
 from servo_sil import interfaces
-from servo_sil.graph.spec import GraphRun
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_events import started, wait_for_event
-from stop_run import STOPPED_STATUS, StopWhen
+from stop_run import STOPPED_STATUS, StopWhen, inspected_run, run_domain, servo_sil
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 
@@ -46,29 +44,14 @@ NODE_SERVICES = {
 def test_topic_node_and_service_verbs_on_the_live_graph(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the commands on a loaded machine (300 s) and is stopped in
     order once every command has ended."""
-    run = GraphRun(
-        controller="asmc",
-        duration=300.0,
-        clock_mode="realtime",
-        record=False,
-        layout=layout,
-        runs_root=tmp_path / "runs",
-        bags_root=tmp_path / "bags",
-    )
+    run = inspected_run(tmp_path, layout)
     results: dict[str, subprocess.CompletedProcess[str]] = {}
 
     def inspect(processes: dict) -> None:
-        domain = json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"]
-        base = [sys.executable, "-m", "servo_sil"]
-        env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
+        env = os.environ | {"ROS_DOMAIN_ID": str(run_domain(run))}
 
         def one(key: str) -> None:
-            try:
-                results[key] = subprocess.run(
-                    [*base, *COMMANDS[key]], env=env, capture_output=True, text=True, timeout=120
-                )
-            except subprocess.TimeoutExpired as error:
-                results[key] = subprocess.CompletedProcess(COMMANDS[key], -1, "", f"{error}")
+            results[key] = servo_sil(COMMANDS[key], env)
 
         def worker() -> None:
             wait_for_event(run.run_dir, started, timeout=60)
@@ -99,8 +82,7 @@ def test_topic_node_and_service_verbs_on_the_live_graph(tmp_path: Path, layout: 
     rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", results["hz"].stdout)]
     assert rates, results["hz"].stdout + results["hz"].stderr
     # Receive-time rate of the 1 kHz real-time stream, loose enough for a loaded 2-core VM
-    # (hz takes every waiting message per wake, so the probe keeps up: 1002 Hz beside two busy
-    # loops, where one executor callback per message gave 417 Hz).
+    # (hz takes every waiting message per wake, so the probe keeps up beside two busy loops).
     assert 700.0 < rates[-1] < 1300.0
     nodes = [interfaces.SIMULATOR_NODE, interfaces.REFERENCE_NODE, "asmc_controller"]
     assert results["nodes"].stdout.splitlines() == sorted(f"/{n}" for n in nodes)

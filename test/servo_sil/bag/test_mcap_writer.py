@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
@@ -18,34 +20,37 @@ MESSAGES = [
 CHANNELS = [("/a", {"q": "1"}), ("/b", {}), ("/c", {"offered_qos_profiles": "- depth: 1"})]
 
 
+def write_records(
+    writer: Any,
+    add_schema: Callable[..., int],
+    add_channel: Callable[..., int],
+    flush_every: int = 0,
+) -> None:
+    """The test's records through either writer's API (``add_schema``, ``add_channel``: its
+    methods of those names); ours hands a chunk over every ``flush_every`` messages."""
+    writer.start("ros2", "test")
+    writer.add_metadata("first", {"k": "v"})
+    schema = add_schema("pkg/msg/T", "ros2msg", b"int32 x")
+    for topic, metadata in CHANNELS:
+        add_channel(topic, "cdr", schema, metadata)
+    for i, (channel, log_time, data) in enumerate(MESSAGES):
+        writer.add_message(channel, log_time, data, log_time + 1, i)
+        if flush_every and i % flush_every == flush_every - 1:
+            writer.flush()
+    writer.add_metadata("last", {"n": str(len(MESSAGES))})
+    writer.finish()
+
+
 def write_lean(path: Path, compression: str, threaded: bool, chunk_every: int) -> None:
     with open(path, "wb") as file:
         writer = McapFileWriter(file, compression, threaded)
-        writer.start("ros2", "test")
-        writer.add_metadata("first", {"k": "v"})
-        schema = writer.add_schema("pkg/msg/T", "ros2msg", b"int32 x")
-        for topic, metadata in CHANNELS:
-            writer.add_channel(topic, "cdr", schema, metadata)
-        for i, (channel, log_time, data) in enumerate(MESSAGES):
-            writer.add_message(channel, log_time, data, log_time + 1, i)
-            if i % chunk_every == chunk_every - 1:
-                writer.flush()
-        writer.add_metadata("last", {"n": str(len(MESSAGES))})
-        writer.finish()
+        write_records(writer, writer.add_schema, writer.add_channel, chunk_every)
 
 
 def write_reference(path: Path, compression: CompressionType) -> None:
     with open(path, "wb") as file:
         writer = Writer(file, compression=compression)
-        writer.start("ros2", "test")
-        writer.add_metadata("first", {"k": "v"})
-        schema = writer.register_schema("pkg/msg/T", "ros2msg", b"int32 x")
-        for topic, metadata in CHANNELS:
-            writer.register_channel(topic, "cdr", schema, metadata)
-        for i, (channel, log_time, data) in enumerate(MESSAGES):
-            writer.add_message(channel, log_time, data, log_time + 1, i)
-        writer.add_metadata("last", {"n": str(len(MESSAGES))})
-        writer.finish()
+        write_records(writer, writer.register_schema, writer.register_channel)
 
 
 def contents(path: Path, seeking: bool) -> list[tuple[str, int, int, int, bytes]]:

@@ -224,7 +224,7 @@ def test_a_subscriber_that_exists_gets_every_state_on_the_bags_clock(
         [sys.executable, str(HERE / "sim_time_subscriber.py"), str(out), str(len(stamps)), "60"],
     )
     wait_for_line(subscriber, "subscribed", timeout=30)
-    time.sleep(3.0)  # the subscriber has existed for a while (the case of issue 23)
+    time.sleep(3.0)  # the subscriber exists well before the replay starts
     player = processes.start(
         "player", [sys.executable, "-m", "servo_sil", "replay", str(source), "--clock", "-q"]
     )

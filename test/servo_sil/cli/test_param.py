@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -11,51 +10,29 @@ from pathlib import Path
 
 import pytest
 
-from servo_sil.graph.spec import GraphRun
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from run_events import started, wait_for_event
-from stop_run import STOPPED_STATUS, StopWhen
+from stop_run import STOPPED_STATUS, StopWhen, inspected_run, run_domain, servo_sil
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
-
-
-def run_domain(run: GraphRun) -> int:
-    return int(json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"])
 
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_param_verbs_and_a_runtime_swap(tmp_path: Path, layout: str) -> None:
     """The run is long enough for the calls on a loaded machine (300 s) and is stopped by SIGTERM
     (the launcher's stop in order) once the last answer is in, so it takes what the calls take."""
-    run = GraphRun(
-        controller="asmc",
-        standby=("smc",),
-        duration=300.0,
-        clock_mode="realtime",
-        record=False,
-        layout=layout,
-        runs_root=tmp_path / "runs",
-        bags_root=tmp_path / "bags",
-    )
+    run = inspected_run(tmp_path, layout, standby=("smc",))
     results: list[tuple[list[str], subprocess.CompletedProcess[str]]] = []
 
     def drive(processes: dict) -> None:
-        domain = json.loads((run.run_dir / "settings.json").read_text())["ros_domain_id"]
+        domain = run_domain(run)
         env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
 
         def worker() -> None:
             wait_for_event(run.run_dir, started, timeout=60)
 
             def one(args: list[str]) -> None:
-                command = [sys.executable, "-m", "servo_sil", "param", *args]
-                try:
-                    result = subprocess.run(
-                        command, env=env, capture_output=True, text=True, timeout=120
-                    )
-                except subprocess.TimeoutExpired as error:
-                    result = subprocess.CompletedProcess(command, -1, "", f"timed out: {error}")
-                results.append((args, result))
+                results.append((args, servo_sil(["param", *args], env)))
 
             first = [
                 threading.Thread(target=one, args=(args,))

@@ -34,7 +34,7 @@ def test_integers_are_read_as_floats_and_a_plain_node_name_is_accepted(tmp_path:
     ("text", "message"),
     [
         (None, "not found"),
-        ("a: [1, 2\n", "not a valid YAML"),
+        ("a: [1, 2\n", "is not valid YAML"),
         ("[1, 2]\n", "expected sections"),
         ("/**:\n  ros__parameters:\n    surface_slope: 20.0\n", "names no controller node"),
         ("/dsmc_controller:\n  surface_slope: 20.0\n", "no 'ros__parameters'"),

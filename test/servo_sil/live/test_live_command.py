@@ -88,19 +88,25 @@ def test_serves_any_graph_of_the_domain_and_stops_on_ctrl_c(processes, tmp_path:
     assert live.popen.wait(timeout=20) == 0, live.log_tail()
 
 
-def test_no_server_is_a_clear_error_for_probe() -> None:
-    with socket.socket() as free:
-        free.bind(("127.0.0.1", 0))
-        port = free.getsockname()[1]
+def refusal(*argv: str) -> str:
+    """The one-line error of ``servo-sil live ARGV``, which must exit 2 without a traceback."""
     out = subprocess.run(
-        [sys.executable, "-m", "servo_sil", "live", "probe", "--url", f"ws://127.0.0.1:{port}"],
+        [sys.executable, "-m", "servo_sil", "live", *argv],
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert out.returncode == 2
-    assert f"cannot connect to ws://127.0.0.1:{port}" in out.stderr
     assert "Traceback" not in out.stderr
+    return out.stderr
+
+
+def test_no_server_is_a_clear_error_for_probe() -> None:
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    error = refusal("probe", "--url", f"ws://127.0.0.1:{port}")
+    assert f"cannot connect to ws://127.0.0.1:{port}" in error
 
 
 def test_a_busy_port_is_a_clear_error() -> None:
@@ -108,12 +114,5 @@ def test_a_busy_port_is_a_clear_error() -> None:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        out = subprocess.run(
-            [sys.executable, "-m", "servo_sil", "live", "--port", str(port)],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-    assert out.returncode == 2
-    assert f"cannot serve on 127.0.0.1:{port}" in out.stderr
-    assert "Traceback" not in out.stderr
+        error = refusal("--port", str(port))
+    assert f"cannot serve on 127.0.0.1:{port}" in error

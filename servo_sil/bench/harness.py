@@ -47,23 +47,24 @@ def timed_command(arguments: Sequence[str], log: Path) -> tuple[float, float]:
     return wall, usage.ru_maxrss / 1024.0  # Linux: kB
 
 
+def set_environ(values: Mapping[str, str | None]) -> None:
+    """Set environment variables; a None value removes the variable."""
+    for name, value in values.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
 @contextlib.contextmanager
 def environ(values: Mapping[str, str | None]) -> Iterator[None]:
     """Set (or with None remove) environment variables for the duration of the block."""
     saved = {name: os.environ.get(name) for name in values}
     try:
-        for name, value in values.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        set_environ(values)
         yield
     finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        set_environ(saved)
 
 
 def bag_counts(bag: Path) -> dict[str, int]:

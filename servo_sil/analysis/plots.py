@@ -4,9 +4,9 @@ Every figure overlays all runs of one parameter set (case) on the same axes: ang
 position error with the paper's bound, velocity with reference, sliding variable with the +-eps
 band, switching gain and control torque, each with a zoomed inset where the curves overlap; the
 phase plot e2 vs e1 gives each run a panel of its own on shared scales (overlaid, the limit cycles
-hide each other), plus a 3 x 2 overview. Long runs (the paper's 1e-5 s step gives 200,000 samples) are drawn as
-min/max envelopes, which look the same as the full trace at the figure's resolution, and the
-torque gets a moving average over 1 ms on top of the raw (chattering) trace.
+hide each other), plus a 3 x 2 overview. Long runs (the paper's 1e-5 s step gives 200,000
+samples) are drawn as min/max envelopes, which look the same as the full trace at the figure's
+resolution, and the torque gets a moving average over 1 ms on top of the raw (chattering) trace.
 
 The drawing only: the arrays come from :mod:`servo_sil.analysis.plot_data`, the places of the
 insets and legends from :mod:`servo_sil.analysis.placement`. Matplotlib is used with the Agg

@@ -13,21 +13,24 @@ import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS, make_controller
 from servo_sim.metrics import (
     FIGURES_OF_MERIT,
+    GAIN_METRICS,
     METRIC_UNITS,
     PaperClaims,
+    gain_unit,
     load_band_width,
     load_claims,
     run_metrics,
 )
 from servo_sim.parameters import CASES, SimulationSettings, load_plant, load_simulation
 from servo_sim.simulation import RunLog, simulate, write_csv
-from servo_sim.tables import format_value, markdown_table
+from servo_sim.tables import format_value, markdown_table, with_unit
 
 #: The two laws the paper compares: effort and chattering claims are ASMC against SMC.
 ADAPTIVE = "asmc"
@@ -41,6 +44,9 @@ EFFORT_DEFINITIONS: tuple[str, ...] = ("rms_torque", "mean_abs_torque", "max_abs
 TABLE_METRICS: tuple[str, ...] = FIGURES_OF_MERIT
 
 ProgressFactory = Callable[[str], Callable[[float], None] | None]
+#: What a claim check gives at one rate: the model's figure as text and the verdict (None: a run
+#: is missing).
+Outcome = tuple[str, bool | None] | None
 RunKey = tuple[str, str, str]  # (rate key, case, controller)
 
 
@@ -239,7 +245,7 @@ def evaluate_claims(
         case: str,
         subject: str,
         paper: str,
-        outcome: Callable[[str], tuple[str, bool | None] | None],
+        outcome: Callable[[str], Outcome],
     ) -> None:
         model: dict[str, str] = {}
         verdicts: dict[str, bool | None] = {}
@@ -255,25 +261,26 @@ def evaluate_claims(
             return None
         return adaptive[name], classical[name]
 
+    def tracking(rate: str, case: str, controller: str, spec: TrackingClaim) -> Outcome:
+        run = metrics.get((rate, case, controller))
+        return None if run is None else (spec.show(run[spec.metric]), spec.holds(run[spec.metric]))
+
+    def effort(rate: str, case: str, definition: str, claimed: float) -> Outcome:
+        values = pair(rate, case, definition)
+        return None if values is None else _effort_outcome(*values, claimed)
+
+    def chattering(rate: str, case: str) -> Outcome:
+        values = pair(rate, case, "torque_variation")
+        return None if values is None else _chattering_outcome(*values)
+
     for case in cases:
         for controller in controllers:
             subject = (
                 controller if controller in PAPER_CONTROLLERS else f"{controller} (not in paper)"
             )
             for spec in tracking_claims(claims):
-
-                def tracking(
-                    rate: str,
-                    case: str = case,
-                    controller: str = controller,
-                    spec: TrackingClaim = spec,
-                ) -> tuple[str, bool | None] | None:
-                    run = metrics.get((rate, case, controller))
-                    if run is None:
-                        return None
-                    return spec.show(run[spec.metric]), spec.holds(run[spec.metric])
-
-                add(spec.claim, case, subject, spec.paper, tracking)
+                outcome = partial(tracking, case=case, controller=controller, spec=spec)
+                add(spec.claim, case, subject, spec.paper, outcome)
     if ADAPTIVE not in controllers or CLASSICAL not in controllers:
         return tuple(checks)
     subject = f"{ADAPTIVE} vs {CLASSICAL}"
@@ -281,29 +288,16 @@ def evaluate_claims(
         claimed: float | None = getattr(claims, f"effort_reduction_{case}", None)
         if claimed is not None:
             for definition in EFFORT_DEFINITIONS:
-
-                def effort(
-                    rate: str,
-                    case: str = case,
-                    definition: str = definition,
-                    claimed: float = claimed,
-                ) -> tuple[str, bool | None] | None:
-                    values = pair(rate, case, definition)
-                    return None if values is None else _effort_outcome(*values, claimed)
-
+                outcome = partial(effort, case=case, definition=definition, claimed=claimed)
                 add(
                     f"effort reduction, {definition}",
                     case,
                     subject,
                     f"{_percent(claimed)} lower",
-                    effort,
+                    outcome,
                 )
-
-        def chattering(rate: str, case: str = case) -> tuple[str, bool | None] | None:
-            values = pair(rate, case, "torque_variation")
-            return None if values is None else _chattering_outcome(*values)
-
-        add("chattering attenuated (torque_variation)", case, subject, "ASMC < SMC", chattering)
+        outcome = partial(chattering, case=case)
+        add("chattering attenuated (torque_variation)", case, subject, "ASMC < SMC", outcome)
     return tuple(checks)
 
 
@@ -374,11 +368,19 @@ def format_metrics_table(result: PaperComparison) -> str:
     header = ["rate", "case", "controller", *TABLE_METRICS, "wall time"]
     rows = [
         [run.rate.key, run.case, run.controller]
-        + [run.metrics[name] for name in TABLE_METRICS]
+        + [
+            with_unit(run.metrics[name], gain_unit(run.controller))
+            if name in GAIN_METRICS
+            else run.metrics[name]
+            for name in TABLE_METRICS
+        ]
         + [f"{run.wall_time:.2f} s"]
         for run in result.runs.values()
     ]
-    units = ", ".join(f"{name} [{METRIC_UNITS.get(name, '')}]" for name in TABLE_METRICS)
+    units = ", ".join(
+        f"{name} [{METRIC_UNITS[name]}{', in each cell' if name in GAIN_METRICS else ''}]"
+        for name in TABLE_METRICS
+    )
     return markdown_table(header, rows) + f"\n\nUnits: {units}."
 
 
@@ -442,6 +444,7 @@ def comparison_document(
                 "wall_time": run.wall_time,
                 "csv": csv_names.get(key),
                 "metrics": run.metrics,
+                "final_gain_unit": gain_unit(run.controller),
             }
             for key, run in result.runs.items()
         ],

@@ -13,10 +13,10 @@ from typing import Any
 from servo_control.registry import CONTROLLERS
 from servo_sil.analysis.progress import format_value, markdown_table, progress_printer
 from servo_sil.cli.arguments import (
+    add_draw_arguments,
     add_loop_arguments,
     fraction,
     loop_from_args,
-    non_negative_int,
     positive_int,
     spread_fraction,
 )
@@ -28,7 +28,7 @@ from servo_sil.cli.stopping import (
 )
 from servo_sil.memory import require_memory
 from servo_sim.loop_spec import PLANT, LoopSpec
-from servo_sim.metrics import METRIC_UNITS, load_claims
+from servo_sim.metrics import load_claims, metric_units
 from servo_sim.sweep import (
     STATISTICS,
     SWEEP_METRICS,
@@ -38,6 +38,7 @@ from servo_sim.sweep import (
     run_sweep,
     sweep_memory_bytes,
 )
+from servo_sim.tables import with_unit
 
 #: Metrics drawn in the figure: (metric, axis label, logarithmic axis).
 PLOTTED: tuple[tuple[str, str, bool], ...] = (
@@ -55,12 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=sorted(CONTROLLERS),
         help="controller to sweep; repeat for several (default: all registered)",
     )
-    parser.add_argument(
-        "--samples", type=positive_int, help="number of plants N (default: config/sweep.yaml)"
-    )
-    parser.add_argument(
-        "--seed", type=non_negative_int, help="seed of the plant draw (default: config/sweep.yaml)"
-    )
+    add_draw_arguments(parser, "the draw", default="config/sweep.yaml")
     parser.add_argument(
         "--spread",
         type=spread_fraction,
@@ -84,11 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def summary_rows(result: SweepResult) -> list[list[Any]]:
     """Rows ``metric, unit, then p50/p95/max of every controller`` for the summary table."""
     rows = []
+    laws = {name: metric_units(name) for name in result.runs}
     for metric in SWEEP_METRICS:
-        row: list[Any] = [metric, METRIC_UNITS.get(metric, "")]
-        for run in result.runs.values():
+        units = {law[metric] for law in laws.values()}
+        mixed = len(units) > 1  # a gain of laws whose K differ in unit: the unit in each cell
+        row: list[Any] = [metric, "in each cell" if mixed else units.pop()]
+        for name, run in result.runs.items():
             stats = run.summary[metric]
-            row += [stats[s] for s in STATISTICS]
+            unit = laws[name][metric]
+            row += [with_unit(stats[s], unit) if mixed else stats[s] for s in STATISTICS]
         rows.append(row)
     return rows
 
@@ -140,41 +140,77 @@ def format_summary(result: SweepResult, centre: str = "Table 1") -> str:
     return "\n".join(lines)
 
 
+def draw_distribution(ax: Any, values: Any, **style: Any) -> None:
+    """The empirical distribution over the plants of ``values`` (NaN, no figure, left out)."""
+    import numpy as np
+
+    finite = np.sort(np.asarray(values, dtype=float))
+    finite = finite[np.isfinite(finite)]
+    ax.step(finite, np.arange(1, len(finite) + 1) / max(1, len(finite)), where="post", **style)
+
+
+def finish_distribution(
+    ax: Any, xlabel: str, log_scale: bool, limit: float | None = None, text: str = ""
+) -> None:
+    """Scale, labels and grid of a distribution panel, and a dotted line at ``limit`` (a bound
+    or constraint) named ``text`` beside it, on its left near the right edge."""
+    if log_scale:
+        ax.set_xscale("log")
+    if limit is not None:
+        ax.axvline(limit, color="k", linestyle=":", linewidth=0.9)
+        where = ax.transAxes.inverted().transform(ax.transData.transform((limit, 0.0)))[0]
+        ax.text(
+            limit,
+            0.02,
+            "\n".join(f" {line} " for line in text.split("\n")),
+            transform=ax.get_xaxis_transform(),
+            fontsize=7,
+            ha="right" if where > 0.75 else "left",
+            va="bottom",
+        )
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of plants")
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def save_distributions(fig: Any, title: str, path: Path) -> None:
+    """The curves' legend in one row below the panels (inside, it would hide some curve), the
+    title, and the figure written."""
+    import matplotlib.pyplot as plt
+
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def write_plot(result: SweepResult, path: Path, centre: str = "Table 1") -> None:
     """Empirical distribution over the plants of max|e1|, rms torque and torque variation."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     claims = load_claims()
     bound = claims.position_error_bound
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.0))
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
         for name, run in result.runs.items():
-            values = np.sort(np.asarray(run.metrics[metric], dtype=float))
-            values = values[np.isfinite(values)]
-            fraction = np.arange(1, len(values) + 1) / len(values)
-            ax.step(values, fraction, where="post", label=CONTROLLERS[name].title)
+            kind = CONTROLLERS[name]
+            draw_distribution(ax, run.metrics[metric], label=kind.title, color=kind.color)
+        xlabel = label.format(start=claims.metrics_start)
         if metric == "max_abs_position_error":
-            ax.axvline(
-                bound, color="k", linestyle="--", linewidth=0.8, label=f"paper bound {bound:g} rad"
-            )
-        if log_scale:
-            ax.set_xscale("log")
-        ax.set_xlabel(label.format(start=claims.metrics_start))
-        ax.set_ylabel("fraction of plants")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(
+            finish_distribution(ax, xlabel, log_scale, bound, f"paper's bound\n{bound:g} rad")
+        else:
+            finish_distribution(ax, xlabel, log_scale)
+    title = (
         f"{plant_count(result.plants)} plants within"
         f" +-{100 * result.settings.spread:g} % of {centre},"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_distributions(fig, title, path)
 
 
 def check_memory(samples: int | None, controllers: int) -> None:

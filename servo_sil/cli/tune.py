@@ -13,9 +13,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from servo_control.registry import CONTROLLERS
+from servo_control.registry import CONTROLLERS, controller_kind
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
+    add_draw_arguments,
     add_loop_arguments,
     loop_from_args,
     non_negative_int,
@@ -63,10 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="statistic of max|e1| (t >= 0.5 s) over the plants that is minimised (default: max,"
         " the worst plant)",
     )
-    parser.add_argument("--samples", type=positive_int, help="plants of the tuning draw")
-    parser.add_argument("--seed", type=non_negative_int, help="seed of the tuning draw")
-    parser.add_argument("--check-samples", type=positive_int, help="plants of the fresh draw")
-    parser.add_argument("--check-seed", type=non_negative_int, help="seed of the fresh draw")
+    add_draw_arguments(parser, "the tuning draw")
+    add_draw_arguments(parser, "the fresh draw", prefix="check-")
     parser.add_argument(
         "--max-rms-torque", type=positive_float, help="rms torque limit on every plant, N m"
     )
@@ -197,10 +196,11 @@ def report_text(result: TuneResult, params_path: Path, centre: str = "Table 1") 
         f" {int(s.samples)} plants in {result.elapsed:.1f} s.",
         "",
         markdown_table(
-            ("gain", "search box", "scale", "before", "after"),
+            ("gain", "unit", "search box", "scale", "before", "after"),
             [
                 (
                     r.name,
+                    r.unit,
                     f"[{r.low:g}, {r.high:g}]",
                     "log" if r.log else "linear",
                     result.before[r.name],
@@ -237,49 +237,44 @@ def write_plot(result: TuneResult, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
-    from servo_sil.cli.sweep import PLOTTED
+    from servo_sil.cli.sweep import (
+        PLOTTED,
+        draw_distribution,
+        finish_distribution,
+        save_distributions,
+    )
 
     claims = load_claims()
     limits = {
-        "max_abs_position_error": (claims.position_error_bound, "paper bound"),
-        "rms_torque": (result.limits.rms_torque, "limit"),
-        "torque_variation": (result.limits.torque_variation, "limit"),
+        "max_abs_position_error": (claims.position_error_bound, "paper's bound", "rad"),
+        "rms_torque": (result.limits.rms_torque, "limit", "N m"),
+        "torque_variation": (result.limits.torque_variation, "limit", "N m/s"),
     }
+    # Before in grey, after in the law's colour of every other figure.
+    colours = {"before": "0.55", "after": controller_kind(result.controller).color}
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.0 * len(PLOTTED), 4.2))
     for ax, (metric, label, log_scale) in zip(axes, PLOTTED, strict=True):
-        for name, colour in (("before", "tab:red"), ("after", "tab:blue")):
+        for name, colour in colours.items():
             for draw, style in (("tuning", "-"), ("fresh", "--")):
-                values = np.asarray(result.per_plant[name][draw][metric], dtype=float)
-                values = np.sort(values[np.isfinite(values)])
-                fraction = np.arange(1, len(values) + 1) / max(1, len(values))
-                ax.step(
-                    values,
-                    fraction,
-                    where="post",
+                draw_distribution(
+                    ax,
+                    result.per_plant[name][draw][metric],
                     color=colour,
                     linestyle=style,
                     label=f"{name}, {draw} draw",
                 )
-        value, text = limits[metric]
-        ax.axvline(value, color="k", linestyle=":", linewidth=1.0, label=f"{text} {value:g}")
-        if log_scale:
-            ax.set_xscale("log")
-        ax.set_xlabel(label.format(start=claims.metrics_start))
-        ax.set_ylabel("fraction of plants")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        value, text, unit = limits[metric]
+        xlabel = label.format(start=claims.metrics_start)
+        finish_distribution(ax, xlabel, log_scale, value, f"{text}\n{value:g} {unit}")
     s = result.settings
-    fig.suptitle(
+    title = (
         f"{result.controller} before vs after tuning ({result.objective} of max|e1|):"
         f" {int(s.samples)} tuning plants (seed {int(s.seed)}), {int(s.check_samples)} fresh"
         f" (seed {int(s.check_seed)}), +-{100 * result.spread:g} % box,"
         f" Ts = {result.simulation.control_period * 1e3:g} ms"
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_distributions(fig, title, path)
 
 
 def progress_line(entry: dict[str, Any]) -> None:

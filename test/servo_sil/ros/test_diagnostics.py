@@ -102,7 +102,8 @@ def test_a_plain_subscriber_reads_the_loop_health_that_the_statistics_report(
     assert {s["hardware_id"] for s in statuses} == {"servo_sil"}
 
     # During the run: about once a second, steps growing, the active controller named.
-    stepping = [s for s in loop if s["message"].startswith("stepping")]
+    # (a status of the run is "stepping", or a WARN/ERROR naming late commands or the watchdog)
+    stepping = [s for s in loop if not s["message"].startswith(("waiting", "finished"))]
     assert len(stepping) >= 2, [s["message"] for s in loop]
     steps = [int(s["values"]["steps"]) for s in stepping]
     assert steps == sorted(steps) and 0 < steps[0] < 4000

@@ -119,6 +119,36 @@ class SimulationFinished(Event):
     stopped_by: str | None = None
 
 
+@dataclass(frozen=True)
+class NodeFailed(Event):
+    """A node stopped its process on an error (``run_nodes``: the process exits with status 2,
+    or 1 for an unforeseen exception): ``starting`` when the node refused to start (a parameter
+    it refuses, a graph that did not connect), else an error while it ran (a bag it cannot
+    write); ``error`` is the message, ``errno`` the name of the OS error behind it (``ENOSPC``)
+    when there is one, ``process`` the process's name (several nodes share one when composed)."""
+
+    kind: ClassVar[str] = "node_failed"
+    process: str = ""
+    starting: bool = False
+    error: str = ""
+    errno: str | None = None
+
+    def describe(self) -> str:
+        """``servo_simulator refused to start: inertia must be > 0 ...``."""
+        how = "refused to start" if self.starting else "failed"
+        cause = f" ({self.errno})" if self.errno and self.errno not in self.error else ""
+        return f"{self.node} {how}: {self.error}{cause}"
+
+
+@dataclass(frozen=True)
+class NodeStopped(Event):
+    """The nodes of a process stop on a stop signal (``SIGINT``, ``SIGTERM``) it received."""
+
+    kind: ClassVar[str] = "node_stopped"
+    process: str = ""
+    signal: str = ""
+
+
 #: Every record type by its ``event`` name.
 EVENT_TYPES: dict[str, type[Event]] = {
     cls.kind: cls
@@ -130,6 +160,8 @@ EVENT_TYPES: dict[str, type[Event]] = {
         CommandsResumed,
         FirstCommand,
         SimulationFinished,
+        NodeFailed,
+        NodeStopped,
     )
 }
 

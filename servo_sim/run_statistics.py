@@ -6,9 +6,11 @@ back with :meth:`RunStatistics.from_json` instead of looking up string keys.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
+
+import numpy as np
 
 from servo_sim.multiplexer import MuxStatistics
 
@@ -26,6 +28,56 @@ class TimingSummary:
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any] | None) -> TimingSummary | None:
+        if not data:
+            return None
+        return cls(**{f.name: data[f.name] for f in fields(cls)})
+
+    def to_json(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class Stalls:
+    """Real time: the stalls of the loop, stretches of consecutive steps whose tick came more
+    than ``threshold`` s late (the loop then catches up, step after step, each less late).
+
+    Attributes
+    ----------
+    threshold : float
+        Lateness beyond which a step is stalled, s.
+    count : int
+        Stalls (maximal stretches of stalled steps).
+    steps : int
+        Stalled steps.
+    longest : float
+        The largest lateness of a step, s: how long the loop stood still at most.
+    longest_step : int
+        The step of that lateness (the first step after the loop stood still).
+    """
+
+    threshold: float
+    count: int
+    steps: int
+    longest: float
+    longest_step: int
+
+    @classmethod
+    def of(cls, lateness: Sequence[float], threshold: float) -> Stalls:
+        """The stalls of a run whose step k's tick came ``lateness[k]`` s late."""
+        late = np.asarray(lateness, dtype=float)
+        stalled = late > threshold
+        starts = int(np.count_nonzero(stalled[1:] & ~stalled[:-1])) + int(stalled[:1].sum())
+        worst = int(np.argmax(late)) if late.size else 0
+        return cls(
+            threshold=float(threshold),
+            count=starts,
+            steps=int(np.count_nonzero(stalled)),
+            longest=float(late[worst]) if late.size else 0.0,
+            longest_step=worst,
+        )
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any] | None) -> Stalls | None:
         if not data:
             return None
         return cls(**{f.name: data[f.name] for f in fields(cls)})
@@ -77,6 +129,8 @@ class RunStatistics:
         A run stopped early: the simulated time its last integrated step ended.
     stopped_by : str or None
         Why it stopped early (a signal, the timeout, a failure).
+    stalls : Stalls or None
+        Real time: the stalls of the loop (None: lockstep, or an older statistics file).
     """
 
     node: str
@@ -98,6 +152,7 @@ class RunStatistics:
     changes_refused: list[str] = field(default_factory=list)
     stopped_at: float | None = None
     stopped_by: str | None = None
+    stalls: Stalls | None = None
 
     @property
     def real_time_factor(self) -> float | None:
@@ -132,6 +187,7 @@ class RunStatistics:
             "changes_refused": list(self.changes_refused),
             "stopped_at": self.stopped_at,
             "stopped_by": self.stopped_by,
+            "stalls": self.stalls and self.stalls.to_json(),
         }
 
     @classmethod
@@ -157,4 +213,5 @@ class RunStatistics:
             changes_refused=[str(r) for r in data.get("changes_refused") or []],
             stopped_at=data.get("stopped_at"),
             stopped_by=data.get("stopped_by"),
+            stalls=Stalls.from_json(data.get("stalls")),
         )

@@ -64,10 +64,17 @@ def compressor(name: str) -> Callable[[bytes], bytes]:
     raise ValueError(f"unknown chunk compression {name!r}")
 
 
+#: Chunks (64 KiB each by default) handed to the worker and not written yet, at most: a loop
+#: that makes chunks faster than they are compressed and written waits for the worker then,
+#: instead of holding an ever longer queue in memory.
+MAX_PENDING = 32
+
+
 class ChunkWorker:
     """Writes what it is handed (record bytes, or a finished chunk to compress) to ``file`` in
-    order, in a thread of its own (or at once with ``threaded`` False); keeps the file offset
-    and the chunk indexes. The first write error is kept and raised by :meth:`check`."""
+    order, in a thread of its own with at most :data:`MAX_PENDING` items waiting (or at once
+    with ``threaded`` False); keeps the file offset and the chunk indexes. The first write
+    error is kept and raised by :meth:`check`."""
 
     def __init__(self, file: BinaryIO, compression: str, threaded: bool) -> None:
         self._file = file
@@ -77,10 +84,10 @@ class ChunkWorker:
         self.chunk_indexes: list[bytes] = []
         self.metadata_indexes: list[bytes] = []
         self.error: BaseException | None = None
-        self._queue: queue.SimpleQueue[tuple[str, Any] | None] | None = None
+        self._queue: queue.Queue[tuple[str, Any] | None] | None = None
         self._thread: threading.Thread | None = None
         if threaded:
-            self._queue = queue.SimpleQueue()
+            self._queue = queue.Queue(maxsize=MAX_PENDING)
             self._thread = threading.Thread(target=self._run, name="bag_chunks", daemon=True)
             self._thread.start()
 

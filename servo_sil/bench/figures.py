@@ -50,6 +50,7 @@ SECTIONS: tuple[str, ...] = (
     "replay",
     "startup",
     "network",
+    "soak",
 )
 
 

@@ -47,6 +47,8 @@ class BenchOptions:
     network: bool = False
     #: Only these sections (the keys of :func:`run_benchmark`'s list); empty: all of them.
     only: tuple[str, ...] = ()
+    #: Length of each soak run (``--only soak``), s; None: 300 (20 with ``quick``).
+    soak_seconds: float | None = None
 
     @property
     def repetitions(self) -> int:
@@ -99,6 +101,13 @@ class BenchOptions:
     def startup_duration(self) -> float:
         return 0.5
 
+    @property
+    def soak_duration(self) -> float:
+        """Each soak run (:mod:`servo_sil.bench.soak`), s."""
+        if self.soak_seconds is not None:
+            return self.soak_seconds
+        return 20.0 if self.quick else 300.0
+
     def to_json(self) -> dict[str, Any]:
         return {
             "quick": self.quick,
@@ -114,6 +123,7 @@ class BenchOptions:
             "startup_duration_s": self.startup_duration,
             "network": self.network,
             "only": list(self.only),
+            "soak_duration_s": self.soak_duration,
             "work_dir": str(self.work_dir),
         }
 

@@ -16,8 +16,12 @@ from servo_sil.bench.realtime import measure_realtime
 from servo_sil.bench.recorder import recorder_figures
 from servo_sil.bench.replay import measure_replay
 from servo_sil.bench.round_trip import measure_round_trip
+from servo_sil.bench.soak import measure_soak
 from servo_sil.bench.startup import measure_startup
 from servo_sil.graph.processes import StopRequestedError
+
+#: Sections measured only when asked for (``--only``): the soak takes 2 x 300 s.
+OPT_IN_SECTIONS = ("soak",)
 
 
 def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
@@ -43,6 +47,7 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         "replay": ("replay", lambda: measure_replay(options, _replay_bag(runs), say)),
         "startup": ("startup", lambda: measure_startup(options, say)),
     }
+    sections["soak"] = ("soak: memory of a long run", lambda: measure_soak(options, say))
     if options.network:
         from servo_sil.bench.network import measure_network
 
@@ -52,7 +57,11 @@ def run_benchmark(options: BenchOptions, say: Say = print) -> dict[str, Any]:
         )
     if unknown := sorted(set(options.only) - set(sections)):
         raise BenchError(f"no benchmark section {', '.join(unknown)}; known: {', '.join(sections)}")
-    chosen = [key for key in sections if not options.only or key in options.only]
+    chosen = [
+        key
+        for key in sections
+        if key in options.only or (not options.only and key not in OPT_IN_SECTIONS)
+    ]
     if "live" in chosen and (problem := live_extra_problem("the live view section")):
         if options.only:
             raise BenchError(problem)

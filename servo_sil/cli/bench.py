@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from servo_sil.cli.arguments import add_set_argument, positive_int
+from servo_sil.cli.arguments import add_set_argument, positive_float, positive_int
 from servo_sil.cli.stopping import (
     StopRequestedError,
     WorkSignals,
@@ -24,7 +24,7 @@ from servo_sil.interfaces import LAYOUTS
 #: The benchmark's sections in the order they run (``servo_sil.bench.run_benchmark``).
 SECTIONS = (
     "core", "sweep", "sweep-large", "tune", "floors", "lockstep", "realtime-idle",
-    "realtime-loaded", "live", "recorder", "replay", "startup", "network",
+    "realtime-loaded", "live", "recorder", "replay", "startup", "network", "soak",
 )  # fmt: skip
 
 
@@ -75,7 +75,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=SECTIONS,
         metavar="SECTION",
         help="measure only these sections (" + ", ".join(SECTIONS) + "; recorder and replay"
-        " use the runs of lockstep and real time); default: all but network",
+        " use the runs of lockstep and real time); default: all but network and soak (the"
+        " memory of every process over a real-time and a lockstep run of --soak-duration)",
+    )
+    parser.add_argument(
+        "--soak-duration",
+        type=positive_float,
+        metavar="S",
+        help="length of each soak run, s (default 300; --quick 20)",
     )
     parser.add_argument(
         "--work-dir",
@@ -138,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
         quality_repeat=args.quality_repeat or 1,
         network=args.network or args.network_only or "network" in (args.only or ()),
         only=tuple(dict.fromkeys(args.only or ())),
+        soak_seconds=args.soak_duration,
     )
 
     def say(line: str) -> None:

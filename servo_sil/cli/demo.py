@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
                 layout=args.layout,
                 runs_root=runs_root,
                 bags_root=bags,
+                overwrite=True,  # the demo replaces its own earlier runs (it says so below)
             )
         )
         for case in args.cases

@@ -44,7 +44,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", choices=interfaces.CLOCK_MODES, default="lockstep")
     parser.add_argument("--bag", type=Path, help="bag folder (default: bags/<run name>/)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
-    parser.add_argument("--name", help="run name (default: controller_case_clock_time)")
+    parser.add_argument(
+        "--name",
+        help="run name: runs/NAME/ and bags/NAME/ (default: controller_case_clock_time); a name"
+        " in use is refused",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the earlier run of --name whole (its run folder and bag are removed"
+        " first; refused while that run is live)",
+    )
     parser.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: a fresh one)")
     add_network_arguments(parser)
     parser.add_argument(
@@ -88,7 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="run a recorded run again exactly: its runs/<name>/spec.json (only --name, --bag,"
-        " --no-bag, --domain-id and --timeout may go with it)",
+        " --no-bag, --domain-id, --timeout and --overwrite may go with it)",
     )
     again.add_argument(
         "--from-bag",
@@ -157,11 +167,14 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         if args.live is None
         else LiveOptions(args.live, args.live_address, args.live_max_rate),
         params_file=None if args.params_file is None else Path(args.params_file),
+        overwrite=args.overwrite,
     )
 
 
 #: Options that may go with ``--spec`` / ``--from-bag`` (where the rerun goes, not what it does).
-RERUN_OPTIONS = ("spec", "from_bag", "name", "bag", "no_bag", "domain_id", "timeout", "command")
+RERUN_OPTIONS = (
+    "spec", "from_bag", "name", "bag", "no_bag", "domain_id", "timeout", "overwrite", "command",
+)  # fmt: skip
 
 
 def option_defaults() -> dict[str, Any]:
@@ -185,10 +198,13 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
         option = "--" + given[0].replace("_", "-")
         raise SilError(
             f"{option}: a rerun takes every setting from the recorded spec; leave {option} out"
-            " (only --name, --bag, --no-bag, --domain-id and --timeout go with --spec/--from-bag)"
+            " (only --name, --bag, --no-bag, --domain-id, --timeout and --overwrite go with"
+            " --spec/--from-bag)"
         )
     data = read_spec_file(args.spec) if args.spec is not None else recorded_spec(args.from_bag)
-    spec = spec_from_json(data, name=args.name, bag=args.bag, domain_id=args.domain_id)
+    spec = spec_from_json(
+        data, name=args.name, bag=args.bag, domain_id=args.domain_id, overwrite=args.overwrite
+    )
     changes: dict[str, Any] = {}
     if args.no_bag:
         changes["record"] = False
@@ -208,12 +224,23 @@ def summary_table(outcome: RunOutcome) -> str:
     """The end-of-run table: steps, speed, command accounting, latencies."""
     s = outcome.statistics
     rows: list[tuple[str, Any, str]] = []
+    cause = outcome.stop_cause
     if s is not None and s.stopped_at is not None:
         rows.append(
             (
                 "stopped early",
-                f"stopped at t = {s.stopped_at:.3f} s ({s.stopped_by}): figures up to there",
+                f"stopped at t = {s.stopped_at:.3f} s ({cause or s.stopped_by}): figures up to"
+                " there",
                 "s",
+            )
+        )
+    elif s is None and outcome.steps_run is not None and cause is not None:
+        rows.append(
+            (
+                "stopped early",
+                f"stopped after {outcome.steps_run} steps ({cause}): no statistics; the trace"
+                " keeps every step run",
+                "1",
             )
         )
     if s is not None:
@@ -240,7 +267,8 @@ def summary_table(outcome: RunOutcome) -> str:
         ]
     if outcome.recording is not None:
         recorded = sum(r for _, r in outcome.recording.values())
-        rows.append(("messages recorded", recorded, "1"))
+        unfinished = " (unfinished bag: what its file holds)" if outcome.bag_unfinished else ""
+        rows.append((f"messages recorded{unfinished}", recorded, "1"))
         rows.append(("messages lost (published - recorded)", outcome.messages_lost, "1"))
         if outcome.messages_foreign:
             rows.append(
@@ -274,7 +302,9 @@ def nodes_table(outcome: RunOutcome) -> str:
 
 
 def report(outcome: RunOutcome, say: Any = print) -> None:
-    """Print the summary, where things are, and what failed."""
+    """Print the loop's health, the summary, where things are, and what failed."""
+    for line in outcome.headline:
+        say(line)
     say(summary_table(outcome))
     if outcome.nodes:
         say(nodes_table(outcome))

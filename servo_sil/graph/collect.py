@@ -1,5 +1,13 @@
 """The figures of a finished run: the simulator's statistics, every failure, the bag's
-accounting (published vs recorded), the parameter changes, the respawns: :class:`RunOutcome`."""
+accounting (published vs recorded), the parameter changes, the respawns, the loop's health:
+:class:`RunOutcome`.
+
+The accounting reads each process's ledger (:mod:`servo_sil.ros.ledger`), which a killed process
+keeps: a message is foreign (another graph on the domain) only beyond what the graph's processes
+attempted to publish, so a node killed inside a publish is never taken for another graph. Each
+death the supervisor saw is said with who, how, when and the steps it affected (the zero-torque
+outage that followed a controller's death); the run's status is that of a failure (1), else of
+its loop's health (:mod:`servo_sil.graph.health`, 3), else 0; a stop signal's status wins."""
 
 from __future__ import annotations
 
@@ -9,19 +17,33 @@ from pathlib import Path
 from typing import Any
 
 from servo_control.registry import CONTROLLERS
-from servo_sil import interfaces
+from servo_sil import exit_status, interfaces
+from servo_sil.events import Event
 from servo_sil.graph.externals import missing_externals, silent_externals, without_external_topics
+from servo_sil.graph.health import LoopHealth, Outage, outages
 from servo_sil.graph.processes import ProcessGroup
 from servo_sil.graph.respawn import RespawnTiming, respawn_timing
 from servo_sil.graph.run_folder import RunFolder
 from servo_sil.graph.spec import RunSpec
 from servo_sil.graph.stop import StopReport
-from servo_sil.graph.supervise import Supervision, Supervisor, describe_exit, process_events
+from servo_sil.graph.supervise import (
+    Death,
+    Supervision,
+    Supervisor,
+    describe_exit,
+    process_events,
+)
 from servo_sil.graph.trace import finish_trace, part_path
 from servo_sil.network import shm
 from servo_sil.network.dds import SocketInfo
+from servo_sil.ros.ledger import PublishCount, read_ledgers, totals
 from servo_sim.run_statistics import RunStatistics
 from servo_sim.schedule import AppliedChange
+from servo_sim.simulation import sample_count
+
+#: A controller's death and the outage that followed it: the outage starts at most this many
+#: steps after the step at which the launcher found it dead (it polls every 50 ms).
+OUTAGE_SEARCH = 1000
 
 
 @dataclass
@@ -49,6 +71,15 @@ class RunOutcome:
     respawn_timings: list[RespawnTiming] = field(default_factory=list)
     #: Why the run ended and how it stopped (servo_sil.graph.stop).
     stop: StopReport | None = None
+    #: Topic -> messages the graph's processes attempted to publish (published + those of a
+    #: process killed inside a publish call): foreign messages are those beyond.
+    attempted: dict[str, int] = field(default_factory=dict)
+    #: The loop's health (None: no statistics).
+    health: LoopHealth | None = None
+    #: The bag was not finalised (its recorder died): ``recording`` counts what it holds.
+    bag_unfinished: bool = False
+    #: Steps the simulator ran, from its trace when it wrote no statistics (it was killed).
+    steps_run: int | None = None
 
     @property
     def statistics(self) -> RunStatistics | None:
@@ -66,10 +97,25 @@ class RunOutcome:
 
     @property
     def messages_foreign(self) -> int | None:
-        """Messages in the bag that this graph did not publish: another graph on the domain."""
+        """Messages in the bag that this graph did not publish (more than its processes even
+        attempted to): another graph on the domain."""
         if self.recording is None:
             return None
-        return sum(max(0, recorded - published) for published, recorded in self.recording.values())
+        return sum(
+            max(0, recorded - self.attempted.get(topic, published))
+            for topic, (published, recorded) in self.recording.items()
+        )
+
+    @property
+    def stop_cause(self) -> str | None:
+        """What ended the run before its end, in words (``SIGTERM``, ``bag_recorder was killed
+        by SIGKILL``, ``--timeout 12 s``); None: it ran to its end."""
+        return None if self.stop is None else self.stop.cause
+
+    @property
+    def headline(self) -> list[str]:
+        """The lines above the summary table: the loop's health."""
+        return [] if self.health is None else self.health.headline()
 
 
 def published_counts(run_dir: Path) -> dict[str, int]:
@@ -77,18 +123,36 @@ def published_counts(run_dir: Path) -> dict[str, int]:
     return interfaces.read_publish_counts(RunFolder(run_dir).published)
 
 
-def recording_accounting(run_dir: Path, bag: Path) -> dict[str, tuple[int, int]]:
-    """Topic -> (messages published by the graph, messages in the bag), for the bag's topics."""
+def recorded_counts(bag: Path) -> tuple[dict[str, int], bool]:
+    """Topic -> messages in the bag, and whether the bag is finished: from ``metadata.yaml``, or
+    for a bag whose recorder died from what its file holds (the intact chunks)."""
     from servo_sil.bag.reader import read_information
+    from servo_sil.bag.repair import find_mcap, inspect_mcap
+    from servo_sil.bag.writer import METADATA_FILE
 
-    recorded = {
-        entry["topic_metadata"]["name"]: int(entry["message_count"])
-        for entry in read_information(bag).get("topics_with_message_count", [])
-    }
-    published = published_counts(run_dir)
-    ours = set(published) & set(interfaces.run_topics(list(CONTROLLERS)))
+    if (bag / METADATA_FILE).is_file():
+        recorded = {
+            entry["topic_metadata"]["name"]: int(entry["message_count"])
+            for entry in read_information(bag).get("topics_with_message_count", [])
+        }
+        return recorded, True
+    return inspect_mcap(find_mcap(bag))[2], False
+
+
+def recording_accounting(
+    run_dir: Path, bag: Path
+) -> tuple[dict[str, tuple[int, int]], dict[str, int], bool]:
+    """Topic -> (messages published by the graph, messages in the bag), for the bag's topics;
+    topic -> messages attempted (:class:`~servo_sil.ros.ledger.PublishCount`); whether the bag
+    is finished."""
+    counts = totals(read_ledgers(RunFolder(run_dir).published))
+    recorded, finished = recorded_counts(bag)
+    ours = set(counts) & set(interfaces.run_topics(list(CONTROLLERS)))
     topics = sorted(set(recorded) | ours)
-    return {topic: (published.get(topic, 0), recorded.get(topic, 0)) for topic in topics}
+    zero = PublishCount(0, 0)
+    recording = {topic: (counts.get(topic, zero).done, recorded.get(topic, 0)) for topic in topics}
+    attempted = {topic: counts.get(topic, zero).attempted for topic in topics}
+    return recording, attempted, finished
 
 
 def recorded_changes(bag: Path) -> list[AppliedChange]:
@@ -115,38 +179,133 @@ def clean_up(spec: RunSpec, group: ProcessGroup, supervision: Supervision, domai
         finish_trace(trace)  # the simulator was killed: keep the steps it streamed
 
 
-def process_failures(group: ProcessGroup, failures: list[str]) -> list[str]:
-    """A line for every process that ended badly and is not among ``failures`` yet."""
-    return [
-        describe_exit(proc)
-        for proc in group.processes
-        if proc.popen.returncode != 0 and not any(f.startswith(proc.name + " ") for f in failures)
-    ]
+def process_failures(group: ProcessGroup, record: Supervision, stop: StopReport) -> list[str]:
+    """A line for every process that ended badly in the stop (the deaths before it have theirs):
+    killed after its grace, or any other status."""
+    dead = {death.pid for death in record.deaths}
+    lines = []
+    for proc in group.processes:
+        if proc.pid in dead or proc.popen.returncode == 0 or proc.name in stop.killed:
+            continue
+        if proc.name in stop.escalated:
+            lines.append(
+                f"{proc.name}, pid {proc.pid}, did not stop within its grace after SIGINT and"
+                f" SIGTERM: killed (SIGKILL) by the stop (log: {proc.log_path})"
+            )
+        else:
+            lines.append(describe_exit(proc))
+    return lines
 
 
 def bag_accounting(
-    spec: RunSpec, stats: dict[str, Any] | None, domain_id: int
-) -> tuple[dict[str, tuple[int, int]] | None, list[str]]:
-    """The bag's accounting and what is wrong with it (foreign messages, not finalised)."""
-    from servo_sil.bag.writer import METADATA_FILE
+    spec: RunSpec, stats: dict[str, Any] | None, domain_id: int, stop: StopReport
+) -> tuple[dict[str, tuple[int, int]] | None, dict[str, int], bool, list[str]]:
+    """The bag's accounting (published, recorded per topic; attempted per topic; whether the
+    bag is unfinished) and what is wrong with it (foreign messages, not finalised)."""
+    from servo_sil.bag.errors import BagError
+    from servo_sil.bag.reader import repair_hint
 
     bag = spec.bag_dir
-    if bag is None:
-        return None, []
-    if not (bag / METADATA_FILE).is_file():
-        return None, [] if stats is None else [
-            f"the bag {bag} was not finalised (no {METADATA_FILE})"
-        ]
-    recording = without_external_topics(spec, recording_accounting(spec.run_dir, bag))
-    foreign = {t: pr for t, pr in recording.items() if pr[1] > pr[0]}
-    if not foreign:
-        return recording, []
-    detail = ", ".join(f"{t} {r} recorded / {p} published" for t, (p, r) in foreign.items())
-    return recording, [
-        f"the bag holds messages this graph did not publish ({detail}): another graph"
-        f" was live on ROS_DOMAIN_ID={domain_id} and mixed into this run; run again on"
-        " a free domain (leave --domain-id out)"
-    ]
+    if bag is None or not bag.exists():
+        return None, {}, False, []
+    try:
+        recording, attempted, finished = recording_accounting(spec.run_dir, bag)
+    except BagError as error:
+        return None, {}, True, [f"the bag {bag} cannot be read ({error}): {repair_hint(bag)}"]
+    recording = without_external_topics(spec, recording)
+    problems = []
+    if not finished:
+        why = f" ({stop.cause})" if stop.cause else ""
+        problems.append(
+            f"the bag {bag} is unfinished{why}: it holds"
+            f" {sum(r for _, r in recording.values())} readable messages;"
+            f" {repair_hint(bag)}"
+        )
+    foreign = {
+        t: (attempted.get(t, p), r) for t, (p, r) in recording.items() if r > attempted.get(t, p)
+    }
+    if foreign:
+        detail = ", ".join(f"{t} {r} recorded / {a} published" for t, (a, r) in foreign.items())
+        problems.append(
+            f"the bag holds messages this graph did not publish ({detail}): another graph"
+            f" was live on ROS_DOMAIN_ID={domain_id} and mixed into this run; run again on"
+            " a free domain (leave --domain-id out)"
+        )
+    return recording, attempted, not finished, problems
+
+
+def steps_of_trace(trace: Path) -> int | None:
+    """Steps the simulator's trace holds (None: no trace)."""
+    import numpy as np
+
+    if not trace.exists():
+        return None
+    with np.load(trace) as data:
+        return len(data["t"])
+
+
+def death_effect(
+    death: Death, spec: RunSpec, outages: list[Outage], steps: int | None, taken: set[int]
+) -> str:
+    """What a death did to the run: for a controller the zero-torque outage that followed (its
+    index is added to ``taken``), else how the run went on or ended."""
+    law = death.node.removesuffix("_controller")
+    period = spec.settings.control_period
+    if law in CONTROLLERS and death.step is not None:
+        for index, outage in enumerate(outages):
+            if index in taken or outage.controller != law:
+                continue
+            if (outage.end is None or outage.end > death.step) and outage.start <= (
+                death.step + OUTAGE_SEARCH
+            ):
+                taken.add(index)
+                count = outage.steps(steps or death.step)
+                return (
+                    f"; zero torque (watchdog) followed: {count} steps,"
+                    f" {outage.describe(steps or death.step, period)}"
+                )
+        return "; no zero-torque step followed (the loop went on: a standby controller, or one"
+        " replaced within command_timeout)"
+    if death.node in (spec.main_process, interfaces.SIMULATOR_NODE) and death.step is not None:
+        ran = steps if steps is not None else death.step
+        total = sample_count(spec.duration, period)
+        return f"; the run ended after {ran} of its {total} steps"
+    if death.node == interfaces.LIVE_NODE:
+        return "; the live view ended, the run went on"
+    if death.fatal:
+        return "; the run cannot go on without it: stopped"
+    return ""
+
+
+def death_lines(
+    record: Supervision, spec: RunSpec, simulator_events: list[Event], steps: int | None
+) -> tuple[list[str], list[str]]:
+    """The failures and the notes of the deaths the supervisor saw."""
+    failures: list[str] = []
+    notes: list[str] = []
+    found = outages(simulator_events)
+    taken: set[int] = set()
+    for death in record.deaths:
+        first, _, rest = death.description.partition("\n")
+        line = first + death_effect(death, spec, found, steps, taken)
+        line += ("; respawned" if death.respawned else "") + ("\n" + rest if rest else "")
+        (failures if death.failed else notes).append(line)
+    return failures, notes
+
+
+def loop_health(
+    spec: RunSpec, stats: dict[str, Any] | None, events: list[Event]
+) -> LoopHealth | None:
+    """The health of the run's loop (None without statistics)."""
+    if not stats or "steps" not in stats:
+        return None
+    return LoopHealth(
+        RunStatistics.from_json(stats),
+        spec.settings.control_period,
+        spec.graph.open_loop_limit,
+        spec.graph.missing_limit,
+        tuple(outages(events)),
+    )
 
 
 def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> RunOutcome:
@@ -155,10 +314,11 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
     record.events.extend(supervisor.reader.new())  # what the nodes reported as they stopped
     clean_up(spec, group, record, supervisor.domain_id)
     stats = spec.folder.read_stats()
-    failures = list(record.failures)
-    notes = list(record.notes)
-    failures += process_failures(group, failures)
     simulator_events = [e for e in record.events if e.node == interfaces.SIMULATOR_NODE]
+    steps = stats["steps"] if stats and "steps" in stats else steps_of_trace(spec.folder.trace)
+    failures, notes = death_lines(record, spec, simulator_events, steps)
+    failures = list(record.failures) + failures + process_failures(group, record, stop)
+    notes = list(record.notes) + notes
     if record.startup_seconds is None:
         failures[:0] = missing_externals(spec, failures)
     elif spec.external:
@@ -166,16 +326,21 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
         # real time a node that lags behind looks the same, so it is said, not counted a failure.
         silent = silent_externals(spec, simulator_events)
         (failures if spec.clock_mode == "lockstep" else notes).extend(silent)
-    recording, problems = bag_accounting(spec, stats, supervisor.domain_id)
+    recording, attempted, unfinished, problems = bag_accounting(
+        spec, stats, supervisor.domain_id, stop
+    )
     failures += problems
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
-    if recording is not None and spec.bag_dir is not None:
+    if recording is not None and spec.bag_dir is not None and not unfinished:
         changes = recorded_changes(spec.bag_dir)
     timings = [
         respawn_timing(r.node, r.at, process_events(record.events, r.process), simulator_events)
         for r in record.restarts
     ]
-    status = stop.status or (1 if failures else 0)
+    health = loop_health(spec, stats, simulator_events)
+    status = stop.status or (exit_status.FAILED if failures else exit_status.OK)
+    if not status and health is not None and health.problems():
+        status = exit_status.LOOP_HEALTH
     return RunOutcome(
         status=status,
         stats=stats,
@@ -192,4 +357,8 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
         notes=notes,
         respawn_timings=timings,
         stop=stop,
+        attempted=attempted,
+        health=health,
+        bag_unfinished=unfinished,
+        steps_run=steps,
     )

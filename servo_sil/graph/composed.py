@@ -24,6 +24,7 @@ from typing import Any
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
+from servo_sil.bag.errors import BagError
 from servo_sil.errors import SilError
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.hot_loop import HotLoop
@@ -31,7 +32,14 @@ from servo_sil.ros.node_support import run_nodes
 
 
 def node_factory(node: str, ros_args: Sequence[str]) -> Callable[[], GraphNode]:
-    """A factory of graph node ``node`` that reads only its own ``ros_args``."""
+    """A factory of graph node ``node`` that reads only its own ``ros_args`` (its
+    ``node_name`` names the node in the process's fault event, ``run_nodes``)."""
+    make = _factory(node, ros_args)
+    make.node_name = node  # type: ignore[attr-defined]
+    return make
+
+
+def _factory(node: str, ros_args: Sequence[str]) -> Callable[[], GraphNode]:
     options: dict[str, Any] = {
         "cli_args": ["--ros-args", *ros_args],
         "use_global_arguments": False,
@@ -63,7 +71,13 @@ def drive(nodes: list[GraphNode], loop: HotLoop) -> None:
     for node in nodes:
         if isinstance(node, ServoSimulatorNode):
             node.layout = "composed"
-            node.run(loop)
+            try:
+                node.run(loop)
+            except SilError as error:  # name the node: the process runs several (run_nodes)
+                if getattr(error, "node", None) is None:
+                    failing = interfaces.RECORDER_NODE if isinstance(error, BagError) else None
+                    error.node = failing or node.get_name()  # type: ignore[attr-defined]
+                raise
             return
     loop.spin()
 

@@ -19,10 +19,12 @@ ROS_DOMAIN_ID, logs and events under the run folder) and stops when this process
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 
 from servo_sil import interfaces
+from servo_sil.graph.claim import claim_run_folder
 from servo_sil.graph.collect import RunOutcome, collect
 from servo_sil.graph.externals import external_instructions
 from servo_sil.graph.prepare import node_commands, run_environment, write_run_folder
@@ -49,30 +51,40 @@ def launch(
 
     ``run`` is resolved first (a :class:`GraphRun`) or taken as it is (a :class:`RunSpec`).
     ``on_started(processes)`` is called once every node process has been started (tests use it
-    to inject faults); the PIDs are also in ``<run dir>/pids.json``. The run's domain id is
-    locked (``servo_sil.locks``) by this process and its nodes until the last of them exits;
-    every node stops when this process dies (``processes.watch_lifeline``).
+    to inject faults); the PIDs are also in ``<run dir>/pids.json``. The run's folder is claimed
+    first (``servo_sil.graph.claim``: a name in use is refused, ``overwrite`` replaces a finished
+    run), then its domain id is locked (``servo_sil.locks``); this process and its nodes hold
+    both until the last of them exits; every node stops when this process dies
+    (``processes.watch_lifeline``).
     """
     spec = run if isinstance(run, RunSpec) else resolve(run)
-    domain = reserve_domain(spec.domain_id, spec.name)
+    claim = claim_run_folder(spec.run_dir, spec.bag_dir, spec.overwrite)
     try:
-        return run_graph(spec, domain.domain_id, domain.fd, say, on_started)
+        domain = reserve_domain(spec.domain_id, spec.name)
+    except BaseException:
+        claim.release()
+        shutil.rmtree(spec.run_dir, ignore_errors=True)  # nothing ran: the name is free again
+        raise
+    try:
+        return run_graph(spec, domain.domain_id, (domain.fd, claim.fd), say, on_started)
     finally:
         domain.release()
+        claim.release()
 
 
 def run_graph(
     spec: RunSpec,
     domain_id: int,
-    domain_fd: int | None,
+    inherit_fds: tuple[int | None, ...],
     say: Callable[[str], None],
     on_started: OnStarted | None = None,
 ) -> RunOutcome:
-    """Phases 2 to 7 of a resolved run on a reserved domain (see the module docstring)."""
+    """Phases 2 to 7 of a resolved run on a reserved domain (see the module docstring);
+    ``inherit_fds``: the locks every node process holds (the domain's, the run folder's)."""
     started = time.monotonic()
     write_run_folder(spec, domain_id)
     commands = node_commands(spec)
-    inherit = (domain_fd,) if domain_fd is not None else ()
+    inherit = tuple(fd for fd in inherit_fds if fd is not None)
     env = run_environment(spec, domain_id)
     group = ProcessGroup(env, log_dir=spec.folder.logs, inherit_fds=inherit)
     # Shared memory a killed earlier run on this domain left behind (this run holds its lock).

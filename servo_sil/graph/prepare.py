@@ -72,18 +72,14 @@ def write_launch_parameters(spec: RunSpec, settings: Mapping[str, Any], path: Pa
 
 
 def write_run_folder(spec: RunSpec, domain_id: int) -> dict[str, Any]:
-    """Create the run folder with what the run records before it starts (``settings.json``,
-    ``spec.json``, the parameter file of the nodes, a copy of ``--params-file``); returns the
-    settings."""
+    """Fill the run folder (claimed empty: ``servo_sil.graph.claim``) with what the run records
+    before it starts (``settings.json``, ``spec.json``, the parameter file of the nodes, a copy
+    of ``--params-file``); returns the settings."""
     folder = spec.folder
     folder.path.mkdir(parents=True, exist_ok=True)
     settings = run_settings(spec, domain_id)
     folder.settings.write_text(json.dumps(settings, indent=2))
     folder.spec.write_text(json.dumps(settings["spec"], indent=2))
-    folder.ready.unlink(missing_ok=True)  # the start signal of an earlier run of this name
-    if folder.events.is_dir():  # an earlier run of this name
-        for old in folder.events.glob("*.jsonl"):
-            old.unlink()
     if spec.gains:
         write_params_file(spec.gains, folder.params_file, str(spec.params_file))
     write_launch_parameters(spec, settings, folder.launch_params)

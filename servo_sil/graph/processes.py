@@ -376,9 +376,14 @@ class ProcessGroup:
         self.processes.append(process)
         return process
 
-    def stop(self, process: ManagedProcess, grace: float = 5.0) -> int | None:
-        """SIGINT, then SIGTERM, then SIGKILL, each after ``grace`` seconds; returns the status."""
-        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, grace), (signal.SIGKILL, 5.0)):
+    def stop(
+        self, process: ManagedProcess, grace: float = 5.0, term_grace: float | None = None
+    ) -> int | None:
+        """SIGINT, then SIGTERM after ``grace`` seconds, then SIGKILL after ``term_grace`` more
+        (default: ``grace``); returns the status."""
+        after_term = grace if term_grace is None else term_grace
+        steps = ((signal.SIGINT, grace), (signal.SIGTERM, after_term), (signal.SIGKILL, 5.0))
+        for sig, wait in steps:
             if process.popen.poll() is not None:
                 break
             try:

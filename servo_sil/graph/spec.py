@@ -66,8 +66,9 @@ TRACE_BYTES_PER_STEP = 112
 #: as an upper bound.
 BAG_BYTES_PER_STEP = 145
 
-#: A run's name: a folder name under runs/ and bags/.
-NAME_PATTERN = r"[A-Za-z0-9_.\-]+"
+#: A run's name: a plain folder name under runs/ and bags/ (a letter, digit or '_' first, so
+#: never '.', '..', a hidden name or an option; at most 100 characters).
+NAME_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}"
 
 
 def default_root(kind: str) -> Path:
@@ -86,13 +87,15 @@ class LiveOptions:
 
 class Placement:
     """Where a run goes: its folder under ``runs_root``, its bag (``bag``, else under
-    ``bags_root``; none without ``record``)."""
+    ``bags_root``; none without ``record``); ``overwrite``: an earlier run of the name is
+    replaced whole (:mod:`servo_sil.graph.claim`), else the name is refused."""
 
     name: str | None
     record: bool
     bag: Path | None
     runs_root: Path
     bags_root: Path
+    overwrite: bool
 
     @property
     def run_dir(self) -> Path:
@@ -150,6 +153,7 @@ class GraphRun(Placement):
     params_file: Path | None = None
     runs_root: Path = field(default_factory=lambda: default_root("runs"))
     bags_root: Path = field(default_factory=lambda: default_root("bags"))
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if self.name is None:
@@ -190,6 +194,7 @@ class RunSpec(Placement):
     bags_root: Path
     bag: Path | None = None
     domain_id: int | None = None
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "overrides", MappingProxyType(dict(self.overrides)))
@@ -325,9 +330,7 @@ def resolve(run: GraphRun) -> RunSpec:
         raise SilError(
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
-    name = str(run.name)
-    if not re.fullmatch(NAME_PATTERN, name):
-        raise SilError(f"run name {name!r}: use letters, digits, '_', '-', '.' only")
+    name = check_name(str(run.name))
     overrides = check_overrides(run.overrides)
     values = option_values(dataclasses.replace(run, overrides=overrides))
     schedule = _schedule_of(run)
@@ -362,16 +365,37 @@ def resolve(run: GraphRun) -> RunSpec:
         bags_root=run.bags_root,
         bag=run.bag,
         domain_id=run.domain_id,
+        overwrite=run.overwrite,
     )
     check_resources(spec)
     return spec
 
 
+def check_name(name: str) -> str:
+    """``name`` if it is a plain run name (:data:`NAME_PATTERN`), else SilError."""
+    if not re.fullmatch(NAME_PATTERN, name):
+        raise SilError(
+            f"run name {name!r}: use letters, digits, '_', '-' and '.', starting with a letter,"
+            " a digit or '_' (at most 100 characters)"
+        )
+    return name
+
+
 def check_resources(spec: RunSpec) -> None:
-    """Refuse a run whose bag folder exists, whose statistics would not fit in memory or whose
-    bag and trace would not fit on the disk (SilError saying how much and what to do)."""
-    if spec.bag_dir is not None and spec.bag_dir.exists():
-        raise SilError(f"bag folder {spec.bag_dir} exists already: choose another --name or --bag")
+    """Refuse a run whose name is used (its run or bag folder exists; unless ``overwrite``),
+    whose statistics would not fit in memory or whose bag and trace would not fit on the disk
+    (SilError saying how much and what to do). The claim of the name is atomic only when the
+    run starts (:mod:`servo_sil.graph.claim`); this refuses it before anything is done."""
+    if not spec.overwrite and spec.run_dir.exists():
+        raise SilError(
+            f"run name {spec.name!r} is used already ({spec.run_dir} exists): choose another"
+            " --name, or --overwrite to replace that run (its folder and bag)"
+        )
+    if not spec.overwrite and spec.bag_dir is not None and spec.bag_dir.exists():
+        raise SilError(
+            f"bag folder {spec.bag_dir} exists already: choose another --name or --bag, or"
+            " --overwrite to replace it"
+        )
     steps = spec.settings.duration / spec.settings.control_period
     hint = "shorten --duration (or lengthen --control-period)"
     what = f"a run of {steps:.3g} steps"
@@ -397,6 +421,7 @@ def spec_from_json(
     bags_root: Path | None = None,
     bag: Path | None = None,
     domain_id: int | None = None,
+    overwrite: bool = False,
 ) -> RunSpec:
     """The spec of a recorded run's ``spec`` (``spec.json``, the bag), under a new ``name``
     (default: the recorded one with ``_rerun`` and a time stamp), checked as :func:`resolve`
@@ -408,7 +433,8 @@ def spec_from_json(
         )
     try:
         loop = LoopSpec.from_json(data["loop"])
-        graph = build(GraphSettings, data["graph"], "spec graph")
+        # A spec recorded before a setting existed runs with the setting's default.
+        graph = build(GraphSettings, {**graph_defaults(), **data["graph"]}, "spec graph")
         network = data.get("network") or {}
         live = data.get("live")
         if name is None:
@@ -436,13 +462,13 @@ def spec_from_json(
             bags_root=bags_root or default_root("bags"),
             bag=bag,
             domain_id=domain_id,
+            overwrite=overwrite,
         )
     except (KeyError, TypeError, ValueError) as error:
         if isinstance(error, ParameterError):
             raise
         raise SilError(f"not a run spec: missing or malformed {error}") from None
-    if not re.fullmatch(NAME_PATTERN, spec.name):
-        raise SilError(f"run name {spec.name!r}: use letters, digits, '_', '-', '.' only")
+    check_name(spec.name)
     check_resources(spec)
     return spec
 

@@ -8,25 +8,38 @@ the deadline, the processes, the events the nodes reported (:mod:`servo_sil.even
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import socket
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
-from servo_sil.events import Event, EventReader, Progress, SimulationStarted
+from servo_sil.events import (
+    Event,
+    EventReader,
+    NodeFailed,
+    NodeReady,
+    NodeStopped,
+    Progress,
+    SimulationStarted,
+)
 from servo_sil.graph.processes import ManagedProcess, ProcessGroup, StopSignals
 from servo_sil.graph.spec import RunSpec
 from servo_sil.network import shm
 from servo_sil.network.dds import SocketInfo, network_banner, open_sockets
+from servo_sil.ros.ledger import read_ledgers, totals
 
 #: How long the supervisor waits between two looks at the graph, s.
 POLL_INTERVAL = 0.05
 #: Exit status of a node that refused its start-up (``run_nodes``): respawning it cannot help.
 STARTUP_REFUSED = 2
+#: Polls between two looks at the shared memory the nodes hold (respawned ones included).
+SHM_POLLS = 10
 
 #: Why the supervision ended (:attr:`Supervision.ended_by`).
 FINISHED = "finished"
@@ -37,14 +50,26 @@ SIGNAL = "signal"
 
 @dataclass(frozen=True)
 class Death:
-    """A process of the run that ended before the run did."""
+    """A process of the run that ended before the run did, as the launcher found it: which
+    process and node, its pid and exit status, when (wall clock, and the simulator's step then),
+    what it reported of its end (:class:`~servo_sil.events.NodeFailed`, ``NodeStopped``)."""
 
     process: str
     node: str
+    pid: int
     returncode: int | None
-    description: str
+    log: Path | None = None
+    log_tail: str = ""
     respawned: bool = False
     fatal: bool = False
+    #: ``time.time()`` when the launcher found it dead, and seconds since the launch then.
+    wall_time: float = 0.0
+    since_launch: float = 0.0
+    #: The simulator's step then (None: not stepping yet) and its simulated time, s.
+    step: int | None = None
+    sim_time: float | None = None
+    fault: NodeFailed | None = None
+    stopped_on: str | None = None
 
     @property
     def signal_name(self) -> str | None:
@@ -56,6 +81,40 @@ class Death:
             return signal.Signals(-code).name
         except ValueError:
             return f"signal {-code}"
+
+    @property
+    def failed(self) -> bool:
+        """It ended badly: a status other than 0, a signal, a fault it reported. A node that
+        stopped on a stop signal it was sent (exit status 0) has not failed."""
+        return self.returncode != 0 or self.fault is not None
+
+    def how(self) -> str:
+        """``was killed by SIGKILL``, ``refused to start: ...``, ``exited with status 1``."""
+        if self.fault is not None:
+            return self.fault.describe().removeprefix(f"{self.fault.node} ")
+        if (name := self.signal_name) is not None:
+            return f"was killed by {name}"
+        if self.stopped_on is not None and self.returncode == 0:
+            return f"stopped on {self.stopped_on} (not sent by this run; exit status 0)"
+        return f"exited with status {self.returncode}"
+
+    @property
+    def description(self) -> str:
+        """What happened, for the summary: who, how, when, and for a status its log's tail."""
+        who = self.process if self.process == self.node else f"{self.node} ({self.process})"
+        text = f"{who}, pid {self.pid}, {self.how()}{self.when()}"
+        where = f" (log: {self.log})" if self.log else ""
+        tail = self.log_tail if self.signal_name is None and self.fault is None else ""
+        return text + where + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
+
+    def when(self) -> str:
+        """`` at step 4012 (t = 4.012 s), 15:40:02 wall clock, 7.3 s after the launch``."""
+        clock = time.strftime("%H:%M:%S", time.localtime(self.wall_time))
+        wall = f"{clock} wall clock, {self.since_launch:.1f} s after the launch"
+        if self.step is None:
+            return f" before the first step, {wall}"
+        t = "" if self.sim_time is None else f" (t = {self.sim_time:.3f} s)"
+        return f" at step {self.step}{t}, {wall}"
 
 
 @dataclass(frozen=True)
@@ -83,6 +142,8 @@ class Supervision:
     ended_by: str | None = None
     #: The signal that stopped the run (``SIGINT``, ...), with ended_by SIGNAL.
     signal_name: str | None = None
+    #: The death that ended the run (FATAL, or the main process's own bad end).
+    ending: Death | None = None
 
     @property
     def respawns(self) -> list[str]:
@@ -94,10 +155,18 @@ def describe_exit(proc: ManagedProcess) -> str:
     """'node exited with status N' plus the tail of its log, for the user."""
     code = proc.popen.returncode
     killed = code is not None and code < 0
-    how = f"was killed by signal {-code}" if killed else f"exited with status {code}"
+    how = f"was killed by {signal_name(-code)}" if killed else f"exited with status {code}"
     tail = proc.log_tail(8)
     where = f" (log: {proc.log_path})" if proc.log_path else ""
     return f"{proc.name} {how}{where}" + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
+
+
+def signal_name(number: int) -> str:
+    """``SIGKILL`` for 9 (``signal 64`` for a number without a name)."""
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 class Supervisor:
@@ -122,6 +191,7 @@ class Supervisor:
         self.reader = EventReader(spec.folder.events)
         self.started = time.monotonic()
         self.deadline = self.started + spec.timeout
+        self._polls = 0
 
     # -- start ---------------------------------------------------------------------------------
     def start(self, commands: Mapping[str, list[str]]) -> dict[str, ManagedProcess]:
@@ -149,8 +219,16 @@ class Supervisor:
         record = self.record
         if record.ended_by is not None:
             return False
+        self._polls += 1
+        if self._polls % SHM_POLLS == 0:
+            self.track_shared_memory()
         if not self.main.alive():
             record.ended_by = record.ended_by or FINISHED
+            self.take_events()
+            main = self.death_of(self.spec.main_process, self.main)
+            if main.failed or main.stopped_on is not None:
+                record.deaths.append(main)
+                record.ending = main
             return False
         if time.monotonic() > self.deadline:
             timeout = self.spec.timeout
@@ -174,12 +252,10 @@ class Supervisor:
         return True
 
     def supervise(self) -> None:
-        """Supervise to the end of the run; the main process's failure is a failure."""
+        """Supervise to the end of the run (its deaths are the figures phase's failures)."""
         while self.poll():
             time.sleep(POLL_INTERVAL)
         self.take_events()
-        if self.main.popen.poll() not in (None, 0):
-            self.record.failures.append(describe_exit(self.main))
 
     def stopped_by(self, signum: int) -> None:
         """Note that a stop signal ended the supervision."""
@@ -194,26 +270,66 @@ class Supervisor:
         for node, proc in list(self.procs.items()):
             if node == self.spec.main_process or proc.alive():
                 continue
-            death = self._death(node, proc)
+            self.take_events()  # what it reported of its end
+            death = self.death_of(node, proc)
             self.record.deaths.append(death)
             if death.respawned:
                 self._respawn(node, proc)
                 continue
-            self.record.failures.append(death.description)
             del self.procs[node]
+            if death.fatal and not fatal:
+                self.record.ending = death
             fatal = fatal or death.fatal
         return fatal
 
-    def _death(self, node: str, proc: ManagedProcess) -> Death:
+    def death_of(self, node: str, proc: ManagedProcess) -> Death:
+        """The record of a process found dead just now (see :class:`Death`)."""
         code = proc.popen.returncode
+        fault = next(
+            (e for e in self.record.events if isinstance(e, NodeFailed) and e.pid == proc.pid),
+            None,
+        )
+        stop = next(
+            (e for e in self.record.events if isinstance(e, NodeStopped) and e.pid == proc.pid),
+            None,
+        )
+        if fault is not None and not fault.node:  # a process of one node: named by the launcher
+            fault = dataclasses.replace(fault, node=node)
         is_controller = node.removesuffix("_controller") in CONTROLLERS
-        respawn = is_controller and self.spec.respawn and code != STARTUP_REFUSED
+        refused = code == STARTUP_REFUSED or (fault is not None and fault.starting)
+        respawn = is_controller and self.spec.respawn and not refused
         # A dead controller leaves the simulator's watchdog in charge; without the reference or
         # the recorder, or before t = 0, the run cannot go on. The live view is not needed.
         fatal = node != interfaces.LIVE_NODE and (
             not is_controller or self.record.startup_seconds is None
         )
-        return Death(proc.name, node, code, describe_exit(proc), respawn, fatal and not respawn)
+        now = time.time()
+        step = self.simulator_step()
+        return Death(
+            process=proc.name,
+            node=fault.node if fault is not None and fault.node else node,
+            pid=proc.pid,
+            returncode=code,
+            log=proc.log_path,
+            log_tail=proc.log_tail(8),
+            respawned=respawn,
+            fatal=fatal and not respawn,
+            wall_time=now,
+            since_launch=time.monotonic() - self.started,
+            step=step,
+            sim_time=None if step is None else step * self.spec.settings.control_period,
+            fault=fault,
+            stopped_on=None if stop is None else stop.signal,
+        )
+
+    def simulator_step(self) -> int | None:
+        """The step the simulator is at: the states it published (its ledger, which a killed
+        simulator keeps), minus the final one; None before the first."""
+        if self.record.startup_seconds is None:
+            return None
+        published = totals(read_ledgers(self.spec.folder.published))
+        count = published.get(interfaces.JOINT_STATE_TOPIC)
+        return None if count is None or count.done == 0 else count.done - 1
 
     def _respawn(self, node: str, proc: ManagedProcess) -> None:
         self.say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
@@ -222,10 +338,9 @@ class Supervisor:
             self.procs[node] = self.group.start(f"{node}.{count}", self.commands[node])
         self.record.restarts.append(Restart(node, time.time(), self.procs[node]))
         self.write_pids()
-        self.track_shared_memory()
 
     def take_events(self) -> None:
-        """Read what the nodes reported since the last look: the start, progress."""
+        """Read what the nodes reported since the last look: the start, progress, faults."""
         for event in self.reader.new():
             self.record.events.append(event)
             if isinstance(event, SimulationStarted) and self.record.startup_seconds is None:
@@ -235,16 +350,21 @@ class Supervisor:
                     {proc.name: proc.pid for proc in self.procs.values()}, self.domain_id
                 )
                 self.say(network_banner(self.record.sockets, self.spec.discovery.range))
+            elif isinstance(event, NodeReady):
+                self.track_shared_memory()  # a respawned controller's participant exists now
             elif isinstance(event, Progress):
                 self.say("  " + event.describe())
 
     def track_shared_memory(self) -> None:
-        """The Fast DDS segments the run's nodes hold now, recorded (``servo_sil.network.shm``)."""
+        """The Fast DDS segments the run's nodes hold now (respawned ones too), recorded
+        (``servo_sil.network.shm``) so that the end of the run removes what killed ones left."""
         alive = (proc.pid for proc in self.group.processes if proc.alive())
+        held = shm.segments_held_by(alive)
+        if held <= self.record.segments:
+            return
         folder = self.spec.folder.shm
-        known = set(shm.recorded(folder)) | shm.segments_held_by(alive)
-        shm.remember(known, folder, shm.registry(self.domain_id))
-        self.record.segments |= known
+        self.record.segments |= held | set(shm.recorded(folder))
+        shm.remember(self.record.segments, folder, shm.registry(self.domain_id))
 
     # -- where each node ran -------------------------------------------------------------------
     def node_places(self) -> dict[str, str]:

@@ -130,6 +130,36 @@ class GraphSettings:
         )
     )
 
+    stall_threshold: float = field(
+        metadata=spec(
+            "real time: a step whose tick came more than this late is a stall of the loop (the"
+            " run's headline counts the stalls and names the longest)",
+            "s",
+            minimum=0.0,
+            read_only="the simulator counts the stalls at the end of the run",
+        )
+    )
+    open_loop_limit: float = field(
+        metadata=spec(
+            "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
+            " status 3); a lockstep run fails at any",
+            "%",
+            minimum=0.0,
+            maximum=100.0,
+            read_only="the launcher judges the run at its end",
+        )
+    )
+    missing_limit: float = field(
+        metadata=spec(
+            "real time: a run with more commands missing than this share of its steps fails"
+            " (exit status 3); a lockstep run fails at any",
+            "%",
+            minimum=0.0,
+            maximum=100.0,
+            read_only="the launcher judges the run at its end",
+        )
+    )
+
     def consistency_problem(self) -> str | None:
         """Why the settings contradict each other, or ``None``."""
         return cross_problem(dataclasses.asdict(self))
@@ -140,7 +170,8 @@ class GraphSettings:
 NODE_SETTINGS: dict[str, tuple[str, ...]] = {
     "simulator": (
         "first_command_timeout", "clock_divider", "stream_chunk", "lockstep_timeout",
-        "startup_timeout", "realtime_priority", "tick_spin",
+        "startup_timeout", "realtime_priority", "tick_spin", "stall_threshold",
+        "open_loop_limit", "missing_limit",
     ),
     "reference": ("lookahead", "chunk"),
     "controller": ("state_queue_depth", "stream_chunk", "lookahead", "chunk"),

@@ -50,13 +50,17 @@ def state_qos(depth: int) -> QoSProfile:
     )
 
 
-#: The reference is published ahead of time and kept for late joiners (a restarted controller).
-REFERENCE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=HISTORY_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+def reference_qos(chunk: int) -> QoSProfile:
+    """What the reference publishes with: ahead of time, kept for late joiners (a restarted
+    controller, the recorder), and as deep as every stream, HISTORY_DEPTH samples (10 s) in
+    ``chunk``-sample messages. A transient-local writer keeps its whole history, so a deeper one
+    would only hold more memory (one payload per message, never given back)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=-(-HISTORY_DEPTH // chunk),
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def reference_reader_qos(lookahead: int, chunk: int) -> QoSProfile:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -25,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from servo_sil.errors import SilError
+from servo_sil.events import NodeFailed, NodeStopped, emit
 from servo_sil.graph.processes import watch_lifeline
 from servo_sil.interfaces import (
     COUNTS_DIR_ENV,
@@ -39,7 +42,7 @@ from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.graph_settings import cross_problem, graph_defaults, graph_specs
 from servo_sil.ros.hot_loop import CollectorPauses, HotLoop
 from servo_sil.ros.ledger import process_ledger
-from servo_sil.ros.stopping import install_stop_signals
+from servo_sil.ros.stopping import first_stop_signal, install_stop_signals, stop_repeated
 from servo_sim.parameters import (
     ParameterError,
     ParameterSpec,
@@ -54,7 +57,51 @@ T = TypeVar("T")
 
 
 class NodeStartupError(SilError):
-    """A node cannot start (bad parameter, missing file); the message says which and why."""
+    """A node cannot start (bad parameter, missing file); the message says which and why.
+
+    ``node`` names the node when the raiser knows it and the process may run several."""
+
+    def __init__(self, message: str, node: str | None = None) -> None:
+        super().__init__(message)
+        self.node = node
+
+
+def os_error_name(error: BaseException) -> str | None:
+    """The ``errno`` name (``ENOSPC``) of the OS error that caused ``error``, if one did."""
+    seen: set[int] = set()
+    current: BaseException | None = error
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        code = current.errno if isinstance(current, OSError) else None
+        if code is not None and code in errno.errorcode:
+            return errno.errorcode[code]
+        current = current.__cause__ or current.__context__
+    return None
+
+
+def report_failure(
+    error: Exception,
+    building: Callable[[], object] | None,
+    nodes: Sequence[Node],
+    process_name: str | None,
+) -> None:
+    """Emit the :class:`~servo_sil.events.NodeFailed` record of an error that ends the process:
+    the node the error names, else the one being built (``building``, a factory: its
+    ``node_name``), else the process's only node ("" if unknown: the launcher knows the process)."""
+    node = getattr(error, "node", None)
+    if node is None and building is not None:
+        node = getattr(building, "node_name", None)
+    if node is None and building is None and len(nodes) == 1:
+        node = nodes[0].get_name()
+    emit(
+        NodeFailed(
+            node or "",
+            process=process_name or "",
+            starting=building is not None or isinstance(error, NodeStartupError),
+            error=str(error),
+            errno=os_error_name(error),
+        )
+    )
 
 
 def ensure_localhost_discovery() -> None:
@@ -383,7 +430,7 @@ def wait_for_acknowledgements(node: Node, limit: float = RECORDER_DRAIN_LIMIT) -
     deadline = time.monotonic() + limit
     said = False
     for publisher in _PUBLISHERS:
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not stop_repeated():
             try:
                 if publisher.get_subscription_count() == 0 or publisher.wait_for_all_acked(0.25):
                     break
@@ -409,7 +456,10 @@ def run_nodes(
     them (their ``hot_inputs``, services, clocks and publishers), binds each node to it
     (``bind_loop``), then runs ``main(nodes, loop)`` (the simulator's stepping loop) or serves
     the nodes until shutdown, all in this thread. Exits cleanly on Ctrl-C or SIGTERM; a
-    :class:`NodeStartupError` is printed as one line and the process exits with 2.
+    :class:`SilError` (a :class:`NodeStartupError`: a refused parameter) is printed as one line
+    and the process exits with 2. Either, or any other exception, is also reported as a
+    :class:`~servo_sil.events.NodeFailed` event naming the node (a factory's ``node_name``
+    attribute names the node it builds), so the launcher need not read the log.
     """
     ensure_localhost_discovery()
     watch_lifeline()  # stop with the launcher, whatever kills it
@@ -422,9 +472,12 @@ def run_nodes(
     loop: HotLoop | None = None
     collector = CollectorPauses()
     status = 0
+    building: Callable[[], GraphNode] | None = None  # the factory of the node being built
     try:
         for make in factories:
+            building = make
             nodes.append(make())
+        building = None
         executor = make_executor()
         loop = HotLoop(rclpy.get_default_context(), executor, nodes)
         for node in nodes:
@@ -446,9 +499,17 @@ def run_nodes(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SilError as error:
+        report_failure(error, building, nodes, process_name)
         print(f"error: {error}", file=sys.stderr)
         status = 2
+    except Exception as error:
+        report_failure(error, building, nodes, process_name)
+        raise
     finally:
+        if (signum := first_stop_signal()) is not None:
+            only = nodes[0].get_name() if len(nodes) == 1 else ""
+            name = signal.Signals(signum).name
+            emit(NodeStopped(only, process=process_name or "", signal=name))
         if loop is not None and loop.budget is not None and loop.budget.steps and nodes:
             loop.budget.write(os.environ[BUDGET_ENV] + f".{process_name or nodes[0].get_name()}")
         collector.stop()

@@ -17,24 +17,39 @@ class StopSignal(KeyboardInterrupt):
         self.signum = signum
 
 
+#: The stop signals this process received (:func:`install_stop_signals`).
+_RECEIVED: list[int] = []
+
+
 def install_stop_signals() -> None:
-    """SIGINT and SIGTERM raise :class:`StopSignal` in the main thread, once; later ones are
-    ignored while the process stops (the launcher escalates to SIGKILL if it must).
+    """SIGINT and SIGTERM raise :class:`StopSignal` in the main thread, once; a later one only
+    ends the wait for acknowledgements (:func:`stop_repeated`) while the process stops (the
+    launcher sends SIGTERM after its grace, SIGKILL if it must).
 
     In place of rclpy's handlers, which shut the context down at once: the process can then
     still wait for its subscribers (the recorder) to acknowledge every message it published
-    before it exits, and nothing of the run is lost.
+    before it exits, and nothing of the run is lost; a dead recorder, whose readers stay matched
+    until their lease expires, is not waited for past the launcher's second signal.
     """
-    received: list[int] = []
+    received = _RECEIVED
 
     def handler(signum: int, _frame: FrameType | None) -> None:
-        if received:
-            return
         received.append(signum)
-        raise StopSignal(signum)
+        if len(received) == 1:
+            raise StopSignal(signum)
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def first_stop_signal() -> int | None:
+    """The first stop signal this process received (None: none)."""
+    return _RECEIVED[0] if _RECEIVED else None
+
+
+def stop_repeated() -> bool:
+    """A second stop signal came: stop waiting for anyone (:func:`install_stop_signals`)."""
+    return len(_RECEIVED) > 1
 
 
 def is_stop(error: BaseException) -> bool:

@@ -25,9 +25,9 @@ from servo_sil.ros.graph_settings import NODE_SETTINGS
 from servo_sil.ros.hot_loop import HotInput, HotLoop
 from servo_sil.ros.messages import (
     CLOCK_QOS,
-    REFERENCE_QOS,
     SampleClock,
     reference_bytes,
+    reference_qos,
 )
 from servo_sil.ros.node_support import (
     CountedPublisher,
@@ -64,7 +64,7 @@ class ReferenceNode(GraphNode):
         #: Step of the final state the simulator publishes: the reference stops there.
         self.final_step = sample_count(duration, self.control_period)
         self.publisher = CountedPublisher(
-            self, JointTrajectory, interfaces.REFERENCE_TOPIC, REFERENCE_QOS
+            self, JointTrajectory, interfaces.REFERENCE_TOPIC, reference_qos(self.chunk)
         )
         self.next_step = 0
         self._defer: Callable[[Callable[[], None]], None] = _at_once

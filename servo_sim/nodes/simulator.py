@@ -95,7 +95,7 @@ from servo_sim.parameters import (
     substep_problem,
 )
 from servo_sim.plant import advance
-from servo_sim.run_statistics import RunStatistics, TimingSummary
+from servo_sim.run_statistics import RunStatistics, Stalls, TimingSummary
 from servo_sim.schedule import (
     ACTIVE_CONTROLLER,
     SCHEDULED,
@@ -139,6 +139,7 @@ class ServoSimulatorNode(GraphNode):
         self.startup_timeout: float = graph["startup_timeout"]
         self.realtime_priority: int = graph["realtime_priority"]
         self.tick_spin: float = graph["tick_spin"]
+        self.stall_threshold: float = graph["stall_threshold"]
         expected = self.declare_parameter(
             "expected_graph", "",
             ParameterDescriptor(
@@ -546,6 +547,7 @@ class ServoSimulatorNode(GraphNode):
             changes_refused=list(self.changes.refused),
             stopped_at=simulated if stopped else None,
             stopped_by=stopped,
+            stalls=Stalls.of(self.lateness, self.stall_threshold) if self.lateness else None,
         )
 
     def flush_streams(self) -> None:

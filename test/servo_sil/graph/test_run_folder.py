@@ -55,7 +55,8 @@ def test_a_graph_run_is_a_run_folder(tmp_path: Path) -> None:
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("layout", ["separate", "composed"])
 def test_the_simulator_signals_its_start(tmp_path: Path, layout: str) -> None:
-    """The launcher takes the start from the ready file, which a stale one cannot fake."""
+    """The launcher takes the start from the ready file, which a stale one cannot fake (a run
+    that replaces an earlier one of its name starts from an empty folder)."""
     run = GraphRun(
         duration=0.2,
         record=False,
@@ -63,6 +64,7 @@ def test_the_simulator_signals_its_start(tmp_path: Path, layout: str) -> None:
         name="start",
         runs_root=tmp_path / "runs",
         bags_root=tmp_path / "bags",
+        overwrite=True,
     )
     run.folder.path.mkdir(parents=True)
     run.folder.ready.write_text(json.dumps({"wall_time": 0.0}))  # left by an earlier run

@@ -83,7 +83,12 @@ def test_qos_of_the_streams() -> None:
 
     assert messages.STREAM_QOS.depth == messages.HISTORY_DEPTH
     assert messages.STREAM_QOS.reliability == ReliabilityPolicy.RELIABLE
-    assert messages.REFERENCE_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    reference = messages.reference_qos(10)
+    assert reference.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    # As deep as the streams in samples (10 s), not in messages: a transient-local writer keeps
+    # every message of its depth in memory.
+    assert reference.depth == messages.HISTORY_DEPTH // 10
+    assert messages.reference_qos(3).depth * 3 >= messages.HISTORY_DEPTH
     assert messages.state_qos(1).depth == 1
     # Enough for what can be outstanding: lookahead + chunk samples, in chunk-sample messages.
     assert messages.reference_reader_qos(100, 10).depth >= 2 * 11

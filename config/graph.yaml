@@ -17,5 +17,6 @@
                                  # runs, if the OS grants it (root or CAP_SYS_NICE); 0: normal
     # Loop health (the run's headline and exit status 3; defaults from the bench, README Performance):
     stall_threshold: 0.01        # s: real time, a tick later than this is a stall of the loop
+    stall_limit: 1.0             # %: real time, more stalled steps fail the run
     open_loop_limit: 0.5         # %: real time, more zero-torque (watchdog) steps fail the run
     missing_limit: 2.0           # %: real time, more commands missing fail the run

@@ -235,11 +235,13 @@ def summary_table(outcome: RunOutcome) -> str:
             )
         )
     elif s is None and outcome.steps_run is not None and cause is not None:
+        traced = outcome.steps_traced
+        kept = "" if traced is None else f"; its trace keeps the first {traced} steps"
         rows.append(
             (
                 "stopped early",
-                f"stopped after {outcome.steps_run} steps ({cause}): no statistics; the trace"
-                " keeps every step run",
+                f"stopped at step {outcome.steps_run} ({cause}), the last state it published:"
+                f" no statistics{kept}",
                 "1",
             )
         )

@@ -96,13 +96,17 @@ def _taken(run_dir: Path) -> SilError:
 
 def live_holder(run_dir: Path) -> str | None:
     """What keeps the run of ``run_dir`` alive (a process, its domain), or None."""
-    if (pid := locked_by(run_dir / LOCK_FILE)) is not None:
-        return f"pid {pid}" if pid else "a live process"
+    processes = {}
     with contextlib.suppress(OSError, ValueError, AttributeError):
         pids = json.loads((run_dir / "pids.json").read_text())
-        for process, pid in pids.items():
-            if _runs_from(int(pid), run_dir):
-                return f"its process {process} (pid {pid})"
+        processes = {name: int(pid) for name, pid in pids.items() if _runs_from(int(pid), run_dir)}
+    if (pid := locked_by(run_dir / LOCK_FILE)) is not None:
+        # /proc/locks names the process that took the lock (the launcher), maybe dead by now.
+        if pid and Path(f"/proc/{pid}").exists():
+            return f"pid {pid}"
+        return next((f"its process {n} (pid {p})" for n, p in processes.items()), "a process")
+    for name, pid in processes.items():
+        return f"its process {name} (pid {pid})"
     with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
         domain = int(json.loads((run_dir / "settings.json").read_text())["ros_domain_id"])
         lock = DOMAIN_LOCK_DIR / f"domain-{domain}.lock"

@@ -78,8 +78,10 @@ class RunOutcome:
     health: LoopHealth | None = None
     #: The bag was not finalised (its recorder died): ``recording`` counts what it holds.
     bag_unfinished: bool = False
-    #: Steps the simulator ran, from its trace when it wrote no statistics (it was killed).
+    #: Steps the simulator ran; when it wrote no statistics (it was killed) the states it
+    #: published (its ledger), and the steps its trace kept (streamed in blocks).
     steps_run: int | None = None
+    steps_traced: int | None = None
 
     @property
     def statistics(self) -> RunStatistics | None:
@@ -244,6 +246,12 @@ def steps_of_trace(trace: Path) -> int | None:
         return len(data["t"])
 
 
+def states_published(run_dir: Path) -> int | None:
+    """States the simulator published (its ledger, kept when it was killed); None: none."""
+    count = totals(read_ledgers(RunFolder(run_dir).published)).get(interfaces.JOINT_STATE_TOPIC)
+    return None if count is None or count.done == 0 else count.done
+
+
 def death_effect(
     death: Death, spec: RunSpec, outages: list[Outage], steps: int | None, taken: set[int]
 ) -> str:
@@ -304,6 +312,7 @@ def loop_health(
         spec.settings.control_period,
         spec.graph.open_loop_limit,
         spec.graph.missing_limit,
+        spec.graph.stall_limit,
         tuple(outages(events)),
     )
 
@@ -315,7 +324,7 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
     clean_up(spec, group, record, supervisor.domain_id)
     stats = spec.folder.read_stats()
     simulator_events = [e for e in record.events if e.node == interfaces.SIMULATOR_NODE]
-    steps = stats["steps"] if stats and "steps" in stats else steps_of_trace(spec.folder.trace)
+    steps = stats["steps"] if stats and "steps" in stats else states_published(spec.run_dir)
     failures, notes = death_lines(record, spec, simulator_events, steps)
     failures = list(record.failures) + failures + process_failures(group, record, stop)
     notes = list(record.notes) + notes
@@ -361,4 +370,5 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
         health=health,
         bag_unfinished=unfinished,
         steps_run=steps,
+        steps_traced=None if stats else steps_of_trace(spec.folder.trace),
     )

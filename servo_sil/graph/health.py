@@ -5,8 +5,9 @@ reports when it did not: the zero-torque (watchdog) steps, each outage by its st
 (:class:`Outage`, from the simulator's ``commands_missing`` / ``commands_resumed`` events), the
 stalls of the loop in real time (steps whose tick came more than ``stall_threshold`` late:
 :class:`~servo_sim.run_statistics.Stalls`) and the commands missing. Beyond the run's limits
-(``open_loop_limit`` and ``missing_limit`` of ``config/graph.yaml`` in real time; any in lockstep,
-which waits for every command) the run fails with :data:`servo_sil.exit_status.LOOP_HEALTH`.
+(``stall_limit``, ``open_loop_limit`` and ``missing_limit`` of ``config/graph.yaml`` in real time;
+in lockstep, which waits for every command, any zero-torque step or missing command) the run
+fails with :data:`servo_sil.exit_status.LOOP_HEALTH`.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ class LoopHealth:
     period: float
     open_loop_limit: float
     missing_limit: float
+    stall_limit: float = 100.0
     outages: Sequence[Outage] = field(default_factory=tuple)
 
     @property
@@ -104,13 +106,18 @@ class LoopHealth:
             return found
         if open_loop > self.open_loop_limit:
             found.append(
-                f"{open_loop:.1f} % of the steps at zero torque (watchdog), above the"
-                f" open_loop_limit of {self.open_loop_limit:g} %"
+                f"{open_loop:.1f} % of the steps at zero torque (open_loop_limit"
+                f" {self.open_loop_limit:g} %)"
             )
         if missing > self.missing_limit:
             found.append(
-                f"{missing:.1f} % of the commands missing, above the missing_limit of"
-                f" {self.missing_limit:g} %"
+                f"{missing:.1f} % of the commands missing (missing_limit {self.missing_limit:g} %)"
+            )
+        stalls = self.stats.stalls
+        if stalls is not None and self.share(stalls.steps) > self.stall_limit:
+            found.append(
+                f"{self.share(stalls.steps):.1f} % of the steps stalled (stall_limit"
+                f" {self.stall_limit:g} %)"
             )
         return found
 
@@ -121,9 +128,9 @@ class LoopHealth:
         problems = self.problems()
         mux, steps = self.stats.mux, self.stats.steps
         verdict = (
-            "FAILED (exit status 3): " + "; ".join(problems)
+            "FAILED (exit status 3), beyond its limits: " + "; ".join(problems)
             if problems
-            else "within its limits (open_loop_limit, missing_limit)"
+            else "within its limits (stall_limit, open_loop_limit, missing_limit)"
         )
         lines = [f"LOOP HEALTH: {verdict}"]
         if mux.watchdog_steps:

@@ -88,33 +88,46 @@ class Death:
         stopped on a stop signal it was sent (exit status 0) has not failed."""
         return self.returncode != 0 or self.fault is not None
 
-    def how(self) -> str:
-        """``was killed by SIGKILL``, ``refused to start: ...``, ``exited with status 1``."""
+    def verb(self) -> str:
+        """``was killed by SIGKILL``, ``refused to start``, ``exited with status 1``."""
         if self.fault is not None:
-            return self.fault.describe().removeprefix(f"{self.fault.node} ")
+            return "refused to start" if self.fault.starting else "failed"
         if (name := self.signal_name) is not None:
             return f"was killed by {name}"
         if self.stopped_on is not None and self.returncode == 0:
             return f"stopped on {self.stopped_on} (not sent by this run; exit status 0)"
         return f"exited with status {self.returncode}"
 
+    def detail(self) -> str:
+        """What the node said of its fault (with the OS error's name), or ""."""
+        if self.fault is None:
+            return ""
+        return self.fault.describe().partition(": ")[2]
+
+    def how(self) -> str:
+        """``was killed by SIGKILL``, ``refused to start: inertia must be > 0 ...``."""
+        detail = self.detail()
+        return self.verb() + (f": {detail}" if detail else "")
+
     @property
     def description(self) -> str:
         """What happened, for the summary: who, how, when, and for a status its log's tail."""
-        who = self.process if self.process == self.node else f"{self.node} ({self.process})"
-        text = f"{who}, pid {self.pid}, {self.how()}{self.when()}"
-        where = f" (log: {self.log})" if self.log else ""
+        place = "" if self.process == self.node else f"{self.process}, "
+        who = f"{self.node} ({place}pid {self.pid})"
+        detail = self.detail()
+        text = f"{who} {self.verb()}{self.when()}" + (f": {detail}" if detail else "")
+        log = f" (log: {self.log})" if self.log else ""
         tail = self.log_tail if self.signal_name is None and self.fault is None else ""
-        return text + where + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
+        return text + log + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
 
     def when(self) -> str:
-        """`` at step 4012 (t = 4.012 s), 15:40:02 wall clock, 7.3 s after the launch``."""
+        """`` at step 4012 (t = 4.012 s; 15:40:02 wall clock, 7.3 s after the launch)``."""
         clock = time.strftime("%H:%M:%S", time.localtime(self.wall_time))
         wall = f"{clock} wall clock, {self.since_launch:.1f} s after the launch"
         if self.step is None:
-            return f" before the first step, {wall}"
-        t = "" if self.sim_time is None else f" (t = {self.sim_time:.3f} s)"
-        return f" at step {self.step}{t}, {wall}"
+            return f" before the first step ({wall})"
+        t = "" if self.sim_time is None else f"t = {self.sim_time:.3f} s; "
+        return f" at step {self.step} ({t}{wall})"
 
 
 @dataclass(frozen=True)

@@ -139,6 +139,16 @@ class GraphSettings:
             read_only="the simulator counts the stalls at the end of the run",
         )
     )
+    stall_limit: float = field(
+        metadata=spec(
+            "real time: a run with more stalled steps (stall_threshold) than this share fails"
+            " (exit status 3)",
+            "%",
+            minimum=0.0,
+            maximum=100.0,
+            read_only="the launcher judges the run at its end",
+        )
+    )
     open_loop_limit: float = field(
         metadata=spec(
             "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
@@ -171,7 +181,7 @@ NODE_SETTINGS: dict[str, tuple[str, ...]] = {
     "simulator": (
         "first_command_timeout", "clock_divider", "stream_chunk", "lockstep_timeout",
         "startup_timeout", "realtime_priority", "tick_spin", "stall_threshold",
-        "open_loop_limit", "missing_limit",
+        "stall_limit", "open_loop_limit", "missing_limit",
     ),
     "reference": ("lookahead", "chunk"),
     "controller": ("state_queue_depth", "stream_chunk", "lookahead", "chunk"),

@@ -9,8 +9,9 @@ step, for the torque to hold over [t_k, t_k+1). The rules, in one place:
 - a command beyond ``max_torque`` is **clamped** to +-``max_torque`` (counted);
 - the **active** controller's command answering step k is applied over step k (on time); without
   it, in real time the latest valid command is held while younger than ``command_timeout`` (the
-  step counts as awaiting: **late** if its answer arrives afterwards, **missing** if never); in
-  lockstep the node has already waited, so the **watchdog** applies zero torque;
+  step counts as awaiting: **late** if its answer arrives afterwards, **missing** if never, or
+  more than ``AWAIT_HORIZON`` steps later); in lockstep the node has already waited, so the
+  **watchdog** applies zero torque;
 - the active controller changes by :meth:`CommandMultiplexer.switch` at the start of a step
   (the simulator calls it for a live ``set_parameters`` change or a scheduled one, which
   :mod:`servo_sim.schedule` puts on its step exactly), before that step's command is selected;
@@ -31,6 +32,9 @@ from servo_sim.simulation import sample_time, saturate
 
 #: ``source`` of the torque when no controller's command is applied.
 WATCHDOG_SOURCE = "watchdog"
+#: Steps an answer may come after its step and still count late: older steps still awaiting one
+#: are settled as missing (4 s at 1 kHz), so a long outage keeps at most twice as many.
+AWAIT_HORIZON = 4096
 
 
 # -- statistics ---------------------------------------------------------------------------
@@ -161,6 +165,7 @@ class CommandMultiplexer:
         #: Latest valid command per controller: (step it answers, torque after clamping).
         self.latest: dict[str, tuple[int, float]] = {}
         self._awaiting: set[int] = set()
+        self._expired = 0  # awaiting steps settled as missing (AWAIT_HORIZON)
         self._refused: set[int] = set()
         self._watchdog = False
         self._taken = -1  # last step handed out by select()
@@ -224,6 +229,8 @@ class CommandMultiplexer:
             on_time = False
             if not refused:
                 self._awaiting.add(step)  # late or missing: settled when (if) it arrives
+                if len(self._awaiting) > 2 * AWAIT_HORIZON:
+                    self._settle(step - AWAIT_HORIZON)
             age = math.inf if latest is None else (step - latest[0]) * self.control_period
             fresh = (self.hold_late or refused) and age <= self.command_timeout
             self._refused.discard(step)
@@ -238,6 +245,12 @@ class CommandMultiplexer:
             self.stats.watchdog_outages += 1
         return Decision(0.0, WATCHDOG_SOURCE, False, started, False)
 
+    def _settle(self, before: int) -> None:
+        """Count the steps before ``before`` still awaiting an answer as missing."""
+        expired = [k for k in self._awaiting if k < before]
+        self._awaiting.difference_update(expired)
+        self._expired += len(expired)
+
     @property
     def watchdog_active(self) -> bool:
         """The watchdog applied zero torque at the last step."""
@@ -245,5 +258,5 @@ class CommandMultiplexer:
 
     def finish(self) -> MuxStatistics:
         """Close the accounting (awaiting answers are missing) and return the statistics."""
-        self.stats.commands_missing = len(self._awaiting)
+        self.stats.commands_missing = len(self._awaiting) + self._expired
         return self.stats

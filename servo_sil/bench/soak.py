@@ -124,8 +124,16 @@ def growth(samples: list[Sample], warm_up: float = WARM_UP) -> dict[str, dict[st
     return found
 
 
-def soak_run(options: BenchOptions, clock_mode: str, duration: float, say: Say) -> dict[str, Any]:
-    """One long run, sampled; its statistics, samples and the growth of each process."""
+def soak_run(
+    options: BenchOptions,
+    clock_mode: str,
+    duration: float,
+    say: Say,
+    warm_up: float = WARM_UP,
+    interval: float = SAMPLE_INTERVAL,
+) -> dict[str, Any]:
+    """One long run, sampled every ``interval`` s; its statistics, samples and the growth of
+    each process after ``warm_up`` s."""
     from servo_sil.graph.launch import launch
     from servo_sil.graph.spec import GraphRun
 
@@ -138,7 +146,7 @@ def soak_run(options: BenchOptions, clock_mode: str, duration: float, say: Say) 
         bags_root=options.work_dir / "bags",
         overrides=dict(options.overrides),
     )
-    sampler = MemorySampler(run.folder)
+    sampler = MemorySampler(run.folder, interval)
 
     def quiet(line: str) -> None:
         if not line.lstrip().startswith("progress"):
@@ -151,7 +159,7 @@ def soak_run(options: BenchOptions, clock_mode: str, duration: float, say: Say) 
     if outcome.status != 0 or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}"
         raise BenchError(f"soak run {run.name} failed: {details} (logs: {run.folder.logs})")
-    found = growth(sampler.samples)
+    found = growth(sampler.samples, warm_up)
     for name, g in found.items():
         say(
             f"    {name}: {g['baseline_bytes'] / 2**20:.1f} -> {g['end_bytes'] / 2**20:.1f} MB"

@@ -304,11 +304,15 @@ def death_lines(
 def loop_health(
     spec: RunSpec, stats: dict[str, Any] | None, events: list[Event]
 ) -> LoopHealth | None:
-    """The health of the run's loop (None without statistics)."""
+    """The health of the run's loop (None without statistics, or with a partial record)."""
     if not stats or "steps" not in stats:
         return None
+    try:
+        statistics = RunStatistics.from_json(stats)
+    except (KeyError, TypeError, ValueError):
+        return None
     return LoopHealth(
-        RunStatistics.from_json(stats),
+        statistics,
         spec.settings.control_period,
         spec.graph.open_loop_limit,
         spec.graph.missing_limit,

@@ -287,7 +287,7 @@ class Supervisor:
             death = self.death_of(node, proc)
             self.record.deaths.append(death)
             if death.respawned:
-                self._respawn(node, proc)
+                self._respawn(node, death)
                 continue
             del self.procs[node]
             if death.fatal and not fatal:
@@ -344,8 +344,8 @@ class Supervisor:
         count = published.get(interfaces.JOINT_STATE_TOPIC)
         return None if count is None or count.done == 0 else count.done - 1
 
-    def _respawn(self, node: str, proc: ManagedProcess) -> None:
-        self.say(f"  {proc.name} exited with status {proc.popen.returncode}: respawning")
+    def _respawn(self, node: str, death: Death) -> None:
+        self.say(f"  {death.process} {death.verb()}{death.when()}: respawning")
         count = len(self.record.respawns)
         with self.signals.deferred():
             self.procs[node] = self.group.start(f"{node}.{count}", self.commands[node])

@@ -342,7 +342,10 @@ def test_killed_controller_watchdog_and_respawn(tmp_path: Path) -> None:
     # The restarted controller took over: the last samples are its commands again.
     assert set(data["source"][-100:]) == {"smc"}
     assert stats["commands_on_time"] + stats["watchdog_steps"] == 1500
-    assert outcome.status != 0 and "smc_controller was killed by signal 9" in outcome.failures[0]
+    assert outcome.status != 0
+    assert outcome.failures[0].startswith("smc_controller (pid ")
+    assert "was killed by SIGKILL at step" in outcome.failures[0]
+    assert "zero torque (watchdog) followed" in outcome.failures[0]
     # The outage is said once, and its end once.
     log = (outcome.run_dir / "logs" / "servo_simulator.log").read_text()
     assert log.count("applying zero torque") == 1 and log.count("resumed") == 1
@@ -397,6 +400,7 @@ def test_sigterm_stops_everything(tmp_path: Path) -> None:
             proc.wait()
     assert proc.returncode == 143, out
     assert "SIGTERM: stopping the graph in order" in out
+    assert "s (SIGTERM): figures up to there" in out  # the launcher's signal, not the node's
     time.sleep(0.2)
     for name, pid in pids.items():
         assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"{name} ({pid}) left over"

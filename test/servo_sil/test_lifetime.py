@@ -161,7 +161,9 @@ def test_repeated_stop_signals(launcher, signals: tuple[int, ...], forced: bool)
         return
     assert run.popen.returncode == 128 + signals[0]
     assert (run.bag_dir / "metadata.yaml").is_file()
-    assert "stopped at t = " in out  # the summary shows what was measured up to the stop
+    # The summary shows what was measured up to the stop, and which signal stopped it (the
+    # launcher's; the simulator itself was stopped with SIGINT, as every node is).
+    assert f"s ({signal.Signals(signals[0]).name}): figures up to there" in out
     stats = json.loads((run.run_dir / "simulator_stats.json").read_text())
     assert stats["stopped_by"] == "SIGINT" and stats["steps"] > 0
 

@@ -98,6 +98,24 @@ def test_realtime_holds_late_commands_and_counts_them() -> None:
     assert (stats.commands_on_time, stats.commands_late, stats.commands_missing) == (1, 1, 1)
 
 
+def test_a_long_outage_keeps_a_bounded_accounting() -> None:
+    """Steps without an answer are awaited for AWAIT_HORIZON steps, then settled as missing:
+    the set stays bounded however long the outage (it grew by one entry per step)."""
+    from servo_sim.multiplexer import AWAIT_HORIZON
+
+    m = mux(hold_late=True)
+    step(m, 0, ("asmc", 1.0))
+    outage = 10 * AWAIT_HORIZON
+    for k in range(1, outage + 1):
+        m.select(k)
+        assert len(m._awaiting) <= 2 * AWAIT_HORIZON + 1
+    assert m.offer("asmc", outage - 10, 2.0).late  # within the horizon: late
+    assert not m.offer("asmc", 5, 2.0).late  # far beyond it: already counted missing
+    stats = m.finish()
+    assert (stats.commands_on_time, stats.commands_late) == (1, 1)
+    assert stats.commands_missing == outage - 1
+
+
 def test_realtime_hold_expires_after_command_timeout() -> None:
     m = mux(hold_late=True, command_timeout=0.002)
     step(m, 0, ("asmc", 1.0))

@@ -60,7 +60,9 @@ class FakeGroup:
         self.processes.append(proc)
         return proc
 
-    def stop(self, proc: FakeProcess, grace: float = 5.0) -> int | None:
+    def stop(
+        self, proc: FakeProcess, grace: float = 5.0, term_grace: float | None = None
+    ) -> int | None:
         if proc.name == self.force_at:
             raise ForcedStopError
         self.stopped.append(proc.name)
@@ -119,9 +121,15 @@ def test_a_dead_controller_after_the_start_is_a_failure_the_run_survives(started
     assert supervisor.poll() is True
     (death,) = supervisor.record.deaths
     assert (death.process, death.returncode, death.signal_name) == ("smc_controller", -9, "SIGKILL")
-    assert not death.fatal and not death.respawned
-    assert supervisor.record.failures[0].startswith("smc_controller was killed by signal 9")
-    assert "last words of smc_controller" in supervisor.record.failures[0]
+    assert not death.fatal and not death.respawned and death.failed
+    assert death.description.startswith(
+        f"smc_controller (pid {os.getpid()}) was killed by SIGKILL before the first step ("
+    )  # no ledger of the simulator here: not stepping as far as the launcher can tell
+    assert "last words" not in death.description  # a signal: the log's tail says nothing of it
+    supervisor.procs["reference_generator"].die(1)
+    supervisor.poll()
+    assert "exited with status 1" in supervisor.record.deaths[-1].description
+    assert "last words of reference_generator" in supervisor.record.deaths[-1].description
 
 
 def test_a_dead_reference_ends_the_run(started) -> None:
@@ -141,7 +149,8 @@ def test_a_dead_controller_is_respawned_unless_it_refused_its_start(started) -> 
     assert restart.process is supervisor.procs["smc_controller"] and restart.process.name == (
         "smc_controller.1"
     )
-    assert "smc_controller exited with status -9: respawning" in said[-1]
+    assert said[-1].startswith("  smc_controller was killed by SIGKILL before the first step (")
+    assert said[-1].endswith("): respawning")
     assert json.loads(supervisor.spec.folder.pids.read_text())["smc_controller.1"] == os.getpid()
     supervisor.procs["smc_controller"].die(2)  # a refused start-up: another would refuse too
     supervisor.poll()
@@ -156,7 +165,7 @@ def test_ready_and_progress_come_from_the_events(started) -> None:
     log.emit(Progress("servo_simulator", step=30, steps=300))
     assert supervisor.wait_until_ready() is True
     assert supervisor.record.startup_seconds is not None
-    assert said == ["  progress 10 % (step 30)"]
+    assert said[0].startswith("network: ") and said[1:] == ["  progress 10 % (step 30)"]
     group.processes[-1].die(0)  # the simulator finished
     supervisor.supervise()
     assert supervisor.record.ended_by == FINISHED and supervisor.record.failures == []

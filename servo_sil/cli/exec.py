@@ -109,6 +109,7 @@ def graph_run_for(args: argparse.Namespace) -> GraphRun:
         discovery_range=args.discovery_range,
         peers=tuple(args.peer),
         overrides=parse_overrides(args.set),
+        overwrite=True,  # a node started again writes its parameters again (like ros2 run)
     )
 
 

@@ -330,7 +330,6 @@ def resolve(run: GraphRun) -> RunSpec:
         raise SilError(
             "--respawn restarts a dead controller process: use it with --layout separate"
         )
-    name = check_name(str(run.name))
     overrides = check_overrides(run.overrides)
     values = option_values(dataclasses.replace(run, overrides=overrides))
     schedule = _schedule_of(run)
@@ -338,6 +337,7 @@ def resolve(run: GraphRun) -> RunSpec:
     gains = gains_for(run.params_file, names)
     loop = resolve_loop(case, [run.controller, *run.standby], values, gains, schedule)
     graph = build(GraphSettings, graph_defaults(values), "config/graph.yaml")
+    name = check_name(str(run.name))  # after the parameter file's warnings, before anything
     strangers = [c for c in run.external if c not in loop.controllers]
     if strangers:
         raise SilError(

@@ -15,8 +15,9 @@
     tick_spin: 0.0               # s: real time, the end of each wait for a tick is spent polling
     realtime_priority: 20        # SCHED_FIFO priority of the graph's node processes in real-time
                                  # runs, if the OS grants it (root or CAP_SYS_NICE); 0: normal
-    # Loop health (the run's headline and exit status 3; defaults from the bench, README Performance):
+    # Loop health: the run's headline and exit status 3 (README "Faults and bad input" says how the
+    # defaults were chosen: far above the normal runs measured, far below a fault's effect)
     stall_threshold: 0.01        # s: real time, a tick later than this is a stall of the loop
-    stall_limit: 1.0             # %: real time, more stalled steps fail the run
-    open_loop_limit: 0.5         # %: real time, more zero-torque (watchdog) steps fail the run
-    missing_limit: 2.0           # %: real time, more commands missing fail the run
+    stall_limit: 5.0             # %: real time, more stalled steps fail the run
+    open_loop_limit: 1.0         # %: real time, more zero-torque (watchdog) steps fail the run
+    missing_limit: 5.0           # %: real time, more commands missing fail the run

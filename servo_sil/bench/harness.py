@@ -14,6 +14,7 @@ from typing import Any, TypedDict
 
 import numpy as np
 
+from servo_sil import exit_status
 from servo_sil.bench.figures import Figures
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.graph.processes import StopRequestedError, StopSignals
@@ -154,7 +155,8 @@ def graph_run(
     outcome = launch(run, say=quiet)
     if outcome.status - 128 in {int(s) for s in StopSignals.SIGNALS}:
         raise StopRequestedError(outcome.status - 128)  # the run was stopped: stop the bench
-    if outcome.status != 0 or outcome.stats is None:
+    # A loop beyond its health limits (exit status 3) is a measurement here, not a failure.
+    if outcome.status not in (exit_status.OK, exit_status.LOOP_HEALTH) or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}, no statistics"
         logs = RunFolder(outcome.run_dir).logs
         raise BenchError(f"graph run {name} failed: {details} (logs: {logs})")

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from servo_sil import interfaces
+from servo_sil import exit_status, interfaces
 from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.graph.run_folder import RunFolder
@@ -156,7 +156,7 @@ def soak_run(
         outcome = launch(run, say=quiet, on_started=sampler.start)
     finally:
         sampler.stop()
-    if outcome.status != 0 or outcome.stats is None:
+    if outcome.status not in (exit_status.OK, exit_status.LOOP_HEALTH) or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}"
         raise BenchError(f"soak run {run.name} failed: {details} (logs: {run.folder.logs})")
     found = growth(sampler.samples, warm_up)

@@ -24,10 +24,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from servo_sil.errors import SilError
+from servo_sil.graph.run_folder import LOCK_FILE, RunFolder
 from servo_sil.locks import DOMAIN_LOCK_DIR, lock_file, locked_by
-
-#: The lock file of a run folder.
-LOCK_FILE = "run.lock"
 
 
 class RunClaim:
@@ -98,9 +96,9 @@ def live_holder(run_dir: Path) -> str | None:
     """What keeps the run of ``run_dir`` alive (a process, its domain), or None."""
     processes = {}
     with contextlib.suppress(OSError, ValueError, AttributeError):
-        pids = json.loads((run_dir / "pids.json").read_text())
+        pids = json.loads(RunFolder(run_dir).pids.read_text())
         processes = {name: int(pid) for name, pid in pids.items() if _runs_from(int(pid), run_dir)}
-    if (pid := locked_by(run_dir / LOCK_FILE)) is not None:
+    if (pid := locked_by(RunFolder(run_dir).lock)) is not None:
         # /proc/locks names the process that took the lock (the launcher), maybe dead by now.
         if pid and Path(f"/proc/{pid}").exists():
             return f"pid {pid}"
@@ -108,7 +106,7 @@ def live_holder(run_dir: Path) -> str | None:
     for name, pid in processes.items():
         return f"its process {name} (pid {pid})"
     with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
-        domain = int(json.loads((run_dir / "settings.json").read_text())["ros_domain_id"])
+        domain = int(RunFolder(run_dir).read_settings()["ros_domain_id"])
         lock = DOMAIN_LOCK_DIR / f"domain-{domain}.lock"
         if locked_by(lock) is not None and json.loads(lock.read_text()).get("run") == run_dir.name:
             return f"the lock of ROS_DOMAIN_ID={domain}"

@@ -12,7 +12,10 @@ fill, by name, in one place.
         simulator_stats.json   the simulator's statistics (servo_sim.run_statistics)
         simulator.ready        written by the simulator just before step 0 (its wall time)
         trace.npz              the simulator's per-step trace
-        published/             messages each node process published, per topic (JSON)
+        run.lock               locked by the launcher and its nodes while the run lives
+                               (servo_sil.graph.claim)
+        published/             what each node process published, per topic (a memory-mapped
+                               ledger per process, servo_sil.ros.ledger)
         events/                what each process reported, one JSON-lines file per pid
                                (servo_sil.events)
         logs/                  one log per process (<process>.log)
@@ -28,6 +31,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+#: The run folder's lock file (``servo_sil.graph.claim``).
+LOCK_FILE = "run.lock"
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,11 @@ class RunFolder:
     @property
     def live_ready(self) -> Path:
         return self.path / "live.ready"
+
+    @property
+    def lock(self) -> Path:
+        """Locked while the run lives (``servo_sil.graph.claim``)."""
+        return self.path / LOCK_FILE
 
     @property
     def pids(self) -> Path:

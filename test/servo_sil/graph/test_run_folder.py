@@ -31,6 +31,7 @@ def test_every_file_is_inside_the_folder(tmp_path: Path) -> None:
             "live_ready",
             "pids",
             "shm",
+            "lock",
         )
     ]
     assert all(path.parent == folder.path for path in files)

@@ -1,16 +1,17 @@
 """The soak section: the memory of every process of a long run (``servo-sil bench --only soak``).
 
-A run of ``--soak-duration`` s (300 s by default) in real time, and one as long in lockstep
-(both composed, recording on, the defaults of ``servo-sil run``), with the resident memory
+A run of ``--soak-duration`` s (300 s by default) in real time in each layout measured
+(``--layout``), and one as long in lockstep (composed; recording on), with the resident memory
 (``VmRSS``) of every process of the run sampled every second from ``/proc``, and the step the
 simulator is at (its publish ledger). The growth of each process is its RSS at the last sample
-taken while the simulator stepped minus its RSS :data:`WARM_UP` s into the run (start-up, the
-first chunks and caches); per step, over the steps between those samples. The target: at most
+taken while the simulator stepped minus its RSS :data:`WARM_UP` s of simulated time into the run
+(start-up, the first chunks and caches, the streams' 10 s histories); per step, over the steps
+between those samples. The target: at most
 5 MB, or at most 64 B per step where a per-step trace is kept (the simulator's latency and
 lateness samples, 16 B per step, are the trace's).
 
-Not part of the default benchmark (it takes 2 x the duration and more): ask for it with
-``--only soak``.
+Not part of the default benchmark (it takes the duration once per layout, and more): ask for
+it with ``--only soak``.
 """
 
 from __future__ import annotations
@@ -101,25 +102,28 @@ class MemorySampler:
             self.samples.append(Sample(time.monotonic() - started, step, rss))
 
 
-def growth(samples: list[Sample], warm_up: float = WARM_UP) -> dict[str, dict[str, float]]:
-    """Per process: RSS at the warm-up and at the end, growth (bytes), steps, bytes per step."""
-    base = next((s for s in samples if s.t >= warm_up), None)
-    if base is None or base is samples[-1]:
+def growth(
+    samples: list[Sample], warm_up: float = WARM_UP, period: float = 1e-3
+) -> dict[str, dict[str, float]]:
+    """Per process: RSS once the run is ``warm_up`` s of simulated time in (steps of
+    ``period``) and at its last sample, growth (bytes), steps and bytes per step between."""
+    first = next((s for s in samples if s.step * period >= warm_up), None)
+    if first is None:
         return {}
-    end = samples[-1]
-    steps = end.step - base.step
     found = {}
-    for name, start in base.rss.items():
-        if name not in end.rss:
-            continue  # a process that ended between the samples (a respawned one)
+    for name, start in first.rss.items():
+        end = next((s for s in reversed(samples) if name in s.rss), first)
+        steps = end.step - first.step
+        if steps <= 0:
+            continue
         grown = end.rss[name] - start
         found[name] = {
             "baseline_bytes": start,
             "end_bytes": end.rss[name],
             "growth_bytes": grown,
-            "seconds": end.t - base.t,
+            "seconds": end.t - first.t,
             "steps": steps,
-            "bytes_per_step": grown / steps if steps else 0.0,
+            "bytes_per_step": grown / steps,
         }
     return found
 
@@ -131,6 +135,7 @@ def soak_run(
     say: Say,
     warm_up: float = WARM_UP,
     interval: float = SAMPLE_INTERVAL,
+    layout: str = "composed",
 ) -> dict[str, Any]:
     """One long run, sampled every ``interval`` s; its statistics, samples and the growth of
     each process after ``warm_up`` s."""
@@ -141,7 +146,8 @@ def soak_run(
         controller=options.controller,
         clock_mode=clock_mode,
         duration=duration,
-        name=f"soak_{clock_mode}",
+        layout=layout,
+        name=f"soak_{clock_mode}_{layout}",
         runs_root=options.work_dir / "runs",
         bags_root=options.work_dir / "bags",
         overrides=dict(options.overrides),
@@ -159,15 +165,18 @@ def soak_run(
     if outcome.status not in (exit_status.OK, exit_status.LOOP_HEALTH) or outcome.stats is None:
         details = "; ".join(outcome.failures) or f"status {outcome.status}"
         raise BenchError(f"soak run {run.name} failed: {details} (logs: {run.folder.logs})")
-    found = growth(sampler.samples, warm_up)
+    period = float(outcome.stats["simulated_seconds"]) / max(1, int(outcome.stats["steps"]))
+    found = growth(sampler.samples, warm_up, period)
     for name, g in found.items():
         say(
             f"    {name}: {g['baseline_bytes'] / 2**20:.1f} -> {g['end_bytes'] / 2**20:.1f} MB"
-            f" over {g['seconds']:.0f} s ({g['bytes_per_step']:.1f} B per step)"
+            f" over {g['steps']} steps, {g['seconds']:.0f} s ({g['bytes_per_step']:.1f} B per"
+            " step)"
         )
     return {
         "name": run.name,
         "clock_mode": clock_mode,
+        "layout": layout,
         "duration_s": duration,
         "stats": outcome.stats,
         "samples": [[s.t, s.step, s.rss] for s in sampler.samples],
@@ -181,20 +190,23 @@ def within_target(g: Mapping[str, float]) -> bool:
 
 
 def measure_soak(options: BenchOptions, say: Say) -> dict[str, Any]:
-    """The soak section's figures (growth of every process of each run) and its runs."""
+    """The soak section's figures (growth of every process of each run) and its runs: a
+    real-time run in each layout measured, and a lockstep run (composed when measured)."""
     figures: Figures = {}
     runs = []
-    for clock in ("realtime", "lockstep"):
-        result = soak_run(options, clock, options.soak_duration, say)
+    lockstep = "composed" if "composed" in options.layouts else options.layouts[0]
+    plan = [("realtime", layout) for layout in options.layouts] + [("lockstep", lockstep)]
+    for clock, layout in plan:
+        result = soak_run(options, clock, options.soak_duration, say, layout=layout)
         runs.append(result)
         for name, g in result["growth"].items():
             record = figure(
-                f"soak, {clock} {options.soak_duration:g} s: RSS growth of {name} after"
+                f"soak, {clock} {layout} {options.soak_duration:g} s: RSS growth of {name} after"
                 f" {WARM_UP:g} s ({g['bytes_per_step']:.1f} B per step)",
                 "MB",
                 [g["growth_bytes"] / 2**20],
                 "<= 5 MB or <= 64 B/step",
             )
             record["meets"] = within_target(g)
-            figures[f"soak.{clock}.{name}.growth_MB"] = record
+            figures[f"soak.{clock}.{layout}.{name}.growth_MB"] = record
     return {"figures": figures, "runs": runs}

@@ -117,7 +117,10 @@ class Death:
         detail = self.detail()
         text = f"{who} {self.verb()}{self.when()}" + (f": {detail}" if detail else "")
         log = f" (log: {self.log})" if self.log else ""
-        tail = self.log_tail if self.signal_name is None and self.fault is None else ""
+        # The log's tail tells why a process exited with a status; a signal, a reported fault
+        # or a stop say it themselves.
+        bad_status = self.returncode not in (None, 0) and self.signal_name is None
+        tail = self.log_tail if bad_status and self.fault is None else ""
         return text + log + ("\n    " + tail.replace("\n", "\n    ") if tail else "")
 
     def when(self) -> str:

@@ -103,10 +103,17 @@ class MemorySampler:
 
 
 def growth(
-    samples: list[Sample], warm_up: float = WARM_UP, period: float = 1e-3
+    samples: list[Sample],
+    warm_up: float = WARM_UP,
+    period: float = 1e-3,
+    steps: int | None = None,
 ) -> dict[str, dict[str, float]]:
     """Per process: RSS once the run is ``warm_up`` s of simulated time in (steps of
-    ``period``) and at its last sample, growth (bytes), steps and bytes per step between."""
+    ``period``) and at its last sample while it stepped (up to step ``steps``: the final state
+    and the end figures, computed from the trace's arrays, are after), growth (bytes), steps
+    and bytes per step between."""
+    if steps is not None:
+        samples = [s for s in samples if s.step <= steps]
     first = next((s for s in samples if s.step * period >= warm_up), None)
     if first is None:
         return {}
@@ -166,7 +173,7 @@ def soak_run(
         details = "; ".join(outcome.failures) or f"status {outcome.status}"
         raise BenchError(f"soak run {run.name} failed: {details} (logs: {run.folder.logs})")
     period = float(outcome.stats["simulated_seconds"]) / max(1, int(outcome.stats["steps"]))
-    found = growth(sampler.samples, warm_up, period)
+    found = growth(sampler.samples, warm_up, period, int(outcome.stats["steps"]))
     for name, g in found.items():
         say(
             f"    {name}: {g['baseline_bytes'] / 2**20:.1f} -> {g['end_bytes'] / 2**20:.1f} MB"

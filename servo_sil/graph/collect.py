@@ -200,7 +200,7 @@ def process_failures(group: ProcessGroup, record: Supervision, stop: StopReport)
 
 
 def bag_accounting(
-    spec: RunSpec, stats: dict[str, Any] | None, domain_id: int, stop: StopReport
+    spec: RunSpec, domain_id: int, stop: StopReport
 ) -> tuple[dict[str, tuple[int, int]] | None, dict[str, int], bool, list[str]]:
     """The bag's accounting (published, recorded per topic; attempted per topic; whether the
     bag is unfinished) and what is wrong with it (foreign messages, not finalised)."""
@@ -339,9 +339,7 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
         # real time a node that lags behind looks the same, so it is said, not counted a failure.
         silent = silent_externals(spec, simulator_events)
         (failures if spec.clock_mode == "lockstep" else notes).extend(silent)
-    recording, attempted, unfinished, problems = bag_accounting(
-        spec, stats, supervisor.domain_id, stop
-    )
+    recording, attempted, unfinished, problems = bag_accounting(spec, supervisor.domain_id, stop)
     failures += problems
     changes = [AppliedChange.from_dict(c) for c in (stats or {}).get("changes", [])]
     if recording is not None and spec.bag_dir is not None and not unfinished:

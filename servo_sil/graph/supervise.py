@@ -75,12 +75,7 @@ class Death:
     def signal_name(self) -> str | None:
         """``SIGKILL`` for a process killed by a signal, else None."""
         code = self.returncode
-        if code is None or code >= 0:
-            return None
-        try:
-            return signal.Signals(-code).name
-        except ValueError:
-            return f"signal {-code}"
+        return None if code is None or code >= 0 else signal_name(-code)
 
     @property
     def failed(self) -> bool:

@@ -27,6 +27,8 @@ def test_growth_is_measured_from_the_warm_up_to_the_last_sample() -> None:
     assert growth(samples[:1], warm_up=10.0) == {}  # nothing after the warm-up
     # Lockstep runs faster than real time: the warm-up is simulated time, not wall time.
     assert growth(samples, warm_up=20.0, period=1e-3)["servo_graph"]["steps"] == 290_000
+    # The final state (step 310,001 of a 310,000-step run) and the end figures come after.
+    assert growth(samples, 10.0, 1e-3, steps=310_000)["bag_recorder"]["growth_bytes"] == 0
 
 
 def test_rss_of_a_live_and_a_gone_process() -> None:

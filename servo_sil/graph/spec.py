@@ -158,7 +158,8 @@ class GraphRun(Placement):
     def __post_init__(self) -> None:
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+            base = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+            self.name = free_name(base, self.runs_root, self.bags_root)
 
     def spec(self) -> RunSpec:
         """The checked spec of this run (:func:`resolve`)."""
@@ -371,6 +372,16 @@ def resolve(run: GraphRun) -> RunSpec:
     return spec
 
 
+def free_name(base: str, runs_root: Path, bags_root: Path) -> str:
+    """``base``, or ``base_2``, ``base_3``, ... for a generated name whose run or bag folder
+    exists (two runs started in one second); the claim at the start is what is atomic."""
+    name, count = base, 1
+    while (runs_root / name).exists() or (bags_root / name).exists():
+        count += 1
+        name = f"{base}_{count}"
+    return name
+
+
 def check_name(name: str) -> str:
     """``name`` if it is a plain run name (:data:`NAME_PATTERN`), else SilError."""
     if not re.fullmatch(NAME_PATTERN, name):
@@ -439,7 +450,11 @@ def spec_from_json(
         live = data.get("live")
         if name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            name = f"{data['name']}_rerun_{stamp}"
+            name = free_name(
+                f"{data['name']}_rerun_{stamp}",
+                runs_root or default_root("runs"),
+                bags_root or default_root("bags"),
+            )
         spec = RunSpec(
             loop=loop,
             graph=graph,

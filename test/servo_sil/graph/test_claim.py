@@ -51,6 +51,18 @@ def test_a_used_name_is_refused_before_anything_starts(tmp_path: Path) -> None:
     assert spec.overwrite and "overwrite" not in spec.to_json()
 
 
+def test_a_generated_name_takes_a_free_one(tmp_path: Path) -> None:
+    first = graph_run(tmp_path, controller="smc")
+    (tmp_path / "runs" / str(first.name)).mkdir(parents=True)  # a run of this second
+    second = graph_run(tmp_path, controller="smc")
+    (tmp_path / "bags" / str(second.name)).mkdir(parents=True)
+    third = graph_run(tmp_path, controller="smc")
+    names = [str(r.name) for r in (first, second, third)]
+    if names[0].split("_")[-1] == names[2].split("_")[-2]:  # the same second: suffixed
+        assert names[1:] == [f"{names[0]}_2", f"{names[0]}_3"]
+    assert len(set(names)) == 3
+
+
 def _claim(root: str, barrier: object, results: object) -> None:
     barrier.wait()  # type: ignore[attr-defined]
     try:
@@ -140,6 +152,9 @@ def test_overwrite_refuses_a_run_whose_process_is_alive(tmp_path: Path) -> None:
     run_dir = tmp_path / "runs" / "old"
     run_dir.mkdir(parents=True)
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", str(run_dir)])
+    command = Path(f"/proc/{sleeper.pid}/cmdline")
+    while str(run_dir) not in command.read_bytes().decode(errors="replace"):
+        time.sleep(0.01)  # until it has exec'd
     try:
         (run_dir / "pids.json").write_text(json.dumps({"servo_simulator": sleeper.pid}))
         with pytest.raises(SilError, match="its process servo_simulator"):

@@ -11,11 +11,13 @@ import difflib
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from servo_sil import exit_status
 from servo_sil.errors import SilError
 from servo_sim.parameters import ParameterError
 
@@ -206,20 +208,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args) or 0)
     except (SilError, ParameterError, FileNotFoundError) as error:
         print(f"{command}: error: {error}", file=sys.stderr)
-        return 2
+        return exit_status.BAD_INPUT
     except KeyboardInterrupt:
         print(f"{command}: interrupted", file=sys.stderr)
-        return 130
+        return exit_status.SIGNAL_BASE + signal.SIGINT
     except MemoryError:
         print(
             f"{command}: error: out of memory; ask for less work (shorter --duration,"
             " fewer samples)",
             file=sys.stderr,
         )
-        return 2
+        return exit_status.BAD_INPUT
     except OSError as error:
         print(f"{command}: error: {error}", file=sys.stderr)
-        return 2
+        return exit_status.BAD_INPUT
     except Exception as error:  # a bug: say so in one line, keep the traceback on request
         if os.environ.get("SERVO_SIL_TRACEBACK") == "1":
             raise
@@ -228,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f" {type(error).__name__}: {error}",
             file=sys.stderr,
         )
-        return 70
+        return exit_status.INTERNAL_ERROR
 
 
 if __name__ == "__main__":

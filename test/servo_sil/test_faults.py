@@ -295,13 +295,14 @@ def test_a_run_name_is_used_once(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def test_memory_per_step_of_a_run(tmp_path: Path) -> None:
     """The soak mechanism (``servo-sil bench --only soak``) on a short lockstep run: every
     process sampled while the simulator steps, and the composed process (simulator, reference,
-    controller, recorder) grows by no more than the trace needs per step. Before the reference's
-    history was bounded to 10 s, it grew by about 97 B per step for its first 100,000 steps."""
+    controller, recorder) grows, once its streams' 10 s histories are full, by no more than the
+    trace needs per step. Before the reference's history was bounded to 10 s, it grew by about
+    97 B per step for its first 100,000 steps."""
     from servo_sil.bench.options import BenchOptions
     from servo_sil.bench.soak import BYTES_PER_STEP_LIMIT, soak_run
 
     options = BenchOptions(work_dir=tmp_path)
-    result = soak_run(options, "lockstep", 60.0, print, warm_up=1.0, interval=0.25)
+    result = soak_run(options, "lockstep", 60.0, print, warm_up=10.0, interval=0.25)
     growth = result["growth"]["servo_graph"]
     print(growth)
     assert growth["steps"] > 20_000

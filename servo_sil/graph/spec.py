@@ -448,13 +448,11 @@ def spec_from_json(
         graph = build(GraphSettings, {**graph_defaults(), **data["graph"]}, "spec graph")
         network = data.get("network") or {}
         live = data.get("live")
+        runs_root = runs_root or default_root("runs")
+        bags_root = bags_root or default_root("bags")
         if name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            name = free_name(
-                f"{data['name']}_rerun_{stamp}",
-                runs_root or default_root("runs"),
-                bags_root or default_root("bags"),
-            )
+            name = free_name(f"{data['name']}_rerun_{stamp}", runs_root, bags_root)
         spec = RunSpec(
             loop=loop,
             graph=graph,
@@ -473,8 +471,8 @@ def spec_from_json(
             gains=data.get("gains", {}),
             params_file=data.get("params_file"),
             name=name,
-            runs_root=runs_root or default_root("runs"),
-            bags_root=bags_root or default_root("bags"),
+            runs_root=runs_root,
+            bags_root=bags_root,
             bag=bag,
             domain_id=domain_id,
             overwrite=overwrite,

@@ -6,9 +6,11 @@ back with :meth:`RunStatistics.from_json` instead of looking up string keys.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
+
+import numpy as np
 
 from servo_sim.multiplexer import MuxStatistics
 
@@ -26,6 +28,56 @@ class TimingSummary:
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any] | None) -> TimingSummary | None:
+        if not data:
+            return None
+        return cls(**{f.name: data[f.name] for f in fields(cls)})
+
+    def to_json(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class Stalls:
+    """Real time: the stalls of the loop, stretches of consecutive steps whose tick came more
+    than ``threshold`` s late (the loop then catches up, step after step, each less late).
+
+    Attributes
+    ----------
+    threshold : float
+        Lateness beyond which a step is stalled, s.
+    count : int
+        Stalls (maximal stretches of stalled steps).
+    steps : int
+        Stalled steps.
+    longest : float
+        The largest lateness of a step, s: how long the loop stood still at most.
+    longest_step : int
+        The step of that lateness (the first step after the loop stood still).
+    """
+
+    threshold: float
+    count: int
+    steps: int
+    longest: float
+    longest_step: int
+
+    @classmethod
+    def of(cls, lateness: Sequence[float], threshold: float) -> Stalls:
+        """The stalls of a run whose step k's tick came ``lateness[k]`` s late."""
+        late = np.asarray(lateness, dtype=float)
+        stalled = late > threshold
+        starts = int(np.count_nonzero(stalled[1:] & ~stalled[:-1])) + int(stalled[:1].sum())
+        worst = int(np.argmax(late)) if late.size else 0
+        return cls(
+            threshold=float(threshold),
+            count=starts,
+            steps=int(np.count_nonzero(stalled)),
+            longest=float(late[worst]) if late.size else 0.0,
+            longest_step=worst,
+        )
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any] | None) -> Stalls | None:
         if not data:
             return None
         return cls(**{f.name: data[f.name] for f in fields(cls)})
@@ -81,6 +133,8 @@ class RunStatistics:
         Real time: steps whose state went out less than one period after its deadline, so
         that its command could still be applied before the next tick (the tick floor of the
         on-time share: :attr:`tick_floor`).
+    stalls : Stalls or None
+        Real time: the stalls of the loop (None: lockstep, or an older statistics file).
     """
 
     node: str
@@ -103,6 +157,7 @@ class RunStatistics:
     stopped_at: float | None = None
     stopped_by: str | None = None
     ticks_in_time: int | None = None
+    stalls: Stalls | None = None
 
     @property
     def real_time_factor(self) -> float | None:
@@ -146,6 +201,7 @@ class RunStatistics:
             "stopped_at": self.stopped_at,
             "stopped_by": self.stopped_by,
             "ticks_in_time": self.ticks_in_time,
+            "stalls": self.stalls and self.stalls.to_json(),
         }
 
     @classmethod
@@ -172,4 +228,5 @@ class RunStatistics:
             stopped_at=data.get("stopped_at"),
             stopped_by=data.get("stopped_by"),
             ticks_in_time=data.get("ticks_in_time"),
+            stalls=Stalls.from_json(data.get("stalls")),
         )

@@ -51,6 +51,7 @@ SECTIONS: tuple[str, ...] = (
     "replay",
     "startup",
     "network",
+    "soak",
 )
 
 

@@ -66,8 +66,9 @@ TRACE_BYTES_PER_STEP = 112
 #: as an upper bound.
 BAG_BYTES_PER_STEP = 145
 
-#: A run's name: a folder name under runs/ and bags/.
-NAME_PATTERN = r"[A-Za-z0-9_.\-]+"
+#: A run's name: a plain folder name under runs/ and bags/ (a letter, digit or '_' first, so
+#: never '.', '..', a hidden name or an option; at most 100 characters).
+NAME_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}"
 
 
 def default_root(kind: str) -> Path:
@@ -86,13 +87,15 @@ class LiveOptions:
 
 class Placement:
     """Where a run goes: its folder under ``runs_root``, its bag (``bag``, else under
-    ``bags_root``; none without ``record``)."""
+    ``bags_root``; none without ``record``); ``overwrite``: an earlier run of the name is
+    replaced whole (:mod:`servo_sil.graph.claim`), else the name is refused."""
 
     name: str | None
     record: bool
     bag: Path | None
     runs_root: Path
     bags_root: Path
+    overwrite: bool
 
     @property
     def run_dir(self) -> Path:
@@ -152,11 +155,13 @@ class GraphRun(Placement):
     params_file: Path | None = None
     runs_root: Path = field(default_factory=lambda: default_root("runs"))
     bags_root: Path = field(default_factory=lambda: default_root("bags"))
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if self.name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            self.name = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+            base = f"{self.controller}_{self.case}_{self.clock_mode}_{stamp}"
+            self.name = free_name(base, self.runs_root, self.bags_root)
 
     def spec(self) -> RunSpec:
         """The checked spec of this run (:func:`resolve`)."""
@@ -193,6 +198,7 @@ class RunSpec(Placement):
     bag: Path | None = None
     domain_id: int | None = None
     namespace: str = ""
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if not re.fullmatch(NAME_PATTERN, self.name):
@@ -342,11 +348,11 @@ def resolve(run: GraphRun) -> RunSpec:
         )
     schedule = _schedule_of(run)
     gains = gains_for(run.params_file, [run.controller, *run.standby, *schedule.switch_targets()])
-    name = str(run.name)
     overrides = check_overrides(run.overrides)
     values = option_values(dataclasses.replace(run, overrides=overrides))
     loop = resolve_loop(case, [run.controller, *run.standby], values, gains, schedule)
     graph = build(GraphSettings, graph_defaults(values), "config/graph.yaml")
+    name = check_name(str(run.name))  # after the parameter file's warnings, before anything
     strangers = [c for c in run.external if c not in loop.controllers]
     if strangers:
         raise SilError(
@@ -375,16 +381,47 @@ def resolve(run: GraphRun) -> RunSpec:
         bag=run.bag,
         domain_id=run.domain_id,
         namespace=run.namespace,
+        overwrite=run.overwrite,
     )
     check_resources(spec)
     return spec
 
 
+def free_name(base: str, runs_root: Path, bags_root: Path) -> str:
+    """``base``, or ``base_2``, ``base_3``, ... for a generated name whose run or bag folder
+    exists (two runs started in one second); the claim at the start is what is atomic."""
+    name, count = base, 1
+    while (runs_root / name).exists() or (bags_root / name).exists():
+        count += 1
+        name = f"{base}_{count}"
+    return name
+
+
+def check_name(name: str) -> str:
+    """``name`` if it is a plain run name (:data:`NAME_PATTERN`), else SilError."""
+    if not re.fullmatch(NAME_PATTERN, name):
+        raise SilError(
+            f"run name {name!r}: use letters, digits, '_', '-' and '.', starting with a letter,"
+            " a digit or '_' (at most 100 characters)"
+        )
+    return name
+
+
 def check_resources(spec: RunSpec) -> None:
-    """Refuse a run whose bag folder exists, whose statistics would not fit in memory or whose
-    bag and trace would not fit on the disk (SilError saying how much and what to do)."""
-    if spec.bag_dir is not None and spec.bag_dir.exists():
-        raise SilError(f"bag folder {spec.bag_dir} exists already: choose another --name or --bag")
+    """Refuse a run whose name is used (its run or bag folder exists; unless ``overwrite``),
+    whose statistics would not fit in memory or whose bag and trace would not fit on the disk
+    (SilError saying how much and what to do). The claim of the name is atomic only when the
+    run starts (:mod:`servo_sil.graph.claim`); this refuses it before anything is done."""
+    if not spec.overwrite and spec.run_dir.exists():
+        raise SilError(
+            f"run name {spec.name!r} is used already ({spec.run_dir} exists): choose another"
+            " --name, or --overwrite to replace that run (its folder and bag)"
+        )
+    if not spec.overwrite and spec.bag_dir is not None and spec.bag_dir.exists():
+        raise SilError(
+            f"bag folder {spec.bag_dir} exists already: choose another --name or --bag, or"
+            " --overwrite to replace it"
+        )
     steps = spec.settings.duration / spec.settings.control_period
     hint = "shorten --duration (or lengthen --control-period)"
     what = f"a run of {steps:.3g} steps"
@@ -411,6 +448,7 @@ def spec_from_json(
     bag: Path | None = None,
     domain_id: int | None = None,
     namespace: str = "",
+    overwrite: bool = False,
 ) -> RunSpec:
     """The spec of a recorded run's ``spec`` (``spec.json``, the bag), under a new ``name``
     (default: the recorded one with ``_rerun`` and a time stamp), checked as :func:`resolve`
@@ -422,12 +460,15 @@ def spec_from_json(
         )
     try:
         loop = LoopSpec.from_json(data["loop"])
-        graph = build(GraphSettings, data["graph"], "spec graph")
+        # A spec recorded before a setting existed runs with the setting's default.
+        graph = build(GraphSettings, {**graph_defaults(), **data["graph"]}, "spec graph")
         network = data.get("network") or {}
         live = data.get("live")
+        runs_root = runs_root or default_root("runs")
+        bags_root = bags_root or default_root("bags")
         if name is None:
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            name = f"{data['name']}_rerun_{stamp}"
+            name = free_name(f"{data['name']}_rerun_{stamp}", runs_root, bags_root)
         spec = RunSpec(
             loop=loop,
             graph=graph,
@@ -446,16 +487,18 @@ def spec_from_json(
             gains=data.get("gains", {}),
             params_file=data.get("params_file"),
             name=name,
-            runs_root=runs_root or default_root("runs"),
-            bags_root=bags_root or default_root("bags"),
+            runs_root=runs_root,
+            bags_root=bags_root,
             bag=bag,
             domain_id=domain_id,
             namespace=namespace,
+            overwrite=overwrite,
         )
     except (KeyError, TypeError, ValueError) as error:
         if isinstance(error, ParameterError):
             raise
         raise SilError(f"not a run spec: missing or malformed {error}") from None
+    check_name(spec.name)
     check_resources(spec)
     return spec
 

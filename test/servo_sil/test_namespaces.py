@@ -75,7 +75,8 @@ def test_two_namespaced_graphs_share_a_domain_without_seeing_each_other(
         with BagReader(bag) as reader:  # its own graph's topics, nothing else
             assert set(reader.topics) == set(run_topics([controller], namespace))
         run_dir = tmp_path / "runs" / name
-        accounting = recording_accounting(run_dir, bag, names)
+        accounting, _, finished = recording_accounting(run_dir, bag, names)
+        assert finished
         assert accounting and all(p == r for p, r in accounting.values()), accounting
         settings = load_simulation({"duration": duration})
         offline = simulate(

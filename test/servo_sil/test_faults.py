@@ -144,7 +144,7 @@ def test_a_killed_standby_active_controller_and_simulator_among_foreign_messages
     states on the run's domain. The deaths are named, the standby's without an outage, the
     simulator's with the step it reached, and the foreign messages are found as such."""
     run = graph_run(
-        tmp_path, controller="smc", standby=("dsmc",), duration=6.0, clock_mode="realtime",
+        tmp_path, controller="smc", standby=("dsmc",), duration=8.0, clock_mode="realtime",
         layout="separate",
     )  # fmt: skip
     publisher = Path(__file__).with_name("topic_publisher.py")
@@ -159,9 +159,11 @@ def test_a_killed_standby_active_controller_and_simulator_among_foreign_messages
         env = ros_environment(domain, tmp_path / "foreign_log")
         processes.env = env  # type: ignore[attr-defined]
         processes.start(  # type: ignore[attr-defined]
-            "foreign", [sys.executable, str(publisher), "--rate", "500", "--duration", "1.0"]
+            "foreign", [sys.executable, str(publisher), "--rate", "500", "--duration", "5.0"]
         )
-        time.sleep(1.5)
+        # A participant that joins a live graph is sometimes found only at its next
+        # announcement (Fast DDS: every 3 s): publish and wait longer than that.
+        time.sleep(3.5)
         os.kill(newest(run, "smc_controller"), signal.SIGKILL)
         time.sleep(1.0)
         os.kill(newest(run, "servo_simulator"), signal.SIGKILL)
@@ -175,7 +177,7 @@ def test_a_killed_standby_active_controller_and_simulator_among_foreign_messages
     (active,) = kill_lines(outcome, "smc_controller", "was killed by SIGKILL at step")
     assert "zero torque (watchdog) followed" in active
     (simulator,) = kill_lines(outcome, "servo_simulator", "was killed by SIGKILL at step")
-    assert re.search(r"the run ended after \d+ of its 6000 steps", simulator), simulator
+    assert re.search(r"the run ended after \d+ of its 8000 steps", simulator), simulator
     assert outcome.stats is None and outcome.steps_run is not None
     assert f"stopped at step {outcome.steps_run} (servo_simulator was killed by SIGKILL)" in (
         summary_table(outcome)

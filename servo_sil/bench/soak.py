@@ -81,7 +81,9 @@ class MemorySampler:
 
     def step(self) -> int:
         """The simulator's step now (states it published)."""
-        count = totals(read_ledgers(self.folder.published)).get(interfaces.JOINT_STATE_TOPIC)
+        count = totals(read_ledgers(self.folder.published)).get(
+            interfaces.GraphNames().joint_states
+        )
         return 0 if count is None else count.done
 
     def _run(self) -> None:

@@ -440,6 +440,19 @@ def check_resources(spec: RunSpec) -> None:
 
 
 # -- a recorded spec, again --------------------------------------------------------------------
+def _rerun_place(
+    data: Mapping[str, Any], name: str | None, runs_root: Path | None, bags_root: Path | None
+) -> tuple[str, Path, Path]:
+    """The name and folders of a rerun (default name: the recorded one, ``_rerun`` and a time
+    stamp)."""
+    runs_root = runs_root or default_root("runs")
+    bags_root = bags_root or default_root("bags")
+    if name is None:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        name = free_name(f"{data['name']}_rerun_{stamp}", runs_root, bags_root)
+    return name, runs_root, bags_root
+
+
 def spec_from_json(
     data: Mapping[str, Any],
     name: str | None = None,
@@ -464,11 +477,7 @@ def spec_from_json(
         graph = build(GraphSettings, {**graph_defaults(), **data["graph"]}, "spec graph")
         network = data.get("network") or {}
         live = data.get("live")
-        runs_root = runs_root or default_root("runs")
-        bags_root = bags_root or default_root("bags")
-        if name is None:
-            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            name = free_name(f"{data['name']}_rerun_{stamp}", runs_root, bags_root)
+        name, runs_root, bags_root = _rerun_place(data, name, runs_root, bags_root)
         spec = RunSpec(
             loop=loop,
             graph=graph,

@@ -18,17 +18,20 @@ from servo_sil.graph.health import Outage
 from servo_sil.graph.spec import GraphRun, resolve
 from servo_sil.graph.stop import StopReport, stop_cause
 from servo_sil.graph.supervise import FATAL, SIGNAL, TIMEOUT, Death, Supervision
-from servo_sil.interfaces import JOINT_STATE_TOPIC, JOINT_STATE_TYPE
+from servo_sil.interfaces import JOINT_STATE_TYPE, GraphNames
 from servo_sil.ros.ledger import PublishLedger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bag"))
 import bag_fixtures
 
+#: The full name of the states topic (as the ledgers and the bag hold it).
+STATE_TOPIC = GraphNames().joint_states
+
 
 def ledger(folder: Path, process: str, done: int, attempted: int) -> None:
     """A process's publish ledger as a process killed inside its last publish leaves it."""
     counts = PublishLedger(folder, process)
-    slot = counts.slot(JOINT_STATE_TOPIC)
+    slot = counts.slot(STATE_TOPIC)
     counts.counters[2 * slot] = attempted
     counts.counters[2 * slot + 1] = done
 
@@ -36,7 +39,7 @@ def ledger(folder: Path, process: str, done: int, attempted: int) -> None:
 def bag(folder: Path, messages: int, finish: bool = True) -> Path:
     writer = BagWriter(folder, chunk_size=1024)
     writer.open()
-    topic = writer.add_topic(JOINT_STATE_TOPIC, JOINT_STATE_TYPE)
+    topic = writer.add_topic(STATE_TOPIC, JOINT_STATE_TYPE)
     for k in range(messages):
         writer.write(topic, 1_000_000 * (k + 1), bag_fixtures.cdr(JOINT_STATE_TYPE, k))
     if finish:
@@ -64,8 +67,8 @@ def test_foreign_only_beyond_what_was_attempted(
     ledger(run_dir / "published", "servo_simulator", done=60, attempted=61)
     ledger(run_dir / "published", "servo_simulator.1", done=40, attempted=40)  # respawned
     recording, attempted, finished = recording_accounting(run_dir, bag(tmp_path / "bag", recorded))
-    assert finished and recording[JOINT_STATE_TOPIC] == (100, recorded)
-    assert attempted[JOINT_STATE_TOPIC] == 101
+    assert finished and recording[STATE_TOPIC] == (100, recorded)
+    assert attempted[STATE_TOPIC] == 101
     outcome = RunOutcome(0, {}, None, run_dir, [], [], recording=recording, attempted=attempted)
     assert (outcome.messages_lost, outcome.messages_foreign) == (lost, foreign)
 
@@ -74,7 +77,7 @@ def test_an_unfinished_bag_is_counted_from_its_file(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     ledger(run_dir / "published", "servo_simulator", done=500, attempted=500)
     recording, _, finished = recording_accounting(run_dir, bag(tmp_path / "bag", 500, False))
-    published, recorded = recording[JOINT_STATE_TOPIC]
+    published, recorded = recording[STATE_TOPIC]
     assert not finished and published == 500 and 0 < recorded <= 500
 
 

@@ -24,17 +24,19 @@ def test_domain_id_range(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_reserved_domain_is_refused_while_held(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(processes.DOMAIN_ID_RANGE_ENV, "57-57")
+    low, high = processes.domain_id_range()  # an id of this test run's range that is free now
+    free = next(d for d in range(low, high + 1) if processes.domain_is_free(d))
+    monkeypatch.setenv(processes.DOMAIN_ID_RANGE_ENV, f"{free}-{free}")
     held = processes.reserve_domain(None, "first")
     try:
-        assert held.domain_id == 57
+        assert held.domain_id == free
         with pytest.raises(SilError, match="in use by run first"):
-            processes.reserve_domain(57, "second")
-        with pytest.raises(SilError, match="every ROS_DOMAIN_ID of 57-57 is in use"):
+            processes.reserve_domain(free, "second")
+        with pytest.raises(SilError, match=f"every ROS_DOMAIN_ID of {free}-{free} is in use"):
             processes.reserve_domain(None, "third")
     finally:
         held.release()
-    processes.reserve_domain(57, "again").release()
+    processes.reserve_domain(free, "again").release()
 
 
 def test_ros_environment(tmp_path: Path) -> None:

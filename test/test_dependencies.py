@@ -33,8 +33,9 @@ EXTRA_FOLDERS = {"live": "servo_sil/live"}
 #: Declared but never imported: rcl loads the RMW implementation by name at run time.
 NOT_IMPORTED = {"ros-jazzy-rmw-fastrtps-cpp"}
 
-#: What the test suite needs beside its imports: pytest plugins named in pyproject's addopts.
-TEST_PLUGINS = {"pytest-timeout"}
+#: What the test suite needs beside its imports: pytest plugins named in pyproject's addopts
+#: (pytest-timeout) and in ./sil test (pytest-xdist, the workers).
+TEST_PLUGINS = {"pytest-timeout", "pytest-xdist"}
 
 #: PyPI name -> rosdep key (rosdistro's rosdep/python.yaml); None: rosdep has no key for it, and
 #: package.xml names it in a comment. A ROS package's key is its own name (ros-jazzy-<name>).
@@ -53,6 +54,7 @@ ROSDEP_KEYS: dict[str, str | None] = {
     "websockets": "python3-websockets",
     "pytest": "python3-pytest",
     "pytest-timeout": "python3-pytest-timeout",
+    "pytest-xdist": "python3-pytest-xdist",
     "hypothesis": "python3-hypothesis",
     "packaging": "python3-packaging",
     "mcap-ros2-support": "mcap-ros2-support",

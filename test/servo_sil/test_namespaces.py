@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 COMPARED = ("t", "x", "v", "x_ref", "v_ref", "e1", "e2", "s", "u", "K")
 #: (namespace, controller, case, duration): the first runs long enough to overlap the second.
-GRAPHS = (("/robot1", "asmc", "nominal", 8.0), ("/lab/robot2", "dsmc", "perturbed", 2.0))
+GRAPHS = (("/robot1", "asmc", "nominal", 40.0), ("/lab/robot2", "dsmc", "perturbed", 2.0))
 
 
 def start_run(tmp_path: Path, env: dict[str, str], namespace: str, *options: str) -> Any:
@@ -40,6 +41,14 @@ def start_run(tmp_path: Path, env: dict[str, str], namespace: str, *options: str
     return name, popen, log
 
 
+def wait_until_stepping(run_dir: Path, popen: Any, timeout: float = 120.0) -> None:
+    """Until the run in ``run_dir`` has started stepping (or its process ended)."""
+    deadline = time.monotonic() + timeout
+    while not RunFolder(run_dir).started() and popen.poll() is None:
+        assert time.monotonic() < deadline, f"{run_dir.name} did not start stepping"
+        time.sleep(0.05)
+
+
 def test_two_namespaced_graphs_share_a_domain_without_seeing_each_other(
     tmp_path: Path, ros_env: dict[str, str]
 ) -> None:
@@ -48,6 +57,8 @@ def test_two_namespaced_graphs_share_a_domain_without_seeing_each_other(
     started = []
     try:
         for namespace, controller, case, duration in GRAPHS:
+            if started:  # the second graph starts while the first steps (a loaded machine)
+                wait_until_stepping(tmp_path / "runs" / started[0][0], started[0][1])
             started.append(
                 start_run(
                     tmp_path, env, namespace, "--controller", controller, "--case", case,

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from servo_sil import exit_status
 from servo_sil.graph.launch import launch
 from servo_sil.graph.spec import GraphRun
 from servo_sil.ros.diagnostics import ERROR, OK, WARN, Health, milliseconds, p99
@@ -90,7 +91,9 @@ def test_a_plain_subscriber_reads_the_loop_health_that_the_statistics_report(
         ),
         say=print,
     )
-    assert outcome.status == 0, outcome.failures
+    # A real-time run on a loaded machine may fail its loop health (exit status 3); what this
+    # test checks is that /diagnostics says what the statistics say, whatever they are.
+    assert outcome.status in (exit_status.OK, exit_status.LOOP_HEALTH), outcome.failures
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
         statuses = read_statuses(out)

@@ -274,6 +274,12 @@ def death_effect(
                     f"; zero torque (watchdog) followed: {count} steps,"
                     f" {outage.describe(steps or death.step, period)}"
                 )
+        during = next((o for o in outages if o.controller == law and o.covers(death.step)), None)
+        if during is not None:  # e.g. a respawned instance killed before its first command
+            return (
+                "; it died within the zero-torque outage of"
+                f" {during.describe(steps or death.step, period)} (named above)"
+            )
         return "; no zero-torque step followed (the loop went on: a standby controller, or one"
         " replaced within command_timeout)"
     if death.node in (spec.main_process, interfaces.SIMULATOR_NODE) and death.step is not None:

@@ -34,6 +34,10 @@ class Outage:
     def steps(self, run_steps: int) -> int:
         return (run_steps if self.end is None else self.end) - self.start
 
+    def covers(self, step: int) -> bool:
+        """Whether ``step`` is one of the outage's."""
+        return self.start <= step and (self.end is None or step < self.end)
+
     def describe(self, run_steps: int, period: float) -> str:
         """``steps 3951-7392 (t = 3.951-7.393 s)``, ``... to the end``."""
         last = (run_steps if self.end is None else self.end) - 1

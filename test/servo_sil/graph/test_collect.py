@@ -131,6 +131,15 @@ def test_a_controllers_death_names_the_outage_that_followed(tmp_path: Path) -> N
     assert taken == {1}
     standby = death(node="dsmc_controller", process="dsmc_controller")
     assert "no zero-torque step followed" in death_effect(standby, spec, found, 8000, set())
+    # A respawned instance killed before its first command dies within the outage its first
+    # instance's death began (already named): said so, not "no zero-torque step followed".
+    respawned = death(process="smc_controller.1", step=6573, sim_time=6.573)
+    assert death_effect(respawned, spec, found, 8000, taken) == (
+        "; it died within the zero-torque outage of steps 4064-7999 (t = 4.064-8.000 s, to the"
+        " end) (named above)"
+    )
+    after = death(process="smc_controller.1", step=2150, sim_time=2.15)
+    assert "no zero-torque step followed" in death_effect(after, spec, found, 8000, {0, 1})
     simulator = death(node="servo_graph", process="servo_graph")
     assert death_effect(simulator, spec, [], 4012, set()) == (
         "; the run ended after 4012 of its 8000 steps"

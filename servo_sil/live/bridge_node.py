@@ -62,7 +62,6 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from servo_sil.bag.errors import BagError
 from servo_sil.bag.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, message_class
@@ -79,18 +78,14 @@ from servo_sil.live.core import (
 )
 from servo_sil.ros.graph_node import GraphNode
 from servo_sil.ros.node_support import NodeStartupError, run_node
+from servo_sil.ros.qos import Match, keep_last
 from servo_sil.ros.spin_thread import SpinThread
 from servo_sim.parameters import load_parameters
 
 MODULE = "servo_sil.live.bridge_node"
 #: What the bridge takes from a topic: best effort (a publisher never waits for it or re-sends
 #: to it), volatile, the newest 10.
-LIVE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
+LIVE_QOS = keep_last(Match(reliable=False, latched=False), 10)
 PARAMETER_EVENTS = "/parameter_events"
 
 

@@ -17,11 +17,11 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from servo_sil.interfaces import PARAMETER_CHANGES_TOPIC
 from servo_sil.ros.node_support import CountedPublisher, NodeStartupError
+from servo_sil.ros.qos import Match, keep_last
 from servo_sim.parameters import ParameterError
 from servo_sim.schedule import (
     LIVE,
@@ -33,12 +33,7 @@ from servo_sim.schedule import (
 )
 
 #: Parameter changes: reliable and kept for late joiners (a recorder, Foxglove, a plot tool).
-CHANGES_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+CHANGES_QOS = keep_last(Match(reliable=True, latched=True), 1000)
 
 SCHEDULE_PARAMETER = "schedule"
 _NOTHING: list[tuple[str, Any, str]] = []

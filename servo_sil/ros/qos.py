@@ -74,29 +74,37 @@ def match_offers(
         False: volatile whatever is offered (a subscriber that wants only new messages).
     """
     warnings: list[str] = []
-    if reliability is not None:
-        use_reliable = reliability == "reliable"
-    else:
-        use_reliable = _agreed(
-            [o.reliable for o in offers],
-            without_offers.reliable,
-            "RELIABLE",
-            "BEST_EFFORT",
-            warnings,
-        )
-    if durability is not None:
-        use_latched = durability == "transient_local"
-    elif not allow_transient_local:
-        use_latched = False
-    else:
-        use_latched = _agreed(
-            [o.latched for o in offers],
-            without_offers.latched,
-            "TRANSIENT_LOCAL",
-            "VOLATILE",
-            warnings,
-        )
+    if durability is None and not allow_transient_local:
+        durability = "volatile"
+    use_reliable = _policy(
+        reliability, "reliable", [o.reliable for o in offers], without_offers.reliable, warnings
+    )
+    use_latched = _policy(
+        durability, "transient_local", [o.latched for o in offers], without_offers.latched, warnings
+    )
     return Match(use_reliable, use_latched, tuple(warnings))
+
+
+#: The DDS names of each policy's two choices: the one asked for, the fallback.
+_POLICY_NAMES = {
+    "reliable": ("RELIABLE", "BEST_EFFORT"),
+    "transient_local": ("TRANSIENT_LOCAL", "VOLATILE"),
+}
+
+
+def _policy(
+    override: str | None,
+    wanted: str,
+    offered: Sequence[bool],
+    without_offers: bool,
+    warnings: list[str],
+) -> bool:
+    """Whether to take ``wanted`` (``reliable``, ``transient_local``): the ``override`` when
+    there is one, else what every offer agrees on (:func:`_agreed`)."""
+    if override is not None:
+        return override == wanted
+    policy, fallback = _POLICY_NAMES[wanted]
+    return _agreed(offered, without_offers, policy, fallback, warnings)
 
 
 def _agreed(

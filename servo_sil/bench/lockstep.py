@@ -295,21 +295,15 @@ def budget_figures(
 def command_figures(runs: Sequence[Mapping[str, Any]]) -> Figures:
     """Steps without a command in time and commands missing, over every lockstep run."""
     stats = [stats_of(r) for r in runs]
+    counts = {
+        "watchdog_steps": ("lockstep steps without a command in time (all runs)", "steps"),
+        "commands_missing": ("lockstep commands missing (all runs)", "commands"),
+    }
     return {
-        "lockstep.watchdog_steps": figure(
-            "lockstep steps without a command in time (all runs)",
-            "steps",
-            [sum(s.mux.watchdog_steps for s in stats)],
-            "0",
-            lambda v: v == 0,
-        ),
-        "lockstep.commands_missing": figure(
-            "lockstep commands missing (all runs)",
-            "commands",
-            [sum(s.mux.commands_missing for s in stats)],
-            "0",
-            lambda v: v == 0,
-        ),
+        f"lockstep.{name}": figure(
+            label, unit, [sum(getattr(s.mux, name) for s in stats)], "0", lambda v: v == 0
+        )
+        for name, (label, unit) in counts.items()
     }
 
 

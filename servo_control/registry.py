@@ -40,37 +40,28 @@ class ControllerKind:
     uses_nominal_inertia: bool = False
 
 
+#: Every law: name, title, parameter class, factory, unit of its gain, colour.
+_LAWS: tuple[tuple[str, str, type, Callable[[Any, float], Controller[Any]], str, str], ...] = (
+    ("smc", "classical SMC", SmcParameters, SlidingModeController, ACCELERATION_GAIN, "tab:red"),
+    ("asmc", "adaptive SMC", AsmcParameters, AdaptiveSlidingModeController, TORQUE_GAIN, "tab:blue"),
+    ("dsmc", "discrete-time SMC", DsmcParameters, DiscreteSlidingModeController, ACCELERATION_GAIN,
+     "tab:green"),
+)  # fmt: skip
+
+#: The registered laws by name; each reads config/sliding_surface.yaml and its own file, and the
+#: nominal inertia J0 of Table 1.
 CONTROLLERS: dict[str, ControllerKind] = {
-    "smc": ControllerKind(
-        "smc",
-        "classical SMC",
-        SmcParameters,
-        ("sliding_surface", "smc"),
-        SlidingModeController,
-        gain_unit=ACCELERATION_GAIN,
-        color="tab:red",
+    name: ControllerKind(
+        name,
+        title,
+        parameter_class,
+        ("sliding_surface", name),
+        factory,
+        gain_unit=gain_unit,
+        color=color,
         uses_nominal_inertia=True,
-    ),
-    "asmc": ControllerKind(
-        "asmc",
-        "adaptive SMC",
-        AsmcParameters,
-        ("sliding_surface", "asmc"),
-        AdaptiveSlidingModeController,
-        gain_unit=TORQUE_GAIN,
-        color="tab:blue",
-        uses_nominal_inertia=True,
-    ),
-    "dsmc": ControllerKind(
-        "dsmc",
-        "discrete-time SMC",
-        DsmcParameters,
-        ("sliding_surface", "dsmc"),
-        DiscreteSlidingModeController,
-        gain_unit=ACCELERATION_GAIN,
-        color="tab:green",
-        uses_nominal_inertia=True,
-    ),
+    )
+    for name, title, parameter_class, factory, gain_unit, color in _LAWS
 }
 
 

@@ -256,12 +256,7 @@ def run(steps: int, recorder: str, chunk: int, budget_on: bool) -> dict[str, Any
         if now >= next_look:
             next_look = now + LOOK_PERIOD
             serve()
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    result = timing(steps, recorder, wall, cpu)
-    result["exchange"] = "graph"
-    if budget is not None:
-        budget.stop(steps)
-        result["budget_us"] = {k: round(value, 2) for k, value in budget.per_step_us().items()}
+    result = measured(steps, recorder, "graph", (wall0, cpu0), budget)
     if writer is not None:
         writer.finish()
         result["recorded"] = writer.message_count
@@ -373,17 +368,27 @@ def run_probe_exchange(steps: int, recorder: str, budget_on: bool) -> dict[str, 
                 while (got := take(sub)) is not None:
                     add(channel, recorded, got[0], recorded, 0)
                     recorded += 1
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    result = timing(steps, recorder, wall, cpu)
-    result["exchange"] = "probe"
-    if budget is not None:
-        budget.stop(steps)
-        result["budget_us"] = {k: round(value, 2) for k, value in budget.per_step_us().items()}
+    result = measured(steps, recorder, "probe", (wall0, cpu0), budget)
     if writer is not None:
         writer.finish()
         file.close()
         result["recorded"] = recorded
     rclpy.try_shutdown()
+    return result
+
+
+def measured(
+    steps: int, recorder: str, exchange: str, start: tuple[float, float], budget: Any
+) -> dict[str, Any]:
+    """The figures of a run of ``exchange`` that started at ``start`` (``perf_counter``,
+    ``process_time``): :func:`timing`, and the step budget's when there is one (a
+    :class:`servo_sil.ros.budget.StepBudget`, stopped here, or ``None``)."""
+    wall, cpu = time.perf_counter() - start[0], time.process_time() - start[1]
+    result = timing(steps, recorder, wall, cpu)
+    result["exchange"] = exchange
+    if budget is not None:
+        budget.stop(steps)
+        result["budget_us"] = {k: round(value, 2) for k, value in budget.per_step_us().items()}
     return result
 
 

@@ -63,6 +63,16 @@ def in_thread(work: Callable[[], None]) -> Callable[[dict], None]:
     return start
 
 
+def launch_killing_at_progress(run: GraphRun, process: str) -> RunOutcome:
+    """The outcome of ``run`` whose ``process`` is killed (SIGKILL) once it is 30 % through."""
+
+    def faults() -> None:
+        if wait_for_event(run.run_dir, progress_at(30), timeout=120) is not None:
+            os.kill(pids(run)[process], signal.SIGKILL)
+
+    return launch(run, say=print, on_started=in_thread(faults))
+
+
 def kill_lines(outcome: RunOutcome, node: str, how: str) -> list[str]:
     return [f for f in outcome.failures + outcome.notes if f.startswith(node) and how in f]
 
@@ -190,12 +200,7 @@ def test_a_killed_standby_active_controller_and_simulator_among_foreign_messages
 def test_a_killed_composed_process(tmp_path: Path) -> None:
     """Composed layout, real time (the recorder in its own process finalises the bag)."""
     run = graph_run(tmp_path, controller="dsmc", duration=4.0, clock_mode="realtime")
-
-    def faults() -> None:
-        if wait_for_event(run.run_dir, progress_at(30), timeout=120) is not None:
-            os.kill(pids(run)["servo_graph"], signal.SIGKILL)
-
-    outcome = launch(run, say=print, on_started=in_thread(faults))
+    outcome = launch_killing_at_progress(run, "servo_graph")
     assert outcome.status == exit_status.FAILED
     (line,) = kill_lines(outcome, "servo_graph", "was killed by SIGKILL at step")
     assert re.search(r"the run ended after \d+ of its 4000 steps", line), line
@@ -207,12 +212,7 @@ def test_a_killed_composed_process(tmp_path: Path) -> None:
 
 def test_a_killed_recorder_stops_the_run_and_says_how_to_repair_its_bag(tmp_path: Path) -> None:
     run = graph_run(tmp_path, controller="dsmc", duration=4.0, clock_mode="realtime")
-
-    def faults() -> None:
-        if wait_for_event(run.run_dir, progress_at(30), timeout=120) is not None:
-            os.kill(pids(run)["bag_recorder"], signal.SIGKILL)
-
-    outcome = launch(run, say=print, on_started=in_thread(faults))
+    outcome = launch_killing_at_progress(run, "bag_recorder")
     assert outcome.status == exit_status.FAILED
     assert len(kill_lines(outcome, "bag_recorder", "was killed by SIGKILL at step")) == 1
     assert outcome.stop_cause == "bag_recorder was killed by SIGKILL"

@@ -6,8 +6,9 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pytest
 
@@ -202,6 +203,14 @@ def test_report_orders_sections_and_marks_targets() -> None:
 
 
 # -- the command ----------------------------------------------------------------------------------
+Test = TypeVar("Test", bound=Callable[..., None])
+
+
+def on_the_quick_bench(test: Test) -> Test:
+    """The marks of a test that reads :func:`quick_bench`: ROS, slow, time for the bench run."""
+    return pytest.mark.ros(pytest.mark.slow(pytest.mark.timeout(1000)(test)))
+
+
 @pytest.fixture(scope="module")
 def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """``servo-sil bench --quick`` once for the module: its JSON, Markdown and stdout."""
@@ -229,9 +238,7 @@ def quick_bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     }
 
 
-@pytest.mark.ros
-@pytest.mark.slow
-@pytest.mark.timeout(1000)
+@on_the_quick_bench
 def test_every_figure_present_with_its_unit(quick_bench: dict[str, Any]) -> None:
     figures = quick_bench["json"]["figures"]
     assert set(UNITS) <= set(figures), f"missing: {sorted(set(UNITS) - set(figures))}"
@@ -253,9 +260,7 @@ def test_every_figure_present_with_its_unit(quick_bench: dict[str, Any]) -> None
             assert f["value"] == int(f["value"]), key
 
 
-@pytest.mark.ros
-@pytest.mark.slow
-@pytest.mark.timeout(1000)
+@on_the_quick_bench
 def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
     result = quick_bench["json"]
     figures = result["figures"]
@@ -285,9 +290,7 @@ def test_accounting_is_exact(quick_bench: dict[str, Any]) -> None:
     assert value["lockstep.commands_missing"] == 0
 
 
-@pytest.mark.ros
-@pytest.mark.slow
-@pytest.mark.timeout(1000)
+@on_the_quick_bench
 def test_report_names_the_machine_and_every_figure(quick_bench: dict[str, Any]) -> None:
     result = quick_bench["json"]
     machine = result["machine"]

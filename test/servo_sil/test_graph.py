@@ -24,16 +24,8 @@ from servo_sil.graph.params_file import read_params_file
 from servo_sil.graph.run_folder import RunFolder
 from servo_sil.graph.spec import GraphRun, resolve
 from servo_sim.parameters import load_plant, load_simulation
-from servo_sim.plant import advance
-from servo_sim.reference import reference
-from servo_sim.simulation import (
-    initial_state,
-    read_csv,
-    sample_count,
-    sample_time,
-    saturate,
-    simulate,
-)
+from servo_sim.schedule import ParameterChange, Schedule
+from servo_sim.simulation import RunLog, read_csv, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_events import progress_at, wait_for_event
@@ -148,27 +140,18 @@ def test_lockstep_with_a_tuned_params_file_equals_simulate_with_it(tmp_path: Pat
 
 def offline_switched(
     first: str, second: str, switch_at: float, case: str, duration: float
-) -> dict[str, np.ndarray]:
-    """The offline loop with both controllers on the measured state (hot standby), applying
-    ``first`` before ``switch_at`` and ``second`` from the first step with t >= switch_at."""
+) -> RunLog:
+    """The offline loop with both controllers on the measured state (hot standby), ``first``
+    active until the scheduled switch to ``second`` at ``switch_at``."""
     settings = load_simulation({"duration": duration})
-    period = settings.control_period
-    laws = {name: make_controller(name, period) for name in (first, second)}
-    state = initial_state(settings)
-    plant = load_plant(case)
-    rows = []
-    for k in range(sample_count(duration, period)):
-        t = sample_time(k, period)
-        ref = reference(t)
-        outputs = {name: law.compute(state, ref) for name, law in laws.items()}
-        active = first if t < switch_at - 1e-12 else second
-        torque, _ = saturate(outputs[active].torque, settings.max_torque)
-        rows.append((t, state.position, state.velocity, torque))
-        state = advance(t, state, torque, settings.substep, settings.substeps_per_sample, plant)
-        for law in laws.values():
-            law.observe_applied_torque(torque)
-    data = np.array(rows)
-    return {"t": data[:, 0], "x": data[:, 1], "v": data[:, 2], "u": data[:, 3]}
+    switch = ParameterChange(switch_at, "servo_simulator", "active_controller", second)
+    return simulate(
+        make_controller(first, settings.control_period),
+        load_plant(case),
+        settings,
+        schedule=Schedule((switch,)),
+        standby=[make_controller(second, settings.control_period)],
+    )
 
 
 @pytest.mark.parametrize(("first", "second"), [("smc", "dsmc"), ("asmc", "smc"), ("dsmc", "asmc")])
@@ -261,7 +244,6 @@ def test_lockstep_with_parameter_requests_during_the_run_equals_offline(
     has) while a lockstep run with a scheduled switch steps: every request answered, and the
     run equal to the offline one bit for bit."""
     from servo_sil.graph.processes import fresh_domain_id, ros_environment
-    from servo_sim.schedule import ParameterChange, Schedule
 
     duration = 60.0 if layout == "composed" else 20.0
     domain = fresh_domain_id()
@@ -305,15 +287,7 @@ def test_lockstep_with_parameter_requests_during_the_run_equals_offline(
     assert (
         answers["unanswered"] == 0 and answers["refused"] == 0 and len(answers["answer_ms"]) == 20
     )
-    switch = ParameterChange(0.25 * duration, "servo_simulator", "active_controller", "smc")
-    settings = load_simulation({"duration": duration})
-    offline = simulate(
-        make_controller("dsmc", settings.control_period),
-        load_plant("nominal"),
-        settings,
-        schedule=Schedule((switch,)),
-        standby=[make_controller("smc", settings.control_period)],
-    )
+    offline = offline_switched("dsmc", "smc", 0.25 * duration, "nominal", duration)
     graph = trace(outcome)
     assert len(graph["t"]) == len(offline)
     for name in ("x", "v", "u"):

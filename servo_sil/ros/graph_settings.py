@@ -14,6 +14,7 @@ applies before a run (``servo_sil.graph.overrides``).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,57 +39,59 @@ MAX_LOOKAHEAD = HISTORY_DEPTH // 2
 MAX_REALTIME_PRIORITY = 99
 
 
+def _count(description: str, unit: str, read_only: str, maximum: float = math.inf) -> Any:
+    """A whole number of at least 1 (``maximum`` at the most) that start-up fixes (why:
+    ``read_only``)."""
+    return field(
+        metadata=spec(
+            description, unit, minimum=1, maximum=maximum, integer=True, read_only=read_only
+        )
+    )
+
+
+def _share_limit(description: str) -> Any:
+    """A share of the run's steps, 0 to 100 %, that the launcher judges the run by at its end."""
+    return field(
+        metadata=spec(
+            description,
+            "%",
+            minimum=0.0,
+            maximum=100.0,
+            read_only="the launcher judges the run at its end",
+        )
+    )
+
+
 @dataclass(frozen=True)
 class GraphSettings:
     """The graph's traffic settings (``config/graph.yaml``); the effect of each: docs/graph.md."""
 
-    clock_divider: int = field(
-        metadata=spec(
-            "publish /clock every N control periods (1: every period)",
-            "periods",
-            minimum=1,
-            integer=True,
-            read_only="the /clock grid of the run is set at start-up",
-        )
+    clock_divider: int = _count(
+        "publish /clock every N control periods (1: every period)",
+        "periods",
+        "the /clock grid of the run is set at start-up",
     )
-    chunk: int = field(
-        metadata=spec(
-            "reference samples per /servo/reference message",
-            "samples",
-            minimum=1,
-            integer=True,
-            read_only="the reference's messages and the controllers' reference queue are sized"
-            " for it at start-up",
-        )
+    chunk: int = _count(
+        "reference samples per /servo/reference message",
+        "samples",
+        "the reference's messages and the controllers' reference queue are sized"
+        " for it at start-up",
     )
-    stream_chunk: int = field(
-        metadata=spec(
-            "samples per message of /servo/applied_effort and of the controllers' internals",
-            "samples",
-            minimum=1,
-            integer=True,
-            read_only="the chunked streams are built at start-up",
-        )
+    stream_chunk: int = _count(
+        "samples per message of /servo/applied_effort and of the controllers' internals",
+        "samples",
+        "the chunked streams are built at start-up",
     )
-    lookahead: int = field(
-        metadata=spec(
-            "reference samples published ahead of /clock",
-            "samples",
-            minimum=1,
-            maximum=MAX_LOOKAHEAD,
-            integer=True,
-            read_only="the reference's lead and the controllers' reference queue are sized for"
-            " it at start-up",
-        )
+    lookahead: int = _count(
+        "reference samples published ahead of /clock",
+        "samples",
+        "the reference's lead and the controllers' reference queue are sized for it at start-up",
+        maximum=MAX_LOOKAHEAD,
     )
-    state_queue_depth: int = field(
-        metadata=spec(
-            "states a controller queues (1: the newest only)",
-            "states",
-            minimum=1,
-            integer=True,
-            read_only="the depth of the controller's /joint_states subscription, made at start-up",
-        )
+    state_queue_depth: int = _count(
+        "states a controller queues (1: the newest only)",
+        "states",
+        "the depth of the controller's /joint_states subscription, made at start-up",
     )
     first_command_timeout: float = field(
         metadata=spec(
@@ -139,35 +142,17 @@ class GraphSettings:
             read_only="the simulator counts the stalls at the end of the run",
         )
     )
-    stall_limit: float = field(
-        metadata=spec(
-            "real time: a run with more stalled steps (stall_threshold) than this share fails"
-            " (exit status 3)",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
-        )
+    stall_limit: float = _share_limit(
+        "real time: a run with more stalled steps (stall_threshold) than this share fails"
+        " (exit status 3)",
     )
-    open_loop_limit: float = field(
-        metadata=spec(
-            "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
-            " status 3); a lockstep run fails at any",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
-        )
+    open_loop_limit: float = _share_limit(
+        "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
+        " status 3); a lockstep run fails at any",
     )
-    missing_limit: float = field(
-        metadata=spec(
-            "real time: a run with more commands missing than this share of its steps fails"
-            " (exit status 3); a lockstep run fails at any",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
-        )
+    missing_limit: float = _share_limit(
+        "real time: a run with more commands missing than this share of its steps fails"
+        " (exit status 3); a lockstep run fails at any",
     )
 
     def consistency_problem(self) -> str | None:

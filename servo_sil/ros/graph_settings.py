@@ -39,26 +39,23 @@ MAX_LOOKAHEAD = HISTORY_DEPTH // 2
 MAX_REALTIME_PRIORITY = 99
 
 
-def _count(description: str, unit: str, read_only: str, maximum: float = math.inf) -> Any:
-    """A whole number of at least 1 (``maximum`` at the most) that start-up fixes (why:
-    ``read_only``)."""
-    return field(
-        metadata=spec(
-            description, unit, minimum=1, maximum=maximum, integer=True, read_only=read_only
-        )
-    )
+def _count(
+    description: str, unit: str, read_only: str, maximum: float = math.inf
+) -> dict[str, Any]:
+    """The spec of a whole number of at least 1 (``maximum`` at the most) that start-up fixes
+    (why: ``read_only``)."""
+    return spec(description, unit, minimum=1, maximum=maximum, integer=True, read_only=read_only)
 
 
-def _share_limit(description: str) -> Any:
-    """A share of the run's steps, 0 to 100 %, that the launcher judges the run by at its end."""
-    return field(
-        metadata=spec(
-            description,
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
-        )
+def _share_limit(description: str) -> dict[str, Any]:
+    """The spec of a share of the run's steps, 0 to 100 %, that the launcher judges the run by
+    at its end."""
+    return spec(
+        description,
+        "%",
+        minimum=0.0,
+        maximum=100.0,
+        read_only="the launcher judges the run at its end",
     )
 
 
@@ -66,32 +63,42 @@ def _share_limit(description: str) -> Any:
 class GraphSettings:
     """The graph's traffic settings (``config/graph.yaml``); the effect of each: docs/graph.md."""
 
-    clock_divider: int = _count(
-        "publish /clock every N control periods (1: every period)",
-        "periods",
-        "the /clock grid of the run is set at start-up",
+    clock_divider: int = field(
+        metadata=_count(
+            "publish /clock every N control periods (1: every period)",
+            "periods",
+            "the /clock grid of the run is set at start-up",
+        )
     )
-    chunk: int = _count(
-        "reference samples per /servo/reference message",
-        "samples",
-        "the reference's messages and the controllers' reference queue are sized"
-        " for it at start-up",
+    chunk: int = field(
+        metadata=_count(
+            "reference samples per /servo/reference message",
+            "samples",
+            "the reference's messages and the controllers' reference queue are sized"
+            " for it at start-up",
+        )
     )
-    stream_chunk: int = _count(
-        "samples per message of /servo/applied_effort and of the controllers' internals",
-        "samples",
-        "the chunked streams are built at start-up",
+    stream_chunk: int = field(
+        metadata=_count(
+            "samples per message of /servo/applied_effort and of the controllers' internals",
+            "samples",
+            "the chunked streams are built at start-up",
+        )
     )
-    lookahead: int = _count(
-        "reference samples published ahead of /clock",
-        "samples",
-        "the reference's lead and the controllers' reference queue are sized for it at start-up",
-        maximum=MAX_LOOKAHEAD,
+    lookahead: int = field(
+        metadata=_count(
+            "reference samples published ahead of /clock",
+            "samples",
+            "the reference's lead and the controllers' reference queue are sized for it at start-up",
+            maximum=MAX_LOOKAHEAD,
+        )
     )
-    state_queue_depth: int = _count(
-        "states a controller queues (1: the newest only)",
-        "states",
-        "the depth of the controller's /joint_states subscription, made at start-up",
+    state_queue_depth: int = field(
+        metadata=_count(
+            "states a controller queues (1: the newest only)",
+            "states",
+            "the depth of the controller's /joint_states subscription, made at start-up",
+        )
     )
     first_command_timeout: float = field(
         metadata=spec(
@@ -142,17 +149,23 @@ class GraphSettings:
             read_only="the simulator counts the stalls at the end of the run",
         )
     )
-    stall_limit: float = _share_limit(
-        "real time: a run with more stalled steps (stall_threshold) than this share fails"
-        " (exit status 3)",
+    stall_limit: float = field(
+        metadata=_share_limit(
+            "real time: a run with more stalled steps (stall_threshold) than this share fails"
+            " (exit status 3)",
+        )
     )
-    open_loop_limit: float = _share_limit(
-        "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
-        " status 3); a lockstep run fails at any",
+    open_loop_limit: float = field(
+        metadata=_share_limit(
+            "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
+            " status 3); a lockstep run fails at any",
+        )
     )
-    missing_limit: float = _share_limit(
-        "real time: a run with more commands missing than this share of its steps fails"
-        " (exit status 3); a lockstep run fails at any",
+    missing_limit: float = field(
+        metadata=_share_limit(
+            "real time: a run with more commands missing than this share of its steps fails"
+            " (exit status 3); a lockstep run fails at any",
+        )
     )
 
     def consistency_problem(self) -> str | None:

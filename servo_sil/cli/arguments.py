@@ -100,6 +100,12 @@ def schedule_from_args(args: argparse.Namespace):  # -> servo_sim.schedule.Sched
     return schedule
 
 
+def add_domain_id_argument(parser: argparse.ArgumentParser, help: str, **extra: Any) -> None:
+    """``--domain-id N``, checked as a ROS domain id; ``help`` says whose domain it is and its
+    default, ``extra`` goes to ``add_argument``."""
+    parser.add_argument("--domain-id", type=domain_id, help=help, **extra)
+
+
 def add_set_argument(parser: argparse.ArgumentParser, help: str) -> None:
     """``--set PARAM=VALUE`` (repeatable): parameter overrides, parsed by
     :func:`servo_sil.graph.overrides.parse_overrides`."""

@@ -19,8 +19,7 @@ from datetime import datetime
 
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
-from servo_sil.cli.arguments import add_set_argument, positive_float
-from servo_sil.cli.arguments import domain_id as domain_id_type
+from servo_sil.cli.arguments import add_domain_id_argument, add_set_argument, positive_float
 from servo_sil.cli.run import add_namespace_argument, add_network_arguments
 from servo_sil.errors import SilError
 from servo_sil.graph.overrides import parse_overrides
@@ -61,11 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the run's clock mode (realtime: controllers answer the newest state)",
     )
     parser.add_argument("--control-period", type=positive_float, help="Ts, s (config: 1e-3)")
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id_type,
-        help="ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)",
-    )
+    add_domain_id_argument(parser, "ROS_DOMAIN_ID of the run to join (default: $ROS_DOMAIN_ID)")
     add_namespace_argument(parser)
     add_network_arguments(parser)
     parser.add_argument("--name", help="folder under runs/ for its parameter file and ROS logs")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from servo_sil.cli.arguments import domain_id, positive_float
+from servo_sil.cli.arguments import add_domain_id_argument, positive_float
 from servo_sil.errors import SilError
 from servo_sil.ros.parameter_values import (
     DOUBLE_TYPE,
@@ -26,12 +26,7 @@ def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
     """--domain-id and --timeout; on the verbs with SUPPRESS, so ``param set N P V --domain-id 3``
     works like ``param --domain-id 3 set N P V`` (a verb's default must not undo the other)."""
     default: dict[str, Any] = {"default": argparse.SUPPRESS} if suppress else {}
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS_DOMAIN_ID (default: the environment's)",
-        **default,
-    )
+    add_domain_id_argument(parser, "ROS_DOMAIN_ID (default: the environment's)", **default)
     parser.add_argument(
         "--timeout",
         type=positive_float,

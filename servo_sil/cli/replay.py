@@ -13,7 +13,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from servo_sil.bag.player_node import DISCOVERY_FIRST
-from servo_sil.cli.arguments import domain_id, non_negative_float, positive_float
+from servo_sil.cli.arguments import add_domain_id_argument, non_negative_float, positive_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,11 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " found is matched, so a subscriber that exists when the replay starts gets every"
         " message; 0 starts at once, as ros2 bag play does",
     )
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS_DOMAIN_ID to publish on (default: the environment's)",
-    )
+    add_domain_id_argument(parser, "ROS_DOMAIN_ID to publish on (default: the environment's)")
     parser.add_argument(
         "--strict",
         action="store_true",

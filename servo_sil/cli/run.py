@@ -11,8 +11,8 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
+    add_domain_id_argument,
     add_loop_arguments,
-    domain_id,
     namespace,
     port_number,
     positive_float,
@@ -112,10 +112,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_domain_arguments(parser: argparse.ArgumentParser) -> None:
     """``--domain-id`` and ``--namespace`` (run, demo; exec has its own ``--domain-id``)."""
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS_DOMAIN_ID of the run (default: the exported ROS_DOMAIN_ID, as every ROS tool;"
+    add_domain_id_argument(
+        parser,
+        "ROS_DOMAIN_ID of the run (default: the exported ROS_DOMAIN_ID, as every ROS tool;"
         " a free one when it is not set)",
     )
     add_namespace_argument(parser)

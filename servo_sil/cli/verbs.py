@@ -11,18 +11,14 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from servo_sil.cli.arguments import domain_id, non_negative_float
+from servo_sil.cli.arguments import add_domain_id_argument, non_negative_float
 
 
 def add_graph_options(parser: argparse.ArgumentParser) -> None:
     """--domain-id and --spin-time of the commands that inspect a live graph."""
     from servo_sil.topic_tools.session import DEFAULT_SPIN_TIME
 
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)",
-    )
+    add_domain_id_argument(parser, "ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)")
     parser.add_argument(
         "--spin-time",
         type=non_negative_float,

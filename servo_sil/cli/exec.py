@@ -20,7 +20,7 @@ from datetime import datetime
 from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.cli.arguments import add_domain_id_argument, add_set_argument, positive_float
-from servo_sil.cli.run import add_namespace_argument, add_network_arguments
+from servo_sil.cli.run import add_namespace_argument, add_network_arguments, network_fields
 from servo_sil.errors import SilError
 from servo_sil.graph.overrides import parse_overrides
 from servo_sil.graph.prepare import node_commands, run_environment, write_run_folder
@@ -102,9 +102,7 @@ def graph_run_for(args: argparse.Namespace) -> GraphRun:
         name=args.name or f"node_{args.executable}_{stamp}_{os.getpid()}",
         control_period=args.control_period,
         domain_id=domain_of(args),
-        namespace=args.namespace,
-        discovery_range=args.discovery_range,
-        peers=tuple(args.peer),
+        **network_fields(args),
         overrides=parse_overrides(args.set),
         overwrite=True,  # a node started again writes its parameters again (like ros2 run)
     )

@@ -170,6 +170,16 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def network_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The run's namespace and discovery (:func:`add_namespace_argument`,
+    :func:`add_network_arguments`) as fields of a :class:`GraphRun`."""
+    return {
+        "namespace": args.namespace,
+        "discovery_range": args.discovery_range,
+        "peers": tuple(args.peer),
+    }
+
+
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
     """What the options ask for (checked by :func:`servo_sil.graph.spec.resolve`)."""
     return GraphRun(
@@ -185,9 +195,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         control_period=args.control_period,
         substep=args.substep,
         domain_id=run_domain_id(args),
-        namespace=args.namespace,
-        discovery_range=args.discovery_range,
-        peers=tuple(args.peer),
+        **network_fields(args),
         external=tuple(args.external),
         respawn=args.respawn,
         layout=args.layout,

@@ -8,15 +8,32 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
 from servo_sim.multiplexer import MuxStatistics
 
+Record = TypeVar("Record", bound="FlatRecord")
+
+
+class FlatRecord:
+    """A dataclass of plain fields whose JSON is the dict of its fields (``None``: no record)."""
+
+    @classmethod
+    def from_json(cls: type[Record], data: Mapping[str, Any] | None) -> Record | None:
+        """The record of ``data`` (``None`` for an empty or missing one)."""
+        if not data:
+            return None
+        return cls(**{f.name: data[f.name] for f in fields(cast(Any, cls))})
+
+    def to_json(self) -> dict[str, Any]:
+        """The dict of the record's fields."""
+        return {f.name: getattr(self, f.name) for f in fields(cast(Any, self))}
+
 
 @dataclass(frozen=True)
-class TimingSummary:
+class TimingSummary(FlatRecord):
     """Count, min, p50, p99, max and mean of a timing series, in seconds."""
 
     count: int
@@ -26,18 +43,9 @@ class TimingSummary:
     max: float
     mean: float
 
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any] | None) -> TimingSummary | None:
-        if not data:
-            return None
-        return cls(**{f.name: data[f.name] for f in fields(cls)})
-
-    def to_json(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
 
 @dataclass(frozen=True)
-class Stalls:
+class Stalls(FlatRecord):
     """Real time: the stalls of the loop, stretches of consecutive steps whose tick came more
     than ``threshold`` s late (the loop then catches up, step after step, each less late).
 
@@ -75,15 +83,6 @@ class Stalls:
             longest=float(late[worst]) if late.size else 0.0,
             longest_step=worst,
         )
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any] | None) -> Stalls | None:
-        if not data:
-            return None
-        return cls(**{f.name: data[f.name] for f in fields(cls)})
-
-    def to_json(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass

@@ -174,6 +174,16 @@ def namespace_arguments(namespace: str) -> list[str]:
     return ["-r", f"__ns:={namespace}"] if namespace else []
 
 
+class _FullName:
+    """An attribute of :class:`GraphNames`: the full name of the relative topic ``relative``."""
+
+    def __init__(self, relative: str) -> None:
+        self.relative = relative
+
+    def __get__(self, names: GraphNames, owner: type | None = None) -> str:
+        return names.topic(self.relative)
+
+
 @dataclass(frozen=True)
 class GraphNames:
     """The full names of the graph's topics and nodes under ``namespace`` (``""``: none)."""
@@ -188,25 +198,11 @@ class GraphNames:
         """The fully qualified name of node ``name`` (``/robot1/servo_simulator``)."""
         return f"{self.namespace}/{name}"
 
-    @property
-    def clock(self) -> str:
-        return self.topic(GRAPH_CLOCK_TOPIC)
-
-    @property
-    def joint_states(self) -> str:
-        return self.topic(JOINT_STATE_TOPIC)
-
-    @property
-    def reference(self) -> str:
-        return self.topic(REFERENCE_TOPIC)
-
-    @property
-    def applied_effort(self) -> str:
-        return self.topic(APPLIED_EFFORT_TOPIC)
-
-    @property
-    def parameter_changes(self) -> str:
-        return self.topic(PARAMETER_CHANGES_TOPIC)
+    clock = _FullName(GRAPH_CLOCK_TOPIC)
+    joint_states = _FullName(JOINT_STATE_TOPIC)
+    reference = _FullName(REFERENCE_TOPIC)
+    applied_effort = _FullName(APPLIED_EFFORT_TOPIC)
+    parameter_changes = _FullName(PARAMETER_CHANGES_TOPIC)
 
     def command(self, controller: str) -> str:
         return self.topic(command_topic(controller))

@@ -266,6 +266,17 @@ def percentiles_ms(summary: TimingSummary | None) -> str:
     return " / ".join(f"{1e3 * value:.3f}" for value in (summary.p50, summary.p99, summary.max))
 
 
+#: The multiplexer's counts in the end-of-run table: field of MuxStatistics -> row.
+MUX_COUNTS = {
+    "commands_on_time": "commands on time",
+    "commands_late": "commands late",
+    "commands_missing": "commands missing",
+    "commands_refused": "commands refused (non-finite)",
+    "commands_clamped": "commands clamped",
+    "watchdog_steps": "zero-torque (watchdog) steps",
+}
+
+
 def summary_table(outcome: RunOutcome) -> str:
     """The end-of-run table: steps, speed, command accounting, latencies."""
     s = outcome.statistics
@@ -304,12 +315,7 @@ def summary_table(outcome: RunOutcome) -> str:
     rows.append(("startup (launch to first step)", outcome.startup_seconds, "s"))
     if s is not None:
         rows += [
-            ("commands on time", m.commands_on_time, "1"),
-            ("commands late", m.commands_late, "1"),
-            ("commands missing", m.commands_missing, "1"),
-            ("commands refused (non-finite)", m.commands_refused, "1"),
-            ("commands clamped", m.commands_clamped, "1"),
-            ("zero-torque (watchdog) steps", m.watchdog_steps, "1"),
+            *((label, getattr(m, count), "1") for count, label in MUX_COUNTS.items()),
             ("command latency p50 / p99 / max", percentiles_ms(s.command_latency), "ms"),
             ("publish lateness p50 / p99 / max", percentiles_ms(s.publish_lateness), "ms"),
         ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from servo_sil.errors import SilError
 
@@ -16,6 +16,20 @@ LAYOUTS: tuple[str, ...] = ("separate", "composed")
 
 class BenchError(SilError):
     """A benchmark step failed; the message says which and where its logs are."""
+
+
+Size = TypeVar("Size", int, float)
+
+
+class _QuickOr(Generic[Size]):
+    """An attribute of :class:`BenchOptions`: ``quick`` with ``--quick``, else ``full``."""
+
+    def __init__(self, quick: Size, full: Size) -> None:
+        self.quick: Size = quick
+        self.full: Size = full
+
+    def __get__(self, options: BenchOptions, owner: type | None = None) -> Size:
+        return self.quick if options.quick else self.full
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,14 @@ class BenchOptions:
     #: Length of each soak run (``--only soak``), s; None: 300 (20 with ``quick``).
     soak_seconds: float | None = None
 
+    #: The sizes ``--quick`` shrinks: plants of the sweep, lockstep runs (s), the live-view
+    #: suite's lockstep runs (:mod:`servo_sil.bench.live`, s), real-time runs (s), round trips.
+    sweep_samples = _QuickOr(100, 1000)
+    lockstep_duration = _QuickOr(0.5, 10.0)
+    live_lockstep_duration = _QuickOr(0.5, 2.0)
+    realtime_duration = _QuickOr(1.0, 10.0)
+    round_trip_count = _QuickOr(300, 3000)
+
     @property
     def repetitions(self) -> int:
         return self.repeat if self.repeat is not None else (1 if self.quick else 3)
@@ -65,29 +87,8 @@ class BenchOptions:
         return 1e-5
 
     @property
-    def sweep_samples(self) -> int:
-        return 100 if self.quick else 1000
-
-    @property
     def sweep_duration(self) -> float:
         return 2.0
-
-    @property
-    def lockstep_duration(self) -> float:
-        return 0.5 if self.quick else 10.0
-
-    @property
-    def live_lockstep_duration(self) -> float:
-        """Lockstep runs of the live-view suite (:mod:`servo_sil.bench.live`)."""
-        return 0.5 if self.quick else 2.0
-
-    @property
-    def realtime_duration(self) -> float:
-        return 1.0 if self.quick else 10.0
-
-    @property
-    def round_trip_count(self) -> int:
-        return 300 if self.quick else 3000
 
     def quality_matrix(self, loaded: bool) -> list[tuple[str, str]]:
         """(law, case) of the real-time runs: every law on both parameter sets idle, every law

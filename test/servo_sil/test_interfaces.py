@@ -22,15 +22,12 @@ def test_controller_topics_are_named_after_the_law() -> None:
 
 
 def test_graph_topics_are_relative_and_the_ros_globals_absolute() -> None:
-    relative = [
-        interfaces.GRAPH_CLOCK_TOPIC,
-        interfaces.JOINT_STATE_TOPIC,
-        interfaces.REFERENCE_TOPIC,
-        interfaces.APPLIED_EFFORT_TOPIC,
-        interfaces.PARAMETER_CHANGES_TOPIC,
-        interfaces.command_topic("smc"),
-        interfaces.internals_topic("smc"),
+    ros_globals = {"CLOCK_TOPIC", "DIAGNOSTICS_TOPIC"}
+    graph = [
+        v for k, v in vars(interfaces).items() if k.endswith("_TOPIC") and k not in ros_globals
     ]
+    assert len(graph) >= 5  # clock, joint states, reference, applied effort, parameter changes
+    relative = [*graph, interfaces.command_topic("smc"), interfaces.internals_topic("smc")]
     assert not any(t.startswith("/") for t in relative)
     assert interfaces.CLOCK_TOPIC == "/clock" and interfaces.DIAGNOSTICS_TOPIC == "/diagnostics"
 
@@ -108,14 +105,9 @@ def test_stamps_round_trip(ns: int) -> None:
 
 
 def test_names_are_distinct() -> None:
-    nodes = [
-        interfaces.SIMULATOR_NODE,
-        interfaces.REFERENCE_NODE,
-        interfaces.RECORDER_NODE,
-        interfaces.PLAYER_NODE,
-        interfaces.LIVE_NODE,
-        interfaces.COMPOSED_PROCESS,
-    ]
+    nodes = [v for k, v in vars(interfaces).items() if k.endswith("_NODE")]
+    assert interfaces.SIMULATOR_NODE in nodes and len(nodes) >= 5
+    nodes.append(interfaces.COMPOSED_PROCESS)
     assert len(set(nodes)) == len(nodes)
     assert set(interfaces.CLOCK_MODES) == {"lockstep", "realtime"}
     assert set(interfaces.LAYOUTS) == {"composed", "separate"}

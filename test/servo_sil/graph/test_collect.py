@@ -149,15 +149,10 @@ def test_the_stop_cause_is_what_ended_the_run(tmp_path: Path) -> None:
 
 
 def test_the_exit_statuses_are_distinct() -> None:
-    statuses = [
-        exit_status.OK,
-        exit_status.FAILED,
-        exit_status.BAD_INPUT,
-        exit_status.LOOP_HEALTH,
-        exit_status.INTERNAL_ERROR,
-        exit_status.FORCED,
-        *(exit_status.SIGNAL_BASE + s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)),
-    ]
+    named = [v for k, v in vars(exit_status).items() if k.isupper() and k != "SIGNAL_BASE"]
+    assert {exit_status.OK, exit_status.LOOP_HEALTH, exit_status.FORCED} <= set(named)
+    stops = (exit_status.SIGNAL_BASE + s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
+    statuses = [*named, *stops]
     assert len(set(statuses)) == len(statuses)
     report = StopReport("signal", "SIGTERM", False, (), 128 + signal.SIGTERM, "SIGTERM")
     outcome = RunOutcome(report.status, None, None, Path(os.devnull), [], [], stop=report)

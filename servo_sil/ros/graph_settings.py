@@ -89,7 +89,8 @@ class GraphSettings:
         metadata=_count(
             "reference samples published ahead of /clock",
             "samples",
-            "the reference's lead and the controllers' reference queue are sized for it at start-up",
+            "the reference's lead and the controllers' reference queue are sized for it at"
+            " start-up",
             maximum=MAX_LOOKAHEAD,
         )
     )

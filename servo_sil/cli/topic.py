@@ -230,6 +230,7 @@ def _resolve_type(session: Any, topic: str, given: str | None) -> type:
 
 def run_echo(args: argparse.Namespace) -> int:
     """``topic echo``: decoded messages until ``--once``/``-n``/``--timeout`` or Ctrl-C."""
+    from servo_sil.ros.qos import Asked
     from servo_sil.topic_tools.fields import check_field_path, parse_field_path, select_field
     from servo_sil.topic_tools.formatting import FormatOptions, value_to_text
     from servo_sil.topic_tools.session import compatible_qos
@@ -252,8 +253,7 @@ def run_echo(args: argparse.Namespace) -> int:
         qos, warnings = compatible_qos(
             session.publisher_profiles(topic),
             depth=args.qos_depth,
-            reliability=args.qos_reliability,
-            durability=args.qos_durability,
+            asked=Asked(reliability=args.qos_reliability, durability=args.qos_durability),
         )
         for warning in warnings:
             print(f"warning: {warning}", file=sys.stderr)
@@ -290,6 +290,7 @@ def run_echo(args: argparse.Namespace) -> int:
 def run_hz(args: argparse.Namespace) -> int:
     """``topic hz``: rate every second, a summary at the end (``--duration`` or Ctrl-C)."""
     from servo_sil.ros.hot_loop import HotInput, HotLoop
+    from servo_sil.ros.qos import Asked
     from servo_sil.ros.stamps import header_stamp_ns
     from servo_sil.topic_tools.fields import type_name_of
     from servo_sil.topic_tools.rates import RateMeter, has_header_stamp
@@ -305,7 +306,9 @@ def run_hz(args: argparse.Namespace) -> int:
         # Volatile: latched samples would arrive in a burst and fake a rate. Deep: a probe the
         # host starves for a while catches up instead of losing what came meanwhile.
         qos, _ = compatible_qos(
-            session.publisher_profiles(topic), depth=HZ_QUEUE_DEPTH, allow_transient_local=False
+            session.publisher_profiles(topic),
+            depth=HZ_QUEUE_DEPTH,
+            asked=Asked(allow_transient_local=False),
         )
         # Taken by a WaitSet, every waiting message per wake (not one executor callback each,
         # which costs a few hundred us here): at 1 kHz a loaded host then rates the publisher,

@@ -53,12 +53,28 @@ class Match:
     warnings: tuple[str, ...] = ()
 
 
+@dataclass(frozen=True)
+class Asked:
+    """What a subscriber asks for beyond the offers (nothing: :data:`NOTHING_ASKED`).
+
+    Attributes
+    ----------
+    reliability, durability : str, optional
+        ``reliable``/``best_effort`` and ``volatile``/``transient_local`` override the choice.
+    allow_transient_local : bool
+        False: volatile whatever is offered (a subscriber that wants only new messages).
+    """
+
+    reliability: str | None = None
+    durability: str | None = None
+    allow_transient_local: bool = True
+
+
+NOTHING_ASKED = Asked()
+
+
 def match_offers(
-    offers: Sequence[Offer],
-    without_offers: Offer,
-    reliability: str | None = None,
-    durability: str | None = None,
-    allow_transient_local: bool = True,
+    offers: Sequence[Offer], without_offers: Offer, asked: Asked = NOTHING_ASKED
 ) -> Match:
     """The policies that match every offer.
 
@@ -68,16 +84,19 @@ def match_offers(
         One per publisher (or per recorded offer).
     without_offers : Offer
         The choice when there is no offer at all.
-    reliability, durability : str, optional
-        ``reliable``/``best_effort`` and ``volatile``/``transient_local`` override the choice.
-    allow_transient_local : bool
-        False: volatile whatever is offered (a subscriber that wants only new messages).
+    asked : Asked
+        What the subscriber asks for over the offers.
     """
     warnings: list[str] = []
-    if durability is None and not allow_transient_local:
+    durability = asked.durability
+    if durability is None and not asked.allow_transient_local:
         durability = "volatile"
     use_reliable = _policy(
-        reliability, "reliable", [o.reliable for o in offers], without_offers.reliable, warnings
+        asked.reliability,
+        "reliable",
+        [o.reliable for o in offers],
+        without_offers.reliable,
+        warnings,
     )
     use_latched = _policy(
         durability, "transient_local", [o.latched for o in offers], without_offers.latched, warnings

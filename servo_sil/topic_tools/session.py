@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 from servo_sil.errors import SilError
-from servo_sil.ros.qos import Offer, keep_last, match_offers
+from servo_sil.ros.qos import NOTHING_ASKED, Asked, Offer, keep_last, match_offers
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -52,22 +52,15 @@ def absolute_node_name(name: str) -> str:
 
 
 def compatible_qos(
-    publisher_profiles: Iterable[QoSProfile],
-    depth: int,
-    reliability: str | None = None,
-    durability: str | None = None,
-    allow_transient_local: bool = True,
+    publisher_profiles: Iterable[QoSProfile], depth: int, asked: Asked = NOTHING_ASKED
 ) -> tuple[QoSProfile, list[str]]:
     """A subscription QoS that matches every publisher, and warnings for mixed offers.
 
-    Like ``ros2 topic echo`` (the rule of :mod:`servo_sil.ros.qos`; best effort and volatile
-    when nobody publishes). ``reliability``/``durability`` (``reliable``, ``best_effort``,
-    ``volatile``, ``transient_local``) override the choice.
+    Like ``ros2 topic echo`` (the rule of :mod:`servo_sil.ros.qos`, with what is ``asked``; best
+    effort and volatile when nobody publishes).
     """
     offers = [Offer.of_profile(p) for p in publisher_profiles]
-    match = match_offers(
-        offers, Offer(reliable=False, latched=False), reliability, durability, allow_transient_local
-    )
+    match = match_offers(offers, Offer(reliable=False, latched=False), asked)
     return keep_last(match, max(depth, 1)), list(match.warnings)
 
 

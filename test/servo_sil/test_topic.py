@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from servo_sil.errors import SilError
+from servo_sil.ros.qos import Asked
 from servo_sil.topic_tools.fields import (
     check_field_path,
     message_class,
@@ -142,7 +143,7 @@ def test_qos_follows_the_publishers() -> None:
     assert profile.reliability == ReliabilityPolicy.BEST_EFFORT
     assert profile.durability == DurabilityPolicy.VOLATILE
     assert len(warnings) == 2
-    profile, _ = compatible_qos([latched], depth=5, allow_transient_local=False)
+    profile, _ = compatible_qos([latched], depth=5, asked=Asked(allow_transient_local=False))
     assert profile.durability == DurabilityPolicy.VOLATILE
 
 

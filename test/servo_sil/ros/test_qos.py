@@ -11,7 +11,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from servo_sil.ros.qos import Offer, keep_last, match_offers
+from servo_sil.ros.qos import Asked, Offer, keep_last, match_offers
 
 RELIABLE_LATCHED = Offer(reliable=True, latched=True)
 RELIABLE = Offer(reliable=True, latched=False)
@@ -41,12 +41,12 @@ def test_no_offer_takes_the_callers_choice(without: Offer) -> None:
 
 
 def test_overrides_and_volatile_only() -> None:
-    match = match_offers([BEST_EFFORT], BEST_EFFORT, reliability="reliable")
+    match = match_offers([BEST_EFFORT], BEST_EFFORT, Asked(reliability="reliable"))
     assert match.reliable and not match.warnings
-    match = match_offers([RELIABLE_LATCHED], BEST_EFFORT, allow_transient_local=False)
+    match = match_offers([RELIABLE_LATCHED], BEST_EFFORT, Asked(allow_transient_local=False))
     assert not match.latched and match.reliable and not match.warnings
     match = match_offers(
-        [RELIABLE], BEST_EFFORT, durability="transient_local", allow_transient_local=False
+        [RELIABLE], BEST_EFFORT, Asked(durability="transient_local", allow_transient_local=False)
     )
     assert match.latched
 

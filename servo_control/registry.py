@@ -40,12 +40,14 @@ class ControllerKind:
     uses_nominal_inertia: bool = False
 
 
-#: Every law: name, title, parameter class, factory, unit of its gain, colour.
-_LAWS: tuple[tuple[str, str, type, Callable[[Any, float], Controller[Any]], str, str], ...] = (
-    ("smc", "classical SMC", SmcParameters, SlidingModeController, ACCELERATION_GAIN, "tab:red"),
-    ("asmc", "adaptive SMC", AsmcParameters, AdaptiveSlidingModeController, TORQUE_GAIN, "tab:blue"),
-    ("dsmc", "discrete-time SMC", DsmcParameters, DiscreteSlidingModeController, ACCELERATION_GAIN,
-     "tab:green"),
+#: Every law: name, title, unit of its gain, colour; parameter class and factory.
+_LAWS: tuple[tuple[str, str, str, str, type, Callable[[Any, float], Controller[Any]]], ...] = (
+    ("smc", "classical SMC", ACCELERATION_GAIN, "tab:red",
+     SmcParameters, SlidingModeController),
+    ("asmc", "adaptive SMC", TORQUE_GAIN, "tab:blue",
+     AsmcParameters, AdaptiveSlidingModeController),
+    ("dsmc", "discrete-time SMC", ACCELERATION_GAIN, "tab:green",
+     DsmcParameters, DiscreteSlidingModeController),
 )  # fmt: skip
 
 #: The registered laws by name; each reads config/sliding_surface.yaml and its own file, and the
@@ -61,7 +63,7 @@ CONTROLLERS: dict[str, ControllerKind] = {
         color=color,
         uses_nominal_inertia=True,
     )
-    for name, title, parameter_class, factory, gain_unit, color in _LAWS
+    for name, title, gain_unit, color, parameter_class, factory in _LAWS
 }
 
 

@@ -11,8 +11,8 @@ from servo_control.registry import CONTROLLERS
 from servo_sil import interfaces
 from servo_sil.analysis.progress import format_value, markdown_table
 from servo_sil.cli.arguments import (
+    add_domain_id_argument,
     add_loop_arguments,
-    domain_id,
     namespace,
     port_number,
     positive_float,
@@ -112,10 +112,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_domain_arguments(parser: argparse.ArgumentParser) -> None:
     """``--domain-id`` and ``--namespace`` (run, demo; exec has its own ``--domain-id``)."""
-    parser.add_argument(
-        "--domain-id",
-        type=domain_id,
-        help="ROS_DOMAIN_ID of the run (default: the exported ROS_DOMAIN_ID, as every ROS tool;"
+    add_domain_id_argument(
+        parser,
+        "ROS_DOMAIN_ID of the run (default: the exported ROS_DOMAIN_ID, as every ROS tool;"
         " a free one when it is not set)",
     )
     add_namespace_argument(parser)
@@ -171,6 +170,16 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def network_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The run's namespace and discovery (:func:`add_namespace_argument`,
+    :func:`add_network_arguments`) as fields of a :class:`GraphRun`."""
+    return {
+        "namespace": args.namespace,
+        "discovery_range": args.discovery_range,
+        "peers": tuple(args.peer),
+    }
+
+
 def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
     """What the options ask for (checked by :func:`servo_sil.graph.spec.resolve`)."""
     return GraphRun(
@@ -186,9 +195,7 @@ def graph_run_from_args(args: argparse.Namespace) -> GraphRun:
         control_period=args.control_period,
         substep=args.substep,
         domain_id=run_domain_id(args),
-        namespace=args.namespace,
-        discovery_range=args.discovery_range,
-        peers=tuple(args.peer),
+        **network_fields(args),
         external=tuple(args.external),
         respawn=args.respawn,
         layout=args.layout,
@@ -259,6 +266,17 @@ def percentiles_ms(summary: TimingSummary | None) -> str:
     return " / ".join(f"{1e3 * value:.3f}" for value in (summary.p50, summary.p99, summary.max))
 
 
+#: The multiplexer's counts in the end-of-run table: field of MuxStatistics -> row.
+MUX_COUNTS = {
+    "commands_on_time": "commands on time",
+    "commands_late": "commands late",
+    "commands_missing": "commands missing",
+    "commands_refused": "commands refused (non-finite)",
+    "commands_clamped": "commands clamped",
+    "watchdog_steps": "zero-torque (watchdog) steps",
+}
+
+
 def summary_table(outcome: RunOutcome) -> str:
     """The end-of-run table: steps, speed, command accounting, latencies."""
     s = outcome.statistics
@@ -297,12 +315,7 @@ def summary_table(outcome: RunOutcome) -> str:
     rows.append(("startup (launch to first step)", outcome.startup_seconds, "s"))
     if s is not None:
         rows += [
-            ("commands on time", m.commands_on_time, "1"),
-            ("commands late", m.commands_late, "1"),
-            ("commands missing", m.commands_missing, "1"),
-            ("commands refused (non-finite)", m.commands_refused, "1"),
-            ("commands clamped", m.commands_clamped, "1"),
-            ("zero-torque (watchdog) steps", m.watchdog_steps, "1"),
+            *((label, getattr(m, count), "1") for count, label in MUX_COUNTS.items()),
             ("command latency p50 / p99 / max", percentiles_ms(s.command_latency), "ms"),
             ("publish lateness p50 / p99 / max", percentiles_ms(s.publish_lateness), "ms"),
         ]

@@ -14,6 +14,7 @@ applies before a run (``servo_sil.graph.overrides``).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,56 +39,66 @@ MAX_LOOKAHEAD = HISTORY_DEPTH // 2
 MAX_REALTIME_PRIORITY = 99
 
 
+def _count(
+    description: str, unit: str, read_only: str, maximum: float = math.inf
+) -> dict[str, Any]:
+    """The spec of a whole number of at least 1 (``maximum`` at the most) that start-up fixes
+    (why: ``read_only``)."""
+    return spec(description, unit, minimum=1, maximum=maximum, integer=True, read_only=read_only)
+
+
+def _share_limit(description: str) -> dict[str, Any]:
+    """The spec of a share of the run's steps, 0 to 100 %, that the launcher judges the run by
+    at its end."""
+    return spec(
+        description,
+        "%",
+        minimum=0.0,
+        maximum=100.0,
+        read_only="the launcher judges the run at its end",
+    )
+
+
 @dataclass(frozen=True)
 class GraphSettings:
     """The graph's traffic settings (``config/graph.yaml``); the effect of each: docs/graph.md."""
 
     clock_divider: int = field(
-        metadata=spec(
+        metadata=_count(
             "publish /clock every N control periods (1: every period)",
             "periods",
-            minimum=1,
-            integer=True,
-            read_only="the /clock grid of the run is set at start-up",
+            "the /clock grid of the run is set at start-up",
         )
     )
     chunk: int = field(
-        metadata=spec(
+        metadata=_count(
             "reference samples per /servo/reference message",
             "samples",
-            minimum=1,
-            integer=True,
-            read_only="the reference's messages and the controllers' reference queue are sized"
+            "the reference's messages and the controllers' reference queue are sized"
             " for it at start-up",
         )
     )
     stream_chunk: int = field(
-        metadata=spec(
+        metadata=_count(
             "samples per message of /servo/applied_effort and of the controllers' internals",
             "samples",
-            minimum=1,
-            integer=True,
-            read_only="the chunked streams are built at start-up",
+            "the chunked streams are built at start-up",
         )
     )
     lookahead: int = field(
-        metadata=spec(
+        metadata=_count(
             "reference samples published ahead of /clock",
             "samples",
-            minimum=1,
+            "the reference's lead and the controllers' reference queue are sized for it at"
+            " start-up",
             maximum=MAX_LOOKAHEAD,
-            integer=True,
-            read_only="the reference's lead and the controllers' reference queue are sized for"
-            " it at start-up",
         )
     )
     state_queue_depth: int = field(
-        metadata=spec(
+        metadata=_count(
             "states a controller queues (1: the newest only)",
             "states",
-            minimum=1,
-            integer=True,
-            read_only="the depth of the controller's /joint_states subscription, made at start-up",
+            "the depth of the controller's /joint_states subscription, made at start-up",
         )
     )
     first_command_timeout: float = field(
@@ -140,33 +151,21 @@ class GraphSettings:
         )
     )
     stall_limit: float = field(
-        metadata=spec(
+        metadata=_share_limit(
             "real time: a run with more stalled steps (stall_threshold) than this share fails"
             " (exit status 3)",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
         )
     )
     open_loop_limit: float = field(
-        metadata=spec(
+        metadata=_share_limit(
             "real time: a run with more zero-torque (watchdog) steps than this share fails (exit"
             " status 3); a lockstep run fails at any",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
         )
     )
     missing_limit: float = field(
-        metadata=spec(
+        metadata=_share_limit(
             "real time: a run with more commands missing than this share of its steps fails"
             " (exit status 3); a lockstep run fails at any",
-            "%",
-            minimum=0.0,
-            maximum=100.0,
-            read_only="the launcher judges the run at its end",
         )
     )
 

@@ -53,12 +53,28 @@ class Match:
     warnings: tuple[str, ...] = ()
 
 
+@dataclass(frozen=True)
+class Asked:
+    """What a subscriber asks for beyond the offers (nothing: :data:`NOTHING_ASKED`).
+
+    Attributes
+    ----------
+    reliability, durability : str, optional
+        ``reliable``/``best_effort`` and ``volatile``/``transient_local`` override the choice.
+    allow_transient_local : bool
+        False: volatile whatever is offered (a subscriber that wants only new messages).
+    """
+
+    reliability: str | None = None
+    durability: str | None = None
+    allow_transient_local: bool = True
+
+
+NOTHING_ASKED = Asked()
+
+
 def match_offers(
-    offers: Sequence[Offer],
-    without_offers: Offer,
-    reliability: str | None = None,
-    durability: str | None = None,
-    allow_transient_local: bool = True,
+    offers: Sequence[Offer], without_offers: Offer, asked: Asked = NOTHING_ASKED
 ) -> Match:
     """The policies that match every offer.
 
@@ -68,35 +84,46 @@ def match_offers(
         One per publisher (or per recorded offer).
     without_offers : Offer
         The choice when there is no offer at all.
-    reliability, durability : str, optional
-        ``reliable``/``best_effort`` and ``volatile``/``transient_local`` override the choice.
-    allow_transient_local : bool
-        False: volatile whatever is offered (a subscriber that wants only new messages).
+    asked : Asked
+        What the subscriber asks for over the offers.
     """
     warnings: list[str] = []
-    if reliability is not None:
-        use_reliable = reliability == "reliable"
-    else:
-        use_reliable = _agreed(
-            [o.reliable for o in offers],
-            without_offers.reliable,
-            "RELIABLE",
-            "BEST_EFFORT",
-            warnings,
-        )
-    if durability is not None:
-        use_latched = durability == "transient_local"
-    elif not allow_transient_local:
-        use_latched = False
-    else:
-        use_latched = _agreed(
-            [o.latched for o in offers],
-            without_offers.latched,
-            "TRANSIENT_LOCAL",
-            "VOLATILE",
-            warnings,
-        )
+    durability = asked.durability
+    if durability is None and not asked.allow_transient_local:
+        durability = "volatile"
+    use_reliable = _policy(
+        asked.reliability,
+        "reliable",
+        [o.reliable for o in offers],
+        without_offers.reliable,
+        warnings,
+    )
+    use_latched = _policy(
+        durability, "transient_local", [o.latched for o in offers], without_offers.latched, warnings
+    )
     return Match(use_reliable, use_latched, tuple(warnings))
+
+
+#: The DDS names of each policy's two choices: the one asked for, the fallback.
+_POLICY_NAMES = {
+    "reliable": ("RELIABLE", "BEST_EFFORT"),
+    "transient_local": ("TRANSIENT_LOCAL", "VOLATILE"),
+}
+
+
+def _policy(
+    override: str | None,
+    wanted: str,
+    offered: Sequence[bool],
+    without_offers: bool,
+    warnings: list[str],
+) -> bool:
+    """Whether to take ``wanted`` (``reliable``, ``transient_local``): the ``override`` when
+    there is one, else what every offer agrees on (:func:`_agreed`)."""
+    if override is not None:
+        return override == wanted
+    policy, fallback = _POLICY_NAMES[wanted]
+    return _agreed(offered, without_offers, policy, fallback, warnings)
 
 
 def _agreed(

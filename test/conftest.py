@@ -1,5 +1,6 @@
 """Test-wide setup: DDS on loopback, one ROS_DOMAIN_ID per test run (per xdist worker, each with
-its own share of the default ids), child processes cleaned up."""
+its own share of the default ids; the runs' fresh ids never that one), child processes cleaned
+up."""
 
 from __future__ import annotations
 
@@ -14,32 +15,37 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def worker_domain_ids() -> tuple[int, int] | None:
-    """The share of the default domain ids (``SIL_DOMAIN_IDS``, else all) of this pytest-xdist
-    worker (``gw0``, ``gw1``, ...), so that parallel workers never draw the same id; None
-    outside xdist."""
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    if not worker.startswith("gw"):
-        return None
+def worker_domain_ids() -> tuple[int, int]:
+    """The default domain ids (``SIL_DOMAIN_IDS``, else all) of this test process: for a
+    pytest-xdist worker (``gw0``, ``gw1``, ...) its own share of them, so that parallel workers
+    never draw the same id."""
     from servo_sil.graph.processes import domain_id_range
 
-    index, count = int(worker[2:]), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     low, high = domain_id_range()
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw"):
+        return low, high
+    index, count = int(worker[2:]), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     size = (high - low + 1) // count
-    if size < 3:
+    if size < 4:
         raise pytest.UsageError(f"{count} workers: too few domain ids in {low}-{high}")
     return low + index * size, low + (index + 1) * size - 1
 
 
+def exported_and_fresh(low: int, high: int) -> tuple[int, tuple[int, int]]:
+    """A random exported ``ROS_DOMAIN_ID`` in ``low``-``high`` and the larger part of the range
+    beside it for the fresh ids of the runs: a run never draws the id that the tests' own nodes
+    (and the commands that use the exported id) are on."""
+    exported = low + int.from_bytes(os.urandom(1), "big") % (high - low + 1)
+    if exported - low > high - exported:
+        return exported, (low, exported - 1)
+    return exported, (exported + 1, high)
+
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-if (share := worker_domain_ids()) is not None:
-    # Each worker: its own slice of ids for the runs it starts, and one of them exported.
-    os.environ["SIL_DOMAIN_IDS"] = f"{share[0]}-{share[1]}"
-    os.environ["ROS_DOMAIN_ID"] = str(
-        share[0] + int.from_bytes(os.urandom(1), "big") % (share[1] - share[0] + 1)
-    )
-else:
-    os.environ.setdefault("ROS_DOMAIN_ID", str(int.from_bytes(os.urandom(1), "big") % 100 + 1))
+_exported, _fresh = exported_and_fresh(*worker_domain_ids())
+os.environ["ROS_DOMAIN_ID"] = str(_exported)
+os.environ["SIL_DOMAIN_IDS"] = f"{_fresh[0]}-{_fresh[1]}"
 
 
 @pytest.fixture

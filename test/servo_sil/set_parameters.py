@@ -29,11 +29,11 @@ from run_events import progress_at, wait_for_event
 
 def set_while_running(
     processes: dict, run_dir: Path, calls: list[list[Any]], percent: int, answers: list[Any]
-) -> None:
+) -> threading.Thread:
     """From a launch ``on_started`` hook: start this script against the run's graph at once (so
     its own start-up, seconds on a loaded machine, does not decide when the calls land), and make
     the calls once the simulator reports ``percent`` progress; the answers are appended to
-    ``answers``."""
+    ``answers`` (join the thread it returns before reading them: the run may end first)."""
     domain = json.loads((run_dir / "settings.json").read_text())["ros_domain_id"]
     env = os.environ | {"ROS_DOMAIN_ID": str(domain)}
     trigger = run_dir / "set-parameters-now"
@@ -56,7 +56,9 @@ def set_while_running(
                 client.wait()
         answers.extend(json.loads(line) for line in text.splitlines() if line.startswith("["))
 
-    threading.Thread(target=worker, daemon=True).start()
+    thread = threading.Thread(target=worker, daemon=True)
+    thread.start()
+    return thread
 
 
 def main(trigger: str, calls_json: str) -> int:

@@ -249,7 +249,8 @@ def test_a_stalled_simulator_fails_with_the_loop_health_status(tmp_path: Path) -
     headline = outcome.headline
     assert headline[0].startswith("LOOP HEALTH: FAILED (exit status 3), beyond its limits:")
     text = "\n".join(headline)
-    assert re.search(r"zero torque \(watchdog\): \d+ steps .* outage: steps \d+-\d+", text), text
+    # One outage of 1.5 s; a loaded machine may add short ones (hence "outages?").
+    assert re.search(r"zero torque \(watchdog\): \d+ steps .* outages?: steps \d+-\d+", text), text
     assert re.search(r"stalls of the loop: \d+ \(\d+ steps .*the longest 1\.\d+ s", text), text
     assert "commands missing:" in text
 

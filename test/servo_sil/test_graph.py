@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from servo_control.registry import make_controller
+from servo_sil import exit_status
 from servo_sil.cli import main
 from servo_sil.errors import SilError
 from servo_sil.graph.collect import RunOutcome
@@ -46,8 +47,12 @@ def trace(outcome: RunOutcome) -> dict[str, np.ndarray]:
         return {name: data[name] for name in data.files}
 
 
-def assert_clean(outcome: RunOutcome) -> None:
-    assert outcome.status == 0, outcome.failures
+def assert_clean(outcome: RunOutcome, health_may_fail: bool = False) -> None:
+    """The run ended well and left no process; ``health_may_fail``: a real-time run on a loaded
+    machine may fail its loop health (exit status 3) where that is not what a test checks."""
+    allowed = (exit_status.OK, exit_status.LOOP_HEALTH) if health_may_fail else (exit_status.OK,)
+    assert outcome.status in allowed, outcome.failures
+    assert outcome.failures == [], outcome.failures
     for pid in json.loads((outcome.run_dir / "pids.json").read_text()).values():
         assert not Path(f"/proc/{pid}").exists() or _is_zombie(pid), f"process {pid} left"
 
@@ -306,15 +311,18 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
     run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration, layout=layout)
 
     answers: list = []
+    asking: list = []
 
     def switch_when_running(processes: dict) -> None:
         calls = [["servo_simulator", "active_controller", v] for v in ("pid", "smc")]
-        set_while_running(processes, run.run_dir, calls, 20, answers)
+        asking.append(set_while_running(processes, run.run_dir, calls, 20, answers))
 
     # The separate layout runs in real time (6 s, the time the calls need); the composed one
     # goes on at 10x and is stopped some thousand steps after the switch.
     stopper = StopWhen(lambda: layout == "composed" and len(answers) == 2)
     outcome = stopper.launch(run, say=print, on_started=switch_when_running)
+    for thread in asking:
+        thread.join(timeout=90)
     if stopper.stopped_at is not None:  # stopped in order by the test: a stopped run's checks
         assert outcome.status == STOPPED_STATUS and not outcome.failures, outcome.failures
         assert outcome.stats is not None and outcome.stats["stopped_by"] is not None
@@ -399,7 +407,7 @@ def test_realtime_publishes_every_sample(tmp_path: Path, tick_spin: float) -> No
         tmp_path, clock_mode="realtime", duration=1.0, overrides={"tick_spin": tick_spin}
     )
     outcome = launch(run, say=print)
-    assert_clean(outcome)
+    assert_clean(outcome, health_may_fail=True)
     stats = outcome.stats
     assert stats["samples_published"] == 1000 == len(trace(outcome)["t"])
     assert stats["commands_on_time"] + stats["commands_late"] + stats["commands_missing"] >= 1000

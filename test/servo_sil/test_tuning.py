@@ -130,11 +130,14 @@ def test_live_changes_take_effect_at_their_step_and_bad_ones_are_refused(
         ["servo_simulator", "load_torque", 4.0],
     ]
     answers: list = []
+    asking: list = []
 
     def drive(processes: dict) -> None:
-        set_while_running(processes, run.run_dir, calls, 20, answers)
+        asking.append(set_while_running(processes, run.run_dir, calls, 20, answers))
 
     outcome = launch(run, say=print, on_started=drive)
+    for thread in asking:
+        thread.join(timeout=90)
     assert outcome.status == 0, outcome.failures
     assert [a[2] for a in answers] == [True, False, False, False, False, False, True], answers
     reasons = [a[3] for a in answers]

@@ -34,7 +34,7 @@ EXTRA_FOLDERS = {"live": "servo_sil/live"}
 NOT_IMPORTED = {"ros-jazzy-rmw-fastrtps-cpp"}
 
 #: What the test suite needs beside its imports: pytest plugins named in pyproject's addopts
-#: (pytest-timeout) and in ./sil test (pytest-xdist, the workers).
+#: (pytest-timeout) and by ./sil test with SIL_TEST_WORKERS (pytest-xdist).
 TEST_PLUGINS = {"pytest-timeout", "pytest-xdist"}
 
 #: PyPI name -> rosdep key (rosdistro's rosdep/python.yaml); None: rosdep has no key for it, and

@@ -17,7 +17,9 @@
                                  # runs, if the OS grants it (root or CAP_SYS_NICE); 0: normal
     # Loop health: the run's headline and exit status 3 (README "Faults and bad input" says how the
     # defaults were chosen: far above the normal runs measured, far below a fault's effect)
-    stall_threshold: 0.01        # s: real time, a tick later than this is a stall of the loop
+    stall_threshold: 0.05        # s: real time, a tick later than this is a stall of the loop
+                                 # (command_timeout: what the watchdog of a separate layout
+                                 # would not have let pass; a VM's 10-46 ms hiccups are not)
     stall_limit: 5.0             # %: real time, more stalled steps fail the run
     open_loop_limit: 1.0         # %: real time, more zero-torque (watchdog) steps fail the run
     missing_limit: 5.0           # %: real time, more commands missing fail the run

@@ -337,6 +337,7 @@ class SimulationSettings:
             "simulated duration",
             "s",
             positive=True,
+            maximum=1e6,  # 1e9 steps at 1 ms: the step count stays a whole number
             read_only="the run's length (steps, trace size, schedule) is fixed at start-up",
         )
     )

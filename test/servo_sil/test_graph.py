@@ -307,7 +307,7 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
     (a quiet one runs the composed layout at about 10x real time: 90 s take about 9 s), and is
     stopped by SIGTERM (the launcher's stop in order) a moment after both answers are in.
     """
-    duration = 6.0 if layout == "separate" else 90.0
+    duration = 10.0 if layout == "separate" else 90.0
     run = graph_run(tmp_path, controller="asmc", standby=("smc",), duration=duration, layout=layout)
 
     answers: list = []
@@ -317,7 +317,7 @@ def test_runtime_switch_through_set_parameters(tmp_path: Path, layout: str) -> N
         calls = [["servo_simulator", "active_controller", v] for v in ("pid", "smc")]
         asking.append(set_while_running(processes, run.run_dir, calls, 20, answers))
 
-    # The separate layout runs in real time (6 s, the time the calls need); the composed one
+    # The separate layout runs in real time (10 s: the calls land on a slow machine); composed
     # goes on at 10x and is stopped some thousand steps after the switch.
     stopper = StopWhen(lambda: layout == "composed" and len(answers) == 2)
     outcome = stopper.launch(run, say=print, on_started=switch_when_running)

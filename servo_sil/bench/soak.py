@@ -28,7 +28,6 @@ from servo_sil import exit_status, interfaces
 from servo_sil.bench.figures import Figures, figure
 from servo_sil.bench.options import BenchError, BenchOptions, Say
 from servo_sil.graph.run_folder import RunFolder
-from servo_sil.ros.ledger import read_ledgers, totals
 
 #: Seconds of the run after which the baseline is taken.
 WARM_UP = 10.0
@@ -81,10 +80,7 @@ class MemorySampler:
 
     def step(self) -> int:
         """The simulator's step now (states it published)."""
-        count = totals(read_ledgers(self.folder.published)).get(
-            interfaces.GraphNames().joint_states
-        )
-        return 0 if count is None else count.done
+        return self.folder.states_published(interfaces.GraphNames()) or 0
 
     def _run(self) -> None:
         while not self._stop.is_set() and not self.folder.started():

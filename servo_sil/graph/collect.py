@@ -248,12 +248,6 @@ def steps_of_trace(trace: Path) -> int | None:
         return len(data["t"])
 
 
-def states_published(run_dir: Path, names: interfaces.GraphNames) -> int | None:
-    """States the simulator published (its ledger, kept when it was killed); None: none."""
-    count = totals(read_ledgers(RunFolder(run_dir).published)).get(names.joint_states)
-    return None if count is None or count.done == 0 else count.done
-
-
 def death_effect(
     death: Death, spec: RunSpec, outages: list[Outage], steps: int | None, taken: set[int]
 ) -> str:
@@ -337,7 +331,7 @@ def collect(supervisor: Supervisor, stop: StopReport, total_seconds: float) -> R
     stats = spec.folder.read_stats()
     simulator_events = [e for e in record.events if e.node == interfaces.SIMULATOR_NODE]
     steps = (
-        stats["steps"] if stats and "steps" in stats else states_published(spec.run_dir, spec.names)
+        stats["steps"] if stats and "steps" in stats else spec.folder.states_published(spec.names)
     )
     failures, notes = death_lines(record, spec, simulator_events, steps)
     failures = list(record.failures) + failures + process_failures(group, record, stop)

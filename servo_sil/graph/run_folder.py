@@ -30,7 +30,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from servo_sil.interfaces import GraphNames
 
 #: The run folder's lock file (``servo_sil.graph.claim``).
 LOCK_FILE = "run.lock"
@@ -127,3 +130,11 @@ class RunFolder:
     def started(self) -> bool:
         """True once the simulator has signalled that it starts stepping."""
         return self.ready.exists()
+
+    def states_published(self, names: GraphNames) -> int | None:
+        """States the simulator published for sure (its ledger, which a killed simulator
+        keeps), on ``names``' states topic; None before the first."""
+        from servo_sil.ros.ledger import read_ledgers, totals
+
+        count = totals(read_ledgers(self.published)).get(names.joint_states)
+        return None if count is None or count.done == 0 else count.done

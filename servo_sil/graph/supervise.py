@@ -32,7 +32,6 @@ from servo_sil.graph.processes import ManagedProcess, ProcessGroup, StopSignals
 from servo_sil.graph.spec import RunSpec
 from servo_sil.network import shm
 from servo_sil.network.dds import SocketInfo, network_banner, open_sockets
-from servo_sil.ros.ledger import read_ledgers, totals
 
 #: How long the supervisor waits between two looks at the graph, s.
 POLL_INTERVAL = 0.05
@@ -338,9 +337,8 @@ class Supervisor:
         simulator keeps), minus the final one; None before the first."""
         if self.record.startup_seconds is None:
             return None
-        published = totals(read_ledgers(self.spec.folder.published))
-        count = published.get(self.spec.names.joint_states)
-        return None if count is None or count.done == 0 else count.done - 1
+        states = self.spec.folder.states_published(self.spec.names)
+        return None if states is None else states - 1
 
     def _respawn(self, node: str, death: Death) -> None:
         self.say(f"  {death.process} {death.verb()}{death.when()}: respawning")

@@ -364,11 +364,22 @@ class SimulationSettings:
         return round(self.control_period / self.substep)
 
 
+#: Most RK4 sub-steps per control period: 100 times the paper's finest integration (h = 1e-5 s
+#: at Ts = 1 ms is 100); beyond it one step takes seconds and a run never ends.
+MAX_SUBSTEPS = 10_000
+
+
 def substep_problem(control_period: float, substep: float) -> str | None:
-    """Why ``substep`` does not divide ``control_period`` into whole steps, or ``None``."""
+    """Why ``substep`` does not divide ``control_period`` into whole steps (at most
+    :data:`MAX_SUBSTEPS`), or ``None``."""
     if substep > control_period:
         return f"substep ({substep:g} s) must not exceed control_period ({control_period:g} s)"
     ratio = control_period / substep
+    if ratio > MAX_SUBSTEPS:
+        return (
+            f"control_period / substep must be at most {MAX_SUBSTEPS}, got {control_period:g} /"
+            f" {substep:g} = {ratio:.6g}"
+        )
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         return (
             f"control_period / substep must be an integer, got {control_period:g} / {substep:g}"

@@ -152,6 +152,12 @@ def test_invalid_yaml_names_the_file(tmp_path: Path) -> None:
     [
         ({"control_period": 1e-3, "substep": 3e-4}, r"control_period / substep must be an integer"),
         ({"control_period": 1e-3, "substep": 2e-3}, r"substep .* must not exceed control_period"),
+        # A whole number of sub-steps, but so many that a run would never end.
+        ({"control_period": 1e-3, "substep": 1e-300}, r"control_period / substep must be at most"),
+        (
+            {"control_period": 1e-3, "substep": 1e-8},
+            r"control_period / substep must be at most 10000, got .* = 100000",
+        ),
     ],
 )
 def test_non_integer_substeps_are_rejected(overrides: dict, message: str) -> None:
